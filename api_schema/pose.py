@@ -1,0 +1,57 @@
+"""The pose message on ``<prefix>/cabin/pose`` and ``<prefix>/stewart/pose``."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+ModeName = Literal["aligning", "gnss_ins", "ts_ins", "kinematic", "ins_only", "invalid"]
+BodyName = Literal["cabin", "stewart"]
+
+
+class Vector3(BaseModel):
+    model_config = ConfigDict(frozen=True)
+    x: float
+    y: float
+    z: float
+
+
+class Quaternion(BaseModel):
+    """Unit quaternion (w, x, y, z) of C_b^F."""
+
+    model_config = ConfigDict(frozen=True)
+    w: float
+    x: float
+    y: float
+    z: float
+
+
+class Attitude(BaseModel):
+    """3-1-2 Euler angles of C_b^F = Rz(yaw) Rx(pitch) Ry(roll), degrees."""
+
+    model_config = ConfigDict(frozen=True)
+    yaw: float
+    pitch: float
+    roll: float
+
+
+class Pose(BaseModel):
+    """A body's position and attitude in the FAST frame F (DESIGN §2, §6)."""
+
+    model_config = ConfigDict(frozen=True)
+
+    body: BodyName
+    seq: int = Field(ge=0, description="message counter per body, +1 per publication")
+    t: float = Field(description="time of validity, UTC POSIX seconds")
+    position: Vector3 = Field(description="m, in F")
+    velocity: Vector3 = Field(description="m/s, in F")
+    attitude: Attitude = Field(description="deg")
+    quaternion: Quaternion
+    sigma_position: Vector3 = Field(description="1-sigma, m")
+    sigma_attitude: Attitude = Field(description="1-sigma, deg")
+    mode: ModeName
+    sources: list[str] = Field(default_factory=list, description="aiding sensors in use")
+    aiding_age: float | None = Field(
+        default=None, description="s since the newest accepted aiding measurement"
+    )
