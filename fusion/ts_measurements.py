@@ -1,0 +1,168 @@
+"""Total-station observations as measurements: station frames, predicted Hz/V/range, Jacobians.
+
+Each instrument is levelled on its own local vertical (the ellipsoid normal at the station,
+not F's z axis: 200 m away the two differ by ~0.002 deg, 7 arcsec, far above the 0.5 arcsec
+angle noise). Its frame t has z up along that normal and y along the azimuth
+``hz_zero_azimuth`` (clockwise from north), so ``Hz`` is clockwise from the station's zero
+direction and ``V`` is the zenith angle:
+
+    vec_t = (sin V sin Hz, sin V cos Hz, cos V) * slope,
+    mat_Ft = mat_Fn(station) @ Rz(-hz_zero_azimuth).
+
+``TsPrediction`` gives, for a prism position in F, the predicted (Hz, V, slope) and their
+Jacobian with respect to the prism position in F; the navigator chains that onto its filter
+state through the prism lever arm.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fusion.atmosphere import corrected_distance
+from fusion.earth import FastFrame
+from fusion.rotation import rot_z
+from fusion.trilateration import distance_sigma_m
+
+Array = NDArray[np.float64]
+ARCSEC = math.pi / (180.0 * 3600.0)
+
+
+@dataclass(frozen=True)
+class Station:
+    """A total station: centre and levelled frame in F, the prism it tracks, its noise."""
+
+    name: str
+    pos_F: Array
+    mat_Ft: Array
+    prism: str
+    sigma_angle_rad: float = 0.5 * ARCSEC
+    sigma_dist_mm: float = 0.5
+    sigma_dist_ppm: float = 1.0
+
+    def sigma_dist_m(self, slope_m: float) -> float:
+        return distance_sigma_m(slope_m, self.sigma_dist_mm, self.sigma_dist_ppm)
+
+
+def station_frame(frame: FastFrame, pos_F: Array, hz_zero_azimuth_rad: float) -> Array:
+    """mat_Ft of an instrument at ``pos_F`` levelled on its ellipsoid normal."""
+    lat, lon, _ = frame.F_to_geodetic(np.asarray(pos_F, dtype=float))
+    return np.asarray(frame.mat_Fn(lat, lon) @ rot_z(-hz_zero_azimuth_rad), dtype=float)
+
+
+def make_station(
+    frame: FastFrame,
+    name: str,
+    pos_F: tuple[float, float, float] | Array,
+    hz_zero_azimuth_deg: float,
+    prism: str,
+    sigma_angle_arcsec: float = 0.5,
+    sigma_dist_mm: float = 0.5,
+    sigma_dist_ppm: float = 1.0,
+) -> Station:
+    p = np.asarray(pos_F, dtype=float)
+    return Station(
+        name,
+        p,
+        station_frame(frame, p, math.radians(hz_zero_azimuth_deg)),
+        prism,
+        sigma_angle_arcsec * ARCSEC,
+        sigma_dist_mm,
+        sigma_dist_ppm,
+    )
+
+
+def wrap_pi(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@dataclass(frozen=True)
+class TsPrediction:
+    """Predicted (Hz, V, slope) of a prism and d(Hz, V, slope)/d(pos_F of the prism), 3x3."""
+
+    hz: float
+    v: float
+    slope: float
+    jac_F: Array
+
+
+def predict(station: Station, prism_F: Array) -> TsPrediction:
+    x, y, z = (station.mat_Ft.T @ (np.asarray(prism_F, float) - station.pos_F)).tolist()
+    rho2 = x * x + y * y
+    rho = math.sqrt(rho2)
+    d2 = rho2 + z * z
+    d = math.sqrt(d2)
+    hz = math.atan2(x, y) % (2.0 * math.pi)
+    v = math.atan2(rho, z)
+    jac_t = np.array(
+        [
+            [y / rho2, -x / rho2, 0.0],
+            [z * x / (rho * d2), z * y / (rho * d2), -rho / d2],
+            [x / d, y / d, z / d],
+        ]
+    )
+    return TsPrediction(hz, v, d, jac_t @ station.mat_Ft.T)
+
+
+def observe(station: Station, prism_F: Array) -> tuple[float, float, float]:
+    """The noise-free (Hz, V, slope) an instrument reads for a prism (for simulators)."""
+    p = predict(station, prism_F)
+    return p.hz, p.v, p.slope
+
+
+def position_from_observation(
+    station: Station, hz_rad: float, v_rad: float, slope_m: float
+) -> Array:
+    """Prism position in F from one observation (the polar fix without its covariance)."""
+    sv = math.sin(v_rad)
+    u = np.array([sv * math.sin(hz_rad), sv * math.cos(hz_rad), math.cos(v_rad)])
+    return np.asarray(station.pos_F + slope_m * (station.mat_Ft @ u), dtype=float)
+
+
+@dataclass(frozen=True)
+class TsResidual:
+    """Innovation z = measured - predicted, H = dz/d(prism_F), R for the chosen components."""
+
+    z: Array
+    H_F: Array
+    R: Array
+    slope_true_m: float
+
+
+def residual(
+    station: Station,
+    prism_F: Array,
+    hz_rad: float,
+    v_rad: float,
+    slope_reported_m: float,
+    ppm_set: float,
+    ppm_atm: float | None,
+    use_angles: bool = True,
+    use_range: bool = True,
+) -> TsResidual:
+    """Range (atmosphere-corrected) and angle innovations of one observation.
+
+    ``ppm_atm`` None leaves the distance uncorrected beyond the instrument's own ppm (the
+    caller should then widen the distance noise).
+    """
+    slope = (
+        slope_reported_m / (1.0 + ppm_set * 1e-6)
+        if ppm_atm is None
+        else corrected_distance(slope_reported_m, ppm_set, ppm_atm)
+    )
+    pred = predict(station, prism_F)
+    rows: list[int] = []
+    z: list[float] = []
+    var: list[float] = []
+    if use_angles:
+        rows += [0, 1]
+        z += [wrap_pi(hz_rad - pred.hz), v_rad - pred.v]
+        var += [station.sigma_angle_rad**2, station.sigma_angle_rad**2]
+    if use_range:
+        rows.append(2)
+        z.append(slope - pred.slope)
+        var.append(station.sigma_dist_m(slope) ** 2)
+    return TsResidual(np.array(z), pred.jac_F[rows, :], np.diag(var), slope)

@@ -1,0 +1,81 @@
+"""Station frames on their own vertical, Hz/V/range prediction and Jacobians."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from api_schema.defaults import STATION_PIERS, station_position_F
+from fusion.atmosphere import reported_distance
+from fusion.earth import FastFrame
+from fusion.ts_measurements import (
+    make_station,
+    observe,
+    position_from_observation,
+    predict,
+    residual,
+)
+
+FRAME = FastFrame()
+PRISM = np.array([5.0, -12.0, -159.0])
+
+
+def _station(i: int = 3, hz0: float = 37.0):  # type: ignore[no-untyped-def]
+    return make_station(FRAME, f"ts{i + 1}", station_position_F(*STATION_PIERS[i]), hz0, "p1")
+
+
+def test_station_vertical_is_the_ellipsoid_normal_not_F_z() -> None:
+    st = _station(3)  # 230 m from the F origin
+    up_F = st.mat_Ft[:, 2]
+    tilt = math.degrees(math.acos(up_F[2]))
+    assert tilt == pytest.approx(230.0 / 6.37e6 * 180 / math.pi, rel=0.02)  # ~0.002 deg
+    # and it leans away from the origin (the normal turns with the position on the ellipsoid)
+    horiz = np.array(st.pos_F[:2]) / np.linalg.norm(st.pos_F[:2])
+    assert float(np.dot(up_F[:2], horiz)) > 0.0
+
+
+def test_hz_is_clockwise_from_the_zero_azimuth() -> None:
+    st = _station(0, hz0=90.0)  # Hz = 0 looks east
+    east = st.pos_F + np.array([50.0, 0.0, 0.0])
+    north = st.pos_F + np.array([0.0, 50.0, 0.0])
+    assert observe(st, east)[0] == pytest.approx(0.0, abs=1e-4) or observe(st, east)[0] == (
+        pytest.approx(2 * math.pi, abs=1e-4)
+    )
+    assert observe(st, north)[0] == pytest.approx(math.radians(270.0), abs=1e-4)
+    up = st.pos_F + st.mat_Ft[:, 2] * 10
+    assert observe(st, up)[1] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_observe_and_polar_fix_round_trip() -> None:
+    for i in range(6):
+        st = _station(i, hz0=37.0 * (i + 1))
+        hz, v, d = observe(st, PRISM)
+        np.testing.assert_allclose(position_from_observation(st, hz, v, d), PRISM, atol=1e-9)
+
+
+def test_jacobian_matches_finite_differences() -> None:
+    st = _station(2, hz0=111.0)
+    p0 = predict(st, PRISM)
+    num = np.zeros((3, 3))
+    for k in range(3):
+        dp = np.zeros(3)
+        dp[k] = 1e-4
+        a, b = predict(st, PRISM + dp), predict(st, PRISM - dp)
+        num[:, k] = [(a.hz - b.hz) / 2e-4, (a.v - b.v) / 2e-4, (a.slope - b.slope) / 2e-4]
+    np.testing.assert_allclose(p0.jac_F, num, rtol=1e-6, atol=1e-12)
+
+
+def test_residual_corrects_the_atmosphere_and_wraps_hz() -> None:
+    st = _station(1, hz0=0.0)
+    hz, v, d = observe(st, PRISM)
+    rep = reported_distance(d, 0.0, 38.0)
+    r = residual(st, PRISM, hz, v, rep, 0.0, 38.0)
+    np.testing.assert_allclose(r.z, 0.0, atol=1e-9)
+    r_unc = residual(st, PRISM, hz, v, rep, 0.0, None, use_angles=False)
+    assert r_unc.z[0] == pytest.approx(-d * 38e-6, rel=1e-3)
+    assert r_unc.H_F.shape == (1, 3)
+    # an Hz reading just past 2 pi of a prediction near 0 is a small innovation
+    r2 = residual(st, PRISM, (hz + 2 * math.pi - 1e-6), v, rep, 0.0, 38.0, use_range=False)
+    assert abs(r2.z[0]) < 1e-5
