@@ -1,0 +1,348 @@
+"""Load, validate, persist and render FeedNav's configuration.
+
+One TOML file plus environment overrides (``FEEDNAV_<SECTION>__<FIELD>``, nested with ``__``,
+values parsed as JSON when they look like JSON), validated whole by
+``api_schema.config.FeedNavConfig``. Errors name the field (``sensors[gnss2].antenna_c_m``).
+The API key comes from the environment variable named by ``rest.api_key_env``, else the
+file ``rest.api_key_file``, else the inline ``rest.api_key``; it is never printed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import tomllib
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, get_args, get_origin
+
+import tomli_w
+from pydantic import BaseModel, ValidationError
+from pydantic_settings import BaseSettings, EnvSettingsSource, SettingsConfigDict
+from pydantic_settings.sources.utils import parse_env_vars
+
+from api_schema.config import RESTART_FIELDS, FeedNavConfig
+
+SECRET_MASK = "**********"
+ENV_PREFIX = "FEEDNAV_"
+
+
+class ConfigError(Exception):
+    """A configuration that was refused; ``problems`` name each bad field."""
+
+    def __init__(self, source: str, problems: list[str]) -> None:
+        self.source = source
+        self.problems = problems
+        super().__init__(f"{source}: " + "; ".join(problems))
+
+
+class _EnvOverrides(BaseSettings):
+    """The sections an environment variable may override (sensors are file-only)."""
+
+    model_config = SettingsConfigDict(
+        env_prefix=ENV_PREFIX, env_nested_delimiter="__", extra="ignore", case_sensitive=False
+    )
+    site: dict[str, Any] | None = None
+    geometry: dict[str, Any] | None = None
+    filter: dict[str, Any] | None = None
+    output: dict[str, Any] | None = None
+    rest: dict[str, Any] | None = None
+    capture: dict[str, Any] | None = None
+
+
+def _parse_leaf(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {k.lower(): _parse_leaf(x) for k, x in v.items()}
+    if isinstance(v, str) and (v[:1] in ("[", "{", '"') or v in ("true", "false", "null")):
+        try:
+            return json.loads(v)
+        except ValueError:
+            return v
+    return v
+
+
+class _MappingEnvSource(EnvSettingsSource):
+    """The environment source of pydantic-settings, reading a given mapping."""
+
+    def __init__(self, environ: Mapping[str, str]) -> None:
+        self._environ = environ
+        super().__init__(_EnvOverrides)
+
+    def _load_env_vars(self) -> Mapping[str, str | None]:
+        return parse_env_vars(self._environ, False, False, None)
+
+
+def env_overrides(environ: Mapping[str, str] | None = None) -> dict[str, Any]:
+    """The overrides present in ``environ`` (default: the process environment)."""
+    raw = _MappingEnvSource(os.environ if environ is None else environ)()
+    return {k: _parse_leaf(v) for k, v in raw.items() if v is not None}
+
+
+def deep_merge(base: dict[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        if isinstance(v, Mapping) and isinstance(out.get(k), dict):
+            out[k] = deep_merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def _loc_name(loc: tuple[int | str, ...], raw: Mapping[str, Any]) -> str:
+    parts: list[str] = []
+    i = 0
+    while i < len(loc):
+        p = loc[i]
+        if p == "sensors" and i + 1 < len(loc) and isinstance(loc[i + 1], int):
+            idx = int(loc[i + 1])
+            sensors = raw.get("sensors")
+            name = None
+            if isinstance(sensors, list) and idx < len(sensors) and isinstance(sensors[idx], dict):
+                name = sensors[idx].get("name")
+            parts.append(f"sensors[{name if name else idx}]")
+            i += 2
+            # a discriminated union adds the tag ("gnss", "imu", ...) to the location
+            if i < len(loc) and loc[i] in ("imu", "gnss", "total_station", "weather", "actuators"):
+                i += 1
+            continue
+        if isinstance(p, int) and parts:
+            parts[-1] += f"[{p}]"
+        else:
+            parts.append(str(p))
+        i += 1
+    return ".".join(parts) if parts else "(root)"
+
+
+def describe_errors(err: ValidationError, raw: Mapping[str, Any]) -> list[str]:
+    """One line per problem, each starting with the field's dotted name."""
+    out = []
+    for e in err.errors(include_url=False):
+        msg = e["msg"]
+        if e["type"] == "extra_forbidden":
+            msg = "unknown field"
+        out.append(f"{_loc_name(tuple(e['loc']), raw)}: {msg}")
+    return out
+
+
+def validate_config(raw: Mapping[str, Any], source: str = "config") -> FeedNavConfig:
+    """Validate a whole configuration dict or raise ConfigError naming every bad field."""
+    try:
+        return FeedNavConfig.model_validate(dict(raw))
+    except ValidationError as err:
+        raise ConfigError(source, describe_errors(err, raw)) from None
+
+
+def load_config(
+    path: str | Path | None, environ: Mapping[str, str] | None = None
+) -> FeedNavConfig:
+    """Read ``path`` (TOML; None: defaults only), apply environment overrides, validate."""
+    raw: dict[str, Any] = {}
+    source = str(path) if path is not None else "defaults"
+    if path is not None:
+        try:
+            raw = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise ConfigError(source, ["file not found"]) from None
+        except tomllib.TOMLDecodeError as err:
+            raise ConfigError(source, [f"not valid TOML: {err}"]) from None
+        except (OSError, UnicodeDecodeError) as err:
+            raise ConfigError(source, [f"unreadable: {err}"]) from None
+    raw = deep_merge(raw, env_overrides(environ))
+    return validate_config(raw, source)
+
+
+def resolve_api_key(cfg: FeedNavConfig, environ: Mapping[str, str] | None = None) -> str | None:
+    """The API key for write endpoints, or None (then writes are refused)."""
+    env = os.environ if environ is None else environ
+    rest = cfg.rest
+    v = env.get(rest.api_key_env, "").strip()
+    if v:
+        return v
+    if rest.api_key_file:
+        try:
+            line = Path(rest.api_key_file).read_text(encoding="utf-8").splitlines()
+        except OSError:
+            line = []
+        if line and line[0].strip():
+            return line[0].strip()
+    if rest.api_key is not None and rest.api_key.get_secret_value():
+        return rest.api_key.get_secret_value()
+    return None
+
+
+def redacted(cfg: FeedNavConfig) -> dict[str, Any]:
+    """The configuration as JSON with every secret masked (``GET /config``)."""
+    out = cfg.model_dump(mode="json")
+    if out["rest"].get("api_key") is not None:
+        out["rest"]["api_key"] = SECRET_MASK
+    return out
+
+
+def restore_secrets(raw: dict[str, Any], current: FeedNavConfig) -> dict[str, Any]:
+    """Put back secrets a client sent as the mask it got from ``GET /config``."""
+    rest = raw.get("rest")
+    if isinstance(rest, dict) and rest.get("api_key") == SECRET_MASK:
+        rest = dict(rest)
+        key = current.rest.api_key
+        rest["api_key"] = key.get_secret_value() if key is not None else None
+        raw = {**raw, "rest": rest}
+    return raw
+
+
+def changed_sections(old: FeedNavConfig, new: FeedNavConfig) -> list[str]:
+    a, b = old.model_dump(mode="json"), new.model_dump(mode="json")
+    ka, kb = old.rest.api_key, new.rest.api_key
+    sa = ka.get_secret_value() if ka is not None else None
+    sb = kb.get_secret_value() if kb is not None else None
+    out = [k for k in type(old).model_fields if a.get(k) != b.get(k)]
+    if sa != sb and "rest" not in out:
+        out.append("rest")
+    return out
+
+
+def restart_needed(sections: list[str]) -> list[str]:
+    return [s for s in sections if s in RESTART_FIELDS]
+
+
+def plain_dict(cfg: FeedNavConfig) -> dict[str, Any]:
+    """JSON-able dict with secrets in clear and None dropped (for writing TOML)."""
+    out = _drop_none(cfg.model_dump(mode="json"))
+    if cfg.rest.api_key is not None:
+        out["rest"]["api_key"] = cfg.rest.api_key.get_secret_value()
+    return out
+
+
+def _drop_none(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {k: _drop_none(x) for k, x in v.items() if x is not None}
+    if isinstance(v, list):
+        return [_drop_none(x) for x in v]
+    return v
+
+
+def write_atomic(path: str | Path, text: str) -> None:
+    """Replace ``path`` by ``text`` so that a crash leaves the old or the new file, whole."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        if p.exists():
+            os.chmod(tmp, p.stat().st_mode & 0o777)
+        os.replace(tmp, p)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    dfd = os.open(p.parent, os.O_RDONLY)
+    try:
+        os.fsync(dfd)
+    finally:
+        os.close(dfd)
+
+
+def save_config(cfg: FeedNavConfig, path: str | Path, comments: bool = False) -> None:
+    write_atomic(path, render_toml(cfg, comments=comments))
+
+
+# ---- TOML rendering (with the field descriptions as comments) ----
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    line = tomli_w.dumps({"v": v}).strip()
+    return line[len("v = ") :]
+
+
+def _description(model: type[BaseModel], name: str) -> str | None:
+    f = model.model_fields.get(name)
+    return f.description if f is not None else None
+
+
+def _submodel(model: type[BaseModel], name: str) -> type[BaseModel] | None:
+    f = model.model_fields.get(name)
+    if f is None:
+        return None
+    ann = f.annotation
+    if isinstance(ann, type) and issubclass(ann, BaseModel):
+        return ann
+    for a in get_args(ann):
+        if isinstance(a, type) and issubclass(a, BaseModel):
+            return a
+    if get_origin(ann) is None:
+        return None
+    return None
+
+
+def _emit_table(
+    lines: list[str],
+    header: str,
+    model: type[BaseModel] | None,
+    data: dict[str, Any],
+    comments: bool,
+    array: bool = False,
+) -> None:
+    scalars = {k: v for k, v in data.items() if not isinstance(v, dict) or k == "prisms_s_m"}
+    tables = {k: v for k, v in data.items() if k not in scalars}
+    lines.append("")
+    if comments and model is not None and model.__doc__ and not array:
+        doc = model.__doc__.strip().splitlines()[0]
+        if not doc.startswith(("A base class", "Usage docs")):
+            lines.append(f"# {doc}")
+    lines.append(f"[[{header}]]" if array else f"[{header}]")
+    for k, v in scalars.items():
+        if k == "prisms_s_m":
+            continue
+        d = _description(model, k) if (comments and model is not None) else None
+        if d:
+            lines.append(f"# {d}")
+        lines.append(f"{k} = {_toml_value(v)}")
+    if "prisms_s_m" in data:
+        sub = f"{header}.prisms_s_m"
+        lines.append("")
+        if comments and model is not None:
+            lines.append(f"# {_description(model, 'prisms_s_m')}")
+        lines.append(f"[{sub}]")
+        for k, v in data["prisms_s_m"].items():
+            lines.append(f"{k} = {_toml_value(v)}")
+    for k, v in tables.items():
+        sm = _submodel(model, k) if model is not None else None
+        _emit_table(lines, f"{header}.{k}", sm, v, comments)
+
+
+def render_toml(cfg: FeedNavConfig, comments: bool = True) -> str:
+    """The configuration as TOML; with ``comments``, each field's description above it."""
+    from api_schema import config as schema
+
+    data = plain_dict(cfg)
+    lines: list[str] = []
+    if comments:
+        lines += [
+            "# FeedNav configuration (DESIGN §6). Generated from api_schema.defaults.",
+            "# Units are in the field names (_m, _deg, _s, _hz). Positions are in the FAST",
+            "# frame F unless the name says c (cabin), s (Stewart platform) or base.",
+            "# Environment overrides: FEEDNAV_<SECTION>__<FIELD>, e.g. FEEDNAV_REST__PORT=8081.",
+            "# The API key: set the variable named by rest.api_key_env (FEEDNAV_API_KEY).",
+        ]
+    kinds = {
+        "imu": schema.ImuSensor,
+        "gnss": schema.GnssSensor,
+        "total_station": schema.TotalStationSensor,
+        "weather": schema.WeatherSensor,
+        "actuators": schema.ActuatorSensor,
+    }
+    for section in ("site", "geometry", "filter", "output", "rest", "capture"):
+        _emit_table(lines, section, _submodel(FeedNavConfig, section), data[section], comments)
+    seen: set[str] = set()
+    for s in data["sensors"]:
+        model = kinds.get(s.get("kind", ""))
+        if comments:
+            lines += ["", f"# sensor {s['name']} ({s['kind']})"]
+        first = s["kind"] not in seen
+        seen.add(s["kind"])
+        _emit_table(lines, "sensors", model, s, comments and first, array=True)
+    return "\n".join(lines).lstrip("\n") + "\n"

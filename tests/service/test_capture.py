@@ -1,0 +1,88 @@
+"""Capture files: header, append, torn last line ignored, SIGKILL leaves complete records."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from service.capture import CaptureReader, CaptureWriter
+
+
+def test_write_read_round_trip(tmp_path: Path) -> None:
+    p = tmp_path / "c.jsonl"
+    w = CaptureWriter(p, {"a": 1}, flush_interval_s=0.1)
+    chunks = [(100.0 + i * 0.01, f"s{i % 3}", "tx" if i % 4 == 0 else "rx", bytes([i]) * i)
+              for i in range(1, 50)]
+    for t, s, d, b in chunks:
+        w.write(t, s, d, b)
+    w.write(1.0, "empty", "rx", b"")  # nothing to record
+    w.close()
+    w.write(2.0, "late", "rx", b"x")  # after close: ignored, no exception
+    head = json.loads(p.read_text().splitlines()[0])
+    assert head["capture"] == 1 and head["config"] == {"a": 1} and head["started"].endswith("Z")
+    r = CaptureReader.open(p)
+    got = [(x.t, x.stream, x.dir, x.data) for x in r.records()]
+    assert got == chunks
+    assert r.skipped == {}
+    assert w.stats.records == len(chunks) and w.stats.fsyncs >= 2
+
+
+def test_torn_last_line_and_garbage_are_skipped(tmp_path: Path) -> None:
+    p = tmp_path / "c.jsonl"
+    w = CaptureWriter(p, {}, fsync=False)
+    w.write(1.0, "a", "rx", b"one")
+    w.write(2.0, "a", "rx", b"two")
+    w.close()
+    with p.open("ab") as f:
+        f.write(b'{"t": 3.0, "stream": "a", "dir": "rx", "data": "!!!"}\n')
+        f.write(b'{"t": 4.0, "stream": "a", "dir": "rx", "data": "dGhy')
+    r = CaptureReader.open(p)
+    assert [x.data for x in r.records()] == [b"one", b"two"]
+    assert r.skipped == {"bad_record": 1, "torn_last_line": 1}
+
+
+def test_not_a_capture_is_refused(tmp_path: Path) -> None:
+    p = tmp_path / "x.jsonl"
+    p.write_text('{"t": 1}\n')
+    try:
+        CaptureReader.open(p)
+    except ValueError as err:
+        assert "not a FeedNav capture" in str(err)
+    else:
+        raise AssertionError("accepted a file without header")
+
+
+WRITER = """
+import sys, time
+from service.capture import CaptureWriter
+w = CaptureWriter(sys.argv[1], {"k": 9}, flush_interval_s=10.0)
+i = 0
+while True:
+    w.write(time.time(), "imu", "rx", i.to_bytes(4, "big") * 9)
+    i += 1
+    if i == 200:
+        print("ready", flush=True)
+"""
+
+
+def test_sigkill_leaves_every_complete_record(tmp_path: Path) -> None:
+    p = tmp_path / "k.jsonl"
+    proc = subprocess.Popen([sys.executable, "-c", WRITER, str(p)], stdout=subprocess.PIPE,
+                            cwd=Path(__file__).resolve().parents[2])
+    assert proc.stdout is not None
+    assert proc.stdout.readline().strip() == b"ready"
+    time.sleep(0.2)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=10)
+    proc.stdout.close()
+    r = CaptureReader.open(p)
+    recs = list(r.records())
+    assert len(recs) >= 200
+    assert set(r.skipped) <= {"torn_last_line"}
+    for i, rec in enumerate(recs):
+        assert rec.data == i.to_bytes(4, "big") * 9
