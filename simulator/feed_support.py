@@ -1,0 +1,262 @@
+"""The truth: the feed cabin, the A-B rotator and the Stewart platform through a scenario.
+
+Plan (DESIGN §3): the feed sits on the focal surface, ``p = -r_f s`` with ``s`` the unit
+vector to the (pointed) source in F; the Stewart platform's z axis is ``s`` (its -z, the feed
+axis, looks at the reflector), with the planned yaw. The cabin takes ``cabin_tilt_share`` of
+the zenith angle (at most ``cabin_max_inclination_deg``) towards the same azimuth, the A-B
+rotator tilts the Stewart base so that its z axis is ``s`` again, and the cabin's planned
+position puts the platform at ``p`` with the legs at home.
+
+Truth: the cabin is the plan plus the cable robot's tracking error plus the cabin-cable
+modes; the Stewart platform is the plan plus its own control error. The A-B angles follow
+the true cabin attitude (base z axis on ``s``); the Stewart pose in its base, and from it
+the six leg lengths, come from inverse kinematics of the true poses. Every trajectory is a
+quintic spline of the plan plus sums of sinusoids: smooth, with exact derivatives.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.interpolate import CubicSpline, make_interp_spline
+
+from api_schema.config import FeedNavConfig
+from simulator import attitude as att
+from simulator.processes import SinusoidSum, band_process, mode_process
+from simulator.scenario import Scenario
+from simulator.sky import az_za_from_unit, source_az_za, unit_from_az_za
+
+Array = NDArray[np.float64]
+
+
+def smoothstep7(x: Array) -> Array:
+    """0 -> 1 with zero first three derivatives at both ends."""
+    x = np.clip(x, 0.0, 1.0)
+    return np.asarray(x**4 * (35.0 - 84.0 * x + 70.0 * x * x - 20.0 * x**3), dtype=float)
+
+
+def slerp(a: Array, b: Array, w: Array) -> Array:
+    """Spherical interpolation between unit vectors, row-wise."""
+    dot = np.clip(np.sum(a * b, axis=-1), -1.0, 1.0)
+    ang = np.arccos(dot)[..., None]
+    s = np.sin(ang)
+    w = np.asarray(w, dtype=float)[..., None]
+    small = s < 1e-12
+    s_safe = np.where(small, 1.0, s)
+    out = np.where(small, a * (1 - w) + b * w,
+                   (np.sin((1 - w) * ang) * a + np.sin(w * ang) * b) / s_safe)
+    return np.asarray(out / np.linalg.norm(out, axis=-1, keepdims=True), dtype=float)
+
+
+@dataclass
+class BodyState:
+    """Positions (F, m), angles (rad, 3-1-2) and their first two time derivatives."""
+
+    t: Array
+    pos: Array
+    vel: Array
+    acc: Array
+    ypr: Array
+    ypr_d: Array
+    ypr_dd: Array
+
+    @property
+    def mat(self) -> Array:
+        return att.mat_from_ypr(self.ypr)
+
+
+class Trajectory:
+    """A body: a spline of its plan plus perturbations (each a SinusoidSum on 6 columns)."""
+
+    def __init__(self, t_grid: Array, pos: Array, ypr: Array,
+                 perturbations: list[tuple[SinusoidSum, Array]]) -> None:
+        self._pos = make_interp_spline(t_grid, pos, k=5)
+        self._ypr = make_interp_spline(t_grid, ypr, k=5)
+        self._d = [(self._pos.derivative(1), self._ypr.derivative(1)),
+                   (self._pos.derivative(2), self._ypr.derivative(2))]
+        self.perturbations = perturbations
+        self.t_min, self.t_max = float(t_grid[0]), float(t_grid[-1])
+
+    def _pert(self, t: Array, deriv: int) -> Array:
+        out = np.zeros((t.size, 6))
+        for proc, shape in self.perturbations:
+            out += proc.eval(t, deriv) @ shape
+        return out
+
+    def state(self, t: Array) -> BodyState:
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        vals = [np.hstack([self._pos(t), self._ypr(t)])]
+        for dp, dy in self._d:
+            vals.append(np.hstack([dp(t), dy(t)]))
+        for d in range(3):
+            vals[d] = vals[d] + self._pert(t, d)
+        v0, v1, v2 = vals
+        return BodyState(t, v0[:, :3], v1[:, :3], v2[:, :3], v0[:, 3:], v1[:, 3:], v2[:, 3:])
+
+    def pose(self, t: Array) -> tuple[Array, Array]:
+        """(pos (N,3), ypr (N,3)) only."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        v = np.hstack([self._pos(t), self._ypr(t)]) + self._pert(t, 0)
+        return v[:, :3], v[:, 3:]
+
+
+def _rng_for(seed: int, label: str) -> np.random.Generator:
+    return np.random.default_rng([seed, *label.encode()])
+
+
+class FeedSupportTruth:
+    """Plan and truth of the feed support system over [t_begin, t_end] (UTC POSIX s)."""
+
+    def __init__(self, scn: Scenario, cfg: FeedNavConfig, seed: int = 0,
+                 t_begin: float | None = None, t_end: float | None = None,
+                 t_ref: float | None = None) -> None:
+        self.scn, self.cfg, self.seed = scn, cfg, seed
+        d = scn.data
+        self.t_begin = scn.t_begin if t_begin is None else t_begin
+        self.t_end = scn.t_end if t_end is None else t_end
+        self.t_ref = self.t_begin if t_ref is None else t_ref
+        g = cfg.geometry
+        self.r_f = g.focal_radius_m
+        ab = g.ab_rotator
+        self.pivot_c = np.asarray(ab.pivot_c_m, dtype=float)
+        self.base_offset = np.asarray(ab.base_offset_m, dtype=float)
+        st = g.stewart
+        self.base_joints = np.asarray(st.base_joints_m, dtype=float)
+        self.platform_joints = np.asarray(st.platform_joints_m, dtype=float)
+        self.home = np.asarray(st.home_s_in_base_m, dtype=float)
+        self.origin_ecef = tuple(float(v) for v in cfg.site.origin_ecef_m)
+        plan = d["plan"]
+        self.yaw0 = math.radians(float(plan["yaw_deg"]))
+        self.tilt_share = float(plan["cabin_tilt_share"])
+        self.cabin_max_incl = math.radians(
+            min(float(plan["cabin_max_inclination_deg"]), g.cabin_max_inclination_deg))
+
+        margin = 2.0
+        step = float(plan["grid_s"])
+        n = int(math.ceil((self.t_end - self.t_begin + 2 * margin) / step)) + 1
+        self.t_grid = self.t_begin - margin + step * np.arange(n)
+        self._sky_setup(margin)
+        s_hat = self.pointing(self.t_grid)
+        cab_pos, cab_ypr, st_pos, st_ypr = self._plan(s_hat)
+        self._plan_s = CubicSpline(self.t_grid, s_hat)
+
+        te = d["cabin"]["tracking_error"]
+        rng = _rng_for(seed, "cabin-tracking")
+        sig = np.array([te["sigma_xy_mm"] * 1e-3, te["sigma_xy_mm"] * 1e-3, te["sigma_z_mm"] * 1e-3,
+                        math.radians(te["sigma_yaw_deg"]), math.radians(te["sigma_tilt_deg"]),
+                        math.radians(te["sigma_tilt_deg"])])
+        cab_pert: list[tuple[SinusoidSum, Array]] = [
+            (band_process(rng, sig, te["f_min_hz"], te["f_max_hz"], int(te["n_terms"]),
+                          self.t_ref), np.eye(6))]
+        gain = float(d["wind"]["mode_gain"])
+        for i, m in enumerate(d["cabin"].get("modes", [])):
+            shape = np.concatenate([np.asarray(m["sigma_pos_mm"], float) * 1e-3,
+                                    np.radians(np.asarray(m["sigma_att_deg"], float))]) * gain
+            proc = mode_process(_rng_for(seed, f"mode{i}"), np.ones(1), float(m["freq_hz"]),
+                                float(m["damping"]), int(d["wind"]["n_terms_per_mode"]),
+                                self.t_ref)
+            cab_pert.append((proc, shape[None, :]))
+        ce = d["stewart"]["control_error"]
+        sig_s = np.array([ce["sigma_pos_mm"] * 1e-3] * 3 + [math.radians(ce["sigma_att_deg"])] * 3)
+        st_pert = [(band_process(_rng_for(seed, "stewart-control"), sig_s, ce["f_min_hz"],
+                                 ce["f_max_hz"], int(ce["n_terms"]), self.t_ref), np.eye(6))]
+        self.cabin_plan = Trajectory(self.t_grid, cab_pos, cab_ypr, [])
+        self.stewart_plan = Trajectory(self.t_grid, st_pos, st_ypr, [])
+        self.cabin = Trajectory(self.t_grid, cab_pos, cab_ypr, cab_pert)
+        self.stewart = Trajectory(self.t_grid, st_pos, st_ypr, st_pert)
+
+    # -- plan -----------------------------------------------------------------------------
+
+    def _sky_setup(self, margin: float) -> None:
+        src = self.scn.data["source"]
+        step = float(src["sky_step_s"])
+        n = int(math.ceil((self.t_end - self.t_begin + 2 * margin + 2 * step) / step)) + 1
+        t = self.t_begin - margin - step + step * np.arange(n)
+        az, za = source_az_za(str(src["ra"]), str(src["dec"]), t, self.origin_ecef,
+                              str(src.get("frame", "icrs")))
+        self._sky = CubicSpline(t, unit_from_az_za(az, za))
+
+    def source_unit(self, t: Array) -> Array:
+        """Unit vector to the source in F (from astropy, splined)."""
+        s = self._sky(np.asarray(t, dtype=float))
+        return np.asarray(s / np.linalg.norm(s, axis=-1, keepdims=True), dtype=float)
+
+    def source_az_za(self, t: Array) -> tuple[Array, Array]:
+        return az_za_from_unit(self.source_unit(t))
+
+    def pointing(self, t: Array) -> Array:
+        """The pointed direction: the previous pointing, a smooth slew, then the source."""
+        sl = self.scn.data["slew"]
+        t = np.asarray(t, dtype=float)
+        prev = unit_from_az_za(np.full(t.shape, math.radians(sl["from_az_deg"])),
+                               np.full(t.shape, math.radians(sl["from_za_deg"])))
+        t0 = self.scn.t_start
+        a, b = t0 + float(sl["start_s"]), t0 + float(sl["end_s"])
+        w = smoothstep7((t - a) / (b - a))
+        return slerp(prev, self.source_unit(t), w)
+
+    def planned_pointing(self, t: Array) -> Array:
+        s = self._plan_s(np.asarray(t, dtype=float))
+        return np.asarray(s / np.linalg.norm(s, axis=-1, keepdims=True), dtype=float)
+
+    def _plan(self, s_hat: Array) -> tuple[Array, Array, Array, Array]:
+        st_pos = -self.r_f * s_hat
+        st_ypr = att.tilt_ypr(s_hat, self.yaw0)
+        az, za = az_za_from_unit(s_hat)
+        zc = np.minimum(self.tilt_share * za, self.cabin_max_incl)
+        cab_ypr = att.tilt_ypr(unit_from_az_za(az, zc), self.yaw0)
+        mat_c = att.mat_from_ypr(cab_ypr)
+        mat_ab = self.ab_matrix(self.ab_angles(mat_c, s_hat))
+        arm = self.pivot_c + np.einsum("nij,j->ni", mat_ab, self.base_offset + self.home)
+        cab_pos = st_pos - np.einsum("nij,nj->ni", mat_c, arm)
+        # keep yaw continuous for the spline
+        cab_ypr[:, 0] = np.unwrap(cab_ypr[:, 0])
+        st_ypr[:, 0] = np.unwrap(st_ypr[:, 0])
+        return cab_pos, cab_ypr, st_pos, st_ypr
+
+    # -- kinematic chain ------------------------------------------------------------------
+
+    @staticmethod
+    def ab_angles(mat_Fc: Array, axis_F: Array) -> Array:
+        """A, B (rad) that put the base's z axis on ``axis_F``: Rx(A) Ry(B) e_z = mat_cF axis."""
+        v = np.einsum("nji,nj->ni", mat_Fc, axis_F)
+        b = np.arcsin(np.clip(v[:, 0], -1.0, 1.0))
+        a = np.arctan2(-v[:, 1], v[:, 2])
+        return np.stack([a, b], axis=-1)
+
+    @staticmethod
+    def ab_matrix(ab: Array) -> Array:
+        return att.rot_x(ab[:, 0]) @ att.rot_y(ab[:, 1])
+
+    def chain(self, t: Array) -> dict[str, Array]:
+        """A-B angles, Stewart pose in its base and the leg lengths from the true poses."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        c_pos, c_ypr = self.cabin.pose(t)
+        s_pos, s_ypr = self.stewart.pose(t)
+        mat_c = att.mat_from_ypr(c_ypr)
+        mat_s = att.mat_from_ypr(s_ypr)
+        ab = self.ab_angles(mat_c, self.planned_pointing(t))
+        mat_ab = self.ab_matrix(ab)
+        base_pos_c = self.pivot_c + np.einsum("nij,j->ni", mat_ab, self.base_offset)
+        base_pos = c_pos + np.einsum("nij,nj->ni", mat_c, base_pos_c)
+        mat_base = mat_c @ mat_ab
+        mat_base_s = np.swapaxes(mat_base, -1, -2) @ mat_s
+        pos_base_s = np.einsum("nji,nj->ni", mat_base, s_pos - base_pos)
+        legs = self.leg_lengths(pos_base_s, mat_base_s)
+        return {"ab": ab, "legs": legs, "pos_base_s": pos_base_s, "mat_base_s": mat_base_s}
+
+    def leg_lengths(self, pos_base_s: Array, mat_base_s: Array) -> Array:
+        joints = (pos_base_s[:, None, :]
+                  + np.einsum("nij,kj->nki", mat_base_s, self.platform_joints)
+                  - self.base_joints[None])
+        return np.asarray(np.linalg.norm(joints, axis=-1), dtype=float)
+
+    # -- bookkeeping ----------------------------------------------------------------------
+
+    def describe(self) -> dict[str, Any]:
+        return {"t_begin": self.t_begin, "t_end": self.t_end, "seed": self.seed,
+                "focal_radius_m": self.r_f}

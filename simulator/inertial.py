@@ -1,0 +1,107 @@
+"""Error-free IMU increments from a truth trajectory.
+
+An IMU at lever arm ``l`` (body frame) with rotation ``mat_bi`` on its body measures, in its
+own frame i, the angular rate relative to inertial space and the specific force:
+
+    omega_ib^b = omega_Fb^b + mat_bF Omega_F             (F is fixed to the Earth)
+    f^b        = mat_bF (a_F + 2 Omega_F x v_F - g_F)    (of the IMU's point)
+
+with g the WGS84 normal gravity (Somigliana, height term) along the ellipsoid normal at the
+point. Increments are Simpson integrals of these exact rates over each sample interval, so
+a strapdown integration of them returns the truth to within its own algorithm error.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fusion import earth
+from simulator import attitude as att
+from simulator.feed_support import Trajectory
+
+Array = NDArray[np.float64]
+
+
+class EarthF:
+    """Vectorised Earth quantities resolved in F."""
+
+    def __init__(self, origin_ecef: tuple[float, float, float]) -> None:
+        self.frame = earth.FastFrame(origin_ecef)
+        self.mat_Fe = self.frame.mat_Fe
+        self.omega_F = self.mat_Fe @ np.array([0.0, 0.0, earth.OMEGA_IE])
+
+    def geodetic(self, pos_F: Array) -> tuple[Array, Array, Array]:
+        r = self.frame.F_to_ecef(pos_F)
+        x, y, z = r[..., 0], r[..., 1], r[..., 2]
+        lon = np.arctan2(y, x)
+        p = np.hypot(x, y)
+        th = np.arctan2(z * earth.A, p * earth.B)
+        lat = np.arctan2(z + earth.EP2 * earth.B * np.sin(th) ** 3,
+                         p - earth.E2 * earth.A * np.cos(th) ** 3)
+        for _ in range(3):
+            sl = np.sin(lat)
+            rn = earth.A / np.sqrt(1.0 - earth.E2 * sl * sl)
+            h = p / np.cos(lat) - rn
+            lat = np.arctan2(z, p * (1.0 - earth.E2 * rn / (rn + h)))
+        sl = np.sin(lat)
+        rn = earth.A / np.sqrt(1.0 - earth.E2 * sl * sl)
+        h = p / np.cos(lat) - rn
+        return lat, lon, h
+
+    def gravity_F(self, pos_F: Array) -> Array:
+        """Normal gravity vector (N, 3) in F at points in F."""
+        lat, lon, h = self.geodetic(pos_F)
+        s2 = np.sin(lat) ** 2
+        g0 = earth.GAMMA_E * (1.0 + earth.SOMIGLIANA_K * s2) / np.sqrt(1.0 - earth.E2 * s2)
+        g = g0 * (1.0 - 2.0 / earth.A * (1.0 + earth.FLATTENING + earth._M
+                                         - 2.0 * earth.FLATTENING * s2) * h
+                  + 3.0 * h * h / (earth.A * earth.A))
+        up_e = np.stack([np.cos(lat) * np.cos(lon), np.cos(lat) * np.sin(lon), np.sin(lat)], -1)
+        return np.asarray(-g[:, None] * (up_e @ self.mat_Fe.T), dtype=float)
+
+    def mat_Fn(self, pos_F: Array) -> Array:
+        """Local ENU -> F at points (N, 3)."""
+        lat, lon, _ = self.geodetic(pos_F)
+        sl, cl, so, co = np.sin(lat), np.cos(lat), np.sin(lon), np.cos(lon)
+        z = np.zeros_like(lat)
+        m_en = np.stack([-so, -sl * co, cl * co, co, -sl * so, cl * so, z, cl, sl],
+                        -1).reshape(lat.shape + (3, 3))
+        return np.asarray(self.mat_Fe @ m_en, dtype=float)
+
+
+def imu_rates(traj: Trajectory, t: Array, mat_bi: Array, lever_b: Array,
+              earth_F: EarthF) -> tuple[Array, Array]:
+    """(omega_ib^i, f^i) at times t, in the IMU frame."""
+    st = traj.state(t)
+    mat = st.mat
+    w = att.body_rate(st.ypr, st.ypr_d)
+    wd = att.body_rate_dot(st.ypr, st.ypr_d, st.ypr_dd)
+    lever = np.broadcast_to(lever_b, w.shape)
+    r_i = st.pos + np.einsum("nij,nj->ni", mat, lever)
+    v_i = st.vel + np.einsum("nij,nj->ni", mat, np.cross(w, lever))
+    a_b = np.cross(wd, lever) + np.cross(w, np.cross(w, lever))
+    a_i = st.acc + np.einsum("nij,nj->ni", mat, a_b)
+    om = earth_F.omega_F
+    f_F = a_i + 2.0 * np.cross(np.broadcast_to(om, v_i.shape), v_i) - earth_F.gravity_F(r_i)
+    w_ib = w + np.einsum("nji,j->ni", mat, om)
+    f_b = np.einsum("nji,nj->ni", mat, f_F)
+    return w_ib @ mat_bi, f_b @ mat_bi  # mat_ib @ x == x @ mat_bi
+
+
+def imu_increments(traj: Trajectory, t_edges: Array, mat_bi: Array, lever_b: Array,
+                   earth_F: EarthF, chunk: int = 20000) -> tuple[Array, Array]:
+    """Exact (Simpson) delta angles and delta velocities over [t_edges[k], t_edges[k+1]]."""
+    n = t_edges.size - 1
+    dth = np.empty((n, 3))
+    dv = np.empty((n, 3))
+    for i in range(0, n, chunk):
+        e = t_edges[i:min(n, i + chunk) + 1]
+        mid = 0.5 * (e[:-1] + e[1:])
+        tt = np.empty(2 * e.size - 1)
+        tt[0::2], tt[1::2] = e, mid
+        w, f = imu_rates(traj, tt, mat_bi, lever_b, earth_F)
+        h = np.diff(e)[:, None] / 6.0
+        dth[i:i + e.size - 1] = h * (w[0:-1:2] + 4.0 * w[1::2] + w[2::2])
+        dv[i:i + e.size - 1] = h * (f[0:-1:2] + 4.0 * f[1::2] + f[2::2])
+    return dth, dv
