@@ -50,4 +50,7 @@ class Health(BaseModel):
     sensors: list[SensorHealth]
     zenoh: dict[str, object] = Field(default_factory=dict)
     capture: dict[str, object] = Field(default_factory=dict)
+    fusion: dict[str, object] = Field(
+        default_factory=dict, description="fusion task: samples, queue drops, longest step (s)"
+    )
     problems: list[str] = Field(default_factory=list)
