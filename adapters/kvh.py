@@ -1,0 +1,262 @@
+"""KVH 1750-style IMU frames: encode, decode, and date them against the sequence counter.
+
+Frame (36 bytes, big-endian, PROTOCOLS.md): header ``FE 81 FF 55``; gyro x, y, z delta angle
+(rad) and accel x, y, z delta velocity (m/s) as float32; status (bits 0-2 gyro valid, 4-6
+accel valid); sequence 0-127; int16 temperature; CRC-32/MPEG-2 of bytes 0-31.
+
+The decoder resynchronises on header + CRC, refuses NaN/inf and out-of-range increments
+(``±gyro_range_deg_s`` and ``±accel_range_g`` over the nominal interval), counts sequence gaps,
+and replaces the jittery receive time with a smoothed time ``t0 + n / rate`` (``n`` the
+unwrapped frame count) whose offset follows the receive times slowly (:class:`SeqClock`).
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+
+from adapters.stats import DecoderStats
+from fusion.types import ImuSample, Vec3
+
+HEADER = b"\xfe\x81\xff\x55"
+FRAME_LEN = 36
+STATUS_ALL_VALID = 0x77
+SEQ_MOD = 128
+G0 = 9.80665
+
+_BODY = struct.Struct(">4s6fBBh")
+_CRC = struct.Struct(">I")
+
+
+def _make_crc_table() -> list[int]:
+    table = []
+    for i in range(256):
+        c = i << 24
+        for _ in range(8):
+            c = ((c << 1) ^ 0x04C11DB7) if c & 0x80000000 else (c << 1)
+        table.append(c & 0xFFFFFFFF)
+    return table
+
+
+_CRC_TABLE = _make_crc_table()
+
+
+def crc32_mpeg2(data: bytes) -> int:
+    """Return CRC-32/MPEG-2 of ``data`` (poly 0x04C11DB7, init 0xFFFFFFFF, no reflection)."""
+    crc = 0xFFFFFFFF
+    table = _CRC_TABLE
+    for b in data:
+        crc = ((crc << 8) & 0xFFFFFFFF) ^ table[((crc >> 24) ^ b) & 0xFF]
+    return crc
+
+
+def encode_frame(
+    dtheta: Vec3, dvel: Vec3, seq: int, status: int = STATUS_ALL_VALID, temp_c: int = 25
+) -> bytes:
+    """Return one 36-byte frame; ``seq`` is taken modulo 128."""
+    body = _BODY.pack(
+        HEADER,
+        float(dtheta[0]), float(dtheta[1]), float(dtheta[2]),
+        float(dvel[0]), float(dvel[1]), float(dvel[2]),
+        status & 0xFF, seq % SEQ_MOD, max(-32768, min(32767, int(temp_c))),
+    )
+    return body + _CRC.pack(crc32_mpeg2(body))
+
+
+class SeqClock:
+    """Date frames from their unwrapped count at the nominal rate, following receive times.
+
+    ``t = t0 + n / rate``; the offset ``t0`` starts as the mean of the first receive times and
+    then follows them with gain ``gain`` per frame (time constant ``1 / (gain rate)``), so
+    serial or network jitter is averaged away while a slow oscillator drift is followed; each
+    residual is clipped to ``max(2 / rate, 5 ms)`` so one late frame moves it little. When
+    the receive times sit more than ``step_s`` away from the prediction, on the same side and
+    consistently, for ``step_frames`` frames in a row, the host clock has stepped: the clock
+    restarts from the current receive time and ``resets`` counts it.
+    """
+
+    def __init__(
+        self,
+        rate_hz: float,
+        gain: float = 0.01,
+        step_s: float | None = None,
+        step_frames: int | None = None,
+    ) -> None:
+        self.rate_hz = float(rate_hz)
+        self.gain = gain
+        self.step_s = step_s if step_s is not None else max(0.2, 5.0 / rate_hz)
+        self.step_frames = step_frames if step_frames is not None else max(3, int(0.25 * rate_hz))
+        self.clip_s = max(2.0 / rate_hz, 0.005)
+        self.resets = 0
+        self._t0: float | None = None
+        self._k = 0
+        self._run: list[float] = []
+
+    def reset(self) -> None:
+        """Forget the offset (the next frame starts a new clock)."""
+        self._t0 = None
+        self._k = 0
+        self._run = []
+
+    def date(self, n: int, t_rx: float) -> float:
+        """Return the smoothed time of frame ``n`` received at ``t_rx``."""
+        nominal = n / self.rate_hz
+        if self._t0 is None:
+            self._t0 = t_rx - nominal
+            self._k = 1
+            return t_rx
+        r = t_rx - (self._t0 + nominal)
+        if abs(r) > self.step_s:
+            run = self._run
+            if run and (run[0] > 0) != (r > 0):
+                run.clear()
+            run.append(r)
+            if len(run) >= self.step_frames:
+                if max(run) - min(run) < 0.5 * self.step_s:
+                    self.resets += 1
+                    self._t0 = t_rx - nominal
+                    self._k = 1
+                    self._run = []
+                    return t_rx
+                del run[0]
+            return self._t0 + nominal
+        self._run.clear()
+        self._k += 1
+        g = max(self.gain, 1.0 / self._k)
+        self._t0 += g * max(-self.clip_s, min(self.clip_s, r))
+        return self._t0 + nominal
+
+
+class KvhDecoder:
+    """Decode KVH frames from arbitrary chunks into :class:`ImuSample` s.
+
+    Frames whose status is not all-valid are dropped (reason ``status``) unless
+    ``keep_invalid`` is set, in which case they are passed on with ``valid=False``.
+    """
+
+    def __init__(
+        self,
+        rate_hz: float,
+        sensor: str,
+        gyro_range_deg_s: float = 400.0,
+        accel_range_g: float = 50.0,
+        keep_invalid: bool = False,
+        smoothing_gain: float = 0.01,
+    ) -> None:
+        self.rate_hz = float(rate_hz)
+        self.dt = 1.0 / self.rate_hz
+        self.sensor = sensor
+        self.max_dtheta = math.radians(gyro_range_deg_s) * self.dt
+        self.max_dvel = accel_range_g * G0 * self.dt
+        self.keep_invalid = keep_invalid
+        self.stats = DecoderStats()
+        self.clock = SeqClock(rate_hz, gain=smoothing_gain)
+        self.gaps = 0
+        self.missing = 0
+        self._buf = bytearray()
+        self._last_seq: int | None = None
+        self._last_rx: float | None = None
+        self._n = 0
+
+    def reset(self) -> None:
+        """Forget partial frames and the sequence/clock state (after a reconnect)."""
+        self._buf.clear()
+        self._last_seq = None
+        self._last_rx = None
+        self.clock.reset()
+
+    def feed(self, data: bytes, t_rx: float) -> list[ImuSample]:
+        """Add ``data`` received at ``t_rx``; return the samples it completed."""
+        self.stats.bytes += len(data)
+        buf = self._buf
+        buf += data
+        out: list[ImuSample] = []
+        pos = 0
+        n = len(buf)
+        garbage = False
+        while n - pos >= FRAME_LEN:
+            if buf[pos : pos + 4] != HEADER:
+                nxt = buf.find(HEADER, pos + 1)
+                garbage = True
+                if nxt < 0:
+                    pos = max(pos, n - 3)
+                    break
+                pos = nxt
+                continue
+            frame = bytes(buf[pos : pos + FRAME_LEN])
+            if crc32_mpeg2(frame[:32]) != _CRC.unpack_from(frame, 32)[0]:
+                self.stats.drop("crc")
+                nxt = buf.find(HEADER, pos + 1)
+                pos = nxt if nxt >= 0 else max(pos + 1, n - 3)
+                continue
+            if garbage:
+                self.stats.drop("garbage")
+                garbage = False
+            pos += FRAME_LEN
+            s = self._decode(frame, t_rx)
+            if s is not None:
+                out.append(s)
+        if garbage:
+            self.stats.drop("garbage")
+        del buf[:pos]
+        return out
+
+    def _decode(self, frame: bytes, t_rx: float) -> ImuSample | None:
+        _, gx, gy, gz, ax, ay, az, status, seq, _temp = _BODY.unpack_from(frame)
+        steps = self._steps(seq, t_rx)
+        if steps == 0:
+            self.stats.drop("duplicate")
+            return None
+        if steps < 0:
+            self.stats.drop("out_of_order")
+            return None
+        self._last_seq = seq
+        self._last_rx = t_rx
+        self._n += steps
+        gap = steps - 1
+        if gap > 0:
+            self.gaps += 1
+            self.missing += gap
+            self.stats.flag("gap")
+            self.stats.flag("missing_frames", gap)
+        vals = (gx, gy, gz, ax, ay, az)
+        if not all(math.isfinite(v) for v in vals):
+            self.stats.drop("nan")
+            return None
+        if max(abs(gx), abs(gy), abs(gz)) > self.max_dtheta:
+            self.stats.drop("gyro_range")
+            return None
+        if max(abs(ax), abs(ay), abs(az)) > self.max_dvel:
+            self.stats.drop("accel_range")
+            return None
+        valid = (status & STATUS_ALL_VALID) == STATUS_ALL_VALID
+        if not valid and not self.keep_invalid:
+            self.stats.drop("status")
+            return None
+        t = self.clock.date(self._n, t_rx)
+        self.stats.frames += 1
+        self.stats.last_t = t
+        return ImuSample(
+            t=t, dt=self.dt, dtheta=(gx, gy, gz), dvel=(ax, ay, az),
+            seq=seq, valid=valid, gap=gap, sensor=self.sensor,
+        )
+
+    def _steps(self, seq: int, t_rx: float) -> int:
+        """Return frames elapsed since the last one: the sequence step, unwrapped by time.
+
+        0 means a repeated frame, -1 one that arrived after its successor.
+        """
+        if self._last_seq is None or self._last_rx is None:
+            return 1
+        d = (seq - self._last_seq) % SEQ_MOD
+        elapsed = (t_rx - self._last_rx) * self.rate_hz
+        if d == 0:
+            if elapsed < SEQ_MOD / 2:
+                return 0
+            d = SEQ_MOD
+        elif d > SEQ_MOD // 2 and elapsed < d / 4:
+            return -1
+        if elapsed > SEQ_MOD * 0.75:
+            k = max(0, round((elapsed - d) / SEQ_MOD))
+            d += k * SEQ_MOD
+        return d

@@ -1,0 +1,629 @@
+"""NMEA 0183 GNSS sentences: encoders, a per-sentence decoder (gpsd TPV names), an epoch decoder.
+
+Framing is ours (:class:`adapters.framing.LineFramer`, lines from the last ``$``), checksums
+are always checked. Fields of single sentences are read either by pynmeagps (``fast=False``)
+or by the fast path below for the sentences FeedNav uses (GGA, GST, RMC, VTG, ZDA, HDT); the
+tests check that both agree with gpsd's decoding of real receivers' logs.
+
+:class:`NmeaSentenceDecoder` gives one dict per sentence (``feednav decode nmea``);
+:class:`NmeaDecoder` assembles GGA + GST + RMC/VTG (+ ZDA) of one UTC time into one
+:class:`fusion.types.GnssFix`, emitted as soon as the epoch holds every sentence type the
+previous epoch had, or when the next epoch's first sentence arrives.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from adapters.framing import LineFramer
+from adapters.stats import DecoderStats
+from fusion.types import GnssFix
+
+KNOTS_TO_MPS = 1852.0 / 3600.0
+MAX_SENTENCE = 512
+_EPOCH = _dt.datetime(1970, 1, 1, tzinfo=_dt.UTC)
+_DAY = 86400.0
+FAST_TYPES = frozenset({"GGA", "GST", "RMC", "VTG", "ZDA", "HDT"})
+
+
+# ----------------------------------------------------------------------------------- encoding
+
+
+def checksum(body: bytes) -> int:
+    """Return the XOR of ``body`` (the bytes between ``$`` and ``*``)."""
+    c = 0
+    for b in body:
+        c ^= b
+    return c
+
+
+def _sentence(fields: list[str]) -> bytes:
+    body = ",".join(fields).encode("ascii")
+    return b"$" + body + b"*%02X\r\n" % checksum(body)
+
+
+def _split_time(t: float) -> tuple[_dt.datetime, str]:
+    cs = round(t * 100.0)
+    day, rem = divmod(cs, 8640000)
+    date = _EPOCH + _dt.timedelta(days=day)
+    hh, rem = divmod(rem, 360000)
+    mm, rem = divmod(rem, 6000)
+    ss, c = divmod(rem, 100)
+    return date, f"{hh:02d}{mm:02d}{ss:02d}.{c:02d}"
+
+
+def _angle(value_deg: float, deg_digits: int, hemis: str) -> tuple[str, str]:
+    units = round(abs(value_deg) * 60.0 * 1e8)
+    deg, mins = divmod(units, 60 * 10**8)
+    whole, frac = divmod(mins, 10**8)
+    return f"{deg:0{deg_digits}d}{whole:02d}.{frac:08d}", hemis[0] if value_deg >= 0 else hemis[1]
+
+
+def encode_gga(
+    t: float,
+    lat_deg: float,
+    lon_deg: float,
+    alt_msl_m: float,
+    geoid_sep_m: float,
+    quality: int,
+    n_sats: int = 20,
+    hdop: float = 0.6,
+    talker: str = "GN",
+) -> bytes:
+    """Return a GGA sentence (8 decimals of minutes, 4 of height) with checksum and CRLF."""
+    _, hms = _split_time(t)
+    lat, ns = _angle(lat_deg, 2, "NS")
+    lon, ew = _angle(lon_deg, 3, "EW")
+    return _sentence([
+        f"{talker}GGA", hms, lat, ns, lon, ew, str(int(quality)), f"{int(n_sats):02d}",
+        f"{hdop:.1f}", f"{alt_msl_m:.4f}", "M", f"{geoid_sep_m:.4f}", "M", "", "",
+    ])
+
+
+def encode_gst(
+    t: float, sigma_lat_m: float, sigma_lon_m: float, sigma_alt_m: float, talker: str = "GN"
+) -> bytes:
+    """Return a GST sentence carrying the 1-sigma of latitude, longitude, altitude (m)."""
+    _, hms = _split_time(t)
+    major, minor = max(sigma_lat_m, sigma_lon_m), min(sigma_lat_m, sigma_lon_m)
+    orient = 0.0 if sigma_lat_m >= sigma_lon_m else 90.0
+    return _sentence([
+        f"{talker}GST", hms, "", f"{major:.4f}", f"{minor:.4f}", f"{orient:.1f}",
+        f"{sigma_lat_m:.4f}", f"{sigma_lon_m:.4f}", f"{sigma_alt_m:.4f}",
+    ])
+
+
+def encode_rmc(
+    t: float,
+    lat_deg: float,
+    lon_deg: float,
+    speed_mps: float,
+    track_deg: float,
+    mode: str = "R",
+    talker: str = "GN",
+) -> bytes:
+    """Return an RMC sentence (speed in knots with 3 decimals, course with 3)."""
+    date, hms = _split_time(t)
+    lat, ns = _angle(lat_deg, 2, "NS")
+    lon, ew = _angle(lon_deg, 3, "EW")
+    return _sentence([
+        f"{talker}RMC", hms, "A", lat, ns, lon, ew, f"{speed_mps / KNOTS_TO_MPS:.3f}",
+        f"{track_deg % 360.0:.3f}", date.strftime("%d%m%y"), "", "", mode,
+    ])
+
+
+def encode_vtg(track_deg: float, speed_mps: float, mode: str = "R", talker: str = "GN") -> bytes:
+    """Return a VTG sentence (course true, speed in knots and km/h)."""
+    return _sentence([
+        f"{talker}VTG", f"{track_deg % 360.0:.3f}", "T", "", "M",
+        f"{speed_mps / KNOTS_TO_MPS:.3f}", "N", f"{speed_mps * 3.6:.3f}", "K", mode,
+    ])
+
+
+def encode_zda(t: float, talker: str = "GN") -> bytes:
+    """Return a ZDA sentence (UTC time and date, zone 00:00)."""
+    date, hms = _split_time(t)
+    return _sentence([
+        f"{talker}ZDA", hms, f"{date.day:02d}", f"{date.month:02d}", f"{date.year:04d}",
+        "00", "00",
+    ])
+
+
+# ----------------------------------------------------------------------------------- parsing
+
+
+@dataclass(slots=True)
+class Sentence:
+    """One checked sentence's fields in SI units; None where the field was empty."""
+
+    talker: str
+    type: str
+    tod: float | None = None
+    date: _dt.date | None = None
+    lat: float | None = None
+    lon: float | None = None
+    alt_msl: float | None = None
+    geoid_sep: float | None = None
+    quality: int | None = None
+    n_sats: int | None = None
+    hdop: float | None = None
+    status: str | None = None
+    mode: str | None = None
+    speed: float | None = None
+    track: float | None = None
+    heading: float | None = None
+    sigma_lat: float | None = None
+    sigma_lon: float | None = None
+    sigma_alt: float | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+class BadSentenceError(ValueError):
+    """A frame refused, with the reason as its message."""
+
+
+def _f(s: str) -> float | None:
+    if not s:
+        return None
+    v = float(s)
+    if not math.isfinite(v):
+        raise BadSentenceError("malformed")
+    return v
+
+
+def _i(s: str) -> int | None:
+    return int(s) if s else None
+
+
+def _tod(s: str) -> float | None:
+    if not s:
+        return None
+    if len(s) < 6 or not s[:6].isdigit():
+        raise BadSentenceError("malformed")
+    hh, mm, ss = int(s[0:2]), int(s[2:4]), float(s[4:])
+    if hh > 23 or mm > 59 or not 0.0 <= ss < 61.0:
+        raise BadSentenceError("malformed")
+    return hh * 3600.0 + mm * 60.0 + ss
+
+
+def _latlon(v: str, hemi: str, deg_digits: int, limit: float) -> float | None:
+    if not v:
+        return None
+    dot = v.find(".")
+    split = (dot if dot >= 0 else len(v)) - 2
+    if split < 1 or split > deg_digits:
+        raise BadSentenceError("malformed")
+    deg = int(v[:split])
+    mins = float(v[split:])
+    if not 0.0 <= mins < 60.0:
+        raise BadSentenceError("malformed")
+    x = deg + mins / 60.0
+    if hemi in ("S", "W"):
+        x = -x
+    elif hemi not in ("N", "E"):
+        raise BadSentenceError("malformed")
+    if abs(x) > limit:
+        raise BadSentenceError("malformed")
+    return x
+
+
+def _date_ddmmyy(s: str) -> _dt.date | None:
+    if not s:
+        return None
+    if len(s) != 6 or not s.isdigit():
+        raise BadSentenceError("malformed")
+    yy = int(s[4:6])
+    return _dt.date(2000 + yy if yy < 80 else 1900 + yy, int(s[2:4]), int(s[0:2]))
+
+
+def check_frame(line: bytes) -> tuple[str, str, list[str]]:
+    """Check framing and checksum of one line; return (talker, type, fields after the address)."""
+    if not line.startswith(b"$") or len(line) < 7:
+        raise BadSentenceError("malformed")
+    star = line.rfind(b"*")
+    if star < 0:
+        raise BadSentenceError("no_checksum")
+    try:
+        given = int(line[star + 1 : star + 3], 16)
+    except ValueError:
+        raise BadSentenceError("checksum") from None
+    if len(line) != star + 3 or given != checksum(line[1:star]):
+        raise BadSentenceError("checksum")
+    try:
+        text = line[1:star].decode("ascii")
+    except UnicodeDecodeError:
+        raise BadSentenceError("malformed") from None
+    parts = text.split(",")
+    addr = parts[0]
+    if addr.startswith("P") or len(addr) != 5:
+        return addr[:1], addr, parts[1:]
+    return addr[:2], addr[2:], parts[1:]
+
+
+def _need(fields: list[str], n: int) -> None:
+    if len(fields) < n:
+        raise BadSentenceError("malformed")
+
+
+def parse_fast(talker: str, typ: str, f: list[str]) -> Sentence:
+    """Read the fields of a checked GGA/GST/RMC/VTG/ZDA/HDT sentence."""
+    s = Sentence(talker, typ)
+    if typ == "GGA":
+        _need(f, 11)
+        s.tod = _tod(f[0])
+        s.lat = _latlon(f[1], f[2], 2, 90.0)
+        s.lon = _latlon(f[3], f[4], 3, 180.0)
+        s.quality = _i(f[5])
+        s.n_sats = _i(f[6])
+        s.hdop = _f(f[7])
+        s.alt_msl = _f(f[8])
+        s.geoid_sep = _f(f[10])
+    elif typ == "RMC":
+        _need(f, 9)
+        s.tod = _tod(f[0])
+        s.status = f[1] or None
+        s.lat = _latlon(f[2], f[3], 2, 90.0)
+        s.lon = _latlon(f[4], f[5], 3, 180.0)
+        kn = _f(f[6])
+        s.speed = None if kn is None else kn * KNOTS_TO_MPS
+        s.track = _f(f[7])
+        s.date = _date_ddmmyy(f[8])
+        s.mode = f[11] if len(f) > 11 and f[11] else None
+    elif typ == "VTG":
+        _need(f, 7)
+        s.track = _f(f[0])
+        kn = _f(f[4])
+        if kn is not None:
+            s.speed = kn * KNOTS_TO_MPS
+        else:
+            kmh = _f(f[6])
+            s.speed = None if kmh is None else kmh / 3.6
+        s.mode = f[8] if len(f) > 8 and f[8] else None
+    elif typ == "GST":
+        _need(f, 8)
+        s.tod = _tod(f[0])
+        s.extra["rms"] = _f(f[1])
+        s.sigma_lat = _f(f[5])
+        s.sigma_lon = _f(f[6])
+        s.sigma_alt = _f(f[7])
+    elif typ == "ZDA":
+        _need(f, 4)
+        s.tod = _tod(f[0])
+        if f[1] and f[2] and f[3]:
+            s.date = _dt.date(int(f[3]), int(f[2]), int(f[1]))
+    elif typ == "HDT":
+        _need(f, 1)
+        s.heading = _f(f[0])
+    else:
+        raise BadSentenceError("unsupported")
+    return s
+
+
+def _opt(v: Any) -> Any:
+    return None if v == "" else v
+
+
+def parse_pynmeagps(line: bytes, talker: str, typ: str) -> Sentence:
+    """Read the fields of a checked sentence with pynmeagps."""
+    from pynmeagps import NMEAReader
+
+    if typ not in FAST_TYPES:
+        raise BadSentenceError("unsupported")
+    try:
+        m = NMEAReader.parse(line + b"\r\n")
+    except Exception:
+        raise BadSentenceError("malformed") from None
+    s = Sentence(talker, typ)
+
+    def tod_of(t: Any) -> float | None:
+        t = _opt(t)
+        if t is None:
+            return None
+        return float(t.hour * 3600.0 + t.minute * 60.0 + t.second + t.microsecond * 1e-6)
+
+    if typ == "GGA":
+        s.tod = tod_of(m.time)
+        s.lat, s.lon = _opt(m.lat), _opt(m.lon)
+        s.quality = _opt(m.quality)
+        s.n_sats = _opt(m.numSV)
+        s.hdop = _opt(m.HDOP)
+        s.alt_msl = _opt(m.alt)
+        s.geoid_sep = _opt(m.sep)
+    elif typ == "RMC":
+        s.tod = tod_of(m.time)
+        s.status = _opt(m.status)
+        s.lat, s.lon = _opt(m.lat), _opt(m.lon)
+        kn = _opt(m.spd)
+        s.speed = None if kn is None else kn * KNOTS_TO_MPS
+        s.track = _opt(m.cog)
+        s.date = _opt(m.date)
+        s.mode = _opt(getattr(m, "posMode", None))
+    elif typ == "VTG":
+        s.track = _opt(m.cogt)
+        kn = _opt(m.sogn)
+        if kn is not None:
+            s.speed = kn * KNOTS_TO_MPS
+        else:
+            kmh = _opt(m.sogk)
+            s.speed = None if kmh is None else kmh / 3.6
+        s.mode = _opt(getattr(m, "posMode", None))
+    elif typ == "GST":
+        s.tod = tod_of(m.time)
+        s.extra["rms"] = _opt(m.rangeRms)
+        s.sigma_lat, s.sigma_lon, s.sigma_alt = _opt(m.stdLat), _opt(m.stdLong), _opt(m.stdAlt)
+    elif typ == "ZDA":
+        s.tod = tod_of(m.time)
+        d, mo, y = _opt(m.day), _opt(m.month), _opt(m.year)
+        if d and mo and y:
+            s.date = _dt.date(int(y), int(mo), int(d))
+    elif typ == "HDT":
+        s.heading = _opt(m.heading)
+    for name in ("lat", "lon", "alt_msl", "speed", "track"):
+        v = getattr(s, name)
+        if v is not None and not math.isfinite(float(v)):
+            raise BadSentenceError("malformed")
+    return s
+
+
+def parse_line(line: bytes, fast: bool = True) -> Sentence:
+    """Check and read one sentence (no terminator); raise BadSentenceError with a reason."""
+    talker, typ, fields = check_frame(line)
+    try:
+        if fast:
+            return parse_fast(talker, typ, fields)
+        return parse_pynmeagps(line, talker, typ)
+    except BadSentenceError:
+        raise
+    except (ValueError, IndexError, OverflowError):
+        raise BadSentenceError("malformed") from None
+
+
+# ------------------------------------------------------------------------------------- dating
+
+
+class UtcDater:
+    """Turn a sentence's time of day into POSIX seconds, using the last date seen.
+
+    Dates come from RMC and ZDA; before the first one (or without any), the receive time's
+    UTC day is used when ``t_rx`` is a real time, else the time of day cannot be dated.
+    """
+
+    def __init__(self) -> None:
+        self.day_start: float | None = None
+        self.last_dated: float | None = None
+
+    def note_date(self, date: _dt.date, tod: float | None) -> None:
+        """Remember a sentence's date (and time of day)."""
+        self.day_start = (date - _EPOCH.date()).days * _DAY
+        self.last_dated = self.day_start + (tod if tod is not None else 0.0)
+
+    def utc(self, tod: float, t_rx: float) -> float | None:
+        """Return POSIX seconds for ``tod``, or None when no date is known."""
+        if self.day_start is not None and self.last_dated is not None:
+            t = self.day_start + tod
+            if t < self.last_dated - _DAY / 2:
+                t += _DAY
+            elif t > self.last_dated + _DAY / 2:
+                t -= _DAY
+            return t
+        if t_rx > 1e8:
+            t = math.floor(t_rx / _DAY) * _DAY + tod
+            if t > t_rx + _DAY / 2:
+                t -= _DAY
+            elif t < t_rx - _DAY / 2:
+                t += _DAY
+            return t
+        return None
+
+
+def iso_utc(t: float) -> str:
+    """Return ``t`` as ISO UTC with milliseconds and a Z, like gpsd."""
+    ms = round(t * 1000.0)
+    d = _EPOCH + _dt.timedelta(milliseconds=ms)
+    return d.strftime("%Y-%m-%dT%H:%M:%S.") + f"{ms % 1000:03d}Z"
+
+
+def _valid_position(s: Sentence) -> bool:
+    if s.lat is None or s.lon is None:
+        return False
+    if s.type == "GGA":
+        return bool(s.quality)
+    if s.type == "RMC":
+        return s.status == "A"
+    return True
+
+
+# ------------------------------------------------------------------------------------ decoders
+
+
+class NmeaSentenceDecoder:
+    """Decode a byte stream into one dict per sentence, with gpsd's TPV field names.
+
+    Keys (when the sentence has them): ``sentence``, ``talker``, ``time`` (ISO UTC),
+    ``lat``, ``lon`` (deg), ``altHAE``, ``altMSL``, ``geoidSep`` (m), ``quality``, ``nSat``,
+    ``hdop``, ``status``, ``mode``, ``speed`` (m/s), ``track``, ``heading`` (deg),
+    ``sigma_lat``, ``sigma_lon``, ``sigma_alt`` (m). Positions of GGA with quality 0 and of
+    RMC with status V are left out, as gpsd does.
+    """
+
+    def __init__(self, fast: bool = True, max_len: int = MAX_SENTENCE) -> None:
+        self.fast = fast
+        self.stats = DecoderStats()
+        self.framer = LineFramer(max_len=max_len, start=b"$", stats=self.stats)
+        self.dater = UtcDater()
+
+    def feed(self, data: bytes, t_rx: float = 0.0) -> list[dict[str, Any]]:
+        """Add ``data``; return one dict per complete, checked sentence."""
+        self.stats.bytes += len(data)
+        out: list[dict[str, Any]] = []
+        for line in self.framer.feed(data):
+            try:
+                s = parse_line(line, self.fast)
+            except BadSentenceError as e:
+                if str(e) == "unsupported":
+                    self.stats.flag("ignored")
+                else:
+                    self.stats.drop(str(e))
+                continue
+            self.stats.frames += 1
+            out.append(self._to_dict(s, t_rx))
+        return out
+
+    def _to_dict(self, s: Sentence, t_rx: float) -> dict[str, Any]:
+        if s.date is not None:
+            self.dater.note_date(s.date, s.tod)
+        d: dict[str, Any] = {"sentence": s.type, "talker": s.talker}
+        if s.tod is not None:
+            t = self.dater.utc(s.tod, t_rx)
+            if t is not None:
+                d["time"] = iso_utc(t)
+                self.stats.last_t = t
+        if _valid_position(s):
+            d["lat"], d["lon"] = s.lat, s.lon
+            if s.alt_msl is not None:
+                d["altMSL"] = s.alt_msl
+                if s.geoid_sep is not None:
+                    d["altHAE"] = s.alt_msl + s.geoid_sep
+        for key, v in (
+            ("geoidSep", s.geoid_sep), ("quality", s.quality), ("nSat", s.n_sats),
+            ("hdop", s.hdop), ("status", s.status), ("mode", s.mode), ("speed", s.speed),
+            ("track", s.track), ("heading", s.heading), ("sigma_lat", s.sigma_lat),
+            ("sigma_lon", s.sigma_lon), ("sigma_alt", s.sigma_alt),
+        ):
+            if v is not None:
+                d[key] = v
+        return d
+
+
+@dataclass(slots=True)
+class _Epoch:
+    tod: float
+    types: set[str] = field(default_factory=set)
+    gga: Sentence | None = None
+    gst: Sentence | None = None
+    vel: Sentence | None = None
+    t_rx: float = 0.0
+    done: bool = False
+
+
+class NmeaDecoder:
+    """Assemble one antenna's sentences of each UTC epoch into :class:`GnssFix` es.
+
+    Epochs without a usable GGA (no position, or quality 0) are dropped as ``no_fix``; a
+    GGA that cannot be dated is dropped as ``no_date``. :meth:`flush` emits a pending epoch.
+    """
+
+    def __init__(self, antenna: str, fast: bool = True, max_len: int = MAX_SENTENCE) -> None:
+        self.antenna = antenna
+        self.fast = fast
+        self.stats = DecoderStats()
+        self.framer = LineFramer(max_len=max_len, start=b"$", stats=self.stats)
+        self.dater = UtcDater()
+        self._cur: _Epoch | None = None
+        self._expected: set[str] | None = None
+        self._pending_vel: Sentence | None = None
+
+    def reset(self) -> None:
+        """Forget partial lines and the open epoch (after a reconnect)."""
+        self.framer.reset()
+        self._cur = None
+        self._pending_vel = None
+
+    def feed(self, data: bytes, t_rx: float) -> list[GnssFix]:
+        """Add ``data`` received at ``t_rx``; return the fixes of the epochs it completed."""
+        self.stats.bytes += len(data)
+        out: list[GnssFix] = []
+        for line in self.framer.feed(data):
+            try:
+                s = parse_line(line, self.fast)
+            except BadSentenceError as e:
+                if str(e) == "unsupported":
+                    self.stats.flag("ignored")
+                else:
+                    self.stats.drop(str(e))
+                continue
+            self.stats.frames += 1
+            self._add(s, t_rx, out)
+        return out
+
+    def flush(self) -> list[GnssFix]:
+        """Emit the open epoch, if it has not been emitted yet."""
+        out: list[GnssFix] = []
+        if self._cur is not None:
+            self._finish(self._cur, out)
+            self._cur = None
+        return out
+
+    def _add(self, s: Sentence, t_rx: float, out: list[GnssFix]) -> None:
+        if s.date is not None:
+            self.dater.note_date(s.date, s.tod)
+        cur = self._cur
+        if s.tod is None:
+            if s.type != "VTG":
+                return
+            if cur is None or cur.done:
+                self._pending_vel = s
+                return
+        elif cur is None or abs(s.tod - cur.tod) > 1e-3:
+            if cur is not None:
+                self._finish(cur, out)
+            cur = self._cur = _Epoch(s.tod)
+            if self._pending_vel is not None:
+                cur.vel = self._pending_vel
+                cur.types.add("VTG")
+                self._pending_vel = None
+        assert cur is not None
+        cur.types.add(s.type)
+        cur.t_rx = t_rx
+        if s.type == "GGA":
+            cur.gga = s
+        elif s.type == "GST":
+            cur.gst = s
+        elif s.type in ("RMC", "VTG"):
+            usable = s.speed is not None and (s.track is not None or s.speed == 0.0)
+            if usable and (cur.vel is None or s.type == "RMC"):
+                cur.vel = s
+            if s.type == "RMC" and s.status != "A":
+                cur.vel = None
+        if not cur.done and self._expected is not None and self._expected <= cur.types:
+            self._emit(cur, out)
+
+    def _finish(self, ep: _Epoch, out: list[GnssFix]) -> None:
+        if ep.gga is not None:
+            self._expected = set(ep.types)
+        if not ep.done:
+            self._emit(ep, out)
+
+    def _emit(self, ep: _Epoch, out: list[GnssFix]) -> None:
+        ep.done = True
+        g = ep.gga
+        if g is None:
+            self.stats.drop("no_gga")
+            return
+        if g.lat is None or g.lon is None or g.alt_msl is None or not g.quality:
+            self.stats.drop("no_fix")
+            return
+        t = self.dater.utc(ep.tod, ep.t_rx)
+        if t is None:
+            self.stats.drop("no_date")
+            return
+        sigma = None
+        if ep.gst is not None and None not in (
+            ep.gst.sigma_lat, ep.gst.sigma_lon, ep.gst.sigma_alt
+        ):
+            sigma = (float(ep.gst.sigma_lon or 0.0), float(ep.gst.sigma_lat or 0.0),
+                     float(ep.gst.sigma_alt or 0.0))
+        vel = None
+        if ep.vel is not None and ep.vel.speed is not None:
+            tr = math.radians(ep.vel.track or 0.0)
+            vel = (ep.vel.speed * math.sin(tr), ep.vel.speed * math.cos(tr))
+        fix = GnssFix(
+            t=t, antenna=self.antenna, lat_deg=g.lat, lon_deg=g.lon,
+            h_m=g.alt_msl + (g.geoid_sep or 0.0), quality=int(g.quality),
+            sigma_enu_m=sigma, vel_en_mps=vel, n_sats=g.n_sats or 0, t_rx=ep.t_rx,
+        )
+        self.stats.last_t = t
+        out.append(fix)
