@@ -1,0 +1,204 @@
+"""The 15-state SINS error model of the seed paper (eqs. 7, 9, 12, 15-17) and its discretisation.
+
+State order (paper eq. 7), all errors defined as computed minus true except the attitude:
+
+    0-2   phi_E, phi_N, phi_U   misalignment, rad: C_b^n(true) = (I + phi x) C_b^n(computed)
+    3-5   dV_E, dV_N, dV_U      velocity error, m/s
+    6-8   dL, dlambda, dh       position error, rad, rad, m
+    9-11  eps_x,y,z             gyro bias residual (true minus estimated) in the sensor frame, rad/s
+    12-14 nabla_x,y,z           accelerometer bias residual in the sensor frame, m/s^2
+
+The biases are first-order Gauss-Markov processes (bias instability as 1-sigma with a
+correlation time). Data-sheet units are converted in ``ImuErrorSpec.from_datasheet`` only.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+from numpy.typing import NDArray
+
+from fusion import earth
+
+Array = NDArray[np.float64]
+
+N_STATES = 15
+PHI, DV, DP, EPS, NAB = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
+
+G0 = 9.80665
+DEG = math.pi / 180.0
+DEG_PER_H = DEG / 3600.0
+
+
+@dataclass(frozen=True, slots=True)
+class ImuErrorSpec:
+    """IMU errors in SI: rad/sqrt(s), rad/s, m/s/sqrt(s), m/s^2, s.
+
+    ``*_bias_sigma`` is the Gauss-Markov 1-sigma (bias instability) and ``*_bias_init`` the
+    1-sigma of the turn-on bias (repeatability), used for the initial covariance.
+    """
+
+    gyro_arw: float = 0.001 * DEG / 60.0
+    gyro_bias_sigma: float = 0.01 * DEG_PER_H
+    gyro_bias_tau: float = 3600.0
+    gyro_bias_init: float = 0.01 * DEG_PER_H
+    accel_vrw: float = 10e-6 * G0
+    accel_bias_sigma: float = 100e-6 * G0
+    accel_bias_tau: float = 3600.0
+    accel_bias_init: float = 100e-6 * G0
+    gyro_scale: float = 20e-6
+    accel_scale: float = 100e-6
+
+    @classmethod
+    def from_datasheet(
+        cls,
+        gyro_arw_deg_rt_h: float = 0.001,
+        gyro_bias_instability_deg_h: float = 0.01,
+        gyro_bias_repeatability_deg_h: float = 0.01,
+        gyro_bias_corr_time_s: float = 3600.0,
+        accel_vrw_ug_rt_hz: float = 10.0,
+        accel_bias_ug: float = 100.0,
+        accel_bias_instability_ug: float = 100.0,
+        accel_bias_corr_time_s: float = 3600.0,
+        gyro_scale_ppm: float = 20.0,
+        accel_scale_ppm: float = 100.0,
+    ) -> ImuErrorSpec:
+        """Convert data-sheet units (seed paper Table 1, api_schema ImuSpec) to SI."""
+        return cls(
+            gyro_arw=gyro_arw_deg_rt_h * DEG / 60.0,
+            gyro_bias_sigma=gyro_bias_instability_deg_h * DEG_PER_H,
+            gyro_bias_tau=gyro_bias_corr_time_s,
+            gyro_bias_init=max(gyro_bias_repeatability_deg_h, 1e-6) * DEG_PER_H,
+            accel_vrw=accel_vrw_ug_rt_hz * 1e-6 * G0,
+            accel_bias_sigma=accel_bias_instability_ug * 1e-6 * G0,
+            accel_bias_tau=accel_bias_corr_time_s,
+            accel_bias_init=max(accel_bias_ug, 1e-3) * 1e-6 * G0,
+            gyro_scale=gyro_scale_ppm * 1e-6,
+            accel_scale=accel_scale_ppm * 1e-6,
+        )
+
+    def gyrocompass_yaw_sigma(self, lat: float, duration_s: float) -> float:
+        """1-sigma yaw (rad) of static gyrocompassing: east gyro bias and ARW over the window."""
+        wh = earth.OMEGA_IE * math.cos(lat)
+        noise = self.gyro_arw / math.sqrt(max(duration_s, 1e-9))
+        return math.hypot(self.gyro_bias_init, noise) / wh
+
+
+def system_matrix(
+    lat: float,
+    h: float,
+    vel_n: Array,
+    f_n: Array,
+    mat_nb: Array,
+    spec: ImuErrorSpec,
+) -> Array:
+    """Continuous-time F (15x15) of the error model, evaluated on the nominal trajectory."""
+    rm, rn = earth.radii(lat)
+    rmh, rnh = rm + h, rn + h
+    sl, cl = math.sin(lat), math.cos(lat)
+    tl, secl = sl / cl, 1.0 / cl
+    ve, vn, vu = float(vel_n[0]), float(vel_n[1]), float(vel_n[2])
+    wie = earth.OMEGA_IE
+    w_ie = np.array([0.0, wie * cl, wie * sl])
+    w_en = np.array([-vn / rmh, ve / rnh, ve * tl / rnh])
+    w_in = w_ie + w_en
+    F = np.zeros((N_STATES, N_STATES))
+    Mav = np.array([[0.0, -1.0 / rmh, 0.0], [1.0 / rnh, 0.0, 0.0], [tl / rnh, 0.0, 0.0]])
+    M1 = np.array([[0.0, 0.0, 0.0], [-wie * sl, 0.0, 0.0], [wie * cl, 0.0, 0.0]])
+    M2 = np.array(
+        [
+            [0.0, 0.0, vn / rmh**2],
+            [0.0, 0.0, -ve / rnh**2],
+            [ve * secl * secl / rnh, 0.0, -ve * tl / rnh**2],
+        ]
+    )
+    sv = _skew(vel_n)
+    F[PHI, PHI] = -_skew(w_in)
+    F[PHI, DV] = Mav
+    F[PHI, DP] = M1 + M2
+    F[PHI, EPS] = -mat_nb
+    F[DV, PHI] = _skew(f_n)
+    F[DV, DV] = sv @ Mav - _skew(w_ie + w_in)
+    Mvp = sv @ (2.0 * M1 + M2)
+    Mvp[2, 2] += 2.0 * earth.gravity(lat, h) / math.sqrt(rmh * rnh)
+    F[DV, DP] = Mvp
+    F[DV, NAB] = mat_nb
+    F[DP, DV] = np.array([[0.0, 1.0 / rmh, 0.0], [secl / rnh, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    F[DP, DP] = np.array(
+        [
+            [0.0, 0.0, -vn / rmh**2],
+            [ve * secl * tl / rnh, 0.0, -ve * secl / rnh**2],
+            [0.0, 0.0, 0.0],
+        ]
+    )
+    F[EPS, EPS] = -np.eye(3) / spec.gyro_bias_tau
+    F[NAB, NAB] = -np.eye(3) / spec.accel_bias_tau
+    _ = vu
+    return F
+
+
+def noise_matrix(spec: ImuErrorSpec) -> Array:
+    """Continuous-time process noise spectral density G Q G^T (15x15).
+
+    White gyro and accelerometer noise are isotropic, so their rotation into n drops out.
+    """
+    q = np.zeros(N_STATES)
+    q[PHI] = spec.gyro_arw**2
+    q[DV] = spec.accel_vrw**2
+    q[EPS] = 2.0 * spec.gyro_bias_sigma**2 / spec.gyro_bias_tau
+    q[NAB] = 2.0 * spec.accel_bias_sigma**2 / spec.accel_bias_tau
+    return np.diag(q)
+
+
+def initial_covariance(
+    spec: ImuErrorSpec,
+    sigma_att: tuple[float, float, float],
+    sigma_vel: float,
+    sigma_pos_m: float,
+    lat: float,
+    h: float,
+) -> Array:
+    """Diagonal P0 from 1-sigma attitude (rad), velocity (m/s), position (m) and the spec."""
+    rm, rn = earth.radii(lat)
+    d = np.zeros(N_STATES)
+    d[PHI] = np.square(sigma_att)
+    d[DV] = sigma_vel**2
+    d[6] = (sigma_pos_m / (rm + h)) ** 2
+    d[7] = (sigma_pos_m / ((rn + h) * math.cos(lat))) ** 2
+    d[8] = sigma_pos_m**2
+    d[EPS] = spec.gyro_bias_init**2
+    d[NAB] = spec.accel_bias_init**2
+    return np.diag(d)
+
+
+def discretize_van_loan(F: Array, Qc: Array, dt: float) -> tuple[Array, Array]:
+    """Exact discretisation of dx = F x dt + dw, E[dw dw^T] = Qc dt (Van Loan, 1978)."""
+    n = F.shape[0]
+    M = np.zeros((2 * n, 2 * n))
+    M[:n, :n] = -F
+    M[:n, n:] = Qc
+    M[n:, n:] = F.T
+    E = scipy.linalg.expm(M * dt)
+    Phi = E[n:, n:].T
+    Qd = Phi @ E[:n, n:]
+    return Phi, 0.5 * (Qd + Qd.T)
+
+
+def discretize_series(F: Array, Qc: Array, dt: float) -> tuple[Array, Array]:
+    """Second-order series: Phi = I + F dt + (F dt)^2/2, Qd to third order in dt.
+
+    Accurate when ||F dt|| << 1 (the case for navigation errors over tens of milliseconds).
+    """
+    Fdt = F * dt
+    Phi = np.eye(F.shape[0]) + Fdt + 0.5 * (Fdt @ Fdt)
+    FQ = F @ Qc
+    Qd = Qc * dt + (FQ + FQ.T) * (0.5 * dt * dt) + (F @ Qc @ F.T) * (dt**3 / 3.0)
+    return Phi, 0.5 * (Qd + Qd.T)
+
+
+def _skew(v: Array) -> Array:
+    x, y, z = float(v[0]), float(v[1]), float(v[2])
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])

@@ -1,0 +1,397 @@
+"""The reusable 15-state error-state SINS filter engine (closed loop, paper §3.2-3.3).
+
+Use it like this (the cabin and the Stewart navigators both do)::
+
+    f = InsFilter(InsFilterConfig(spec=ImuErrorSpec.from_datasheet()),
+                  t0, lat, lon, h, vel_n=(0, 0, 0), quat_nb=q, P0=P0)
+    for s in imu_samples:                 # ImuSample in the IMU sensor frame b
+        f.propagate(s)                    # strapdown at IMU rate (cheap scalar code)
+        if have_measurement:
+            r = f.update(t_meas, model)   # model.evaluate(NominalState) -> Measurement | None
+            r.accepted, r.rejected, r.nis # per block (e.g. per antenna) names and NIS
+
+State: the nominal SINS (``lat``, ``lon``, ``h`` geodetic rad/rad/m, ``vel_n`` ENU m/s,
+``quat_nb`` (w, x, y, z) of C_b^n, b = IMU sensor frame), the estimated gyro and accelerometer
+biases in b (rad/s, m/s^2), and the 15x15 error covariance ``P`` in the state order of
+``fusion.error_model`` (phi ENU, dV ENU, dL dlambda dh, eps xyz, nabla xyz).
+
+* ``propagate(s)``: one strapdown step with the bias-corrected increments (``dt`` from the
+  sample; a sample with ``valid=False`` or a non-positive ``dt`` is skipped and counted). The
+  error-state transition is accumulated and the covariance is propagated every
+  ``cov_interval_s`` (second-order series discretisation on the interval's mean specific force)
+  and always before an update; ``flush()`` forces it.
+* ``update(t, model)``: ``t`` is the measurement's own time (not its arrival time). If t is
+  older than the current state, the model is evaluated on the nominal state at t rebuilt by
+  ``fusion.history.NominalHistory`` (within ``history_s``; older: ``UpdateResult.too_old``) and
+  H is carried to the current error state. Each block of the measurement is gated on its own
+  chi-square at ``gate_probability`` (rejections counted in ``gate_rejections``); the accepted
+  blocks are applied together in Joseph form and the error estimate is fed back into the
+  nominal state (closed loop), which resets the error state to zero.
+* ``reset(...)`` re-initialises the state honestly (counted in ``resets``).
+
+Nothing here reads a clock or does I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fusion import earth, kalman
+from fusion.error_model import (
+    N_STATES,
+    ImuErrorSpec,
+    discretize_series,
+    noise_matrix,
+    system_matrix,
+)
+from fusion.history import NominalHistory
+from fusion.measurements import MeasurementModel, NominalState
+from fusion.rotation import mat_from_quat
+from fusion.strapdown import Strapdown
+from fusion.types import ImuSample
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True, slots=True)
+class InsFilterConfig:
+    spec: ImuErrorSpec = field(default_factory=ImuErrorSpec)
+    gate_probability: float = 0.9999
+    cov_interval_s: float = 0.05
+    history_s: float = 0.5
+    max_dt_s: float = 0.1
+
+
+@dataclass(frozen=True, slots=True)
+class UpdateResult:
+    """What one ``update`` did. ``nis`` maps block name to its NIS (accepted and rejected)."""
+
+    applied: bool
+    accepted: tuple[str, ...] = ()
+    rejected: tuple[str, ...] = ()
+    nis: dict[str, float] = field(default_factory=dict)
+    dof: int = 0
+    nis_total: float = 0.0
+    too_old: bool = False
+    dx: Array | None = None
+
+
+class InsFilter:
+    """Nominal SINS state + 15x15 error covariance with closed-loop corrections."""
+
+    def __init__(
+        self,
+        cfg: InsFilterConfig,
+        t: float,
+        lat: float,
+        lon: float,
+        h: float,
+        vel_n: tuple[float, float, float] | Array,
+        quat_nb: tuple[float, float, float, float] | Array,
+        P0: Array,
+        gyro_bias: Array | None = None,
+        accel_bias: Array | None = None,
+    ) -> None:
+        self.cfg = cfg
+        self.spec = cfg.spec
+        self._Qc = noise_matrix(cfg.spec)
+        self.history = NominalHistory(cfg.history_s)
+        self.gate_rejections: dict[str, int] = defaultdict(int)
+        self.skipped_samples = 0
+        self.resets = 0
+        self._init(t, lat, lon, h, vel_n, quat_nb, P0, gyro_bias, accel_bias)
+
+    def _init(
+        self,
+        t: float,
+        lat: float,
+        lon: float,
+        h: float,
+        vel_n: tuple[float, float, float] | Array,
+        quat_nb: tuple[float, float, float, float] | Array,
+        P0: Array,
+        gyro_bias: Array | None,
+        accel_bias: Array | None,
+    ) -> None:
+        v = (float(vel_n[0]), float(vel_n[1]), float(vel_n[2]))
+        q = tuple(float(c) for c in quat_nb)
+        n = math.sqrt(sum(c * c for c in q))
+        self.sd = Strapdown(t, lat, lon, h, v, (q[0] / n, q[1] / n, q[2] / n, q[3] / n))
+        self.P: Array = np.array(P0, dtype=float).copy()
+        self.gyro_bias: Array = np.zeros(3) if gyro_bias is None else np.array(gyro_bias, float)
+        self.accel_bias: Array = np.zeros(3) if accel_bias is None else np.array(accel_bias, float)
+        self._bg = tuple(float(x) for x in self.gyro_bias)
+        self._ba = tuple(float(x) for x in self.accel_bias)
+        self._acc_dt = 0.0
+        self._acc_f = [0.0, 0.0, 0.0]
+        self._acc_w = [0.0, 0.0, 0.0]
+        self._w_b = (0.0, 0.0, 0.0)
+        self.F_last: Array = np.zeros((N_STATES, N_STATES))
+        self.history.clear()
+        self._push_history()
+
+    # -- state access -------------------------------------------------------------------
+    @property
+    def t(self) -> float:
+        return self.sd.t
+
+    @property
+    def lat(self) -> float:
+        return self.sd.lat
+
+    @property
+    def lon(self) -> float:
+        return self.sd.lon
+
+    @property
+    def h(self) -> float:
+        return self.sd.h
+
+    @property
+    def vel_n(self) -> Array:
+        return np.array([self.sd.ve, self.sd.vn, self.sd.vu])
+
+    @property
+    def quat_nb(self) -> Array:
+        return np.array(self.sd.q)
+
+    @property
+    def mat_nb(self) -> Array:
+        return mat_from_quat(self.sd.q)
+
+    @property
+    def omega_ib_b(self) -> Array:
+        return np.array(self._w_b)
+
+    def state(self) -> NominalState:
+        """The nominal state now."""
+        sd = self.sd
+        q = np.array(sd.q)
+        return NominalState(
+            t=sd.t,
+            lat=sd.lat,
+            lon=sd.lon,
+            h=sd.h,
+            vel_n=np.array([sd.ve, sd.vn, sd.vu]),
+            quat_nb=q,
+            mat_nb=mat_from_quat(q),
+            gyro_bias=self.gyro_bias.copy(),
+            accel_bias=self.accel_bias.copy(),
+            omega_ib_b=np.array(self._w_b),
+        )
+
+    def state_at(self, t: float) -> NominalState | None:
+        """The nominal state at a past time ``t`` (within the history), corrections included."""
+        sd = self.sd
+        if t >= sd.t - 1e-9:
+            dt = t - sd.t
+            if dt > self.cfg.max_dt_s:
+                return None
+            st = self.state()
+            if dt <= 0.0:
+                return st
+            # short extrapolation with the current velocity
+            rm, rn = earth.radii(sd.lat)
+            return NominalState(
+                t=t,
+                lat=sd.lat + sd.vn * dt / (rm + sd.h),
+                lon=sd.lon + sd.ve * dt / ((rn + sd.h) * math.cos(sd.lat)),
+                h=sd.h + sd.vu * dt,
+                vel_n=st.vel_n,
+                quat_nb=st.quat_nb,
+                mat_nb=st.mat_nb,
+                gyro_bias=st.gyro_bias,
+                accel_bias=st.accel_bias,
+                omega_ib_b=st.omega_ib_b,
+            )
+        e = self.history.lookup(t)
+        if e is None:
+            return None
+        q = np.array(e[7:11])
+        return NominalState(
+            t=t,
+            lat=e[1],
+            lon=e[2],
+            h=e[3],
+            vel_n=np.array(e[4:7]),
+            quat_nb=q,
+            mat_nb=mat_from_quat(q),
+            gyro_bias=self.gyro_bias.copy(),
+            accel_bias=self.accel_bias.copy(),
+            omega_ib_b=np.array(self._w_b),
+        )
+
+    # -- propagation --------------------------------------------------------------------
+    def propagate(self, s: ImuSample) -> None:
+        dt = s.dt
+        if not s.valid or not (0.0 < dt <= self.cfg.max_dt_s):
+            self.skipped_samples += 1
+            return
+        bg, ba = self._bg, self._ba
+        a, v = s.dtheta, s.dvel
+        dth = (a[0] - bg[0] * dt, a[1] - bg[1] * dt, a[2] - bg[2] * dt)
+        dv = (v[0] - ba[0] * dt, v[1] - ba[1] * dt, v[2] - ba[2] * dt)
+        f = self.sd.step(dth, dv, dt)
+        self.sd.t = s.t
+        acc = self._acc_f
+        acc[0] += f[0]
+        acc[1] += f[1]
+        acc[2] += f[2]
+        self._acc_dt += dt
+        self._w_b = (dth[0] / dt, dth[1] / dt, dth[2] / dt)
+        self._push_history()
+        if self._acc_dt >= self.cfg.cov_interval_s:
+            self.flush()
+
+    def _push_history(self) -> None:
+        sd = self.sd
+        q = sd.q
+        self.history.push((sd.t, sd.lat, sd.lon, sd.h, sd.ve, sd.vn, sd.vu, q[0], q[1], q[2], q[3]))
+
+    def flush(self) -> None:
+        """Propagate the covariance over the interval accumulated since the last call."""
+        T = self._acc_dt
+        if T <= 0.0:
+            return
+        sd = self.sd
+        f_n = np.array(self._acc_f) / T
+        F = system_matrix(sd.lat, sd.h, self.vel_n, f_n, self.mat_nb, self.spec)
+        Phi, Qd = discretize_series(F, self._Qc, T)
+        self.P = kalman.predict(self.P, Phi, Qd)
+        self.F_last = F
+        self._acc_dt = 0.0
+        self._acc_f = [0.0, 0.0, 0.0]
+
+    # -- update ------------------------------------------------------------------------
+    def update(self, t: float, model: MeasurementModel) -> UpdateResult:
+        """Apply a measurement of time ``t`` (see the module docstring)."""
+        self.flush()
+        st = self.state_at(t)
+        if st is None:
+            return UpdateResult(applied=False, too_old=True)
+        meas = model.evaluate(st)
+        if meas is None:
+            return UpdateResult(applied=False)
+        H = meas.H
+        lag = self.sd.t - t
+        if lag > 1e-6:
+            H = H - (H @ self.F_last) * lag
+        z, R = meas.z, meas.R
+        if not (np.all(np.isfinite(z)) and np.all(np.isfinite(H)) and np.all(np.isfinite(R))):
+            return UpdateResult(applied=False)
+        PHt = self.P @ H.T
+        S = H @ PHt + R
+        keep: list[int] = []
+        acc_names: list[str] = []
+        rej_names: list[str] = []
+        nis_map: dict[str, float] = {}
+        for name, i0, i1 in meas.block_list():
+            Sb = S[i0:i1, i0:i1]
+            zb = z[i0:i1]
+            try:
+                nb = float(zb @ np.linalg.solve(Sb, zb))
+            except np.linalg.LinAlgError:
+                nb = math.inf
+            nis_map[name] = nb
+            if nb <= kalman.chi2_threshold(self.cfg.gate_probability, i1 - i0):
+                keep.extend(range(i0, i1))
+                acc_names.append(name)
+            else:
+                rej_names.append(name)
+                self.gate_rejections[name] += 1
+        if not keep:
+            return UpdateResult(
+                applied=False, rejected=tuple(rej_names), nis=nis_map, dof=0, nis_total=0.0
+            )
+        if len(keep) < len(z):
+            idx = np.array(keep)
+            z, H, R = z[idx], H[idx], R[np.ix_(idx, idx)]
+        corr = kalman.correct(self.P, z, H, R)
+        self.P = corr.P
+        self._feedback(corr.dx)
+        return UpdateResult(
+            applied=True,
+            accepted=tuple(acc_names),
+            rejected=tuple(rej_names),
+            nis=nis_map,
+            dof=len(z),
+            nis_total=corr.nis,
+            dx=corr.dx,
+        )
+
+    def _feedback(self, dx: Array) -> None:
+        """Closed-loop correction: fold the error estimate into the nominal state."""
+        sd = self.sd
+        px, py, pz = float(dx[0]), float(dx[1]), float(dx[2])
+        qw, qx, qy, qz = sd.q
+        rw, rx, ry, rz = 1.0, 0.5 * px, 0.5 * py, 0.5 * pz
+        nw = rw * qw - rx * qx - ry * qy - rz * qz
+        nx = rw * qx + rx * qw + ry * qz - rz * qy
+        ny = rw * qy - rx * qz + ry * qw + rz * qx
+        nz = rw * qz + rx * qy - ry * qx + rz * qw
+        inv = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+        sd.q = (nw * inv, nx * inv, ny * inv, nz * inv)
+        sd.ve -= float(dx[3])
+        sd.vn -= float(dx[4])
+        sd.vu -= float(dx[5])
+        sd.lat -= float(dx[6])
+        sd.lon -= float(dx[7])
+        sd.h -= float(dx[8])
+        self.gyro_bias = self.gyro_bias + dx[9:12]
+        self.accel_bias = self.accel_bias + dx[12:15]
+        self._bg = tuple(float(x) for x in self.gyro_bias)
+        self._ba = tuple(float(x) for x in self.accel_bias)
+        self.history.push_correction(
+            (
+                sd.t,
+                px,
+                py,
+                pz,
+                float(dx[3]),
+                float(dx[4]),
+                float(dx[5]),
+                float(dx[6]),
+                float(dx[7]),
+                float(dx[8]),
+            )
+        )
+
+    # -- misc ----------------------------------------------------------------------------
+    def reset(
+        self,
+        t: float,
+        lat: float,
+        lon: float,
+        h: float,
+        vel_n: tuple[float, float, float] | Array,
+        quat_nb: tuple[float, float, float, float] | Array,
+        P0: Array,
+        gyro_bias: Array | None = None,
+        accel_bias: Array | None = None,
+    ) -> None:
+        self.resets += 1
+        self._init(t, lat, lon, h, vel_n, quat_nb, P0, gyro_bias, accel_bias)
+
+    def sigma_att(self) -> Array:
+        """1-sigma misalignment about E, N, U (rad)."""
+        return np.sqrt(np.maximum(np.diag(self.P)[0:3], 0.0))
+
+    def sigma_pos_m(self) -> Array:
+        """1-sigma position error E, N, U (m)."""
+        rm, rn = earth.radii(self.sd.lat)
+        d = np.diag(self.P)
+        return np.sqrt(
+            np.maximum(
+                [
+                    d[7] * ((rn + self.sd.h) * math.cos(self.sd.lat)) ** 2,
+                    d[6] * (rm + self.sd.h) ** 2,
+                    d[8],
+                ],
+                0.0,
+            )
+        )

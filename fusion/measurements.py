@@ -1,0 +1,234 @@
+"""Measurement models: small pieces that return (z, H, R) or None for the 15-state filter.
+
+A model is any object with ``name: str`` and ``evaluate(state: NominalState) ->
+Measurement | None``. ``state`` is the filter's nominal state *at the measurement's own time*
+(``InsFilter.update`` back-dates it from its history). The residual convention is
+z = h(nominal) - measured = H dx + v with v ~ N(0, R), dx the error state of
+``fusion.error_model``. A measurement may consist of blocks (for example one antenna each);
+the filter gates every block on its own chi-square and applies the accepted ones together.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fusion import earth
+from fusion.error_model import DP, DV, N_STATES, PHI
+from fusion.rotation import skew
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True, slots=True)
+class NominalState:
+    """The SINS nominal state handed to measurement models.
+
+    ``quat_nb``/``mat_nb`` take the IMU sensor frame b to local ENU n; ``omega_ib_b`` is the
+    latest bias-corrected angular rate (rad/s) for lever-arm velocities.
+    """
+
+    t: float
+    lat: float
+    lon: float
+    h: float
+    vel_n: Array
+    quat_nb: Array
+    mat_nb: Array
+    gyro_bias: Array
+    accel_bias: Array
+    omega_ib_b: Array
+
+    def pos_ecef(self) -> Array:
+        return earth.geodetic_to_ecef(self.lat, self.lon, self.h)
+
+    def mat_en(self) -> Array:
+        return earth.mat_en(self.lat, self.lon)
+
+    def mat_pos_m(self) -> Array:
+        """d(ENU metres)/d(dL, dlambda, dh): position-error rows of H."""
+        rm, rn = earth.radii(self.lat)
+        return np.array(
+            [
+                [0.0, (rn + self.h) * math.cos(self.lat), 0.0],
+                [rm + self.h, 0.0, 0.0],
+                [0.0, 0.0, 1.0],
+            ]
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class Measurement:
+    """Residual z (m,), Jacobian H (m, 15), noise R (m, m) and the named blocks of rows."""
+
+    z: Array
+    H: Array
+    R: Array
+    blocks: tuple[tuple[str, int, int], ...] = ()
+
+    def block_list(self) -> tuple[tuple[str, int, int], ...]:
+        return self.blocks if self.blocks else (("all", 0, len(self.z)),)
+
+
+class MeasurementModel(Protocol):
+    name: str
+
+    def evaluate(self, state: NominalState) -> Measurement | None: ...
+
+
+def _point_enu_residual(
+    state: NominalState, lever_b: Array, meas_ecef: Array
+) -> tuple[Array, Array]:
+    """Residual (ENU m) of a body point against an ECEF measurement, and its 3x15 H."""
+    men = state.mat_en()
+    arm_n = state.mat_nb @ lever_b
+    pred = state.pos_ecef() + men @ arm_n
+    z = men.T @ (pred - meas_ecef)
+    H = np.zeros((3, N_STATES))
+    H[:, PHI] = skew(arm_n)
+    H[:, DP] = state.mat_pos_m()
+    return z, H
+
+
+@dataclass
+class AntennaPositions:
+    """GNSS antenna positions of one epoch, each with its lever arm in the sensor frame b.
+
+    ``fixes``: antenna name -> (lat, lon, h, sigma_enu (3,) in m). ``levers_b``: name -> lever
+    arm from the IMU to the antenna phase centre in b, m.
+    """
+
+    fixes: dict[str, tuple[float, float, float, Array]]
+    levers_b: dict[str, Array]
+    name: str = "gnss"
+
+    def evaluate(self, state: NominalState) -> Measurement | None:
+        names = [n for n in self.fixes if n in self.levers_b]
+        if not names:
+            return None
+        m = 3 * len(names)
+        z = np.empty(m)
+        H = np.zeros((m, N_STATES))
+        r = np.zeros(m)
+        men = state.mat_en()
+        r_imu = state.pos_ecef()
+        mp = state.mat_pos_m()
+        C = state.mat_nb
+        blocks = []
+        for i, n in enumerate(names):
+            lat, lon, h, sig = self.fixes[n]
+            arm_n = C @ self.levers_b[n]
+            pred = r_imu + men @ arm_n
+            meas = earth.geodetic_to_ecef(lat, lon, h)
+            z[3 * i : 3 * i + 3] = men.T @ (pred - meas)
+            H[3 * i : 3 * i + 3, PHI] = skew(arm_n)
+            H[3 * i : 3 * i + 3, DP] = mp
+            r[3 * i : 3 * i + 3] = np.square(sig)
+            blocks.append((n, 3 * i, 3 * i + 3))
+        return Measurement(z=z, H=H, R=np.diag(r), blocks=tuple(blocks))
+
+
+@dataclass
+class GnssVelocity:
+    """Horizontal velocity (east, north) of an antenna, m/s, with its lever arm in b."""
+
+    vel_en: tuple[float, float]
+    lever_b: Array
+    sigma: float
+    name: str = "gnss_vel"
+
+    def evaluate(self, state: NominalState) -> Measurement | None:
+        C = state.mat_nb
+        w_ie = earth.earth_rate_n(state.lat)
+        w_nb_b = state.omega_ib_b - C.T @ w_ie
+        v_arm = C @ np.cross(w_nb_b, self.lever_b)
+        pred = state.vel_n + v_arm
+        z = pred[:2] - np.asarray(self.vel_en)
+        H = np.zeros((2, N_STATES))
+        H[:, DV] = np.eye(3)[:2]
+        H[:, PHI] = skew(v_arm)[:2]
+        return Measurement(z=z, H=H, R=np.eye(2) * self.sigma**2, blocks=((self.name, 0, 2),))
+
+
+@dataclass
+class PointPosition:
+    """Position of a point of the body (lever arm in b) measured in ECEF with a 3x3 ENU
+    covariance (for example a total-station prism)."""
+
+    lever_b: Array
+    pos_ecef: Array
+    cov_enu: Array
+    name: str = "point"
+
+    def evaluate(self, state: NominalState) -> Measurement | None:
+        z, H = _point_enu_residual(state, self.lever_b, self.pos_ecef)
+        return Measurement(z=z, H=H, R=self.cov_enu, blocks=((self.name, 0, 3),))
+
+
+@dataclass
+class PoseMeasurement:
+    """A full pose: a body point's ECEF position and the sensor attitude mat_nb.
+
+    ``mat_nb_meas`` is the measured C_b^n at that point; ``cov`` is 6x6 over (ENU position m,
+    attitude misalignment rad in n).
+    """
+
+    lever_b: Array
+    pos_ecef: Array
+    mat_nb_meas: Array
+    cov: Array
+    name: str = "pose"
+
+    def evaluate(self, state: NominalState) -> Measurement | None:
+        zp, Hp = _point_enu_residual(state, self.lever_b, self.pos_ecef)
+        # C_meas = (I + phi x) C_nom  ->  phi = vee(C_meas C_nom^T - I); residual = -phi
+        E = self.mat_nb_meas @ state.mat_nb.T
+        phi = 0.5 * np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
+        Ha = np.zeros((3, N_STATES))
+        Ha[:, PHI] = -np.eye(3)
+        z = np.concatenate([zp, -phi])
+        H = np.vstack([Hp, Ha])
+        return Measurement(
+            z=z, H=H, R=self.cov, blocks=((self.name + ".pos", 0, 3), (self.name + ".att", 3, 6))
+        )
+
+
+@dataclass
+class ZeroVelocity:
+    """The sensor is (nearly) still: V^n = 0 with 1-sigma ``sigma`` m/s per axis."""
+
+    sigma: float
+    name: str = "zupt"
+
+    def evaluate(self, state: NominalState) -> Measurement | None:
+        H = np.zeros((3, N_STATES))
+        H[:, DV] = np.eye(3)
+        return Measurement(
+            z=np.asarray(state.vel_n, dtype=float).copy(),
+            H=H,
+            R=np.eye(3) * self.sigma**2,
+            blocks=((self.name, 0, 3),),
+        )
+
+
+@dataclass
+class FixedPosition:
+    """The sensor stays at a known geodetic point (alignment on a swaying base)."""
+
+    lat: float
+    lon: float
+    h: float
+    sigma_m: float
+    name: str = "zpos"
+    _ecef: Array = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self._ecef = earth.geodetic_to_ecef(self.lat, self.lon, self.h)
+
+    def evaluate(self, state: NominalState) -> Measurement | None:
+        z, H = _point_enu_residual(state, np.zeros(3), self._ecef)
+        return Measurement(z=z, H=H, R=np.eye(3) * self.sigma_m**2, blocks=((self.name, 0, 3),))

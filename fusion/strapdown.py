@@ -1,0 +1,176 @@
+"""Strapdown update from increments (paper eqs. 4-6, 13-14), in scalar Python for speed.
+
+Per IMU interval h with delta angle dθ_k and delta velocity dv_k (sensor frame b):
+
+* coning, one-plus-previous-sample form: φ_k = dθ_k + (1/12) dθ_{k-1} × dθ_k. On classical
+  coning of half-angle a and rate Ω its residual drift is a² Ω⁵ h⁴ / 60 (the uncorrected sum
+  drifts a² Ω³ h² / 12);
+* sculling and rotation compensation: dv_b = dv_k + ½ dθ_k × dv_k
+  + (1/12)(dθ_{k-1} × dv_k + dv_{k-1} × dθ_k);
+* velocity: dV^n = [I - ½ (ζ×)] C_b^n dv_b + (g^n - (2 ω_ie^n + ω_en^n) × V^n) h,
+  ζ = ω_in^n h (n-frame rotation over the interval);
+* attitude: q_nb ← q(-ζ) ⊗ q_nb ⊗ q(φ_k);
+* position: L̇ = V_N/(R_M+h), λ̇ = V_E sec L/(R_N+h), ḣ = V_U with the interval's mean velocity.
+
+The Earth quantities (radii, gravity) are cached and refreshed when the position moves by more
+than about 6 cm in latitude or 5 cm in height.
+"""
+
+from __future__ import annotations
+
+import math
+
+from fusion import earth
+from fusion.rotation import QuatT, Vec3T
+
+_OM = earth.OMEGA_IE
+
+
+class Strapdown:
+    """Nominal SINS state (mutable scalars) and its update from one pair of increments."""
+
+    __slots__ = (
+        "_cL",
+        "_cache_h",
+        "_cache_lat",
+        "_g",
+        "_rmh",
+        "_rnh",
+        "_sL",
+        "_tL",
+        "dth_prev",
+        "dv_prev",
+        "h",
+        "lat",
+        "lon",
+        "q",
+        "t",
+        "ve",
+        "vn",
+        "vu",
+    )
+
+    def __init__(
+        self,
+        t: float,
+        lat: float,
+        lon: float,
+        h: float,
+        vel_n: Vec3T,
+        q_nb: QuatT,
+    ) -> None:
+        self.t = t
+        self.lat, self.lon, self.h = lat, lon, h
+        self.ve, self.vn, self.vu = vel_n
+        self.q = q_nb
+        self.dth_prev: Vec3T | None = None
+        self.dv_prev: Vec3T = (0.0, 0.0, 0.0)
+        self._cache_lat = math.inf
+        self._cache_h = math.inf
+        self._refresh()
+
+    def _refresh(self) -> None:
+        lat, h = self.lat, self.h
+        rm, rn = earth.radii(lat)
+        self._rmh, self._rnh = rm + h, rn + h
+        self._sL, self._cL = math.sin(lat), math.cos(lat)
+        self._tL = self._sL / self._cL
+        self._g = earth.gravity(lat, h)
+        self._cache_lat, self._cache_h = lat, h
+
+    def earth_terms(self) -> tuple[float, float, float, float]:
+        """(R_M + h, R_N + h, gravity, tan L) at the cached position."""
+        return self._rmh, self._rnh, self._g, self._tL
+
+    def step(self, dth: Vec3T, dv: Vec3T, dt: float) -> Vec3T:
+        """Advance by one interval of length ``dt``; returns the specific-force increment in n.
+
+        ``dth`` and ``dv`` must already be corrected for the estimated biases.
+        """
+        if abs(self.lat - self._cache_lat) > 1e-8 or abs(self.h - self._cache_h) > 0.05:
+            self._refresh()
+        rmh, rnh, g, tL = self._rmh, self._rnh, self._g, self._tL
+        sL, cL = self._sL, self._cL
+        ve, vn, vu = self.ve, self.vn, self.vu
+        # rates in n
+        wie_n, wie_u = _OM * cL, _OM * sL
+        wen_e, wen_n, wen_u = -vn / rmh, ve / rnh, ve * tL / rnh
+        zx, zy, zz = wen_e * dt, (wie_n + wen_n) * dt, (wie_u + wen_u) * dt
+        ax, ay, az = dth
+        bx, by, bz = dv
+        p = self.dth_prev
+        if p is None:
+            px = py = pz = 0.0
+            ux = uy = uz = 0.0
+        else:
+            px, py, pz = p
+            ux, uy, uz = self.dv_prev
+        # coning (one-plus-previous) rotation vector
+        c12 = 1.0 / 12.0
+        phx = ax + c12 * (py * az - pz * ay)
+        phy = ay + c12 * (pz * ax - px * az)
+        phz = az + c12 * (px * ay - py * ax)
+        # rotation compensation + sculling
+        sx = bx + 0.5 * (ay * bz - az * by) + c12 * (py * bz - pz * by + uy * az - uz * ay)
+        sy = by + 0.5 * (az * bx - ax * bz) + c12 * (pz * bx - px * bz + uz * ax - ux * az)
+        sz = bz + 0.5 * (ax * by - ay * bx) + c12 * (px * by - py * bx + ux * ay - uy * ax)
+        self.dth_prev = dth
+        self.dv_prev = dv
+        # C_b^n dv_b
+        qw, qx, qy, qz = self.q
+        c00 = 1.0 - 2.0 * (qy * qy + qz * qz)
+        c01 = 2.0 * (qx * qy - qw * qz)
+        c02 = 2.0 * (qx * qz + qw * qy)
+        c10 = 2.0 * (qx * qy + qw * qz)
+        c11 = 1.0 - 2.0 * (qx * qx + qz * qz)
+        c12_ = 2.0 * (qy * qz - qw * qx)
+        c20 = 2.0 * (qx * qz - qw * qy)
+        c21 = 2.0 * (qy * qz + qw * qx)
+        c22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+        fx = c00 * sx + c01 * sy + c02 * sz
+        fy = c10 * sx + c11 * sy + c12_ * sz
+        fz = c20 * sx + c21 * sy + c22 * sz
+        fx, fy, fz = (
+            fx - 0.5 * (zy * fz - zz * fy),
+            fy - 0.5 * (zz * fx - zx * fz),
+            fz - 0.5 * (zx * fy - zy * fx),
+        )
+        # Coriolis and gravity: (2 w_ie + w_en) x V
+        wx, wy, wz = wen_e, 2.0 * wie_n + wen_n, 2.0 * wie_u + wen_u
+        cx = wy * vu - wz * vn
+        cy = wz * ve - wx * vu
+        cz = wx * vn - wy * ve
+        ve2 = ve + fx - cx * dt
+        vn2 = vn + fy - cy * dt
+        vu2 = vu + fz + (-g - cz) * dt
+        # position with the mean velocity
+        self.lat += 0.5 * (vn + vn2) * dt / rmh
+        self.lon += 0.5 * (ve + ve2) * dt / (rnh * cL)
+        self.h += 0.5 * (vu + vu2) * dt
+        self.ve, self.vn, self.vu = ve2, vn2, vu2
+        # attitude: q(-zeta) ⊗ q ⊗ q(phi)
+        a2 = phx * phx + phy * phy + phz * phz
+        if a2 < 1e-10:
+            cb = 1.0 - a2 / 8.0
+            sb = 0.5 - a2 / 48.0
+        else:
+            an = math.sqrt(a2)
+            cb = math.cos(0.5 * an)
+            sb = math.sin(0.5 * an) / an
+        rw, rx, ry, rz = cb, sb * phx, sb * phy, sb * phz
+        tw = qw * rw - qx * rx - qy * ry - qz * rz
+        tx = qw * rx + qx * rw + qy * rz - qz * ry
+        ty = qw * ry - qx * rz + qy * rw + qz * rx
+        tz = qw * rz + qx * ry - qy * rx + qz * rw
+        z2 = zx * zx + zy * zy + zz * zz
+        lw = 1.0 - z2 / 8.0
+        ls = -(0.5 - z2 / 48.0)
+        lx, ly, lz = ls * zx, ls * zy, ls * zz
+        nw = lw * tw - lx * tx - ly * ty - lz * tz
+        nx = lw * tx + lx * tw + ly * tz - lz * ty
+        ny = lw * ty - lx * tz + ly * tw + lz * tx
+        nz = lw * tz + lx * ty - ly * tx + lz * tw
+        inv = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+        self.q = (nw * inv, nx * inv, ny * inv, nz * inv)
+        self.t += dt
+        return (fx, fy, fz)
