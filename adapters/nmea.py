@@ -360,7 +360,7 @@ def parse_pynmeagps(line: bytes, talker: str, typ: str) -> Sentence:
         if d and mo and y:
             s.date = _dt.date(int(y), int(mo), int(d))
     elif typ == "HDT":
-        s.heading = _opt(m.heading)
+        s.heading = _opt(getattr(m, "headingT", None))
     for name in ("lat", "lon", "alt_msl", "speed", "track"):
         v = getattr(s, name)
         if v is not None and not math.isfinite(float(v)):
@@ -430,7 +430,8 @@ def _valid_position(s: Sentence) -> bool:
     if s.lat is None or s.lon is None:
         return False
     if s.type == "GGA":
-        return bool(s.quality)
+        # gpsd too takes a GGA with no satellites used as no fix (Hemisphere does this).
+        return bool(s.quality) and bool(s.n_sats)
     if s.type == "RMC":
         return s.status == "A"
     return True
@@ -445,8 +446,8 @@ class NmeaSentenceDecoder:
     Keys (when the sentence has them): ``sentence``, ``talker``, ``time`` (ISO UTC),
     ``lat``, ``lon`` (deg), ``altHAE``, ``altMSL``, ``geoidSep`` (m), ``quality``, ``nSat``,
     ``hdop``, ``status``, ``mode``, ``speed`` (m/s), ``track``, ``heading`` (deg),
-    ``sigma_lat``, ``sigma_lon``, ``sigma_alt`` (m). Positions of GGA with quality 0 and of
-    RMC with status V are left out, as gpsd does.
+    ``sigma_lat``, ``sigma_lon``, ``sigma_alt`` (m). Positions of GGA with quality 0 or no
+    satellites used and of RMC with status V are left out, as gpsd does.
     """
 
     def __init__(self, fast: bool = True, max_len: int = MAX_SENTENCE) -> None:
@@ -603,7 +604,7 @@ class NmeaDecoder:
         if g is None:
             self.stats.drop("no_gga")
             return
-        if g.lat is None or g.lon is None or g.alt_msl is None or not g.quality:
+        if not _valid_position(g) or g.lat is None or g.lon is None or g.alt_msl is None:
             self.stats.drop("no_fix")
             return
         t = self.dater.utc(ep.tod, ep.t_rx)
