@@ -47,12 +47,7 @@ def _initial_guess(stations: Array, distances: Array) -> Array:
         return np.asarray(guess, dtype=float)
     s0, d0 = stations[0], distances[0]
     a = 2.0 * (stations[1:] - s0)
-    b = (
-        d0**2
-        - distances[1:] ** 2
-        + np.sum(stations[1:] ** 2, axis=1)
-        - float(np.dot(s0, s0))
-    )
+    b = d0**2 - distances[1:] ** 2 + np.sum(stations[1:] ** 2, axis=1) - float(np.dot(s0, s0))
     sol, _, rank, _ = np.linalg.lstsq(a, b, rcond=None)
     if rank < 3 or not np.all(np.isfinite(sol)):
         return np.asarray(guess, dtype=float)
@@ -73,12 +68,22 @@ def intersect_distances(
     sig = np.asarray(sigmas_m, dtype=float).ravel()
     n = len(d)
     nan3 = np.full(3, np.nan)
-    if n < 3 or len(s) != n or len(sig) != n or not (
-        np.all(np.isfinite(s)) and np.all(np.isfinite(d)) and np.all(sig > 0)
+    if (
+        n < 3
+        or len(s) != n
+        or len(sig) != n
+        or not (np.all(np.isfinite(s)) and np.all(np.isfinite(d)) and np.all(sig > 0))
     ):
         return IntersectionResult(
-            nan3, np.full((3, 3), np.nan), np.full(n, np.nan), np.full(n, np.nan),
-            math.nan, n - 3, 0, False, "need at least three finite stations",
+            nan3,
+            np.full((3, 3), np.nan),
+            np.full(n, np.nan),
+            np.full(n, np.nan),
+            math.nan,
+            n - 3,
+            0,
+            False,
+            "need at least three finite stations",
         )
     x = _initial_guess(s, d) if x0 is None else np.asarray(x0, dtype=float).copy()
     w = 1.0 / sig
@@ -101,7 +106,14 @@ def intersect_distances(
     info = hw.T @ hw
     if np.linalg.cond(info) > 1e12:
         return IntersectionResult(
-            x, np.full((3, 3), np.nan), resid, resid * w, math.nan, n - 3, it, False,
+            x,
+            np.full((3, 3), np.nan),
+            resid,
+            resid * w,
+            math.nan,
+            n - 3,
+            it,
+            False,
             "geometry too weak (near-singular normal matrix)",
         )
     cov = np.linalg.inv(info)

@@ -24,7 +24,9 @@ from numpy.typing import NDArray
 
 from fusion.atmosphere import corrected_distance
 from fusion.earth import FastFrame
-from fusion.rotation import rot_z
+from fusion.error_model import DP, N_STATES, PHI
+from fusion.measurements import Measurement, NominalState
+from fusion.rotation import rot_z, skew
 from fusion.trilateration import distance_sigma_m
 
 Array = NDArray[np.float64]
@@ -166,3 +168,59 @@ def residual(
         z.append(slope - pred.slope)
         var.append(station.sigma_dist_m(slope) ** 2)
     return TsResidual(np.array(z), pred.jac_F[rows, :], np.diag(var), slope)
+
+
+@dataclass
+class TsObservationModel:
+    """One station's observation of its prism as a filter measurement (``fusion.measurements``).
+
+    Blocks ``<station>.angles`` (Hz, V) and ``<station>.range`` (atmosphere-corrected slope
+    distance), each gated on its own. ``lever_b`` is the prism from the IMU in the sensor frame.
+    ``ppm_atm`` None (no weather) widens the range noise by ``ppm_sigma`` ppm.
+    """
+
+    frame: FastFrame
+    station: Station
+    lever_b: Array
+    hz_rad: float
+    v_rad: float
+    slope_reported_m: float
+    ppm_set: float
+    ppm_atm: float | None
+    ppm_sigma: float = 0.0
+    sigma_scale: float = 1.0
+    use_angles: bool = True
+    use_range: bool = True
+    name: str = "ts"
+
+    def evaluate(self, state: NominalState) -> Measurement | None:
+        men = state.mat_en()
+        arm_n = state.mat_nb @ self.lever_b
+        prism_F = self.frame.ecef_to_F(state.pos_ecef() + men @ arm_n)
+        r = residual(
+            self.station,
+            prism_F,
+            self.hz_rad,
+            self.v_rad,
+            self.slope_reported_m,
+            self.ppm_set,
+            self.ppm_atm,
+            self.use_angles,
+            self.use_range,
+        )
+        if len(r.z) == 0:
+            return None
+        mat_Fn = self.frame.mat_eF.T @ men
+        h_prism = np.zeros((3, N_STATES))
+        h_prism[:, PHI] = mat_Fn @ skew(arm_n)
+        h_prism[:, DP] = mat_Fn @ state.mat_pos_m()
+        R = r.R * self.sigma_scale**2
+        blocks: list[tuple[str, int, int]] = []
+        if self.use_angles:
+            blocks.append((self.name + ".angles", 0, 2))
+        if self.use_range:
+            k = len(r.z) - 1
+            R[k, k] += (self.ppm_sigma * 1e-6 * r.slope_true_m) ** 2
+            blocks.append((self.name + ".range", k, k + 1))
+        # residual convention of the filter: z = h(nominal) - measured
+        return Measurement(z=-r.z, H=r.H_F @ h_prism, R=R, blocks=tuple(blocks))
