@@ -154,6 +154,7 @@ class KvhDecoder:
         self.gaps = 0
         self.missing = 0
         self._buf = bytearray()
+        self._in_junk = False
         self._last_seq: int | None = None
         self._last_rx: float | None = None
         self._n = 0
@@ -161,6 +162,7 @@ class KvhDecoder:
     def reset(self) -> None:
         """Forget partial frames and the sequence/clock state (after a reconnect)."""
         self._buf.clear()
+        self._in_junk = False
         self._last_seq = None
         self._last_rx = None
         self.clock.reset()
@@ -173,11 +175,12 @@ class KvhDecoder:
         out: list[ImuSample] = []
         pos = 0
         n = len(buf)
-        garbage = False
         while n - pos >= FRAME_LEN:
             if buf[pos : pos + 4] != HEADER:
+                if not self._in_junk:
+                    self.stats.drop("garbage")
+                    self._in_junk = True
                 nxt = buf.find(HEADER, pos + 1)
-                garbage = True
                 if nxt < 0:
                     pos = max(pos, n - 3)
                     break
@@ -186,18 +189,15 @@ class KvhDecoder:
             frame = bytes(buf[pos : pos + FRAME_LEN])
             if crc32_mpeg2(frame[:32]) != _CRC.unpack_from(frame, 32)[0]:
                 self.stats.drop("crc")
+                self._in_junk = True  # the rest of the broken frame is not garbage again
                 nxt = buf.find(HEADER, pos + 1)
                 pos = nxt if nxt >= 0 else max(pos + 1, n - 3)
                 continue
-            if garbage:
-                self.stats.drop("garbage")
-                garbage = False
+            self._in_junk = False
             pos += FRAME_LEN
             s = self._decode(frame, t_rx)
             if s is not None:
                 out.append(s)
-        if garbage:
-            self.stats.drop("garbage")
         del buf[:pos]
         return out
 
