@@ -133,9 +133,7 @@ def validate_config(raw: Mapping[str, Any], source: str = "config") -> FeedNavCo
         raise ConfigError(source, describe_errors(err, raw)) from None
 
 
-def load_config(
-    path: str | Path | None, environ: Mapping[str, str] | None = None
-) -> FeedNavConfig:
+def load_config(path: str | Path | None, environ: Mapping[str, str] | None = None) -> FeedNavConfig:
     """Read ``path`` (TOML; None: defaults only), apply environment overrides, validate."""
     raw: dict[str, Any] = {}
     source = str(path) if path is not None else "defaults"
@@ -207,7 +205,7 @@ def restart_needed(sections: list[str]) -> list[str]:
 
 def plain_dict(cfg: FeedNavConfig) -> dict[str, Any]:
     """JSON-able dict with secrets in clear and None dropped (for writing TOML)."""
-    out = _drop_none(cfg.model_dump(mode="json"))
+    out: dict[str, Any] = _drop_none(cfg.model_dump(mode="json"))
     if cfg.rest.api_key is not None:
         out["rest"]["api_key"] = cfg.rest.api_key.get_secret_value()
     return out
@@ -328,7 +326,7 @@ def render_toml(cfg: FeedNavConfig, comments: bool = True) -> str:
             "# Environment overrides: FEEDNAV_<SECTION>__<FIELD>, e.g. FEEDNAV_REST__PORT=8081.",
             "# The API key: set the variable named by rest.api_key_env (FEEDNAV_API_KEY).",
         ]
-    kinds = {
+    kinds: dict[str, type[BaseModel]] = {
         "imu": schema.ImuSensor,
         "gnss": schema.GnssSensor,
         "total_station": schema.TotalStationSensor,
@@ -346,3 +344,54 @@ def render_toml(cfg: FeedNavConfig, comments: bool = True) -> str:
         seen.add(s["kind"])
         _emit_table(lines, "sensors", model, s, comments and first, array=True)
     return "\n".join(lines).lstrip("\n") + "\n"
+
+
+# ---- command-line overrides (run, demo) ----
+
+
+def add_override_arguments(p: Any) -> None:
+    """The flags ``run`` and ``demo`` share (argparse parser ``p``)."""
+    p.add_argument("--http-host", help="REST bind address (default from config: 127.0.0.1)")
+    p.add_argument("--http-port", type=int, help="REST port (0: any free port)")
+    p.add_argument("--zenoh-mode", choices=("peer", "client"), help="Zenoh session mode")
+    p.add_argument(
+        "--zenoh-listen",
+        action="append",
+        metavar="ENDPOINT",
+        help="Zenoh listen endpoint, e.g. tcp/127.0.0.1:7447 (repeatable)",
+    )
+    p.add_argument(
+        "--zenoh-connect",
+        action="append",
+        metavar="ENDPOINT",
+        help="Zenoh endpoint to connect to (repeatable)",
+    )
+    p.add_argument("--zenoh-no-listen", action="store_true", help="do not listen (clients)")
+    p.add_argument("--capture-dir", help="directory of the capture file")
+    p.add_argument("--no-capture", action="store_true", help="do not write a capture file")
+    p.add_argument("--instance", help="instance name (liveliness token)")
+
+
+def apply_overrides(cfg: FeedNavConfig, args: Any) -> FeedNavConfig:
+    """``cfg`` with the command-line flags applied, validated again as a whole."""
+    raw = cfg.model_dump(mode="python")
+    out, rest, cap = raw["output"], raw["rest"], raw["capture"]
+    if getattr(args, "http_host", None):
+        rest["host"] = args.http_host
+    if getattr(args, "http_port", None) is not None:
+        rest["port"] = args.http_port
+    if getattr(args, "zenoh_mode", None):
+        out["mode"] = args.zenoh_mode
+    if getattr(args, "zenoh_listen", None):
+        out["listen"] = list(args.zenoh_listen)
+    if getattr(args, "zenoh_no_listen", False):
+        out["listen"] = []
+    if getattr(args, "zenoh_connect", None):
+        out["connect"] = list(args.zenoh_connect)
+    if getattr(args, "capture_dir", None):
+        cap["directory"] = args.capture_dir
+    if getattr(args, "no_capture", False):
+        cap["enabled"] = False
+    if getattr(args, "instance", None):
+        out["instance"] = args.instance
+    return validate_config(raw, "command line")

@@ -16,8 +16,10 @@ from service.capture import CaptureReader, CaptureWriter
 def test_write_read_round_trip(tmp_path: Path) -> None:
     p = tmp_path / "c.jsonl"
     w = CaptureWriter(p, {"a": 1}, flush_interval_s=0.1)
-    chunks = [(100.0 + i * 0.01, f"s{i % 3}", "tx" if i % 4 == 0 else "rx", bytes([i]) * i)
-              for i in range(1, 50)]
+    chunks = [
+        (100.0 + i * 0.01, f"s{i % 3}", "tx" if i % 4 == 0 else "rx", bytes([i]) * i)
+        for i in range(1, 50)
+    ]
     for t, s, d, b in chunks:
         w.write(t, s, d, b)
     w.write(1.0, "empty", "rx", b"")  # nothing to record
@@ -72,8 +74,11 @@ while True:
 
 def test_sigkill_leaves_every_complete_record(tmp_path: Path) -> None:
     p = tmp_path / "k.jsonl"
-    proc = subprocess.Popen([sys.executable, "-c", WRITER, str(p)], stdout=subprocess.PIPE,
-                            cwd=Path(__file__).resolve().parents[2])
+    proc = subprocess.Popen(
+        [sys.executable, "-c", WRITER, str(p)],
+        stdout=subprocess.PIPE,
+        cwd=Path(__file__).resolve().parents[2],
+    )
     assert proc.stdout is not None
     assert proc.stdout.readline().strip() == b"ready"
     time.sleep(0.2)

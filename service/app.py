@@ -1,0 +1,444 @@
+"""Composition and lifecycle of the running service.
+
+Start: capture file, fusion task, Zenoh session, HTTP server, sensor links; then ready
+(liveliness token). Stop (SIGINT/SIGTERM, owned here, not by uvicorn): not ready, sensor
+links, fusion, Zenoh (undeclare, close), HTTP server, capture flushed and closed.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import signal
+import socket
+import time
+from collections import deque
+from collections.abc import Callable, Generator
+from pathlib import Path
+from typing import Any
+
+import uvicorn
+
+from api_schema.config import FeedNavConfig, Sensor
+from api_schema.health import Health, NavigatorHealth, SensorHealth
+from api_schema.keys import Keys
+from api_schema.pose import Pose
+from fusion.types import Mode, NavEstimate, NavStatus
+from service.api import make_app, wrap
+from service.bus import ZenohBus
+from service.capture import CaptureWriter, capture_name
+from service.decoders import ZENOH_ACTUATORS_STREAM, DecoderBank
+from service.fusion_task import FusionTask
+from service.links import SensorLinks
+from service.messages import is_valid_mode, navigator_health, pose_bytes, pose_from_estimate
+from service.metrics import Metrics
+from service.pipeline import Pipeline, PoseDecimator
+from service.settings import (
+    changed_sections,
+    redacted,
+    restart_needed,
+    save_config,
+)
+
+log = logging.getLogger("feednav.service")
+
+LIVE_SECTIONS = ("filter", "geometry")
+
+
+class RateMeter:
+    """Samples per second over the last ``window_s`` seconds of host time."""
+
+    def __init__(self, window_s: float = 5.0) -> None:
+        self.window_s = window_s
+        self._t: deque[tuple[float, int]] = deque()
+        self.total = 0
+        self.last: float | None = None
+
+    def record(self, t: float, n: int) -> None:
+        self._t.append((t, n))
+        self.total += n
+        self.last = t
+        cut = t - self.window_s
+        while self._t and self._t[0][0] < cut:
+            self._t.popleft()
+
+    def rate(self, now: float) -> float | None:
+        cut = now - self.window_s
+        while self._t and self._t[0][0] < cut:
+            self._t.popleft()
+        if not self._t:
+            return 0.0 if self.last is not None else None
+        return sum(n for _, n in self._t) / self.window_s
+
+
+class _Server(uvicorn.Server):
+    """uvicorn without its own signal handling: the service owns SIGINT and SIGTERM."""
+
+    @contextlib.contextmanager
+    def capture_signals(self) -> Generator[None, None, None]:
+        yield
+
+
+class Service:
+    """The running FeedNav service (implements service.api.ServiceView)."""
+
+    def __init__(
+        self,
+        cfg: FeedNavConfig,
+        *,
+        config_path: str | Path | None = None,
+        api_key: str | None = None,
+        pipeline: Pipeline | None = None,
+    ) -> None:
+        self._cfg = cfg
+        self.config_path = Path(config_path) if config_path is not None else None
+        self._api_key = api_key
+        self.instance = cfg.output.instance
+        self.keys = Keys(cfg.output.key_prefix)
+        self.bank = DecoderBank(cfg)
+        self.pipeline = pipeline if pipeline is not None else Pipeline.from_config(cfg)
+        self.decimator = PoseDecimator(cfg.output.pose_rate_hz)
+        self.fusion = FusionTask(self.pipeline, self.decimator, sink=self._on_estimate)
+        self.bus = ZenohBus(cfg.output, on_actuators=self._on_zenoh_actuators)
+        self.metrics_ = Metrics(self.health, lambda: self.fusion.stats)
+        self.links = SensorLinks(cfg, self.chunk, self._ppm_for_instrument)
+        self.capture: CaptureWriter | None = None
+        self.server: _Server | None = None
+        self.http_port: int | None = None
+        self.last_pose: dict[str, Pose] = {}
+        self.meters: dict[str, RateMeter] = {}
+        self.started_at = time.time()
+        self._ready = False
+        self._stopping = False
+        self._tasks: list[asyncio.Task[Any]] = []
+        self.watchdog_s = max(cfg.filter.imu_timeout_s, 2.0 / cfg.output.pose_rate_hz, 0.2)
+        self.watchdog_publications = 0
+        self.problems: list[str] = []
+        self.config_generation = 0
+        self._last_weather: tuple[float, float, float] | None = None
+
+    # ---- ServiceView ----
+
+    @property
+    def config(self) -> FeedNavConfig:
+        return self._cfg
+
+    @property
+    def api_key(self) -> str | None:
+        return self._api_key
+
+    @property
+    def ready(self) -> bool:
+        return self._ready and not self._stopping
+
+    def pose(self, body: str) -> Pose | None:
+        return self.last_pose.get(body)
+
+    def metrics(self) -> tuple[bytes, str]:
+        return self.metrics_.render()
+
+    def snapshot(self) -> dict[str, Any]:
+        return {
+            "t": time.time(),
+            "poses": {
+                b: (p.model_dump(mode="json") if (p := self.last_pose.get(b)) else None)
+                for b in ("cabin", "stewart")
+            },
+            "health": self.health().model_dump(mode="json"),
+            "config": redacted(self._cfg),
+        }
+
+    async def apply_config(self, new: FeedNavConfig) -> dict[str, Any]:
+        """Persist ``new`` (atomic), then switch to it; the live sections take effect now."""
+        sections = changed_sections(self._cfg, new)
+        persisted = None
+        if self.config_path is not None and sections:
+            await asyncio.to_thread(save_config, new, self.config_path, True)
+            persisted = str(self.config_path)
+        live = [s for s in sections if s in LIVE_SECTIONS]
+        if live:
+            # navigators restart from alignment with the new tuning; decoders stay
+            self.pipeline = Pipeline.from_config(new)
+            self.fusion.pipeline = self.pipeline
+        self._cfg = new
+        self.config_generation += 1
+        return {
+            "changed": sections,
+            "applied": live,
+            "restart_required": restart_needed(sections),
+            "persisted": persisted,
+        }
+
+    # ---- data path ----
+
+    def chunk(self, stream: str, direction: str, data: bytes, t: float) -> None:
+        """Every byte chunk a link moved: capture it, decode it, queue its samples."""
+        if self.capture is not None:
+            self.capture.write(t, stream, direction, data)
+        samples = self.bank.feed(stream, direction, data, t)
+        if samples:
+            m = self.meters.get(stream)
+            if m is None:
+                m = self.meters[stream] = RateMeter()
+            m.record(t, len(samples))
+            for s in samples:
+                self.fusion.submit(stream, s)
+                if stream in self.links.weather_streams and hasattr(s, "temp_c"):
+                    self._last_weather = (s.temp_c, s.pressure_hpa, s.humidity_pct)  # type: ignore[union-attr]
+
+    def _on_zenoh_actuators(self, data: bytes, t: float) -> None:
+        self.chunk(ZENOH_ACTUATORS_STREAM, "rx", data, t)
+
+    def _ppm_for_instrument(self) -> float | None:
+        if self._last_weather is None:
+            return None
+        from fusion.atmosphere import ppm_tm30
+
+        return ppm_tm30(*self._last_weather)
+
+    def _on_estimate(self, e: NavEstimate, seq: int | None) -> None:
+        if seq is None:
+            return
+        p = pose_from_estimate(e, seq)
+        self.last_pose[e.body] = p
+        self.bus.publish_pose(e.body, pose_bytes(p))
+
+    async def _watchdog(self) -> None:
+        """A body whose estimates stopped is published as ``invalid`` at the pose rate."""
+        period = 1.0 / self._cfg.output.pose_rate_hz
+        while True:
+            await asyncio.sleep(period)
+            now = time.time()
+            for body, wall in list(self.fusion.latest_wall.items()):
+                if now - wall <= self.watchdog_s:
+                    continue
+                e = self.fusion.latest.get(body)
+                if e is None:
+                    continue
+                seq = self.decimator.seq.get(body, 0)
+                self.decimator.seq[body] = seq + 1
+                p = pose_from_estimate(e, seq, mode=Mode.INVALID.value)
+                self.last_pose[body] = p
+                self.bus.publish_pose(body, pose_bytes(p))
+                self.watchdog_publications += 1
+
+    async def _health_loop(self) -> None:
+        period = 1.0 / self._cfg.output.health_rate_hz
+        while True:
+            await asyncio.sleep(period)
+            h = self.health()
+            self.bus.publish_health(h.model_dump_json().encode())
+
+    async def _capture_sync_loop(self, cap: CaptureWriter) -> None:
+        while True:
+            await asyncio.sleep(cap.flush_interval_s)
+            await asyncio.to_thread(cap.sync)
+
+    # ---- health ----
+
+    def _sensor_health(self, s: Sensor, statuses: dict[str, NavStatus], now: float) -> SensorHealth:
+        link = self.links.info(s.name)
+        st = self.bank.stats(s.name)
+        meter = self.meters.get(s.name)
+        body = getattr(s, "body", None)
+        used = rej = refq = old = 0
+        for ns in statuses.values():
+            c = ns.counters.get(s.name)
+            if c is not None:
+                used += c.used
+                rej += c.rejected_gate
+                refq += c.refused_quality
+                old += c.too_old
+        age = None if meter is None or meter.last is None else max(0.0, now - meter.last)
+        nominal = getattr(s, "rate_hz", None)
+        connected = bool(link.get("connected", False))
+        problem = None
+        if not connected:
+            problem = str(link.get("error") or "not connected")
+        elif age is None:
+            problem = "no samples yet"
+        else:
+            limit = 10.0 if s.kind == "total_station" or not nominal else max(3.0 / nominal, 1.0)
+            if age > limit:
+                problem = f"silent for {age:.1f} s"
+        dropped = dict(st.dropped) if st is not None else {}
+        for reason, n in self.fusion.stats.dropped.items():
+            if reason == s.name:
+                dropped["queue_full"] = n
+        return SensorHealth(
+            name=s.name,
+            kind=s.kind,
+            body=body,
+            connected=connected,
+            state=str(link.get("state", "stopped")),
+            bytes_rx=int(link.get("bytes_rx", st.bytes if st is not None else 0)),  # type: ignore[call-overload]
+            frames=st.frames if st is not None else 0,
+            bad_frames=dropped,
+            last_sample_age=age,
+            rate_hz=meter.rate(now) if meter is not None else None,
+            nominal_rate_hz=nominal,
+            reconnects=int(link.get("reconnects", 0)),  # type: ignore[call-overload]
+            used=used,
+            rejected_outliers=rej,
+            refused_quality=refq,
+            too_old=old,
+            ok=problem is None,
+            problem=problem,
+        )
+
+    def health(self) -> Health:
+        now = time.time()
+        statuses: dict[str, NavStatus] = {}
+        navs: list[NavigatorHealth] = []
+        for body in ("cabin", "stewart"):
+            st = self.pipeline.status(body)
+            if st is not None:
+                statuses[body] = st
+                navs.append(navigator_health(st))
+        sensors = [self._sensor_health(s, statuses, now) for s in self._cfg.sensors if s.enabled]
+        problems = list(self.problems)
+        problems += [f"{s.name}: {s.problem}" for s in sensors if s.problem]
+        for n in navs:
+            if not is_valid_mode(n.mode):
+                problems.append(f"{n.body} navigator: {n.mode}")
+        fs = self.fusion.stats
+        if self.pipeline.stats.last_error:
+            problems.append(f"navigator error: {self.pipeline.stats.last_error}")
+        return Health(
+            t=now,
+            instance=self.instance,
+            ready=self.ready,
+            uptime_s=now - self.started_at,
+            navigators=navs,
+            sensors=sensors,
+            zenoh=self.bus.info(),
+            capture=self.capture.info() if self.capture is not None else {"enabled": False},
+            problems=problems,
+            fusion={
+                "processed": fs.processed,
+                "queued": self.fusion.queued,
+                "dropped": dict(fs.dropped),
+                "steps": fs.steps,
+                "longest_step_s": fs.longest_step_s,
+                "mean_step_s": fs.step_sum_s / fs.steps if fs.steps else None,
+                "navigator_errors": dict(self.pipeline.stats.errors),
+                "watchdog_publications": self.watchdog_publications,
+            },
+        )
+
+    def status_line(self) -> str:
+        """One line for a terminal: modes, pose rates, sensors up."""
+        h = self.health()
+        up = sum(1 for s in h.sensors if s.ok)
+        parts = [f"sensors {up}/{len(h.sensors)} ok"]
+        for n in h.navigators:
+            p = self.last_pose.get(n.body)
+            pos = f" ({p.position.x:.3f},{p.position.y:.3f},{p.position.z:.3f})" if p else ""
+            parts.append(f"{n.body} {n.mode}{pos}")
+        pub = self.bus.published
+        parts.append("published " + "/".join(str(pub.get(b, 0)) for b in ("cabin", "stewart")))
+        parts.append(f"max step {self.fusion.stats.longest_step_s * 1e3:.2f} ms")
+        return " | ".join(parts)
+
+    # ---- lifecycle ----
+
+    @property
+    def rest_url(self) -> str:
+        host = self._cfg.rest.host
+        return f"http://{host}:{self.http_port or self._cfg.rest.port}"
+
+    async def _start_http(self) -> None:
+        app = make_app(self)
+        rest = self._cfg.rest
+        conf = uvicorn.Config(
+            wrap(app, rest.max_body_bytes),
+            host=rest.host,
+            port=rest.port,
+            log_level="warning",
+            lifespan="off",
+            access_log=False,
+            timeout_graceful_shutdown=2,
+        )
+        self.server = _Server(conf)
+        task = asyncio.create_task(self.server.serve(), name="uvicorn")
+        self._http_task = task
+        while not self.server.started:
+            if task.done():
+                exc = task.exception()
+                raise RuntimeError(f"HTTP server did not start on {rest.host}:{rest.port}: {exc!r}")
+            await asyncio.sleep(0.01)
+        for srv in self.server.servers:
+            for sock in srv.sockets:
+                if sock.family in (socket.AF_INET, socket.AF_INET6):
+                    self.http_port = int(sock.getsockname()[1])
+                    break
+
+    async def start(self, stop: asyncio.Event) -> bool:
+        """Bring everything up; False if ``stop`` came first."""
+        cfg = self._cfg
+        if cfg.capture.enabled:
+            path = Path(cfg.capture.directory) / capture_name(self.instance)
+            self.capture = CaptureWriter(
+                path, redacted(cfg), cfg.capture.flush_interval_s, cfg.capture.fsync
+            )
+            self._tasks.append(asyncio.create_task(self._capture_sync_loop(self.capture)))
+        self._tasks.append(asyncio.create_task(self.fusion.run(), name="fusion"))
+        await self._start_http()
+        if not await self.bus.open(stop):
+            return False
+        self._tasks.append(asyncio.create_task(self._watchdog(), name="watchdog"))
+        self._tasks.append(asyncio.create_task(self._health_loop(), name="health"))
+        await self.links.start()
+        self._ready = True
+        await self.bus.set_ready(True, self.instance)
+        return True
+
+    async def shutdown(self) -> None:
+        """Stop in order: readiness, sensor links, fusion, Zenoh, HTTP, capture."""
+        self._stopping = True
+        with contextlib.suppress(Exception):
+            await self.bus.set_ready(False, self.instance)
+        await self.links.stop()
+        self.fusion.stop()
+        for t in self._tasks:
+            t.cancel()
+        for t in self._tasks:
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await t
+        self._tasks.clear()
+        await self.bus.close()
+        if self.server is not None:
+            self.server.should_exit = True
+            with contextlib.suppress(asyncio.CancelledError, Exception, SystemExit):
+                await asyncio.wait_for(self._http_task, 3.0)
+        if self.capture is not None:
+            await asyncio.to_thread(self.capture.close)
+
+    async def run(
+        self,
+        stop: asyncio.Event,
+        on_started: Callable[[Service], None] | None = None,
+    ) -> None:
+        try:
+            if await self.start(stop):
+                if on_started is not None:
+                    on_started(self)
+                await stop.wait()
+        finally:
+            await self.shutdown()
+
+
+def install_stop_signals(stop: asyncio.Event) -> Callable[[], None]:
+    """SIGINT/SIGTERM set ``stop``; returns the function that removes the handlers."""
+    loop = asyncio.get_running_loop()
+    sigs = (signal.SIGINT, signal.SIGTERM)
+    for sig in sigs:
+        loop.add_signal_handler(sig, stop.set)
+
+    def remove() -> None:
+        for sig in sigs:
+            with contextlib.suppress(Exception):
+                loop.remove_signal_handler(sig)
+
+    return remove

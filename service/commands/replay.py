@@ -1,0 +1,43 @@
+"""Replay a capture through the decoders and navigators; write trajectory CSVs."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from service.replay import replay_capture
+from service.settings import ConfigError, load_config
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("capture", help="capture file (JSON Lines, DESIGN §7)")
+    p.add_argument("--out", required=True, help="directory for est_cabin.csv, est_stewart.csv")
+    p.add_argument("--config", help="use this configuration instead of the capture's header")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def main(args: argparse.Namespace) -> int:
+    cfg = None
+    try:
+        if args.config:
+            cfg = load_config(args.config)
+    except ConfigError as err:
+        print(f"feednav replay: {err}", file=sys.stderr)
+        return 2
+    progress = None
+    if not args.quiet:
+        from service.progress import Progress
+
+        progress = Progress("replay", unit="B")
+    try:
+        res = replay_capture(args.capture, args.out, cfg=cfg, progress=progress)
+    except (OSError, ValueError) as err:
+        print(f"feednav replay: {err}", file=sys.stderr)
+        return 1
+    finally:
+        if progress is not None:
+            progress.close()
+    summary = {k: v for k, v in res.as_dict().items() if k not in ("files",)}
+    print(json.dumps({"files": res.files, **summary}, indent=1))
+    return 0

@@ -1,0 +1,137 @@
+"""The fusion task: samples from a bounded queue into the navigators, in small steps.
+
+Adapters call ``submit`` (on the event loop; it never blocks: the queue is bounded and drops
+its oldest sample when full, counting the drop per source). The task processes samples in
+arrival order until a step has used ``budget_s`` of CPU, then yields to the loop, so no
+step holds the loop much longer than one navigator update. The longest step is kept for
+``/health`` and ``/metrics``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from fusion.types import NavEstimate
+from service.pipeline import Pipeline, PoseDecimator, Sample
+
+EstimateSink = Callable[[NavEstimate, int | None], None]
+STEP_BUCKETS_S: tuple[float, ...] = (
+    0.00005,
+    0.0001,
+    0.0002,
+    0.0005,
+    0.001,
+    0.002,
+    0.005,
+    0.01,
+    0.05,
+)
+
+
+@dataclass
+class FusionStats:
+    submitted: int = 0
+    processed: int = 0
+    dropped: dict[str, int] = field(default_factory=dict)
+    steps: int = 0
+    longest_step_s: float = 0.0
+    last_step_s: float = 0.0
+    step_hist: list[int] = field(default_factory=lambda: [0] * (len(STEP_BUCKETS_S) + 1))
+    step_sum_s: float = 0.0
+    queue_high_water: int = 0
+    sink_errors: int = 0
+
+    def observe(self, dt: float) -> None:
+        self.steps += 1
+        self.last_step_s = dt
+        self.step_sum_s += dt
+        if dt > self.longest_step_s:
+            self.longest_step_s = dt
+        for i, b in enumerate(STEP_BUCKETS_S):
+            if dt <= b:
+                self.step_hist[i] += 1
+                return
+        self.step_hist[-1] += 1
+
+
+class FusionTask:
+    """Drive ``pipeline`` from a drop-oldest queue; hand each estimate to ``sink``."""
+
+    def __init__(
+        self,
+        pipeline: Pipeline,
+        decimator: PoseDecimator,
+        sink: EstimateSink | None = None,
+        queue_size: int = 20000,
+        budget_s: float = 0.0005,
+    ) -> None:
+        self.pipeline = pipeline
+        self.decimator = decimator
+        self.sink = sink
+        self.budget_s = budget_s
+        self.stats = FusionStats()
+        self.latest: dict[str, NavEstimate] = {}
+        self.latest_wall: dict[str, float] = {}
+        self._q: deque[tuple[str, Sample]] = deque()
+        self._max = queue_size
+        self._wake = asyncio.Event()
+        self._stopping = False
+        self.running = False
+
+    def submit(self, source: str, sample: Sample) -> None:
+        """Queue one sample (event-loop thread only); never blocks."""
+        if self._stopping:
+            return
+        if len(self._q) >= self._max:
+            old, _ = self._q.popleft()
+            self.stats.dropped[old] = self.stats.dropped.get(old, 0) + 1
+        self._q.append((source, sample))
+        self.stats.submitted += 1
+        if len(self._q) > self.stats.queue_high_water:
+            self.stats.queue_high_water = len(self._q)
+        if not self._wake.is_set():
+            self._wake.set()
+
+    @property
+    def queued(self) -> int:
+        return len(self._q)
+
+    def stop(self) -> None:
+        self._stopping = True
+        self._wake.set()
+
+    def _handle(self, sample: Sample) -> None:
+        for e in self.pipeline.feed(sample):
+            self.latest[e.body] = e
+            self.latest_wall[e.body] = time.time()
+            seq = self.decimator.take(e)
+            if self.sink is not None:
+                try:
+                    self.sink(e, seq)
+                except Exception:
+                    self.stats.sink_errors += 1
+
+    async def run(self) -> None:
+        self.running = True
+        perf = time.perf_counter
+        q = self._q
+        try:
+            while not self._stopping:
+                await self._wake.wait()
+                self._wake.clear()
+                while q and not self._stopping:
+                    t0 = perf()
+                    while q:
+                        _, sample = q.popleft()
+                        self._handle(sample)
+                        self.stats.processed += 1
+                        if perf() - t0 >= self.budget_s:
+                            break
+                    self.stats.observe(perf() - t0)
+                    await asyncio.sleep(0)
+        finally:
+            self.running = False

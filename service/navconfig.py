@@ -1,0 +1,117 @@
+"""FeedNavConfig (TOML, degrees, data-sheet units) -> the navigators' plain-number configs."""
+
+from __future__ import annotations
+
+import importlib
+import math
+from typing import Any
+
+from api_schema.config import (
+    ActuatorSensor,
+    FeedNavConfig,
+    GnssSensor,
+    ImuSensor,
+    ImuSpec,
+    TotalStationSensor,
+)
+from fusion.error_model import ImuErrorSpec
+from fusion.stewart import ABRotatorParams, StewartParams
+from fusion.stewart_navigator import StationConfig, StewartNavigator, StewartNavigatorConfig
+
+
+def imu_error_spec(spec: ImuSpec) -> ImuErrorSpec:
+    return ImuErrorSpec.from_datasheet(
+        gyro_arw_deg_rt_h=spec.gyro_arw_deg_rt_h,
+        gyro_bias_instability_deg_h=spec.gyro_bias_instability_deg_h,
+        gyro_bias_repeatability_deg_h=spec.gyro_bias_repeatability_deg_h,
+        gyro_bias_corr_time_s=spec.gyro_bias_corr_time_s,
+        accel_vrw_ug_rt_hz=spec.accel_vrw_ug_rt_hz,
+        accel_bias_ug=spec.accel_bias_ug,
+        accel_bias_instability_ug=spec.accel_bias_instability_ug,
+        accel_bias_corr_time_s=spec.accel_bias_corr_time_s,
+        gyro_scale_ppm=spec.gyro_scale_ppm,
+        accel_scale_ppm=spec.accel_scale_ppm,
+    )
+
+
+def body_imu(cfg: FeedNavConfig, body: str) -> ImuSensor | None:
+    for s in cfg.sensors:
+        if isinstance(s, ImuSensor) and s.enabled and s.body == body:
+            return s
+    return None
+
+
+def stewart_config(cfg: FeedNavConfig) -> StewartNavigatorConfig:
+    geo = cfg.geometry
+    f = cfg.filter
+    imu = body_imu(cfg, "stewart")
+    stations = tuple(
+        StationConfig(
+            name=s.name,
+            pos_F=s.station_F_m,
+            hz_zero_azimuth_deg=s.hz_zero_azimuth_deg,
+            prism=s.prism,
+            angle_sigma_arcsec=s.angle_sigma_arcsec,
+            distance_sigma_mm=s.distance_sigma_mm,
+            distance_sigma_ppm=s.distance_sigma_ppm,
+        )
+        for s in cfg.sensors
+        if isinstance(s, TotalStationSensor) and s.enabled
+    )
+    act = next((s for s in cfg.sensors if isinstance(s, ActuatorSensor) and s.enabled), None)
+    ab = geo.ab_rotator
+    st = geo.stewart
+    kw: dict[str, object] = {}
+    if act is not None:
+        kw["ab_sigma_arcsec"] = act.ab_sigma_arcsec
+        kw["leg_sigma_mm"] = act.leg_sigma_mm
+    if imu is not None:
+        kw["imu_rotation_ypr_deg"] = imu.mounting.rotation_deg
+        kw["imu_lever_s"] = imu.mounting.lever_arm_m
+        kw["imu_spec"] = imu_error_spec(imu.spec)
+    return StewartNavigatorConfig(
+        stations=stations,
+        prisms_s=dict(geo.prisms_s_m),
+        origin_ecef=cfg.site.origin_ecef_m,
+        ab=ABRotatorParams(
+            pivot_c=ab.pivot_c_m,
+            base_offset=ab.base_offset_m,
+            a_limit_rad=math.radians(ab.a_limit_deg),
+            b_limit_rad=math.radians(ab.b_limit_deg),
+        ),
+        stewart=StewartParams(
+            base_joints=tuple(st.base_joints_m),
+            platform_joints=tuple(st.platform_joints_m),
+            home_s_in_base=st.home_s_in_base_m,
+            leg_min_m=st.leg_min_m,
+            leg_max_m=st.leg_max_m,
+            max_inclination_rad=math.radians(st.max_inclination_deg),
+        ),
+        gate_probability=f.gate_probability,
+        latency_horizon_s=f.latency_horizon_s,
+        ts_timeout_s=f.ts_timeout_s,
+        imu_timeout_s=f.imu_timeout_s,
+        ins_only_limit_s=f.ins_only_limit_s,
+        max_sigma_position_m=f.max_sigma_position_m,
+        max_sigma_attitude_deg=f.max_sigma_attitude_deg,
+        fine_align_s=f.fine_align_s,
+        **kw,  # type: ignore[arg-type]
+    )
+
+
+def gnss_antennas(cfg: FeedNavConfig) -> dict[str, tuple[float, float, float]]:
+    return {s.name: s.antenna_c_m for s in cfg.sensors if isinstance(s, GnssSensor) and s.enabled}
+
+
+def build_navigators(cfg: FeedNavConfig) -> tuple[Any, StewartNavigator | None]:
+    """The cabin and Stewart navigators for ``cfg`` (None for a body without an IMU)."""
+    stewart = StewartNavigator(stewart_config(cfg)) if body_imu(cfg, "stewart") else None
+    cabin = None
+    if body_imu(cfg, "cabin") is not None:
+        try:
+            mod = importlib.import_module("service.navconfig_cabin")
+        except ImportError:
+            cabin = None
+        else:
+            cabin = mod.build_cabin(cfg)
+    return cabin, stewart

@@ -1,0 +1,187 @@
+"""Bytes -> samples -> navigators -> estimates: the one path shared by live runs and replay.
+
+Live, every chunk a transport moves goes through ``Ingest.chunk`` (capture, then decode) and
+the fusion task feeds the samples to ``Pipeline.feed`` in arrival order; replay reads the
+capture's records in file order and calls the same two objects. Which estimates are
+published is decided by ``PoseDecimator`` on estimate time, so a replay also knows which
+poses a live run published.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+from api_schema.config import FeedNavConfig, ImuSensor
+from fusion.types import (
+    ActuatorSample,
+    GnssFix,
+    ImuSample,
+    NavEstimate,
+    NavStatus,
+    TsObservation,
+    WeatherSample,
+)
+
+Sample = ImuSample | GnssFix | TsObservation | WeatherSample | ActuatorSample
+BODIES: tuple[str, str] = ("cabin", "stewart")
+
+
+class CabinNav(Protocol):
+    def feed_imu(self, s: ImuSample) -> NavEstimate | None: ...
+    def feed_gnss(self, f: GnssFix) -> None: ...
+    def estimate(self) -> NavEstimate | None: ...
+    def status(self) -> NavStatus: ...
+
+
+class StewartNav(Protocol):
+    def feed_imu(self, s: ImuSample) -> NavEstimate | None: ...
+    def feed_ts(self, o: TsObservation) -> None: ...
+    def feed_weather(self, w: WeatherSample) -> None: ...
+    def feed_actuators(self, a: ActuatorSample) -> None: ...
+    def feed_cabin(self, e: NavEstimate) -> None: ...
+    def estimate(self) -> NavEstimate | None: ...
+    def status(self) -> NavStatus: ...
+
+
+@dataclass
+class PipelineStats:
+    samples: dict[str, int] = field(default_factory=dict)
+    estimates: dict[str, int] = field(default_factory=dict)
+    errors: dict[str, int] = field(default_factory=dict)
+    unrouted: int = 0
+    last_error: str | None = None
+
+
+class Pipeline:
+    """Route each sample to its navigator; return the estimates it produced.
+
+    A navigator that raises is counted (``stats.errors``) and the sample skipped: the
+    service never stops on a numerical surprise.
+    """
+
+    def __init__(
+        self,
+        cfg: FeedNavConfig,
+        cabin: CabinNav | None,
+        stewart: StewartNav | None,
+    ) -> None:
+        self.cfg = cfg
+        self.cabin = cabin
+        self.stewart = stewart
+        self.imu_body: dict[str, str] = {
+            s.name: s.body for s in cfg.sensors if isinstance(s, ImuSensor) and s.enabled
+        }
+        self.stats = PipelineStats()
+
+    @classmethod
+    def from_config(cls, cfg: FeedNavConfig) -> Pipeline:
+        from service.navconfig import build_navigators
+
+        cabin, stewart = build_navigators(cfg)
+        return cls(cfg, cabin, stewart)
+
+    def _error(self, where: str, err: Exception) -> None:
+        self.stats.errors[where] = self.stats.errors.get(where, 0) + 1
+        self.stats.last_error = f"{where}: {type(err).__name__}: {err}"
+
+    def _count(self, kind: str) -> None:
+        self.stats.samples[kind] = self.stats.samples.get(kind, 0) + 1
+
+    def feed(self, s: Sample) -> list[NavEstimate]:
+        out: list[NavEstimate] = []
+        try:
+            if isinstance(s, ImuSample):
+                self._count("imu")
+                body = self.imu_body.get(s.sensor)
+                if body == "cabin" and self.cabin is not None:
+                    e = self.cabin.feed_imu(s)
+                    if e is not None:
+                        out.append(e)
+                        if self.stewart is not None:
+                            try:
+                                self.stewart.feed_cabin(e)
+                            except Exception as err:
+                                self._error("stewart.feed_cabin", err)
+                elif body == "stewart" and self.stewart is not None:
+                    e = self.stewart.feed_imu(s)
+                    if e is not None:
+                        out.append(e)
+                else:
+                    self.stats.unrouted += 1
+            elif isinstance(s, GnssFix):
+                self._count("gnss")
+                if self.cabin is not None:
+                    self.cabin.feed_gnss(s)
+            elif isinstance(s, TsObservation):
+                self._count("ts")
+                if self.stewart is not None:
+                    self.stewart.feed_ts(s)
+            elif isinstance(s, WeatherSample):
+                self._count("weather")
+                if self.stewart is not None:
+                    self.stewart.feed_weather(s)
+            elif isinstance(s, ActuatorSample):
+                self._count("actuators")
+                if self.stewart is not None:
+                    self.stewart.feed_actuators(s)
+            else:
+                self.stats.unrouted += 1
+        except Exception as err:
+            self._error(type(s).__name__, err)
+        for e in out:
+            self.stats.estimates[e.body] = self.stats.estimates.get(e.body, 0) + 1
+        return out
+
+    def estimate(self, body: str) -> NavEstimate | None:
+        nav = self.cabin if body == "cabin" else self.stewart
+        if nav is None:
+            return None
+        try:
+            return nav.estimate()
+        except Exception as err:
+            self._error(f"{body}.estimate", err)
+            return None
+
+    def status(self, body: str) -> NavStatus | None:
+        nav = self.cabin if body == "cabin" else self.stewart
+        if nav is None:
+            return None
+        try:
+            return nav.status()
+        except Exception as err:
+            self._error(f"{body}.status", err)
+            return None
+
+
+class PoseDecimator:
+    """Choose the estimates to publish: ``rate_hz`` per body on a grid of estimate time.
+
+    An estimate is taken when its time reaches the next slot (less 0.1 ms for rounding);
+    the slot then advances by one period, or restarts from the estimate after a gap or a
+    step backwards in time.
+    """
+
+    EPS_S = 1e-4
+
+    def __init__(self, rate_hz: float) -> None:
+        self.period = 1.0 / rate_hz
+        self.due: dict[str, float] = {}
+        self.seq: dict[str, int] = {}
+
+    def take(self, e: NavEstimate) -> int | None:
+        """The publication's seq if ``e`` is to be published, else None."""
+        due = self.due.get(e.body)
+        if due is not None and e.t < due - self.EPS_S and e.t > due - 2.0 * self.period:
+            return None
+        nxt = (due if due is not None else e.t) + self.period
+        if due is None or not (due - self.EPS_S <= e.t < nxt):
+            nxt = e.t + self.period
+        self.due[e.body] = nxt
+        seq = self.seq.get(e.body, 0)
+        self.seq[e.body] = seq + 1
+        return seq
+
+
+StreamSink = Callable[[str, str, bytes, float], None]

@@ -1,0 +1,135 @@
+"""Replay a capture through the live path's decoders and navigators, as fast as it goes.
+
+Writes ``est_cabin.csv`` and ``est_stewart.csv`` (DESIGN §7: every estimate) and
+``published.jsonl`` (the poses the live run published: the same ``PoseDecimator`` picks
+them on estimate time, so a capture of a live run gives its published poses back).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+from api_schema.config import FeedNavConfig
+from fusion.types import NavEstimate
+from service.capture import CaptureReader
+from service.decoders import DecoderBank
+from service.messages import pose_bytes, pose_from_estimate
+from service.pipeline import Pipeline, PoseDecimator
+from service.settings import validate_config
+
+Progress = Callable[[float, float], None]
+CSV_HEADER = ("t", "x", "y", "z", "yaw", "pitch", "roll")
+
+
+@dataclass
+class ReplayResult:
+    records: int = 0
+    samples: int = 0
+    estimates: dict[str, int] = field(default_factory=dict)
+    published: dict[str, int] = field(default_factory=dict)
+    skipped: dict[str, int] = field(default_factory=dict)
+    decoder_drops: dict[str, dict[str, int]] = field(default_factory=dict)
+    navigator_errors: dict[str, int] = field(default_factory=dict)
+    span_s: float = 0.0
+    wall_s: float = 0.0
+    files: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def speedup(self) -> float:
+        return self.span_s / self.wall_s if self.wall_s > 0 else float("inf")
+
+    def as_dict(self) -> dict[str, Any]:
+        d = dict(self.__dict__)
+        d["speedup"] = self.speedup
+        return d
+
+
+def csv_row(e: NavEstimate) -> list[str]:
+    return [
+        repr(float(e.t)),
+        *(repr(float(v)) for v in e.pos_F),
+        *(repr(float(v)) for v in e.ypr_deg),
+    ]
+
+
+def replay_capture(
+    capture: str | Path,
+    out_dir: str | Path,
+    cfg: FeedNavConfig | None = None,
+    progress: Progress | None = None,
+) -> ReplayResult:
+    """Run ``capture`` through decoders and navigators; write the trajectories to ``out_dir``."""
+    reader = CaptureReader.open(capture)
+    if cfg is None:
+        cfg = validate_config(reader.config, f"{capture} (header config)")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    bank = DecoderBank(cfg)
+    pipeline = Pipeline.from_config(cfg)
+    decimator = PoseDecimator(cfg.output.pose_rate_hz)
+    res = ReplayResult()
+    files: dict[str, TextIO] = {}
+    writers: dict[str, Any] = {}
+    for body in ("cabin", "stewart"):
+        p = out / f"est_{body}.csv"
+        fh: TextIO = p.open("w", newline="", encoding="utf-8")
+        files[body] = fh
+        writer = csv.writer(fh)
+        writer.writerow(CSV_HEADER)
+        writers[body] = writer
+        res.files[body] = str(p)
+    pub_path = out / "published.jsonl"
+    res.files["published"] = str(pub_path)
+    total = float(reader.size())
+    done = 0.0
+    t_first: float | None = None
+    t_last = 0.0
+    wall0 = time.perf_counter()
+    last_progress = 0.0
+    try:
+        with pub_path.open("wb") as pub:
+            for rec in reader.records():
+                res.records += 1
+                done += len(rec.data) * 1.37 + 60.0  # about the line's size
+                if t_first is None:
+                    t_first = rec.t
+                t_last = rec.t
+                for s in bank.feed(rec.stream, rec.dir, rec.data, rec.t):
+                    res.samples += 1
+                    for e in pipeline.feed(s):
+                        res.estimates[e.body] = res.estimates.get(e.body, 0) + 1
+                        wr = writers.get(e.body)
+                        if wr is not None:
+                            wr.writerow(csv_row(e))
+                        seq = decimator.take(e)
+                        if seq is not None:
+                            res.published[e.body] = res.published.get(e.body, 0) + 1
+                            pub.write(pose_bytes(pose_from_estimate(e, seq)) + b"\n")
+                if progress is not None and done - last_progress > total / 200:
+                    last_progress = done
+                    progress(min(done, total), total)
+    finally:
+        for fh in files.values():
+            fh.close()
+    if progress is not None:
+        progress(total, total)
+    res.wall_s = time.perf_counter() - wall0
+    res.span_s = (t_last - t_first) if t_first is not None else 0.0
+    res.skipped = dict(reader.skipped)
+    res.navigator_errors = dict(pipeline.stats.errors)
+    for name, dec in bank.decoders.items():
+        if dec.stats.dropped:
+            res.decoder_drops[name] = dict(dec.stats.dropped)
+    (out / "replay.json").write_text(json.dumps(res.as_dict(), indent=2) + "\n")
+    return res
+
+
+def read_published(path: str | Path) -> list[dict[str, Any]]:
+    with Path(path).open("rb") as f:
+        return [json.loads(line) for line in f if line.strip()]

@@ -1,0 +1,67 @@
+"""Loopback helpers for the service tests: free ports, a config with nothing on the network."""
+
+from __future__ import annotations
+
+import json
+import random
+import socket
+from pathlib import Path
+from typing import Any
+
+from api_schema.config import FeedNavConfig
+from api_schema.defaults import default_config
+
+
+def free_port(kind: int = socket.SOCK_STREAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def free_port_block(n: int, tries: int = 50) -> int:
+    """A base port b with b+1 .. b+n free for both TCP and UDP on 127.0.0.1."""
+    for _ in range(tries):
+        base = random.randrange(20000, 60000 - n)
+        socks: list[socket.socket] = []
+        try:
+            for p in range(base + 1, base + n + 1):
+                for kind in (socket.SOCK_STREAM, socket.SOCK_DGRAM):
+                    s = socket.socket(socket.AF_INET, kind)
+                    socks.append(s)
+                    s.bind(("127.0.0.1", p))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no free port block")
+
+
+def service_config(
+    tmp: Path, *, sensors: bool = False, zenoh_port: int | None = None, **over: Any
+) -> FeedNavConfig:
+    """Loopback-only config: REST on a free port, a Zenoh peer on a free port, capture in tmp."""
+    raw = default_config(base_port=free_port_block(40) if sensors else 9100).model_dump(
+        mode="python"
+    )
+    if not sensors:
+        raw["sensors"] = []
+    raw["rest"]["port"] = 0
+    raw["output"]["listen"] = [f"tcp/127.0.0.1:{zenoh_port or free_port()}"]
+    raw["output"]["instance"] = f"test-{random.randrange(1 << 30)}"
+    raw["capture"]["directory"] = str(tmp / "captures")
+    for section, values in over.items():
+        raw[section].update(values)
+    return FeedNavConfig.model_validate(raw)
+
+
+def zenoh_client_config(endpoint: str) -> Any:
+    import zenoh
+
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps("peer"))
+    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    conf.insert_json5("listen/endpoints", json.dumps([]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    return conf
