@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 from scipy.interpolate import CubicSpline, make_interp_spline
 
 from api_schema.config import FeedNavConfig
+from fusion import atmosphere
 from simulator import attitude as att
 from simulator.processes import SinusoidSum, band_process, mode_process
 from simulator.scenario import Scenario
@@ -50,6 +51,14 @@ def slerp(a: Array, b: Array, w: Array) -> Array:
     out = np.where(small, a * (1 - w) + b * w,
                    (np.sin((1 - w) * ang) * a + np.sin(w * ang) * b) / s_safe)
     return np.asarray(out / np.linalg.norm(out, axis=-1, keepdims=True), dtype=float)
+
+
+def atm_ppm(temp_c: Array, pressure_hpa: Array, humidity_pct: Array) -> Array:
+    """DESIGN §4 first velocity correction (ppm), vectorised (fusion.atmosphere.ppm_tm30)."""
+    x = 7.5 * temp_c / (237.3 + temp_c) + 0.7857
+    scale = 1.0 + atmosphere.ALPHA_PER_C * temp_c
+    return np.asarray(atmosphere.K1_TM30 - (atmosphere.K2_TM30 * pressure_hpa / scale
+                      - atmosphere.HUMIDITY_COEF * humidity_pct / scale * 10.0**x), dtype=float)
 
 
 @dataclass
@@ -81,10 +90,11 @@ class Trajectory:
         self.perturbations = perturbations
         self.t_min, self.t_max = float(t_grid[0]), float(t_grid[-1])
 
-    def _pert(self, t: Array, deriv: int) -> Array:
-        out = np.zeros((t.size, 6))
+    def _pert(self, t: Array, up_to: int) -> list[Array]:
+        out = [np.zeros((t.size, 6)) for _ in range(up_to + 1)]
         for proc, shape in self.perturbations:
-            out += proc.eval(t, deriv) @ shape
+            for d, v in enumerate(proc.eval3(t, up_to)):
+                out[d] += v @ shape
         return out
 
     def state(self, t: Array) -> BodyState:
@@ -92,15 +102,15 @@ class Trajectory:
         vals = [np.hstack([self._pos(t), self._ypr(t)])]
         for dp, dy in self._d:
             vals.append(np.hstack([dp(t), dy(t)]))
-        for d in range(3):
-            vals[d] = vals[d] + self._pert(t, d)
+        for d, p in enumerate(self._pert(t, 2)):
+            vals[d] = vals[d] + p
         v0, v1, v2 = vals
         return BodyState(t, v0[:, :3], v1[:, :3], v2[:, :3], v0[:, 3:], v1[:, 3:], v2[:, 3:])
 
     def pose(self, t: Array) -> tuple[Array, Array]:
         """(pos (N,3), ypr (N,3)) only."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        v = np.hstack([self._pos(t), self._ypr(t)]) + self._pert(t, 0)
+        v = np.hstack([self._pos(t), self._ypr(t)]) + self._pert(t, 0)[0]
         return v[:, :3], v[:, 3:]
 
 
@@ -168,6 +178,11 @@ class FeedSupportTruth:
         self.stewart_plan = Trajectory(self.t_grid, st_pos, st_ypr, [])
         self.cabin = Trajectory(self.t_grid, cab_pos, cab_ypr, cab_pert)
         self.stewart = Trajectory(self.t_grid, st_pos, st_ypr, st_pert)
+        w = d["weather"]
+        self._wobble = band_process(
+            _rng_for(seed, "weather"),
+            np.array([w["temp_wobble_c"], w["pressure_wobble_hpa"], w["humidity_wobble_pct"]]),
+            1.0 / 1800.0, 1.0 / 300.0, 8, self.t_ref)
 
     # -- plan -----------------------------------------------------------------------------
 
@@ -254,6 +269,25 @@ class FeedSupportTruth:
                   + np.einsum("nij,kj->nki", mat_base_s, self.platform_joints)
                   - self.base_joints[None])
         return np.asarray(np.linalg.norm(joints, axis=-1), dtype=float)
+
+    # -- weather --------------------------------------------------------------------------
+
+    def weather(self, t: Array) -> tuple[Array, Array, Array]:
+        """True air temperature (C), pressure (hPa), relative humidity (%)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        wob = self._wobble.eval(t)
+        w = self.scn.data["weather"]
+        h = (t - self.scn.t_start) / 3600.0
+        temp = w["temp_c"] + w["temp_drift_c_per_h"] * h + wob[:, 0]
+        pres = w["pressure_hpa"] + w["pressure_drift_hpa_per_h"] * h + wob[:, 1]
+        hum = np.clip(w["humidity_pct"] + w["humidity_drift_pct_per_h"] * h + wob[:, 2],
+                      1.0, 100.0)
+        return temp, pres, hum
+
+    def atm_ppm(self, t: Array) -> Array:
+        """The true first velocity correction dD1 (ppm) along the lines of sight."""
+        temp, pres, hum = self.weather(t)
+        return atm_ppm(temp, pres, hum)
 
     # -- bookkeeping ----------------------------------------------------------------------
 

@@ -31,17 +31,33 @@ class SinusoidSum:
     phase: Array  # (K, D)
     t_ref: float = 0.0
 
+    def _trig(self, t: Array) -> tuple[Array, Array]:
+        arg = (np.asarray(t, dtype=float).ravel() - self.t_ref)[:, None] * self.omega[None, :]
+        return np.sin(arg), np.cos(arg)
+
     def eval(self, t: Array, deriv: int = 0) -> Array:
-        """(N, D) values (deriv 0), or first or second derivatives."""
-        t = np.asarray(t, dtype=float) - self.t_ref
-        out = np.empty((t.size, self.amp.shape[1]))
-        w = self.omega[:, None] ** deriv * self.amp  # (K, D)
-        shift = deriv * math.pi / 2.0
+        """(N, D) values (deriv 0), or their first or second time derivatives."""
+        return self.eval3(t, deriv)[deriv]
+
+    def eval3(self, t: Array, up_to: int = 2) -> list[Array]:
+        """[value, first, second derivative] (each (N, D)), up to ``up_to``.
+
+        sin(w t + phi) = sin(w t) cos(phi) + cos(w t) sin(phi): one sin and one cos per
+        sample and frequency, the rest is matrix products.
+        """
+        t = np.asarray(t, dtype=float).ravel()
+        ac = self.amp * np.cos(self.phase)
+        as_ = self.amp * np.sin(self.phase)
+        w = self.omega[:, None]
+        outs = [np.empty((t.size, self.amp.shape[1])) for _ in range(up_to + 1)]
         for i in range(0, t.size, _CHUNK):
-            tt = t.ravel()[i:i + _CHUNK]
-            arg = tt[:, None, None] * self.omega[None, :, None] + (self.phase + shift)[None]
-            out[i:i + _CHUNK] = np.einsum("nkd,kd->nd", np.sin(arg), w)
-        return out
+            sn, cs = self._trig(t[i:i + _CHUNK])
+            outs[0][i:i + _CHUNK] = sn @ ac + cs @ as_
+            if up_to >= 1:
+                outs[1][i:i + _CHUNK] = cs @ (w * ac) - sn @ (w * as_)
+            if up_to >= 2:
+                outs[2][i:i + _CHUNK] = -(sn @ (w * w * ac) + cs @ (w * w * as_))
+        return outs
 
 
 def band_process(
@@ -50,6 +66,7 @@ def band_process(
 ) -> SinusoidSum:
     """Independent columns with 1-sigma ``sigma``, frequencies log-uniform in a band."""
     sigma = np.atleast_1d(np.asarray(sigma, dtype=float))
+    # one set of frequencies for every column (cheap to evaluate), phases independent
     f = np.exp(rng.uniform(math.log(f_min_hz), math.log(f_max_hz), n_terms))
     amp = np.tile(sigma * math.sqrt(2.0 / n_terms), (n_terms, 1))
     phase = rng.uniform(0.0, 2.0 * math.pi, (n_terms, sigma.size))

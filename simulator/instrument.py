@@ -1,0 +1,182 @@
+"""A total station as the GeoCOM driver meets it: measurement clock, errors, replies.
+
+The instrument measures on its own clock: in ``paper`` mode one measurement every
+``cycle_s`` (seed Table 3: 2.4 s, 10 ms delay), in ``fast`` mode 5-7 measurements a second,
+each reported 195-295 ms after it was taken, with a 0.8 s gap about once a minute (FAST field
+tests). A TMC_GetSimpleMea request is answered when the next measurement not yet delivered
+is ready, with the prism's Hz (clockwise from the instrument's zero direction), V (zenith
+angle) and slope distance at the measurement time: angle noise 0.5", distance
+0.5 mm + 1 ppm, and the atmosphere: the reported distance is
+``D (1 + ppm_set 1e-6) / (1 + dD1 1e-6)`` with dD1 the true atmospheric correction. While the
+line of sight is lost (fog) the reply is RC 1292 and AUT_LockIn fails with 8710.
+
+The same object serves the capture writer (driven by a scripted driver, ``emit``) and the
+live TCP server (``live``): ``handle(request, t)`` returns the reply and when to send it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from adapters.geocom import GeoComRequest, encode_reply
+
+Array = NDArray[np.float64]
+ARCSEC = math.pi / (180.0 * 3600.0)
+
+RC_OK = 0
+RC_NO_DISTANCE = 1292  # TMC_DIST_ERROR
+RC_NO_TARGET = 8710  # AUT_RC_NO_TARGET
+RC_NOT_IMPLEMENTED = 5  # GRC_NOT_IMPL
+
+
+class MeasurementClock:
+    """Measurement instants and the instant each result is ready, generated lazily."""
+
+    def __init__(self, rng: np.random.Generator, p: dict[str, Any], t0: float,
+                 errors: bool = True) -> None:
+        self.rng, self.p, self.errors = rng, p, errors
+        self.fast = str(p["mode"]) == "fast"
+        self.t_next = t0 + (rng.uniform(0.0, 1.0) * self._interval() if errors else 0.0)
+        self.next_gap = t0 + self._gap_wait()
+
+    def _interval(self) -> float:
+        if self.fast:
+            lo, hi = self.p["fast_rate_hz"]
+            return 1.0 / float(self.rng.uniform(lo, hi)) if self.errors else 2.0 / (lo + hi)
+        return float(self.p["cycle_s"])
+
+    def _latency(self) -> float:
+        if self.fast:
+            lo, hi = self.p["fast_latency_s"]
+            return float(self.rng.uniform(lo, hi)) if self.errors else 0.5 * (lo + hi)
+        j = float(self.p["delay_jitter_s"])
+        d = float(self.p["delay_s"])
+        return d + (float(self.rng.uniform(-j, j)) if self.errors and j > 0 else 0.0)
+
+    def _gap_wait(self) -> float:
+        every = float(self.p["fast_gap_every_s"])
+        if not self.fast or every <= 0:
+            return math.inf
+        return float(self.rng.uniform(0.5, 1.5)) * every
+
+    def next(self) -> tuple[float, float]:
+        """(measurement time, ready time) of the next measurement."""
+        t_m = self.t_next
+        self.t_next = t_m + self._interval()
+        if self.t_next >= self.next_gap:
+            self.t_next += float(self.p["fast_gap_s"])
+            self.next_gap = self.t_next + self._gap_wait()
+        return t_m, t_m + self._latency()
+
+
+@dataclass
+class StationGeometry:
+    pos_F: Array
+    mat_Ft: Array  # levelled instrument frame t -> F (z on the ellipsoid normal, y at Hz=0)
+
+
+def hz_v_slope(geom: StationGeometry, prism_F: Array) -> tuple[Array, Array, Array]:
+    """Hz (rad, [0, 2 pi)), V (zenith angle) and slope distance to prism points (N, 3)."""
+    d = (np.atleast_2d(prism_F) - geom.pos_F) @ geom.mat_Ft  # rows: vec_t
+    hz = np.mod(np.arctan2(d[:, 0], d[:, 1]), 2.0 * math.pi)
+    v = np.arctan2(np.hypot(d[:, 0], d[:, 1]), d[:, 2])
+    return hz, v, np.linalg.norm(d, axis=1)
+
+
+class Instrument:
+    """One total station answering GeoCOM requests."""
+
+    def __init__(
+        self,
+        name: str,
+        geom: StationGeometry,
+        prism_at: Callable[[float], Array],
+        atm_ppm_at: Callable[[float], float],
+        lost: Callable[[float], bool],
+        p: dict[str, Any],
+        rng: np.random.Generator,
+        t0: float,
+        crc: bool = False,
+        errors: bool = True,
+    ) -> None:
+        self.name, self.geom, self.prism_at, self.atm_ppm_at = name, geom, prism_at, atm_ppm_at
+        self.lost, self.p, self.rng, self.crc, self.errors = lost, p, rng, crc, errors
+        self.clock = MeasurementClock(rng, p, t0, errors)
+        self.pending = self.clock.next()
+        self.ppm_set = 0.0
+        self.locked = False
+        self.measuring = False
+        self.turn = 0.004  # instrument's own reply time to a simple command, s
+
+    def _take_after(self, t: float) -> tuple[float, float]:
+        while self.pending[1] <= t:
+            self.pending = self.clock.next()
+        m = self.pending
+        self.pending = self.clock.next()
+        return m
+
+    def measure(self, t_m: float) -> tuple[float, float, float]:
+        """Hz, V, reported slope distance at ``t_m`` with the instrument's errors."""
+        hz, v, d = hz_v_slope(self.geom, self.prism_at(t_m))
+        d_rep = float(d[0]) * (1.0 + self.ppm_set * 1e-6) / (1.0 + self.atm_ppm_at(t_m) * 1e-6)
+        hz0, v0 = float(hz[0]), float(v[0])
+        if self.errors:
+            s_a = float(self.p["angle_sigma_arcsec"]) * ARCSEC
+            s_d = float(self.p["distance_sigma_mm"]) * 1e-3 + float(
+                self.p["distance_sigma_ppm"]) * 1e-6 * d_rep
+            hz0 = (hz0 + float(self.rng.normal(0.0, s_a))) % (2.0 * math.pi)
+            v0 += float(self.rng.normal(0.0, s_a))
+            d_rep += float(self.rng.normal(0.0, s_d))
+        return hz0, v0, d_rep
+
+    def handle(self, req: GeoComRequest, t: float) -> tuple[float, bytes, dict[str, Any]]:
+        """(reply time, reply bytes, what happened) for a request received at ``t``."""
+        rpc, trid = req.rpc, req.trid
+        info: dict[str, Any] = {"rpc": rpc}
+
+        def reply(t_r: float, rc: int, values: tuple[object, ...] = ()) -> tuple[
+                float, bytes, dict[str, Any]]:
+            info["rc"] = rc
+            return t_r, encode_reply(rc, values, trid, crc=self.crc), info
+
+        if rpc in (0, 17021, 17008, 18007, 9027):
+            return reply(t + self.turn, RC_OK)
+        if rpc == 2148:  # TMC_SetAtmPpm
+            if req.params:
+                try:
+                    self.ppm_set = float(req.params[0])  # type: ignore[arg-type]
+                except (TypeError, ValueError):
+                    return reply(t + self.turn, 2)  # GRC_IVPARAM
+            return reply(t + self.turn, RC_OK)
+        if rpc == 2151:
+            return reply(t + self.turn, RC_OK, (self.ppm_set,))
+        if rpc == 9013:  # AUT_LockIn: search and lock on the prism
+            if self.lost(t):
+                self.locked = False
+                return reply(t + 1.0, RC_NO_TARGET)
+            self.locked = True
+            return reply(t + 0.3, RC_OK)
+        if rpc == 2008:
+            self.measuring = True
+            return reply(t + self.turn, RC_OK)
+        if rpc == 6021:  # MOT_ReadLockStatus
+            return reply(t + self.turn, RC_OK, (1 if self.locked and not self.lost(t) else 0,))
+        if rpc in (2108, 2167):
+            t_m, t_ready = self._take_after(t)
+            t_ready = max(t_ready, t + self.turn)
+            info["t_meas"] = t_m
+            hz, v, d = self.measure(t_m)
+            if self.lost(t_m) or not self.locked:
+                self.locked = False
+                return reply(t_ready, RC_NO_DISTANCE, (hz, v, 0.0))
+            info["ok"] = True
+            if rpc == 2108:
+                return reply(t_ready, RC_OK, (hz, v, d))
+            return reply(t_ready, RC_OK, (hz, v, 0.5 * ARCSEC, 0.0, 0.0, 0.0, d, t_m))
+        return reply(t + self.turn, RC_NOT_IMPLEMENTED)

@@ -1,0 +1,179 @@
+"""Sensor error models (seed paper Tables 1-3, FAST field tests), vectorised over a run.
+
+Each function takes the truth a sensor sees and the scenario's table for it and returns what
+the sensor reports, before encoding. Random draws come from the generator passed in, so a
+run is reproducible from its seed. With ``errors=False`` every model returns the truth
+(quantisation and wire formats apart), which is what the physics tests check.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.signal import lfilter
+
+Array = NDArray[np.float64]
+
+DEG_H = math.pi / 180.0 / 3600.0  # deg/h -> rad/s
+UG = 9.80665e-6  # micro-g -> m/s^2
+ARCSEC = math.pi / (180.0 * 3600.0)
+
+
+def gauss_markov(rng: np.random.Generator, n: int, dim: int, sigma: Array | float,
+                 tau_s: float, dt: float) -> Array:
+    """First-order Gauss-Markov samples (n, dim), stationary with 1-sigma ``sigma``."""
+    phi = math.exp(-dt / tau_s)
+    q = math.sqrt(1.0 - phi * phi)
+    w = rng.standard_normal((n, dim))
+    w[0] /= q  # start in the stationary distribution
+    x = lfilter([q], [1.0, -phi], w, axis=0)
+    return np.asarray(x * np.asarray(sigma, dtype=float), dtype=float)
+
+
+def quantise(x: Array, quantum: float) -> Array:
+    """Quantise increments carrying the residual (sums are kept to one quantum)."""
+    if quantum <= 0:
+        return x
+    c = np.round(np.cumsum(x, axis=0) / quantum) * quantum
+    return np.asarray(np.diff(c, axis=0, prepend=np.zeros((1, x.shape[1]))), dtype=float)
+
+
+# ---------------------------------------------------------------------------------- SINS
+
+
+@dataclass
+class ImuOutput:
+    dtheta: Array
+    dvel: Array
+    keep: Array  # bool: frame sent (False: lost)
+    t_rx: Array
+    gyro_bias: Array  # rad/s, for the record
+    accel_bias: Array  # m/s^2
+
+
+def imu_model(rng: np.random.Generator, t_end: Array, dth: Array, dv: Array,
+              p: dict[str, Any], errors: bool = True) -> ImuOutput:
+    """Biases (repeatability + Gauss-Markov instability), random walks, scale factors,
+    misalignments and quantisation on the true increments; receive delay and jitter."""
+    n = dth.shape[0]
+    dt = 1.0 / float(p["rate_hz"])
+    if errors:
+        bg = (rng.standard_normal(3) * p["gyro_bias_repeatability_deg_h"] * DEG_H
+              + gauss_markov(rng, n, 3, p["gyro_bias_instability_deg_h"] * DEG_H,
+                             p["gyro_bias_corr_time_s"], dt))
+        ba = (rng.standard_normal(3) * p["accel_bias_ug"] * UG
+              + gauss_markov(rng, n, 3, p["accel_bias_instability_ug"] * UG,
+                             p["accel_bias_corr_time_s"], dt))
+        mis = p["misalignment_arcsec"] * ARCSEC
+
+        def _m(scale_ppm: float) -> Array:
+            m = np.eye(3) + np.diag(rng.standard_normal(3) * scale_ppm * 1e-6)
+            off = rng.standard_normal((3, 3)) * mis
+            np.fill_diagonal(off, 0.0)
+            return np.asarray(m + off, dtype=float)
+
+        mg, ma = _m(p["gyro_scale_ppm"]), _m(p["accel_scale_ppm"])
+        arw = p["gyro_arw_deg_rt_h"] * math.pi / 180.0 / 60.0  # rad/sqrt(s)
+        vrw = p["accel_vrw_ug_rt_hz"] * UG  # (m/s^2)/sqrt(Hz) = m/s/sqrt(s)
+        g = dth @ mg.T + bg * dt + rng.standard_normal((n, 3)) * arw * math.sqrt(dt)
+        a = dv @ ma.T + ba * dt + rng.standard_normal((n, 3)) * vrw * math.sqrt(dt)
+        g = quantise(g, float(p["gyro_quantum_rad"]))
+        a = quantise(a, float(p["accel_quantum_mps"]))
+        keep = rng.uniform(size=n) >= float(p["drop_prob"])
+        jitter = rng.exponential(max(float(p["rx_jitter_s"]), 1e-12), n)
+    else:
+        bg = np.zeros((n, 3))
+        ba = np.zeros((n, 3))
+        g, a = dth.copy(), dv.copy()
+        keep = np.ones(n, dtype=bool)
+        jitter = np.zeros(n)
+    t_rx = np.maximum.accumulate(t_end + float(p["rx_delay_s"]) + jitter)
+    return ImuOutput(g, a, keep, t_rx, bg, ba)
+
+
+# ---------------------------------------------------------------------------------- GNSS
+
+
+@dataclass
+class GnssOutput:
+    err_enu: Array  # (n, 3) m, the error added in the antenna's local ENU
+    quality: Array  # (n,) 4 fixed, 5 float
+    sigma_enu: Array  # (n, 3) m, what GST says (lon, lat, alt order is E, N, U)
+    vel_err: Array  # (n, 2) m/s
+    latency: Array  # (n,) s
+
+
+def gnss_model(rng: np.random.Generator, n: int, p: dict[str, Any],
+               errors: bool = True) -> GnssOutput:
+    """Per-antenna error: half white, half 60 s Gauss-Markov; float episodes; latency."""
+    dt = 1.0 / float(p["rate_hz"])
+    sig = np.array([p["sigma_h_mm"], p["sigma_h_mm"], p["sigma_v_mm"]]) * 1e-3
+    ws = float(p["white_share"])
+    quality = np.full(n, 4, dtype=int)
+    sigma = np.tile(sig, (n, 1))
+    if not errors:
+        return GnssOutput(np.zeros((n, 3)), quality, sigma, np.zeros((n, 2)),
+                          np.full(n, float(p["latency_s"])))
+    err = (rng.standard_normal((n, 3)) * sig * math.sqrt(ws)
+           + gauss_markov(rng, n, 3, sig * math.sqrt(1.0 - ws), p["gm_corr_time_s"], dt))
+    # float episodes: Poisson arrivals, a large wandering offset, quality 5, honest GST
+    rate = float(p["float_rate_per_h"]) / 3600.0
+    t_run = n * dt
+    k = rng.poisson(rate * t_run) if rate > 0 else 0
+    d_lo, d_hi = p["float_duration_s"]
+    s_lo, s_hi = p["float_sigma_mm"]
+    for _ in range(int(k)):
+        start = rng.uniform(0.0, t_run)
+        dur = rng.uniform(d_lo, d_hi)
+        i0, i1 = int(start / dt), min(n, int((start + dur) / dt))
+        if i1 <= i0:
+            continue
+        s_f = math.exp(rng.uniform(math.log(s_lo), math.log(s_hi))) * 1e-3
+        s3 = np.array([s_f, s_f, 1.5 * s_f])
+        m = i1 - i0
+        off = rng.standard_normal(3) * s3 * math.sqrt(0.5)
+        off = off + gauss_markov(rng, m, 3, s3 * math.sqrt(0.5), 5.0, dt)
+        err[i0:i1] += off
+        quality[i0:i1] = 5
+        sigma[i0:i1] = np.sqrt(sig**2 + s3**2)
+    vel = rng.standard_normal((n, 2)) * float(p["velocity_sigma_mps"])
+    lat = float(p["latency_s"]) + rng.uniform(-1.0, 1.0, n) * float(p["latency_jitter_s"])
+    return GnssOutput(err, quality, sigma, vel, lat)
+
+
+# ---------------------------------------------------------------------------------- weather
+
+
+def weather_noise(rng: np.random.Generator, n: int, p: dict[str, Any],
+                  errors: bool = True) -> Array:
+    """(n, 3) measurement noise of (temperature, pressure, humidity)."""
+    if not errors:
+        return np.zeros((n, 3))
+    s = np.array([p["temp_sigma_c"], p["pressure_sigma_hpa"], p["humidity_sigma_pct"]])
+    return np.asarray(rng.standard_normal((n, 3)) * s, dtype=float)
+
+
+# ---------------------------------------------------------------------------------- encoders
+
+
+def encoder_noise(rng: np.random.Generator, n: int, p: dict[str, Any],
+                  errors: bool = True) -> tuple[Array, Array]:
+    """(n, 2) A-B angle noise (rad) and (n, 6) leg noise (m)."""
+    if not errors:
+        return np.zeros((n, 2)), np.zeros((n, 6))
+    ab = rng.standard_normal((n, 2)) * p["ab_sigma_arcsec"] * ARCSEC
+    legs = rng.standard_normal((n, 6)) * p["leg_sigma_mm"] * 1e-3
+    return np.asarray(ab, dtype=float), np.asarray(legs, dtype=float)
+
+
+def in_intervals(t: Array, intervals: list[tuple[float, float]]) -> Array:
+    """Boolean mask of times inside any [start, end) interval."""
+    t = np.asarray(t, dtype=float)
+    m = np.zeros(t.shape, dtype=bool)
+    for a, b in intervals:
+        m |= (t >= a) & (t < b)
+    return m

@@ -1,0 +1,273 @@
+"""Each sensor's byte stream over a time window: truth -> error model -> wire format.
+
+A window [ta, tb) of one sensor becomes a ``Chunk``: the host times (receive time, or send
+time of a driver's request) and the exact bytes, encoded with the adapters' own encoders.
+The capture writer (``emit``) asks for the whole run at once; the live streamer asks for
+consecutive windows (the sample grids are global, so windows join without a seam).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from adapters.actuators import encode_actuators
+from adapters.geocom import encode_request, parse_request
+from adapters.kvh import encode_frame
+from adapters.nmea import encode_gga, encode_gst, encode_rmc
+from adapters.wxt import encode_wxt
+from api_schema.config import (
+    ActuatorSensor,
+    GnssSensor,
+    ImuSensor,
+    TotalStationSensor,
+    WeatherSensor,
+)
+from fusion.atmosphere import ppm_tm30
+from fusion.ts_measurements import station_frame
+from simulator import attitude as att
+from simulator import sensors
+from simulator.feed_support import FeedSupportTruth
+from simulator.inertial import EarthF, imu_increments
+from simulator.instrument import Instrument, StationGeometry
+
+Array = NDArray[np.float64]
+
+
+@dataclass
+class Chunk:
+    stream: str
+    t: list[float] = field(default_factory=list)
+    data: list[bytes] = field(default_factory=list)
+    dirs: list[str] | None = None  # None: all "rx"
+
+    def add(self, t: float, data: bytes, direction: str = "rx") -> None:
+        self.t.append(t)
+        self.data.append(data)
+        if direction != "rx" or self.dirs is not None:
+            if self.dirs is None:
+                self.dirs = ["rx"] * (len(self.t) - 1)
+            self.dirs.append(direction)
+
+
+def rng_for(seed: int, *labels: object) -> np.random.Generator:
+    key = "/".join(str(x) for x in labels).encode()
+    return np.random.default_rng([seed, *key])
+
+
+def _grid(t0: float, rate: float, ta: float, tb: float) -> tuple[int, Array]:
+    """Global sample grid t0 + k / rate restricted to [ta, tb): first k and the times."""
+    k0 = max(0, math.ceil((ta - t0) * rate - 1e-9))
+    k1 = max(k0, math.ceil((tb - t0) * rate - 1e-9))
+    return k0, t0 + np.arange(k0, k1) / rate
+
+
+def imu_chunk(truth: FeedSupportTruth, s: ImuSensor, p: dict[str, Any], seed: int,
+              ta: float, tb: float, errors: bool = True) -> Chunk:
+    rate = float(s.rate_hz)
+    k0, t_end = _grid(truth.t_begin, rate, ta, tb)
+    out = Chunk(s.name)
+    if t_end.size == 0:
+        return out
+    pp = dict(p, rate_hz=rate)
+    body = truth.cabin if s.body == "cabin" else truth.stewart
+    edges = np.concatenate([[t_end[0] - 1.0 / rate], t_end])
+    mat_bi = att.mat_from_ypr(np.radians(np.asarray(s.mounting.rotation_deg, dtype=float)))
+    lever = np.asarray(s.mounting.lever_arm_m, dtype=float)
+    dth, dv = imu_increments(body, edges, mat_bi, lever, EarthF(truth.origin_ecef))
+    m = sensors.imu_model(rng_for(seed, s.name, k0), t_end, dth, dv, pp, errors)
+    temp = int(p.get("temp_c", 25))
+    g, a, keep, t_rx = m.dtheta.tolist(), m.dvel.tolist(), m.keep, m.t_rx
+    for i in range(t_end.size):
+        if keep[i]:
+            out.t.append(float(t_rx[i]))
+            out.data.append(encode_frame(g[i], a[i], k0 + i, temp_c=temp))  # type: ignore[arg-type]
+    return out
+
+
+def gnss_chunk(truth: FeedSupportTruth, s: GnssSensor, p: dict[str, Any], seed: int,
+               ta: float, tb: float, errors: bool = True,
+               silent: list[tuple[float, float]] | None = None) -> Chunk:
+    rate = float(s.rate_hz)
+    k0, t = _grid(truth.t_begin, rate, ta, tb)
+    out = Chunk(s.name)
+    if t.size == 0:
+        return out
+    pp = dict(p, rate_hz=rate)
+    e = sensors.gnss_model(rng_for(seed, s.name, k0), t.size, pp, errors)
+    pos_c, ypr_c = truth.cabin.pose(t)
+    st = truth.cabin.state(t)
+    mat = att.mat_from_ypr(ypr_c)
+    ant = np.asarray(s.antenna_c_m, dtype=float)
+    w = att.body_rate(st.ypr, st.ypr_d)
+    pos = pos_c + mat @ ant
+    vel = st.vel + np.einsum("nij,nj->ni", mat, np.cross(w, ant))
+    ef = EarthF(truth.origin_ecef)
+    mat_Fn = ef.mat_Fn(pos)
+    pos_meas = pos + np.einsum("nij,nj->ni", mat_Fn, e.err_enu)
+    lat, lon, h = ef.geodetic(pos_meas)
+    v_enu = np.einsum("nji,nj->ni", mat_Fn, vel)[:, :2] + e.vel_err
+    speed = np.hypot(v_enu[:, 0], v_enu[:, 1])
+    track = np.degrees(np.arctan2(v_enu[:, 0], v_enu[:, 1])) % 360.0
+    sep = float(p["geoid_sep_m"])
+    talker = str(p["talker"])
+    gap = float(p["sentence_gap_s"])
+    mask = sensors.in_intervals(t, silent or [])
+    lat_d, lon_d = np.degrees(lat), np.degrees(lon)
+    for i in range(t.size):
+        if mask[i]:
+            continue
+        ti = float(t[i])
+        q = int(e.quality[i])
+        tr = ti + float(e.latency[i])
+        out.add(tr, encode_gga(ti, float(lat_d[i]), float(lon_d[i]), float(h[i]) - sep, sep, q,
+                               int(p["n_sats"]), float(p["hdop"]), talker))
+        sg = e.sigma_enu[i]
+        out.add(tr + gap, encode_gst(ti, float(sg[1]), float(sg[0]), float(sg[2]), talker))
+        out.add(tr + 2 * gap, encode_rmc(ti, float(lat_d[i]), float(lon_d[i]), float(speed[i]),
+                                         float(track[i]), "R" if q == 4 else "F", talker))
+    return out
+
+
+def weather_chunk(truth: FeedSupportTruth, s: WeatherSensor, p: dict[str, Any], seed: int,
+                  ta: float, tb: float, errors: bool = True) -> Chunk:
+    k0, t = _grid(truth.t_begin, float(s.rate_hz), ta, tb)
+    out = Chunk(s.name)
+    if t.size == 0:
+        return out
+    temp, pres, hum = truth.weather(t)
+    noise = sensors.weather_noise(rng_for(seed, s.name, k0), t.size, p, errors)
+    d = float(p["rx_delay_s"])
+    for i in range(t.size):
+        out.add(float(t[i]) + d, encode_wxt(float(temp[i] + noise[i, 0]),
+                                            float(np.clip(hum[i] + noise[i, 2], 0.0, 100.0)),
+                                            float(pres[i] + noise[i, 1])))
+    return out
+
+
+def actuator_chunk(truth: FeedSupportTruth, s: ActuatorSensor, p: dict[str, Any], seed: int,
+                   ta: float, tb: float, errors: bool = True) -> Chunk:
+    k0, t = _grid(truth.t_begin, float(s.rate_hz), ta, tb)
+    out = Chunk(s.name)
+    if t.size == 0:
+        return out
+    ch = truth.chain(t)
+    pp = dict(p, ab_sigma_arcsec=s.ab_sigma_arcsec, leg_sigma_mm=s.leg_sigma_mm)
+    n_ab, n_legs = sensors.encoder_noise(rng_for(seed, s.name, k0), t.size, pp, errors)
+    ab = (ch["ab"] + n_ab).tolist()
+    legs = (ch["legs"] + n_legs).tolist()
+    d = float(p["rx_delay_s"])
+    for i in range(t.size):
+        out.add(float(t[i]) + d, encode_actuators(float(t[i]), ab[i], legs[i]))
+    return out
+
+
+# ---------------------------------------------------------------------------- total stations
+
+
+def make_instrument(truth: FeedSupportTruth, s: TotalStationSensor, p: dict[str, Any],
+                    seed: int, t0: float, errors: bool = True) -> Instrument:
+    ef = EarthF(truth.origin_ecef)
+    pos = np.asarray(s.station_F_m, dtype=float)
+    geom = StationGeometry(pos, station_frame(ef.frame, pos, math.radians(s.hz_zero_azimuth_deg)))
+    prism = np.asarray(truth.cfg.geometry.prisms_s_m[s.prism], dtype=float)
+    lost_iv = truth.scn.rel(p.get("lost", []))
+
+    def prism_at(t: float) -> Array:
+        pos_s, ypr_s = truth.stewart.pose(np.array([t]))
+        return np.asarray(pos_s + att.mat_from_ypr(ypr_s) @ prism, dtype=float)
+
+    def atm(t: float) -> float:
+        return float(truth.atm_ppm(np.array([t]))[0])
+
+    def lost(t: float) -> bool:
+        return bool(sensors.in_intervals(np.array([t]), lost_iv)[0])
+
+    pp = dict(p, angle_sigma_arcsec=s.angle_sigma_arcsec, distance_sigma_mm=s.distance_sigma_mm,
+              distance_sigma_ppm=s.distance_sigma_ppm)
+    return Instrument(s.name, geom, prism_at, atm, lost, pp, rng_for(seed, s.name, "ts"), t0,
+                      s.crc, errors)
+
+
+def ts_dialogue(truth: FeedSupportTruth, s: TotalStationSensor, p: dict[str, Any], seed: int,
+                ta: float, tb: float, errors: bool = True, link_s: float = 0.0005) -> Chunk:
+    """The dialogue of adapters.geocom.GeoComDriver with an instrument, as a capture has it."""
+    inst = make_instrument(truth, s, p, seed, ta, errors)
+    out = Chunk(s.name)
+    state = {"t": ta, "trid": 0}
+    timeout = float(s.reply_timeout_s)
+    turnaround = float(p["turnaround_s"])
+    wait_ms = int(p["wait_ms"])
+
+    def call(rpc: int, params: tuple[object, ...] = ()) -> tuple[int, tuple[Any, ...]] | None:
+        state["trid"] = state["trid"] % 32767 + 1
+        data = encode_request(rpc, params, int(state["trid"]), s.crc)
+        t_tx = float(state["t"])
+        out.add(t_tx, data, "tx")
+        req = parse_request(data)
+        assert req is not None
+        t_rep, rep, _ = inst.handle(req, t_tx + link_s)
+        t_rx = t_rep + link_s
+        if t_rx - t_tx > timeout:
+            if t_rx < tb:
+                out.add(t_rx, rep, "rx")  # arrives late; the driver has given up on it
+            state["t"] = t_tx + timeout + turnaround
+            return None
+        out.add(t_rx, rep, "rx")
+        state["t"] = t_rx + turnaround
+        body = rep.decode().split(":", 1)[1].strip().split(",")
+        return int(body[0]), tuple(body[1:])
+
+    def lock() -> None:
+        call(9013)
+        call(2008, (8, 1))
+
+    def wanted_ppm() -> float:
+        if str(s.ppm_mode) != "instrument":
+            return 0.0
+        temp, pres, hum = truth.weather(np.array([state["t"]]))
+        return round(float(ppm_tm30(float(temp[0]), float(pres[0]), float(hum[0]))), 1)
+
+    def set_ppm(ppm: float) -> None:
+        r = call(2148, (ppm,))
+        if r is not None and r[0] == 0:
+            inst.ppm_set = ppm
+
+    call(0)
+    call(17021, (0,))
+    call(9013)
+    set_ppm(wanted_ppm())
+    call(2008, (8, 1))
+    n = 0
+    lost_in_row = 0
+    while state["t"] < tb:
+        if str(s.ppm_mode) == "instrument":
+            want = wanted_ppm()
+            if abs(want - inst.ppm_set) >= 0.1:
+                set_ppm(want)
+        r = call(2108, (wait_ms, 1))
+        n += 1
+        if r is not None:
+            rc = r[0]
+            if rc in (1285, 1292) or 8700 <= rc < 8800:
+                lost_in_row += 1
+                if lost_in_row > 1:
+                    state["t"] = float(state["t"]) + 0.5
+                lock()
+            else:
+                lost_in_row = 0
+        if p["lock_status_every"] and n % int(p["lock_status_every"]) == 0:
+            st = call(6021)
+            if st is not None and st[0] == 0 and st[1] and st[1][0] == "0":
+                lock()
+    # drop what falls after the window (the last reply may be late)
+    keep = [i for i, t in enumerate(out.t) if t < tb]
+    out.t = [out.t[i] for i in keep]
+    out.data = [out.data[i] for i in keep]
+    if out.dirs is not None:
+        out.dirs = [out.dirs[i] for i in keep]
+    return out
