@@ -34,9 +34,18 @@ def format_duration(s: float) -> str:
     return f"{h}:{m:02d}:{sec:02d}" if h else f"{m}:{sec:02d}"
 
 
+def _bytes(x: float) -> str:
+    for scale, prefix in ((1e9, "G"), (1e6, "M"), (1e3, "k")):
+        if abs(x) >= scale:
+            return f"{x / scale:.1f} {prefix}B"
+    return f"{x:.0f} B"
+
+
 def format_amount(x: float, unit: str) -> str:
     if unit == "s":
         return format_duration(x)
+    if unit == "B":
+        return _bytes(x)
     if abs(x) >= 1e6:
         return f"{x / 1e6:.2f}M{unit and ' ' + unit}"
     if abs(x) >= 1e4:
@@ -49,6 +58,8 @@ def format_rate(rate: float, unit: str) -> str:
         return "-"
     if unit == "s":
         return f"{rate:.1f}x real time"
+    if unit == "B":
+        return f"{_bytes(rate)}/s"
     if rate >= 1e4:
         return f"{rate / 1e3:.1f}k {unit}/s"
     return f"{rate:.1f} {unit}/s"

@@ -20,6 +20,7 @@ DEFAULT_URL = "http://127.0.0.1:8080"
 EXIT_READY = 0
 EXIT_NOT_READY = 1
 EXIT_UNREACHABLE = 2
+MAX_PROBLEMS = 3
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -74,13 +75,13 @@ def describe(h: Health, ready: bool) -> list[str]:
             f"{_deg(n.sigma_attitude_deg)}; sources {sources}"
         )
     bad = [s for s in h.sensors if not s.ok or not s.connected]
-    ok_count = len(h.sensors) - len(bad)
-    line = f"  sensors  {ok_count}/{len(h.sensors)} healthy"
-    if bad:
-        line += "; " + "; ".join(
-            f"{s.name} {s.problem or ('disconnected' if not s.connected else 'unhealthy')}"
-            for s in bad
-        )
+    line = f"  sensors  {len(h.sensors) - len(bad)}/{len(h.sensors)} healthy"
+    by_problem: dict[str, list[str]] = {}
+    for s in bad:
+        why = s.problem or ("disconnected" if not s.connected else "unhealthy")
+        by_problem.setdefault(why, []).append(s.name)
+    if by_problem:
+        line += "; " + "; ".join(f"{_names(names)} {why}" for why, names in by_problem.items())
     lines.append(line)
     z = h.zenoh
     if z:
@@ -90,9 +91,20 @@ def describe(h: Health, ready: bool) -> list[str]:
         if z.get("last_error"):
             parts.append(f"last error {z['last_error']}")
         lines.append("  zenoh    " + ", ".join(parts))
-    for p in h.problems:
+    # the service's problem list repeats the sensors' ones ("name: why"): print the others
+    named = tuple(f"{s.name}: " for s in bad)
+    extra = [p for p in h.problems if not p.startswith(named)] if named else list(h.problems)
+    for p in extra[:MAX_PROBLEMS]:
         lines.append(f"  problem  {p}")
+    if len(extra) > MAX_PROBLEMS:
+        lines.append(f"  problem  ... and {len(extra) - MAX_PROBLEMS} more (see GET /health)")
     return lines
+
+
+def _names(names: list[str]) -> str:
+    if len(names) <= 3:
+        return ", ".join(names)
+    return f"{', '.join(names[:2])} and {len(names) - 2} more"
 
 
 def main(args: argparse.Namespace) -> int:

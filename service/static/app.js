@@ -223,25 +223,35 @@ function renderSensors(sensors) {
   });
 }
 
+const ZENOH_FIRST = ["mode", "open", "zid", "peers", "routers", "controllers", "matching", "liveliness", "published", "last_error"];
+
+function zenohValue(v) {
+  if (v === null || v === undefined) return "none";
+  if (v === true) return "yes";
+  if (v === false) return "no";
+  if (Array.isArray(v)) return v.length ? `${v.length}: ${v.map((x) => (typeof x === "object" ? JSON.stringify(x) : String(x))).join(", ")}` : "none";
+  if (typeof v === "object") {
+    const e = Object.entries(v);
+    return e.length ? e.map(([k, x]) => `${k} ${typeof x === "object" ? JSON.stringify(x) : x}`).join(", ") : "none";
+  }
+  return String(v);
+}
+
 function renderZenoh(z) {
   const dl = $("#zenoh");
-  const entries = Object.entries(z);
-  const html = [];
-  if (!entries.length) html.push(["status", "no Zenoh information"]);
-  for (const [k, v] of entries) {
-    let text;
-    if (Array.isArray(v)) text = v.length ? `${v.length}: ${v.map((x) => (typeof x === "object" ? JSON.stringify(x) : String(x))).join(", ")}` : "none";
-    else if (v && typeof v === "object") text = JSON.stringify(v);
-    else text = String(v);
-    html.push([k, text]);
-  }
-  const key = JSON.stringify(html);
+  const keys = Object.keys(z);
+  const rank = (k) => { const i = ZENOH_FIRST.findIndex((f) => k === f || k.startsWith(f)); return i < 0 ? 99 : i; };
+  keys.sort((a, b) => rank(a) - rank(b));
+  const rows = keys.length ? keys.map((k) => [k.replace(/_/g, " "), zenohValue(z[k]), k]) : [["status", "no Zenoh information", ""]];
+  const key = JSON.stringify(rows);
   if (dl.dataset.key === key) return;
   dl.dataset.key = key;
   dl.textContent = "";
-  for (const [k, text] of html) {
+  for (const [k, text, raw] of rows) {
     const dt = document.createElement("dt"); dt.textContent = k;
     const dd = document.createElement("dd"); dd.textContent = text; dd.title = text;
+    if ((raw === "open" || raw === "liveliness") && text === "no") dd.className = "bad";
+    if (raw === "last_error" && text !== "none") dd.className = "bad";
     dl.append(dt, dd);
   }
 }

@@ -166,7 +166,18 @@ class FakePlant:
                 uptime_s=t - self.t0 + 4000.0,
                 navigators=navs,
                 sensors=sensors,
-                zenoh={"mode": "peer", "peers": ["a1b2c3"], "controllers": ["cable-ctl"]},
+                zenoh={
+                    "mode": "peer",
+                    "open": True,
+                    "listen": ["tcp/127.0.0.1:7447"],
+                    "key_prefix": "fast/feed",
+                    "published": {"cabin": 50 * self.step, "stewart": 50 * self.step},
+                    "liveliness": True,
+                    "last_error": None,
+                    "zid": "a1b2c3d4e5f6",
+                    "routers": 0,
+                    "peers": 1,
+                },
                 problems=list(self.problems),
             )
             snap = {

@@ -12,7 +12,7 @@ import termios
 
 import pytest
 
-from service.progress import Progress, format_duration, progress_for
+from service.progress import Progress, format_amount, format_duration, format_rate, progress_for
 
 
 class FakeClock:
@@ -116,6 +116,8 @@ def test_unknown_total_and_formats():
     line = bar.line()
     assert "%" not in line and "[" not in line and "20.0k frames" in line
     assert format_duration(3725) == "1:02:05"
+    assert format_amount(12_345_678, "B") == "12.3 MB"
+    assert format_rate(2.5e6, "B") == "2.5 MB/s"
     assert format_duration(float("nan")) == "--:--"
     assert progress_for("x", quiet=True) is None
     assert isinstance(progress_for("x"), Progress)

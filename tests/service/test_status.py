@@ -124,3 +124,19 @@ def test_as_a_script_for_the_engineer_on_call(server: LiveServer, plant: FakePla
     )
     assert proc.returncode == 1, proc.stderr
     assert "NOT READY" in proc.stdout
+
+
+def test_many_lost_sensors_still_fit_in_a_few_lines(
+    server: LiveServer, plant: FakePlant, capsys: pytest.CaptureFixture[str]
+):
+    plant.down.update({"gnss1", "gnss2", "gnss3", "gnss4", "gnss5", "gnss6", "ts1"})
+    plant.problems.extend(f"gnss{k}: no data for 30 s" for k in range(1, 7))
+    plant.problems.extend(["cabin navigator: ins_only", "a", "b", "c"])
+    assert run(server.url) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert len(out) <= 10
+    sensors = next(line for line in out if line.startswith("  sensors"))
+    assert sensors == "  sensors  9/16 healthy; gnss1, gnss2 and 5 more no data for 30 s"
+    problems = [line for line in out if line.startswith("  problem")]
+    assert problems[0] == "  problem  cabin navigator: ins_only"
+    assert problems[-1] == "  problem  ... and 1 more (see GET /health)"
