@@ -245,6 +245,13 @@ class ZenohOutput(Strict):
     pose_rate_hz: float = Field(50.0, gt=0, le=1000)
     health_rate_hz: float = Field(1.0, gt=0, le=10)
     instance: str = Field("feednav-1", pattern=r"^[A-Za-z0-9_-]{1,64}$")
+    username: str | None = Field(
+        None, description="Zenoh user-password authentication: user name (router ACL subject)"
+    )
+    password_file: str | None = Field(None, description="file whose first line is the password")
+    password_env: str = Field(
+        "FEEDNAV_ZENOH_PASSWORD", description="environment variable with the password"
+    )
 
 
 class RestConfig(Strict):

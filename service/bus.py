@@ -13,10 +13,12 @@ import asyncio
 import contextlib
 import json
 import logging
+import os
 import random
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import zenoh
@@ -29,6 +31,20 @@ log = logging.getLogger("feednav.bus")
 ActuatorBytes = Callable[[bytes, float], None]
 
 
+def zenoh_password(out: ZenohOutput) -> str | None:
+    """The Zenoh password from ``password_env``, else the first line of ``password_file``."""
+    v = os.environ.get(out.password_env, "").strip()
+    if v:
+        return v
+    if out.password_file:
+        try:
+            lines = Path(out.password_file).read_text(encoding="utf-8").splitlines()
+        except OSError:
+            return None
+        return lines[0].strip() if lines else None
+    return None
+
+
 def zenoh_config(out: ZenohOutput) -> zenoh.Config:
     """The session configuration for ``out`` (multicast scouting off unless asked)."""
     conf = zenoh.Config()
@@ -36,6 +52,11 @@ def zenoh_config(out: ZenohOutput) -> zenoh.Config:
     conf.insert_json5("listen/endpoints", json.dumps(list(out.listen)))
     conf.insert_json5("connect/endpoints", json.dumps(list(out.connect)))
     conf.insert_json5("scouting/multicast/enabled", json.dumps(out.multicast_scouting))
+    if out.username:
+        conf.insert_json5(
+            "transport/auth/usrpwd",
+            json.dumps({"user": out.username, "password": zenoh_password(out) or ""}),
+        )
     # we retry open() ourselves; inside one attempt do not wait forever
     if out.mode == "client":
         conf.insert_json5("connect/timeout_ms", "2000")

@@ -21,9 +21,15 @@ from tests.service.netutil import free_port, service_config, zenoh_client_config
 
 def estimate(body: str, t: float) -> NavEstimate:
     return NavEstimate(
-        t=t, body=body, pos_F=(0.5, -0.25, 160.5), vel_F=(0.0, 0.0, 0.0),
-        quat_Fb=(1.0, 0.0, 0.0, 0.0), ypr_deg=(0.0, 0.0, 0.0),
-        sigma_pos_m=(0.01, 0.01, 0.01), sigma_att_deg=(0.05, 0.05, 0.05), mode=Mode.TS_INS,
+        t=t,
+        body=body,
+        pos_F=(0.5, -0.25, 160.5),
+        vel_F=(0.0, 0.0, 0.0),
+        quat_Fb=(1.0, 0.0, 0.0, 0.0),
+        ypr_deg=(0.0, 0.0, 0.0),
+        sigma_pos_m=(0.01, 0.01, 0.01),
+        sigma_att_deg=(0.05, 0.05, 0.05),
+        mode=Mode.TS_INS,
     )
 
 
@@ -46,7 +52,9 @@ async def test_health_get_liveliness_actuators(tmp_path: Path) -> None:
     tok_sub = peer.liveliness().declare_subscriber(
         keys.liveliness_all, lambda s: alive.put((str(s.kind), str(s.key_expr))), history=True
     )
-    h_sub = peer.declare_subscriber(keys.health, lambda s: health.put(json.loads(s.payload.to_bytes())))
+    h_sub = peer.declare_subscriber(
+        keys.health, lambda s: health.put(json.loads(s.payload.to_bytes()))
+    )
     try:
         assert await svc.start(asyncio.Event())
         kind, key = await asyncio.to_thread(alive.get, True, 10)
@@ -82,8 +90,11 @@ async def test_health_get_liveliness_actuators(tmp_path: Path) -> None:
     h_sub.undeclare()
     await asyncio.to_thread(peer.close)
     assert svc.capture is not None
-    recs = [r for r in CaptureReader.open(svc.capture.path).records()
-            if r.stream == ZENOH_ACTUATORS_STREAM]
+    recs = [
+        r
+        for r in CaptureReader.open(svc.capture.path).records()
+        if r.stream == ZENOH_ACTUATORS_STREAM
+    ]
     assert [r.data for r in recs] == [msg] * 3
     st = svc.bank.stats(ZENOH_ACTUATORS_STREAM)
     assert st is not None and st.frames == 3

@@ -1,0 +1,20 @@
+# FeedNav service image (also runs the simulator: entrypoint python -m simulator.live).
+FROM python:3.11-slim
+
+ENV PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 PIP_NO_CACHE_DIR=1
+WORKDIR /app
+COPY pyproject.toml README.md ./
+COPY api_schema ./api_schema
+COPY adapters ./adapters
+COPY fusion ./fusion
+COPY service ./service
+COPY simulator ./simulator
+COPY config ./config
+RUN pip install . && useradd --system --uid 10001 feednav \
+    && mkdir -p /var/lib/feednav/captures && chown -R feednav /var/lib/feednav
+USER feednav
+EXPOSE 8080
+HEALTHCHECK --interval=5s --timeout=3s --retries=6 \
+  CMD python -c "import urllib.request as u; u.urlopen('http://127.0.0.1:8080/readyz', timeout=2)"
+ENTRYPOINT ["feednav"]
+CMD ["run", "--config", "/app/config/feednav.example.toml"]

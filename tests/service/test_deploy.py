@@ -1,0 +1,147 @@
+"""docker-compose.yml, Dockerfile and the router ACL (the ACL checked on a real Zenoh router)."""
+
+from __future__ import annotations
+
+import json
+import queue
+import re
+import time
+from pathlib import Path
+from typing import Any
+
+import yaml
+import zenoh
+
+from service.settings import env_overrides, load_config
+from tests.service.netutil import free_port
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def compose() -> dict[str, Any]:
+    data = yaml.safe_load((REPO / "docker-compose.yml").read_text())
+    assert isinstance(data, dict)
+    return data
+
+
+def test_compose_structure() -> None:
+    c = compose()
+    svcs = c["services"]
+    assert set(svcs) == {"zenohd", "feednav", "simulator"}
+    z = svcs["zenohd"]
+    m = re.fullmatch(r"eclipse/zenoh:(\d+)\.(\d+)\.(\d+)", z["image"])
+    assert m is not None
+    import importlib.metadata
+
+    binding = importlib.metadata.version("eclipse-zenoh").split(".")
+    assert [m.group(1), m.group(2)] == binding[:2], "router pinned to the binding's minor"
+    for name in ("zenohd", "feednav"):
+        hc = svcs[name]["healthcheck"]
+        assert hc["test"][0] == "CMD" and hc["interval"] and hc["retries"] > 0
+    mounts = [v.split(":")[0] for v in z["volumes"]]
+    for m_ in mounts:
+        assert (REPO / m_).exists(), m_
+    assert "./deploy/zenoh-router.json5" in mounts
+    f = svcs["feednav"]
+    assert f["build"] == "." and f["depends_on"]["zenohd"]["condition"] == "service_healthy"
+    for p in f["ports"] + z["ports"]:
+        assert p.startswith("127.0.0.1:"), "published on the host's loopback only"
+    sim = svcs["simulator"]
+    assert sim["profiles"] == ["sim"] and sim["network_mode"] == "service:feednav"
+    for v in f["volumes"] + sim["volumes"]:
+        src = v.split(":")[0]
+        assert not src.startswith("./") or (REPO / src).exists(), src
+    assert "feednav-captures" in c["volumes"]
+
+
+def test_compose_environment_makes_a_valid_config() -> None:
+    env = {k: str(v) for k, v in compose()["services"]["feednav"]["environment"].items()}
+    env = {k: v for k, v in env.items() if not v.startswith("${")}
+    cfg = load_config(REPO / "config" / "feednav.example.toml", environ=env)
+    assert cfg.output.mode == "client" and cfg.output.listen == []
+    assert cfg.output.connect == ["tcp/zenohd:7447"] and cfg.output.username == "feednav"
+    assert cfg.rest.host == "0.0.0.0"
+    assert "rest" in env_overrides(env)
+
+
+def test_dockerfile_builds_the_cli() -> None:
+    text = (REPO / "Dockerfile").read_text()
+    assert re.search(r"^FROM python:3\.11", text, re.M)
+    assert 'ENTRYPOINT ["feednav"]' in text and "USER feednav" in text
+    for pkg in ("api_schema", "adapters", "fusion", "service", "simulator"):
+        assert f"COPY {pkg} ./{pkg}" in text
+
+
+def _session(
+    mode: str,
+    endpoint: str,
+    user: str | None = None,
+    pw: str | None = None,
+    router_file: Path | None = None,
+    users: Path | None = None,
+) -> zenoh.Session:
+    if router_file is not None:
+        conf = zenoh.Config.from_file(str(router_file))
+        conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
+        conf.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(str(users)))
+    else:
+        conf = zenoh.Config()
+        conf.insert_json5("mode", json.dumps(mode))
+        conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        if user is not None:
+            conf.insert_json5("transport/auth/usrpwd", json.dumps({"user": user, "password": pw}))
+    return zenoh.open(conf)
+
+
+def test_router_acl_lets_only_the_service_publish_poses() -> None:
+    users_file = REPO / "deploy" / "zenoh-users.txt"
+    users = dict(line.split(":", 1) for line in users_file.read_text().split())
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    router = _session(
+        "router", ep, router_file=REPO / "deploy" / "zenoh-router.json5", users=users_file
+    )
+    opened = [router]
+    try:
+
+        def client(user: str) -> zenoh.Session:
+            s = _session("client", ep, user, users[user])
+            opened.append(s)
+            return s
+
+        viewer = client("operator")
+        got: queue.Queue[tuple[str, bytes]] = queue.Queue()
+        subs = [
+            viewer.declare_subscriber(k, lambda s: got.put((str(s.key_expr), s.payload.to_bytes())))
+            for k in ("fast/feed/cabin/pose", "fast/feed/stewart/actuators")
+        ]
+        service = client("feednav")
+        cable = client("cable-controller")
+        stewart = client("stewart-controller")
+        time.sleep(0.5)
+        cable.put("fast/feed/cabin/pose", b"spoof")
+        stewart.put("fast/feed/cabin/pose", b"spoof")
+        service.put("fast/feed/stewart/actuators", b"not-yours")
+        service.put("fast/feed/cabin/pose", b"real")
+        stewart.put("fast/feed/stewart/actuators", b"encoders")
+        time.sleep(0.5)
+        seen = []
+        while not got.empty():
+            seen.append(got.get())
+        assert sorted(seen) == [
+            ("fast/feed/cabin/pose", b"real"),
+            ("fast/feed/stewart/actuators", b"encoders"),
+        ]
+        for s in subs:
+            s.undeclare()
+        # a session without valid credentials does not get in at all
+        try:
+            intruder = _session("client", ep, "operator", "wrong")
+        except Exception:
+            pass
+        else:
+            opened.append(intruder)
+            raise AssertionError("router accepted a wrong password")
+    finally:
+        for s in reversed(opened):
+            s.close()
