@@ -6,6 +6,14 @@ next send is whatever is newest then), so a forgotten tab costs one socket and a
 buffer. The snapshot is encoded at most once per tick however many clients there are, the
 configuration is sent once per connection and again only when it changes, and the number of
 concurrent streams is capped (503 with Retry-After beyond it; the page retries by itself).
+
+The snapshot is ``{"t": UTC s, "poses": {"cabin": Pose json | None, "stewart": ...},
+"health": Health json, "config": config json (redacted again here), "history": optional}``.
+``history``, when given, is ``{"cabin": [Pose json, ...], "stewart": [...]}`` (oldest first,
+a few minutes at most); the page uses it to fill its plots when it (re)connects.
+
+Events: ``event: config`` (the configuration), then unnamed events with ``id: <tick>`` whose
+data is the snapshot without its config, and ``event: bye`` when the server closes the stream.
 """
 
 from __future__ import annotations

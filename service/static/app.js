@@ -2,7 +2,7 @@
 "use strict";
 
 const HISTORY_S = 300;          // plot window, seconds
-const HISTORY_STEP_S = 0.2;     // at most one stored point per body per 0.2 s (<= 1500 points)
+const HISTORY_STEP_S = 0.2;     // about one stored point per body per 0.2 s (<= 2000 points)
 const STALE_AFTER_S = 3.0;      // no message this long: show "disconnected" and reconnect
 const BODIES = ["cabin", "stewart"];
 const MODES = {
@@ -25,6 +25,8 @@ const state = {
   history: { cabin: [], stewart: [] },
   lastHist: { cabin: -Infinity, stewart: -Infinity },
   messages: 0,
+  sinceConnect: 0,
+  lastPose: { cabin: null, stewart: null },
   retryTimer: null,
   snapT: null,
 };
@@ -64,13 +66,15 @@ function connect() {
   if (state.es) state.es.close();
   const es = new EventSource("/stream");
   state.es = es;
-  es.onopen = () => { state.lastMessage = performance.now(); };
+  state.sinceConnect = 0;
+  es.onopen = () => { state.lastMessage = performance.now(); state.sinceConnect = 0; };
   es.onmessage = (ev) => {
     state.lastMessage = performance.now();
     let snap;
     try { snap = JSON.parse(ev.data); } catch (e) { return; }
     setConnected(true);
     state.messages += 1;
+    state.sinceConnect += 1;
     render(snap);
   };
   es.addEventListener("config", (ev) => {
@@ -130,11 +134,11 @@ function render(snap) {
   else if (health.ready === false) setBadge($("#ready"), "bad", "✖", "NOT READY");
   else setBadge($("#ready"), "none", "?", "NO HEALTH");
 
-  if (snap.history && state.messages === 1) seedHistory(snap.history);
+  if (snap.history && state.sinceConnect === 1) seedHistory(snap.history);
   for (const body of BODIES) {
     const pose = (snap.poses || {})[body] || null;
     renderBody(body, pose, navigatorOf(health, body), t);
-    if (pose) remember(body, pose);
+    if (pose) { remember(body, pose); state.lastPose[body] = pose; }
     drawPlot(body);
   }
   renderSensors(health.sensors || []);
@@ -287,7 +291,8 @@ function renderConfig(cfg) {
 // ---- history and plots ------------------------------------------------------------------
 
 function remember(body, pose) {
-  if (!fin(pose.t) || pose.t - state.lastHist[body] < HISTORY_STEP_S) return;
+  // 25 % slack: poses 0.2 s apart with jitter must not lose every other point
+  if (!fin(pose.t) || pose.t - state.lastHist[body] < 0.75 * HISTORY_STEP_S) return;
   if (pose.t < state.lastHist[body]) state.history[body].length = 0; // time went back: restart
   state.lastHist[body] = pose.t;
   const p = pose.position, a = pose.attitude, sp = pose.sigma_position, sa = pose.sigma_attitude;
@@ -297,7 +302,8 @@ function remember(body, pose) {
   let drop = 0;
   while (drop < h.length && h[drop][0] < cutoff) drop += 1;
   if (drop) h.splice(0, drop);
-  if (h.length > HISTORY_S / HISTORY_STEP_S + 10) h.splice(0, h.length - HISTORY_S / HISTORY_STEP_S);
+  const cap = Math.ceil(HISTORY_S / (0.75 * HISTORY_STEP_S));
+  if (h.length > cap) h.splice(0, h.length - cap);
 }
 
 function seedHistory(history) {

@@ -104,9 +104,15 @@ def test_page_follows_the_service(browser: Any, tmp_path: Path):
     errors: list[str] = []
     page.on("pageerror", lambda e: errors.append(str(e)))
     try:
+        now = time.time()
+        plant.extra["history"] = {
+            "cabin": [plant.pose("cabin", now - 60.0 + 0.5 * k) for k in range(120)]
+        }
         with Ticker(plant):
             page.goto(server.url + "/")
             page.wait_for_selector("#conn.state-good", timeout=10_000)
+            assert page.evaluate("state.history.cabin.length") >= 120, "seeded from history"
+            assert page.evaluate("state.history.stewart.length") < 20
             assert "LIVE" in page.inner_text("#conn")
             x = page.locator('#card-cabin [data-k="x"]')
             first = x.inner_text()
@@ -174,6 +180,32 @@ def test_page_follows_the_service(browser: Any, tmp_path: Path):
     finally:
         page.close()
         server.stop(before=router.close_streams)
+
+
+def test_plot_history_stays_bounded(browser: Any):
+    plant = FakePlant()
+    router = make_router(plant.snapshot, 10.0)
+    app = FastAPI()
+    app.include_router(router)
+    with LiveServer(app) as server:
+        page = browser.new_page(viewport=VIEWPORT)
+        try:
+            page.goto(server.url + "/")
+            page.wait_for_selector("#conn.state-good", timeout=10_000)
+            n, span = page.evaluate(
+                """() => {
+                  const p = structuredClone(state.lastPose.stewart);
+                  for (let k = 0; k < 20000; k++) { p.t += 0.1; remember('stewart', p); }
+                  const h = state.history.stewart;
+                  return [h.length, h[h.length - 1][0] - h[0][0]];
+                }"""
+            )
+        finally:
+            page.close()
+            router.close_streams()
+    # 2000 s of poses at 10 Hz: five minutes kept, one point per 0.2 s
+    assert 1400 <= n <= 1510
+    assert 295 <= span <= 300
 
 
 def test_page_retries_when_the_stream_is_refused(browser: Any):

@@ -83,6 +83,8 @@ def test_page_and_static_files_are_served_without_cdn(live: tuple[LiveServer, St
         assert c.get("/static/%2e%2e/stream.py").status_code == 404
         assert c.get("/static/..%2fstream.py").status_code == 404
         assert c.get("/static/").status_code == 404
+        paths = c.get("/openapi.json").json()["paths"]
+        assert "/stream" in paths and "/" not in paths and not any("static" in p for p in paths)
     for path in STATIC_DIR.rglob("*"):
         if path.suffix in (".html", ".js", ".css") and "vendor" not in path.parts:
             text = path.read_text()
