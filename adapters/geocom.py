@@ -220,6 +220,12 @@ def parse_reply(line: bytes) -> GeoComReply | None:
     return None if isinstance(r, str) else r
 
 
+def trid_is_past(trid: int, current: int) -> bool:
+    """Return True when ``trid`` was issued before ``current`` (within half the TrId space)."""
+    d = (current - trid) % TRID_MAX
+    return 0 < d < TRID_MAX // 2
+
+
 def is_lost_lock(rc: int) -> bool:
     """Return True for the codes after which the driver locks in again."""
     return rc in RC_LOST or 8700 <= rc < 8800
@@ -305,7 +311,6 @@ class GeoComDriver:
         self.mean_latency_s: float | None = None
         self._trid = 0
         self._last_rx = 0.0
-        self._sent: dict[int, float] = {}
         self._replies: asyncio.Queue[object] = asyncio.Queue()
         self._obs: asyncio.Queue[TsObservation] = asyncio.Queue(maxsize=queue_size)
         self._stopping = False
@@ -370,9 +375,6 @@ class GeoComDriver:
         writer.write(data)
         await writer.drain()
         self.requests += 1
-        self._sent[trid] = t_tx
-        if len(self._sent) > 64:
-            self._sent.pop(next(iter(self._sent)))
         deadline = t_tx + self.reply_timeout_s
         while True:
             remaining = deadline - self.clock()
@@ -393,7 +395,7 @@ class GeoComDriver:
                 self.stats.drop(rep)
                 continue
             if rep.trid != trid:
-                self.stats.drop("late" if rep.trid in self._sent else "mismatched")
+                self.stats.drop("late" if trid_is_past(rep.trid, trid) else "mismatched")
                 continue
             if t_rx > deadline:
                 self.stats.drop("late")
@@ -507,7 +509,7 @@ class GeoComCaptureDecoder:
         self._tx = LineFramer(max_len=1024, start=b"%", stats=DecoderStats())
         self._rx = LineFramer(max_len=1024, start=b"%", stats=self.stats)
         self._out: tuple[GeoComRequest, float] | None = None
-        self._sent: dict[int, float] = {}
+        self._last_trid: int | None = None
 
     def feed(self, data: bytes, t: float, direction: str = "rx") -> list[TsObservation]:
         """Add one capture chunk; return the observations it completed."""
@@ -518,9 +520,7 @@ class GeoComCaptureDecoder:
                 req = parse_request(line)
                 if req is not None and req.trid is not None:
                     self._out = (req, t)
-                    self._sent[req.trid] = t
-                    if len(self._sent) > 64:
-                        self._sent.pop(next(iter(self._sent)))
+                    self._last_trid = req.trid
             return out
         for line in self._rx.feed(data):
             rep = parse_reply_ex(line)
@@ -528,7 +528,10 @@ class GeoComCaptureDecoder:
                 self.stats.drop(rep)
                 continue
             if self._out is None or rep.trid != self._out[0].trid:
-                self.stats.drop("late" if rep.trid in self._sent else "mismatched")
+                past = self._last_trid is not None and (
+                    rep.trid == self._last_trid or trid_is_past(rep.trid, self._last_trid)
+                )
+                self.stats.drop("late" if past else "mismatched")
                 continue
             req, t_tx = self._out
             self._out = None
