@@ -623,7 +623,7 @@ class NmeaDecoder:
             vel = (ep.vel.speed * math.sin(tr), ep.vel.speed * math.cos(tr))
         fix = GnssFix(
             t=t, antenna=self.antenna, lat_deg=g.lat, lon_deg=g.lon,
-            h_m=g.alt_msl + (g.geoid_sep or 0.0), quality=int(g.quality),
+            h_m=g.alt_msl + (g.geoid_sep or 0.0), quality=int(g.quality or 0),
             sigma_enu_m=sigma, vel_en_mps=vel, n_sats=g.n_sats or 0, t_rx=ep.t_rx,
         )
         self.stats.last_t = t
