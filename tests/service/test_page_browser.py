@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import os
 import threading
 import time
@@ -94,6 +95,33 @@ def plot_ink(page: Any, body: str) -> int:
     )
 
 
+def grey_stats(page: Any, selector: str) -> tuple[float, float]:
+    """Mean and spread of the grey level of an element seen through a grey screen."""
+    image_mod = pytest.importorskip("PIL.Image")
+    png = page.locator(selector).screenshot()
+    img = image_mod.open(io.BytesIO(png)).convert("L")
+    px = img.tobytes()
+    mean = sum(px) / len(px)
+    return mean, (sum((p - mean) ** 2 for p in px) / len(px)) ** 0.5
+
+
+def check_grey_readable(page: Any) -> None:
+    """Health and mode must differ on a monochrome screen, not only in hue."""
+    page.evaluate("document.documentElement.style.filter = 'grayscale(1)'")
+    try:
+        good_row = grey_stats(page, 'tr[data-sensor="gnss2"] td.bad')
+        bad_row = grey_stats(page, 'tr[data-sensor="gnss3"] td.bad')
+        good_mode = grey_stats(page, "#card-stewart .mode")
+        warn_mode = grey_stats(page, "#card-cabin .mode")
+    finally:
+        page.evaluate("document.documentElement.style.filter = ''")
+    assert abs(bad_row[0] - good_row[0]) > 20, (good_row, bad_row)
+    assert abs(warn_mode[0] - good_mode[0]) > 20, (good_mode, warn_mode)
+    assert page.inner_text('tr[data-sensor="gnss3"] td.status') != page.inner_text(
+        'tr[data-sensor="gnss2"] td.status'
+    )
+
+
 def test_page_follows_the_service(browser: Any, tmp_path: Path):
     plant = FakePlant()
     router = make_router(plant.snapshot, 10.0)
@@ -158,6 +186,7 @@ def test_page_follows_the_service(browser: Any, tmp_path: Path):
             page.screenshot(path=str(shot), full_page=True)
             assert shot.stat().st_size > 20_000
             assert boxes(page) == layout, "nothing moves when states change"
+            check_grey_readable(page)
 
             # The service restarts: the page says so, then picks up again by itself.
             port = server.port
