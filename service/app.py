@@ -24,7 +24,7 @@ from api_schema.config import FeedNavConfig, Sensor
 from api_schema.health import Health, NavigatorHealth, SensorHealth
 from api_schema.keys import Keys
 from api_schema.pose import Pose
-from fusion.types import Mode, NavEstimate, NavStatus
+from fusion.types import Mode, NavEstimate, NavStatus, WeatherSample
 from service.api import make_app, wrap
 from service.bus import ZenohBus
 from service.capture import CaptureWriter, capture_name
@@ -102,7 +102,9 @@ class Service:
         self.fusion = FusionTask(self.pipeline, self.decimator, sink=self._on_estimate)
         self.bus = ZenohBus(cfg.output, on_actuators=self._on_zenoh_actuators)
         self.metrics_ = Metrics(self.health, lambda: self.fusion.stats)
-        self.links = SensorLinks(cfg, self.chunk, self._ppm_for_instrument)
+        self.links = SensorLinks(
+            cfg, self.bank, self._link_chunk, self._samples, self._ppm_for_instrument
+        )
         self.capture: CaptureWriter | None = None
         self.server: _Server | None = None
         self.http_port: int | None = None
@@ -173,19 +175,31 @@ class Service:
     # ---- data path ----
 
     def chunk(self, stream: str, direction: str, data: bytes, t: float) -> None:
-        """Every byte chunk a link moved: capture it, decode it, queue its samples."""
+        """A chunk for the bank to decode: capture it, decode it, queue its samples."""
         if self.capture is not None:
             self.capture.write(t, stream, direction, data)
         samples = self.bank.feed(stream, direction, data, t)
         if samples:
-            m = self.meters.get(stream)
-            if m is None:
-                m = self.meters[stream] = RateMeter()
-            m.record(t, len(samples))
-            for s in samples:
-                self.fusion.submit(stream, s)
-                if stream in self.links.weather_streams and hasattr(s, "temp_c"):
-                    self._last_weather = (s.temp_c, s.pressure_hpa, s.humidity_pct)  # type: ignore[union-attr]
+            self._samples(stream, samples, t)
+
+    def _link_chunk(self, stream: str, direction: str, data: bytes, t: float) -> None:
+        if self.links.is_decoded_by_bank(stream):
+            self.chunk(stream, direction, data, t)
+        elif self.capture is not None:
+            self.capture.write(t, stream, direction, data)
+
+    def _samples(self, stream: str, samples: list[Any], t: float | None = None) -> None:
+        """Decoded samples of ``stream``, in arrival order, to the fusion task."""
+        m = self.meters.get(stream)
+        if m is None:
+            m = self.meters[stream] = RateMeter()
+        m.record(time.time() if t is None else t, len(samples))
+        for s in samples:
+            self.fusion.submit(stream, s)
+        if stream in self.links.weather_streams and samples:
+            w = samples[-1]
+            if isinstance(w, WeatherSample):
+                self._last_weather = (w.temp_c, w.pressure_hpa, w.humidity_pct)
 
     def _on_zenoh_actuators(self, data: bytes, t: float) -> None:
         self.chunk(ZENOH_ACTUATORS_STREAM, "rx", data, t)
@@ -255,7 +269,7 @@ class Service:
         connected = bool(link.get("connected", False))
         problem = None
         if not connected:
-            problem = str(link.get("error") or "not connected")
+            problem = str(link.get("last_error") or "not connected")
         elif age is None:
             problem = "no samples yet"
         else:
@@ -263,22 +277,25 @@ class Service:
             if age > limit:
                 problem = f"silent for {age:.1f} s"
         dropped = dict(st.dropped) if st is not None else {}
-        for reason, n in self.fusion.stats.dropped.items():
-            if reason == s.name:
-                dropped["queue_full"] = n
+        queue_drops = self.fusion.stats.dropped.get(s.name)
+        if queue_drops:
+            dropped["fusion_queue_full"] = queue_drops
+        detail = link.get("detail") or {}
+        if detail.get("udp_overflow"):
+            dropped["udp_overflow"] = int(detail["udp_overflow"])
         return SensorHealth(
             name=s.name,
             kind=s.kind,
             body=body,
             connected=connected,
             state=str(link.get("state", "stopped")),
-            bytes_rx=int(link.get("bytes_rx", st.bytes if st is not None else 0)),  # type: ignore[call-overload]
+            bytes_rx=int(link.get("bytes_rx") or (st.bytes if st is not None else 0)),
             frames=st.frames if st is not None else 0,
             bad_frames=dropped,
             last_sample_age=age,
             rate_hz=meter.rate(now) if meter is not None else None,
             nominal_rate_hz=nominal,
-            reconnects=int(link.get("reconnects", 0)),  # type: ignore[call-overload]
+            reconnects=int(link.get("reconnects") or 0),
             used=used,
             rejected_outliers=rej,
             refused_quality=refq,

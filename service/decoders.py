@@ -40,11 +40,16 @@ class Decoder(Protocol):
 def make_decoder(s: Sensor) -> Decoder | GeoComCaptureDecoder:
     """The decoder of one sensor's byte stream."""
     if isinstance(s, ImuSensor):
-        return KvhDecoder(s.rate_hz, s.name)
+        return KvhDecoder(
+            s.rate_hz,
+            s.name,
+            gyro_range_deg_s=s.spec.gyro_range_deg_s,
+            accel_range_g=s.spec.accel_range_g,
+        )
     if isinstance(s, GnssSensor):
         return NmeaDecoder(s.name)
     if isinstance(s, TotalStationSensor):
-        return GeoComCaptureDecoder(s.name, s.instrument_delay_s)
+        return GeoComCaptureDecoder(s.name, s.instrument_delay_s, s.reply_timeout_s)
     if isinstance(s, WeatherSensor):
         return WxtDecoder(s.name)
     if isinstance(s, ActuatorSensor):

@@ -1,51 +1,62 @@
 """One supervised link per enabled sensor: the adapters' transports, reporting every chunk.
 
 Each chunk read (``rx``) or written (``tx``, GeoCOM requests) goes to
-``on_chunk(stream, direction, data, t)`` on the event loop, where the service captures and
-decodes it (``service.decoders.DecoderBank``): the links move bytes, nothing else.
+``on_chunk(stream, direction, data, t)`` on the event loop (the capture); samples go to
+``on_samples(stream, samples)``.
 """
 
 from __future__ import annotations
 
 import asyncio
-import contextlib
-import importlib
 import logging
 from collections.abc import Callable
 from typing import Any
 
+from adapters.geocom import GeoComDriver
+from adapters.supervisor import SensorSupervisor
 from api_schema.config import FeedNavConfig, Sensor, TotalStationSensor, WeatherSensor
+from service.decoders import DecoderBank
 
 log = logging.getLogger("feednav.links")
 
 ChunkSink = Callable[[str, str, bytes, float], None]
+SampleSink = Callable[[str, list[Any]], None]
 PpmSource = Callable[[], float | None]
 
 
 class SensorLinks:
-    def __init__(self, cfg: FeedNavConfig, on_chunk: ChunkSink, ppm_source: PpmSource) -> None:
+    """The sensors' supervisors.
+
+    Decoding happens in the decoders of ``bank`` (the supervisor of a byte-stream sensor is
+    handed that very decoder; a total station's supervisor runs the GeoCOM driver, whose
+    chunks go through the bank's capture decoder), so live and replay share one decoder
+    per stream.
+    """
+
+    def __init__(
+        self,
+        cfg: FeedNavConfig,
+        bank: DecoderBank,
+        on_chunk: ChunkSink,
+        on_samples: SampleSink,
+        ppm_source: PpmSource,
+    ) -> None:
         self.cfg = cfg
+        self.bank = bank
         self.on_chunk = on_chunk
+        self.on_samples = on_samples
         self.ppm_source = ppm_source
         self.sensors: list[Sensor] = [
             s for s in cfg.sensors if s.enabled and not s.transport.startswith("zenoh:")
         ]
         self.weather_streams = {s.name for s in cfg.sensors if isinstance(s, WeatherSensor)}
-        self._links: dict[str, Any] = {}
-        self._tasks: list[asyncio.Task[Any]] = []
+        self._links: dict[str, SensorSupervisor] = {}
         self._errors: dict[str, str] = {}
 
-    def _make(self, s: Sensor) -> Any:
-        Supervisor = importlib.import_module("adapters.supervisor").Supervisor
-
+    def _make(self, s: Sensor) -> SensorSupervisor:
         name = s.name
-
-        def chunk(t: float, direction: str, data: bytes) -> None:
-            self.on_chunk(name, direction, data, t)
-
+        rate = getattr(s, "rate_hz", None)
         if isinstance(s, TotalStationSensor):
-            from adapters.geocom import GeoComDriver
-
             driver = GeoComDriver(
                 s.name,
                 instrument_delay_s=s.instrument_delay_s,
@@ -54,42 +65,47 @@ class SensorLinks:
                 crc=s.crc,
                 reply_timeout_s=s.reply_timeout_s,
                 poll_interval_s=s.poll_interval_s,
-                on_chunk=chunk,
             )
-            return Supervisor(s.name, s.transport, on_chunk=chunk, driver=driver)
-        return Supervisor(s.name, s.transport, on_chunk=chunk)
+
+            def ts_chunk(t: float, direction: str, data: bytes) -> None:
+                self.on_chunk(name, direction, data, t)  # captured and decoded by the bank
+
+            return SensorSupervisor(name, s.transport, driver, None, ts_chunk, rate)
+        decoder = self.bank.decoders[name]
+
+        def chunk(t: float, direction: str, data: bytes) -> None:
+            self.on_chunk(name, direction, data, t)  # captured only
+
+        def samples(batch: list[Any]) -> None:
+            self.on_samples(name, batch)
+
+        return SensorSupervisor(name, s.transport, decoder, samples, chunk, rate)
 
     async def start(self) -> None:
         for s in self.sensors:
             try:
                 link = self._make(s)
-            except Exception as err:  # transport not available
+            except Exception as err:
                 self._errors[s.name] = f"{type(err).__name__}: {err}"
                 log.error("sensor %s: %s", s.name, self._errors[s.name])
                 continue
             self._links[s.name] = link
-            self._tasks.append(asyncio.create_task(link.run(), name=f"link:{s.name}"))
+            await link.start()
 
     async def stop(self) -> None:
-        for link in self._links.values():
-            with contextlib.suppress(Exception):
-                link.stop()
-        if self._tasks:
-            _, pending = await asyncio.wait(self._tasks, timeout=2.0)
-            for t in pending:
-                t.cancel()
-            for t in self._tasks:
-                with contextlib.suppress(asyncio.CancelledError, Exception):
-                    await t
-        self._tasks.clear()
+        links = list(self._links.values())
+        if links:
+            await asyncio.wait_for(
+                asyncio.gather(*(link.close() for link in links), return_exceptions=True), 3.0
+            )
 
-    def info(self, name: str) -> dict[str, object]:
+    def is_decoded_by_bank(self, name: str) -> bool:
+        """True when chunks of ``name`` are decoded by the bank (total stations, Zenoh)."""
+        link = self._links.get(name)
+        return link is None or isinstance(link.decoder, GeoComDriver)
+
+    def info(self, name: str) -> dict[str, Any]:
         link = self._links.get(name)
         if link is None:
-            return {"connected": False, "state": "stopped", "error": self._errors.get(name)}
-        info = getattr(link, "info", None)
-        if callable(info):
-            d = info()
-            if isinstance(d, dict):
-                return d
-        return {"connected": True, "state": "connected"}
+            return {"connected": False, "state": "stopped", "last_error": self._errors.get(name)}
+        return link.snapshot().as_dict()
