@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import itertools
 import socket
 import time
 from pathlib import Path
@@ -68,7 +69,7 @@ async def test_udp_sensors_are_captured_decoded_and_counted(tmp_path: Path) -> N
     r = CaptureReader.open(svc.capture.path)
     recs = list(r.records())
     assert sum(1 for x in recs if x.stream == "imu_cabin") == n_imu + 1
-    assert all(a.t <= b.t for a, b in zip(recs, recs[1:], strict=False))
+    assert all(a.t <= b.t for a, b in itertools.pairwise(recs))
     bank = DecoderBank(FeedNavConfig.model_validate(r.config))
     live_samples = svc.fusion.stats.processed
     replayed = sum(len(bank.feed(x.stream, x.dir, x.data, x.t)) for x in recs)
