@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -124,7 +124,7 @@ class StewartNavigatorConfig:
     gate_probability: float = 0.9999
     latency_horizon_s: float = 0.4
     ts_timeout_s: float = 6.0
-    chain_timeout_s: float = 1.0
+    chain_timeout_s: float = 2.0
     imu_timeout_s: float = 0.1
     ins_only_limit_s: float = 60.0
     max_sigma_position_m: float = 0.05
@@ -139,6 +139,7 @@ class StewartNavigatorConfig:
     chain_att_floor_deg: float = 0.01
     chain_pos_floor_m: float = 0.5e-3
     cabin_max_age_s: float = 0.3
+    calibrate_chain: bool = True
     calibration_tau_s: float = 30.0
     calibration_drift_m_rt_s: float = 2e-4
     blend_tau_s: float = 1.0
@@ -190,7 +191,9 @@ class StewartNavigator:
         self._cabin: deque[NavEstimate] = deque(maxlen=64)
         self._act: ActuatorSample | None = None
         self._fk_warm: FkResult | None = None
-        self._t_chain_next = -math.inf
+        self._t_chain_last = -math.inf
+        self._chain_att_only = True
+        self._blend_until = -math.inf
         self._t_ts_used: float | None = None
         self._t_chain_used: float | None = None
         self._t_aid: float | None = None
@@ -198,12 +201,14 @@ class StewartNavigator:
         self._mode_since: float | None = None
         self._t_mode_change = -math.inf
         self._calib = np.zeros(3)
+        self._cab_pos_var = np.zeros(3)
         self._calib_var = 0.0
         self._calib_t: float | None = None
         self._blend_pos = np.zeros(3)
         self._blend_att = np.zeros(3)
         self._nis: deque[float] = deque(maxlen=200)
         self._last: NavEstimate | None = None
+        self._t_other: float | None = None
         self.resets = 0
         self.last_reset_reason: str | None = None
 
@@ -227,6 +232,7 @@ class StewartNavigator:
         return self._last
 
     def feed_ts(self, o: TsObservation) -> None:
+        self._note_time(o.t_rx if o.t_rx > 0.0 else o.t)
         c = self.counters.get(o.station)
         st = self.stations.get(o.station)
         if c is None or st is None:
@@ -249,6 +255,8 @@ class StewartNavigator:
         if o.t > self._t_imu + 0.05:
             c.refused_quality += 1  # from the future: a clock problem
             return
+        if self._mode != Mode.TS_INS:
+            self._start_blend(self._t_imu)  # total stations (re)take the position over
         scale = self.cfg.reduced_accuracy_scale if o.rc in REDUCED_RC else 1.0
         ppm_sigma = 0.0
         ppm = self._ppm_at(o.t)
@@ -282,6 +290,7 @@ class StewartNavigator:
             c.rejected_gate += 1
 
     def feed_weather(self, w: WeatherSample) -> None:
+        self._note_time(w.t)
         c = self.counters["weather"]
         if not weather_is_plausible(w.temp_c, w.pressure_hpa, w.humidity_pct):
             c.refused_quality += 1
@@ -292,6 +301,7 @@ class StewartNavigator:
         c.last_t = w.t
 
     def feed_actuators(self, a: ActuatorSample) -> None:
+        self._note_time(a.t)
         if not all(math.isfinite(v) for v in (a.t, *a.ab_rad, *a.legs_m)):
             self.counters["chain"].refused_quality += 1
             return
@@ -299,6 +309,7 @@ class StewartNavigator:
             self._act = a
 
     def feed_cabin(self, e: NavEstimate) -> None:
+        self._note_time(e.t)
         if e.mode in (Mode.INVALID, Mode.ALIGNING):
             return
         if self._cabin and e.t <= self._cabin[-1].t:
@@ -307,9 +318,23 @@ class StewartNavigator:
 
     # ---------------------------------------------------------------------------- outputs
     def estimate(self) -> NavEstimate | None:
+        self._check_imu_silence()
         return self._last
 
+    def _note_time(self, t: float) -> None:
+        if math.isfinite(t) and (self._t_other is None or t > self._t_other):
+            self._t_other = t
+
+    def _check_imu_silence(self) -> None:
+        """Other sensors run on while the IMU is silent: the pose is no longer valid."""
+        if self._t_imu is None or self._t_other is None or self._last is None:
+            return
+        if self._t_other - self._t_imu > self.cfg.imu_timeout_s and self._mode != Mode.INVALID:
+            self._set_mode(Mode.INVALID, self._t_other)
+            self._last = replace(self._last, mode=Mode.INVALID)
+
     def status(self) -> NavStatus:
+        self._check_imu_silence()
         sigp, siga = self._sigmas()
         nis = float(np.mean(self._nis)) if self._nis else None
         return NavStatus(
@@ -348,11 +373,7 @@ class StewartNavigator:
         for name, v in out.nis.items():
             if name in out.accepted:
                 self._nis.append(v)
-        if (
-            out.applied
-            and self._t_imu is not None
-            and (self._t_imu - self._t_mode_change < self.cfg.blend_window_s)
-        ):
+        if out.applied and self._t_imu is not None and self._t_imu < self._blend_until:
             after = self._nominal_body()
             self._blend_pos += after[0] - before[0]
             self._blend_att += rotvec_from_mat(after[1] @ before[1].T)
@@ -395,7 +416,9 @@ class StewartNavigator:
         mat_c = mat_from_quat(np.asarray(e.quat_Fb, dtype=float))
         sp = np.asarray(e.sigma_pos_m, dtype=float)
         sa = np.radians(np.asarray(e.sigma_att_deg, dtype=float))
-        cov_cab = np.diag(np.concatenate([sp**2, sa**2]))
+        # the cabin's position error enters the chain one to one: kept apart (see _chain_step)
+        self._cab_pos_var = sp**2
+        cov_cab = np.diag(np.concatenate([np.zeros(3), sa**2]))
         cp = chain_pose(
             self.cfg.ab,
             self.cfg.stewart,
@@ -425,7 +448,7 @@ class StewartNavigator:
         vel_F = np.asarray(self._cabin[-1].vel_F, dtype=float)
         sa = np.sqrt(np.diag(cp.cov)[3:6]) + math.radians(0.01)
         sig_att = (float(sa[0]), float(sa[1]), float(sa[2]))
-        sig_pos = float(np.sqrt(np.max(np.diag(cp.cov)[0:3])))
+        sig_pos = float(np.sqrt(np.max(np.diag(cp.cov)[0:3] + self._cab_pos_var)))
         lat, lon, h = self.frame.F_to_geodetic(pos_imu_F)
         mat_nF = self.frame.mat_Fn(lat, lon).T
         P0 = initial_covariance(
@@ -439,11 +462,16 @@ class StewartNavigator:
 
     def _chain_step(self) -> None:
         t = self._t_imu
-        if t is None or t < self._t_chain_next:
+        if t is None:
             return
         ts_ok = self._t_ts_used is not None and t - self._t_ts_used < self.cfg.ts_timeout_s
         rate = self.cfg.chain_rate_ts_hz if ts_ok else self.cfg.chain_rate_kinematic_hz
-        self._t_chain_next = t + 1.0 / rate
+        if t < self._t_chain_last + 1.0 / rate:
+            return
+        self._t_chain_last = t
+        if not ts_ok and self._chain_att_only:
+            self._start_blend(t)  # the chain takes over the position
+        self._chain_att_only = ts_ok
         got = self._chain(t)
         if got is None:
             return
@@ -455,7 +483,8 @@ class StewartNavigator:
         cov[3:6, 3:6] += np.eye(3) * math.radians(self.cfg.chain_att_floor_deg) ** 2
         pos_meas = cp.pos_F
         if ts_ok:
-            self._calibrate(cp, ta)
+            if self.cfg.calibrate_chain:
+                self._calibrate(cp, ta)
             # with total stations the chain speaks for the attitude only (yaw transfer)
             cov[0:3, 0:3] += np.eye(3) * 1.0
             cov[0:3, 3:6] = 0.0
@@ -464,9 +493,11 @@ class StewartNavigator:
             pos_meas = cp.pos_F + self._calib
             dt = 0.0 if self._calib_t is None else max(0.0, ta - self._calib_t)
             var = self._calib_var + self.cfg.calibration_drift_m_rt_s**2 * dt
-            cov[0:3, 0:3] = _replace_noise(cov[0:3, 0:3], var) + np.eye(3) * (
-                self.cfg.chain_pos_floor_m**2
-            )
+            if self._calib_t is None:  # never calibrated: the cabin's own uncertainty
+                cov[0:3, 0:3] += np.diag(self._cab_pos_var)
+            else:
+                cov[0:3, 0:3] += np.eye(3) * var
+            cov[0:3, 0:3] += np.eye(3) * self.cfg.chain_pos_floor_m**2
         lat, lon, _ = self.frame.F_to_geodetic(pos_meas)
         mat_nF = self.frame.mat_Fn(lat, lon).T
         rot6 = np.zeros((6, 6))
@@ -499,11 +530,11 @@ class StewartNavigator:
         e = pos - cp.pos_F
         if self._calib_t is None:
             self._calib = e.copy()
-            self._calib_var = float(np.max(np.diag(cp.cov)[0:3]))
+            self._calib_var = float(np.max(np.diag(cp.cov)[0:3] + self._cab_pos_var))
         else:
             a = min(1.0, max(0.0, ta - self._calib_t) / self.cfg.calibration_tau_s)
             self._calib += a * (e - self._calib)
-            white = float(np.max(np.diag(cp.cov)[0:3]))
+            white = float(np.max(np.diag(cp.cov)[0:3] + self._cab_pos_var))
             self._calib_var = (1 - a) ** 2 * self._calib_var + a**2 * white
         self._calib_t = ta
 
@@ -538,6 +569,10 @@ class StewartNavigator:
         self._mode = mode
         self._mode_since = t
         self._t_mode_change = t
+        self._start_blend(t)
+
+    def _start_blend(self, t: float) -> None:
+        self._blend_until = max(self._blend_until, t + self.cfg.blend_window_s)
 
     def _reset(self, reason: str) -> None:
         self.resets += 1
@@ -602,11 +637,6 @@ class StewartNavigator:
             sources=self._sources(),
             aiding_age_s=None if self._t_aid is None else self._t_imu - self._t_aid,
         )
-
-
-def _replace_noise(cov_pos: Array, var: float) -> Array:
-    """The chain's position noise with the calibrated cabin error in place of the cabin's."""
-    return np.asarray(cov_pos * 0.0 + np.eye(3) * var, dtype=float) + 0.0 * cov_pos
 
 
 def _t3(v: Array) -> Vec3:

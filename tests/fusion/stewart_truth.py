@@ -37,11 +37,19 @@ from fusion.types import (
 Array = NDArray[np.float64]
 ARCSEC = math.pi / 180 / 3600
 FRAME = FastFrame()
-PIERS = ((100.0, 20.0), (150.0, 80.0), (200.0, 140.0), (230.0, 200.0), (130.0, 260.0),
-         (180.0, 320.0))
-PRISMS = {"p1": (0.0, 0.0, -0.4),
-          "p2": (1.2 * math.cos(math.radians(210)), 1.2 * math.sin(math.radians(210)), -0.4),
-          "p3": (1.2 * math.cos(math.radians(330)), 1.2 * math.sin(math.radians(330)), -0.4)}
+PIERS = (
+    (100.0, 20.0),
+    (150.0, 80.0),
+    (200.0, 140.0),
+    (230.0, 200.0),
+    (130.0, 260.0),
+    (180.0, 320.0),
+)
+PRISMS = {
+    "p1": (0.0, 0.0, -0.4),
+    "p2": (1.2 * math.cos(math.radians(210)), 1.2 * math.sin(math.radians(210)), -0.4),
+    "p3": (1.2 * math.cos(math.radians(330)), 1.2 * math.sin(math.radians(330)), -0.4),
+}
 STATION_PRISMS = ("p1", "p1", "p1", "p1", "p2", "p3")
 IMU_LEVER_S = np.array([0.3, 0.0, 0.1])
 T0 = 1.582616e9  # 2020-02-25 07:33 UTC
@@ -52,8 +60,15 @@ def stations() -> list[Station]:
     for i, ((r, az), prism) in enumerate(zip(PIERS, STATION_PRISMS, strict=True)):
         z = -math.sqrt(300.0**2 - r**2) - 3.5
         a = math.radians(az)
-        out.append(make_station(FRAME, f"ts{i + 1}", (r * math.sin(a), r * math.cos(a), z),
-                                float((37 * (i + 1)) % 360), prism))
+        out.append(
+            make_station(
+                FRAME,
+                f"ts{i + 1}",
+                (r * math.sin(a), r * math.cos(a), z),
+                float((37 * (i + 1)) % 360),
+                prism,
+            )
+        )
     return out
 
 
@@ -67,11 +82,14 @@ class Truth:
     def cabin(self, t: Array) -> tuple[Array, Array]:
         s = self.speed
         w = 2 * math.pi * 0.15
-        pos = np.stack([
-            -20.0 + s * (0.008 * t + 0.03 * np.sin(w * t)),
-            25.0 + s * (0.005 * t + 0.02 * np.cos(0.8 * w * t)),
-            -158.0 + s * 0.004 * np.sin(0.5 * w * t),
-        ], axis=1)
+        pos = np.stack(
+            [
+                -20.0 + s * (0.008 * t + 0.03 * np.sin(w * t)),
+                25.0 + s * (0.005 * t + 0.02 * np.cos(0.8 * w * t)),
+                -158.0 + s * 0.004 * np.sin(0.5 * w * t),
+            ],
+            axis=1,
+        )
         yaw = math.radians(40.0) + s * math.radians(0.05) * np.sin(0.3 * w * t)
         pitch = math.radians(4.0) + s * math.radians(0.08) * np.sin(w * t)
         roll = math.radians(-3.0) + s * math.radians(0.06) * np.cos(w * t)
@@ -79,15 +97,18 @@ class Truth:
 
     def ab_angles(self, t: Array) -> tuple[Array, Array]:
         s = self.speed
-        return (math.radians(6.0) + s * math.radians(0.5) * np.sin(2 * math.pi * t / 120.0),
-                math.radians(-4.0) + s * math.radians(0.4) * np.cos(2 * math.pi * t / 90.0))
+        return (
+            math.radians(6.0) + s * math.radians(0.5) * np.sin(2 * math.pi * t / 120.0),
+            math.radians(-4.0) + s * math.radians(0.4) * np.cos(2 * math.pi * t / 90.0),
+        )
 
     def internal(self, t: Array) -> tuple[Array, Array]:
         s = self.speed
         w = 2 * math.pi * 0.15
         home = np.array(self.sp.home_s_in_base)
-        pos = home[None, :] + s * np.stack([0.02 * np.sin(w * t + 0.4), 0.02 * np.cos(w * t),
-                                            0.01 * np.sin(0.5 * w * t)], axis=1)
+        pos = home[None, :] + s * np.stack(
+            [0.02 * np.sin(w * t + 0.4), 0.02 * np.cos(w * t), 0.01 * np.sin(0.5 * w * t)], axis=1
+        )
         yaw = s * math.radians(0.5) * np.sin(0.2 * w * t)
         pitch = s * math.radians(1.0) * np.sin(w * t + 1.0)
         roll = s * math.radians(1.0) * np.cos(w * t + 0.3)
@@ -122,8 +143,14 @@ class Truth:
         f_F = acc + 2 * np.cross(w_ie_F[None, :], vel) - g_F
         f_b = np.einsum("kji,kj->ki", m_0, f_F)
         dm = np.einsum("kji,kjl->kil", m_m, m_p)  # m_m^T m_p, a rotation of ~1e-5 rad
-        w_fb = 0.5 * np.stack([dm[:, 2, 1] - dm[:, 1, 2], dm[:, 0, 2] - dm[:, 2, 0],
-                               dm[:, 1, 0] - dm[:, 0, 1]], axis=1) / (2 * h)
+        w_fb = (
+            0.5
+            * np.stack(
+                [dm[:, 2, 1] - dm[:, 1, 2], dm[:, 0, 2] - dm[:, 2, 0], dm[:, 1, 0] - dm[:, 0, 1]],
+                axis=1,
+            )
+            / (2 * h)
+        )
         w_b = w_fb + np.einsum("kji,j->ki", m_0, w_ie_F)
         rng = np.random.default_rng(11)
         arw = math.radians(0.001) / 60.0  # rad/sqrt(s)
@@ -133,8 +160,16 @@ class Truth:
             a, m, b = 2 * i, 2 * i + 1, 2 * i + 2
             dth = dt / 6 * (w_b[a] + 4 * w_b[m] + w_b[b]) + arw * math.sqrt(dt) * rng.normal(size=3)
             dv = dt / 6 * (f_b[a] + 4 * f_b[m] + f_b[b]) + vrw * math.sqrt(dt) * rng.normal(size=3)
-            out.append(ImuSample(float(T0 + tk[b]), dt, _t3(dth), _t3(dv), seq=(i + 1) % 128,
-                                 sensor="imu_stewart"))
+            out.append(
+                ImuSample(
+                    float(T0 + tk[b]),
+                    dt,
+                    _t3(dth),
+                    _t3(dv),
+                    seq=(i + 1) % 128,
+                    sensor="imu_stewart",
+                )
+            )
         return out, tk[::2]
 
     def _imu_point(self, t: Array) -> tuple[Array, Array]:
@@ -152,8 +187,15 @@ class Truth:
         s = np.clip((pos - pos[0]) @ d / max(float(d @ d), 1e-12), 0.0, 1.0)
         return np.asarray(g0[None, :] + s[:, None] * (g1 - g0)[None, :], dtype=float)
 
-    def ts(self, t_end: float, ppm_atm: float, ppm_set: float = 0.0, cycle: float = 2.4,
-           seed: int = 12, station_list: list[Station] | None = None) -> list[TsObservation]:
+    def ts(
+        self,
+        t_end: float,
+        ppm_atm: float,
+        ppm_set: float = 0.0,
+        cycle: float = 2.4,
+        seed: int = 12,
+        station_list: list[Station] | None = None,
+    ) -> list[TsObservation]:
         """Each station measures once a cycle, staggered over the cycle."""
         rng = np.random.default_rng(seed)
         sts = station_list or stations()
@@ -171,17 +213,27 @@ class Truth:
             prism = pos[k] + mat[k] @ np.array(PRISMS[st.prism])
             hz, v, d = observe(st, prism)
             sd = st.sigma_dist_m(d)
-            obs.append(TsObservation(
-                t=T0 + tm, station=st.name,
-                hz_rad=(hz + st.sigma_angle_rad * rng.normal()) % (2 * math.pi),
-                v_rad=v + st.sigma_angle_rad * rng.normal(),
-                slope_m=reported_distance(d, ppm_set, ppm_atm) + sd * rng.normal(),
-                ppm_set=ppm_set, t_rx=T0 + tm + 0.2))
+            obs.append(
+                TsObservation(
+                    t=T0 + tm,
+                    station=st.name,
+                    hz_rad=(hz + st.sigma_angle_rad * rng.normal()) % (2 * math.pi),
+                    v_rad=v + st.sigma_angle_rad * rng.normal(),
+                    slope_m=reported_distance(d, ppm_set, ppm_atm) + sd * rng.normal(),
+                    ppm_set=ppm_set,
+                    t_rx=T0 + tm + 0.2,
+                )
+            )
         return obs
 
-    def actuators(self, t_end: float, rate: float = 50.0, seed: int = 13,
-                  ab_sigma: float = 0.4 * ARCSEC, leg_sigma: float = 0.3e-3
-                  ) -> list[ActuatorSample]:
+    def actuators(
+        self,
+        t_end: float,
+        rate: float = 50.0,
+        seed: int = 13,
+        ab_sigma: float = 0.4 * ARCSEC,
+        leg_sigma: float = 0.3e-3,
+    ) -> list[ActuatorSample]:
         rng = np.random.default_rng(seed)
         t = np.arange(1, int(t_end * rate) + 1) / rate
         a, b = self.ab_angles(t)
@@ -189,16 +241,26 @@ class Truth:
         out = []
         for k in range(len(t)):
             legs = inverse_kinematics(self.sp, pos_i[k], mat_i[k]) + leg_sigma * rng.normal(size=6)
-            out.append(ActuatorSample(
-                float(T0 + t[k]),
-                (float(a[k]) + ab_sigma * rng.normal(), float(b[k]) + ab_sigma * rng.normal()),
-                tuple(float(x) for x in legs)))  # type: ignore[arg-type]
+            out.append(
+                ActuatorSample(
+                    float(T0 + t[k]),
+                    (float(a[k]) + ab_sigma * rng.normal(), float(b[k]) + ab_sigma * rng.normal()),
+                    tuple(float(x) for x in legs),
+                )
+            )  # type: ignore[arg-type]
         return out
 
-    def cabin_estimates(self, t_end: float, rate: float = 50.0, seed: int = 14,
-                        pos_white_m: float = 1.0e-3, pos_slow_m: float = 1.5e-3,
-                        att_white_deg: float = 0.005, att_slow_deg: float = 0.01,
-                        tau_s: float = 120.0) -> list[NavEstimate]:
+    def cabin_estimates(
+        self,
+        t_end: float,
+        rate: float = 50.0,
+        seed: int = 14,
+        pos_white_m: float = 1.0e-3,
+        pos_slow_m: float = 1.5e-3,
+        att_white_deg: float = 0.005,
+        att_slow_deg: float = 0.01,
+        tau_s: float = 120.0,
+    ) -> list[NavEstimate]:
         """The cabin navigator's output: truth + slow Gauss-Markov + white errors."""
         rng = np.random.default_rng(seed)
         t = np.arange(1, int(t_end * rate) + 1) / rate
@@ -220,12 +282,21 @@ class Truth:
             m = mat_from_rotvec(ea) @ mat[k]
             ypr = tuple(math.degrees(x) for x in ypr_from_mat(m))
             q4 = quat_from_mat(m)
-            out.append(NavEstimate(
-                t=float(T0 + t[k]), body="cabin", pos_F=_t3(pos[k] + ep), vel_F=_t3(vel[k]),
-                quat_Fb=(float(q4[0]), float(q4[1]), float(q4[2]), float(q4[3])),
-                ypr_deg=ypr,  # type: ignore[arg-type]
-                sigma_pos_m=(sig_p, sig_p, sig_p), sigma_att_deg=(sig_a, sig_a, sig_a),
-                mode=Mode.GNSS_INS, sources=("gnss1",), aiding_age_s=0.05))
+            out.append(
+                NavEstimate(
+                    t=float(T0 + t[k]),
+                    body="cabin",
+                    pos_F=_t3(pos[k] + ep),
+                    vel_F=_t3(vel[k]),
+                    quat_Fb=(float(q4[0]), float(q4[1]), float(q4[2]), float(q4[3])),
+                    ypr_deg=ypr,  # type: ignore[arg-type]
+                    sigma_pos_m=(sig_p, sig_p, sig_p),
+                    sigma_att_deg=(sig_a, sig_a, sig_a),
+                    mode=Mode.GNSS_INS,
+                    sources=("gnss1",),
+                    aiding_age_s=0.05,
+                )
+            )
         return out
 
     def weather(self, t_end: float) -> list[WeatherSample]:
@@ -235,27 +306,34 @@ class Truth:
 def _rz(a: Array) -> Array:
     c, s = np.cos(a), np.sin(a)
     o, z = np.ones_like(a), np.zeros_like(a)
-    return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)],
-                    axis=1)
+    return np.stack(
+        [np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], axis=1
+    )
 
 
 def _rx(a: Array) -> Array:
     c, s = np.cos(a), np.sin(a)
     o, z = np.ones_like(a), np.zeros_like(a)
-    return np.stack([np.stack([o, z, z], -1), np.stack([z, c, -s], -1), np.stack([z, s, c], -1)],
-                    axis=1)
+    return np.stack(
+        [np.stack([o, z, z], -1), np.stack([z, c, -s], -1), np.stack([z, s, c], -1)], axis=1
+    )
 
 
 def _ry(a: Array) -> Array:
     c, s = np.cos(a), np.sin(a)
     o, z = np.ones_like(a), np.zeros_like(a)
-    return np.stack([np.stack([c, z, s], -1), np.stack([z, o, z], -1), np.stack([-s, z, c], -1)],
-                    axis=1)
+    return np.stack(
+        [np.stack([c, z, s], -1), np.stack([z, o, z], -1), np.stack([-s, z, c], -1)], axis=1
+    )
 
 
 def _ypr_mats(yaw: Array, pitch: Array, roll: Array) -> Array:
-    return np.asarray(_rz(np.broadcast_to(yaw, np.shape(pitch)).copy()) @ _rx(pitch) @ _ry(
-        np.broadcast_to(roll, np.shape(pitch)).copy()), dtype=float)
+    return np.asarray(
+        _rz(np.broadcast_to(yaw, np.shape(pitch)).copy())
+        @ _rx(pitch)
+        @ _ry(np.broadcast_to(roll, np.shape(pitch)).copy()),
+        dtype=float,
+    )
 
 
 def _t3(v: Array) -> tuple[float, float, float]:

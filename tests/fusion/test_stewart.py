@@ -68,8 +68,9 @@ def test_fk_from_home_and_ik_fk_identity() -> None:
         legs = inverse_kinematics(SP, pos, mat)
         fk = forward_kinematics(SP, legs)
         assert fk.ok, fk.reason
-        np.testing.assert_allclose(inverse_kinematics(SP, fk.pos_base_s, fk.mat_base_s), legs,
-                                   atol=1e-10)
+        np.testing.assert_allclose(
+            inverse_kinematics(SP, fk.pos_base_s, fk.mat_base_s), legs, atol=1e-10
+        )
         np.testing.assert_allclose(fk.pos_base_s, pos, atol=1e-9)
 
 
@@ -115,8 +116,10 @@ def test_chain_legs_for_pose_round_trip_and_covariance_by_monte_carlo() -> None:
         cpn = chain_pose(AB, SP, pc, mc, abn, legs + sig_leg * rng.normal(size=6), warm=cp.fk)
         assert cpn is not None
         dphi = cpn.mat_Fs @ mat_s_true.T  # est = exp(-phi) true
-        phi = -np.array([dphi[2, 1] - dphi[1, 2], dphi[0, 2] - dphi[2, 0],
-                         dphi[1, 0] - dphi[0, 1]]) / 2
+        phi = (
+            -np.array([dphi[2, 1] - dphi[1, 2], dphi[0, 2] - dphi[2, 0], dphi[1, 0] - dphi[0, 1]])
+            / 2
+        )
         errs.append(np.concatenate([pos_s_true - cpn.pos_F, phi]))
     mc_cov = np.cov(np.array(errs).T)
     sd_pred = np.sqrt(np.diag(cp.cov))

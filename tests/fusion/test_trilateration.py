@@ -79,8 +79,9 @@ def test_polar_fix_and_its_covariance() -> None:
     rng = np.random.default_rng(10)
     st = STATIONS[0]
     hz0 = math.radians(37.0)
-    mat = np.array([[math.cos(hz0), math.sin(hz0), 0], [-math.sin(hz0), math.cos(hz0), 0],
-                    [0, 0, 1.0]])  # Rz(-hz0): Hz = 0 points at azimuth hz0
+    mat = np.array(
+        [[math.cos(hz0), math.sin(hz0), 0], [-math.sin(hz0), math.cos(hz0), 0], [0, 0, 1.0]]
+    )  # Rz(-hz0): Hz = 0 points at azimuth hz0
     loc = mat.T @ (PRISM - st)
     d = float(np.linalg.norm(loc))
     hz = math.atan2(loc[0], loc[1])
@@ -89,9 +90,17 @@ def test_polar_fix_and_its_covariance() -> None:
     np.testing.assert_allclose(pos, PRISM, atol=1e-9)
     sa = math.radians(0.5 / 3600)
     samples = [
-        polar_fix(st, mat, hz + sa * rng.normal(), v + sa * rng.normal(),
-                  d + 1e-3 * rng.normal(), sa, 1e-3)[0]
+        polar_fix(
+            st,
+            mat,
+            hz + sa * rng.normal(),
+            v + sa * rng.normal(),
+            d + 1e-3 * rng.normal(),
+            sa,
+            1e-3,
+        )[0]
         for _ in range(3000)
     ]
-    np.testing.assert_allclose(np.sqrt(np.diag(np.cov(np.array(samples).T))),
-                               np.sqrt(np.diag(cov)), rtol=0.06)
+    np.testing.assert_allclose(
+        np.sqrt(np.diag(np.cov(np.array(samples).T))), np.sqrt(np.diag(cov)), rtol=0.06
+    )

@@ -1,0 +1,142 @@
+"""Stewart navigator against a compact synthetic truth: TS/SINS, kinematic fallback, counters."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from fusion.stewart_navigator import StewartNavigator, StewartNavigatorConfig
+from fusion.types import Mode, TsObservation
+from tests.fusion.stewart_run import RunResult, rms, run
+from tests.fusion.stewart_truth import T0
+
+
+@pytest.fixture(scope="module")
+def ts_run() -> RunResult:
+    return run(100.0)
+
+
+@pytest.fixture(scope="module")
+def fog_run() -> RunResult:
+    # total stations lost from 70 s to 150 s (fog), back afterwards
+    return run(190.0, ts_gap=(70.0, 150.0))
+
+
+def test_ts_ins_reaches_the_accuracy(ts_run: RunResult) -> None:
+    r = ts_run
+    m = np.array(r.modes)
+    assert m[0] == Mode.ALIGNING
+    sel = (m == Mode.TS_INS) & (r.t > 30.0)
+    assert sel.sum() > 1000
+    pos = rms(r.err_pos[sel])
+    att = rms(r.err_att_deg[sel])
+    assert np.all(pos < 1.5e-3), pos
+    assert np.all(att < 0.03), att
+    # honest sigmas: the reported 1-sigma is of the size of the error (within a factor 3)
+    sig = np.array([e.sigma_pos_m for e in r.estimates])[sel].mean(axis=0)
+    assert np.all(sig < 3 * pos) and np.all(sig > pos / 3), (sig, pos)
+    st = r.nav.status()
+    assert st.mode == Mode.TS_INS
+    assert set(st.sources) >= {"ts1", "ts2", "ts3", "ts4", "ts5", "ts6", "chain"}
+    for n in ("ts1", "ts6"):
+        c = st.counters[n]
+        assert c.used > 30 and c.rejected_gate <= 1 and c.refused_quality == 0
+    assert st.nis_mean is not None and 0.5 < st.nis_mean < 2.0
+
+
+def test_kinematic_fallback_holds_and_switches_do_not_jump(fog_run: RunResult) -> None:
+    r = fog_run
+    m = np.array(r.modes)
+    kin = (m == Mode.KINEMATIC) & (r.t > 70.0)
+    assert kin.sum() > 1000
+    assert np.all(m[(r.t > 80.0) & (r.t < 150.0)] == Mode.KINEMATIC)
+    assert np.all(m[r.t > 155.0] == Mode.TS_INS)
+    pos = rms(r.err_pos[kin])
+    att = rms(r.err_att_deg[kin])
+    assert np.all(pos < 3e-3), pos
+    assert np.all(att < 0.1), att
+    est = r.estimates[int(np.argmax(kin))]
+    assert est.sources == ("chain",)
+    # the published pose never steps by more than 1 mm around a change of mode
+    step = np.linalg.norm(np.diff(r.err_pos, axis=0), axis=1)
+    changes = np.where(m[1:] != m[:-1])[0]
+    assert len(changes) >= 3  # aligning -> ts_ins -> kinematic -> ts_ins
+    for i in changes[1:]:
+        near = np.abs(r.t[1:] - r.t[i + 1]) < 10.0
+        assert step[near].max() < 1e-3, (r.t[i + 1], step[near].max())
+
+
+def test_without_the_chain_calibration_the_cabin_error_shows() -> None:
+    """The chain position carries the cabin's slow error; calibration against TS removes it."""
+    from tests.fusion.stewart_truth import Truth
+
+    class BiasedCabin(Truth):
+        def cabin_estimates(self, t_end, rate=50.0, seed=14, **kw):  # type: ignore[no-untyped-def]
+            out = super().cabin_estimates(t_end, rate, seed, pos_slow_m=1e-9, pos_white_m=5e-4)
+            return [
+                dataclasses.replace(e, pos_F=(e.pos_F[0] + 0.006, e.pos_F[1], e.pos_F[2]))
+                for e in out
+            ]
+
+    cal = run(90.0, ts_gap=(50.0, 200.0), truth=BiasedCabin())
+    raw = run(
+        90.0,
+        ts_gap=(50.0, 200.0),
+        truth=BiasedCabin(),
+        cfg=StewartNavigatorConfig(calibrate_chain=False),
+    )
+    for r, lo, hi in ((cal, 0.0, 2e-3), (raw, 4e-3, 8e-3)):
+        sel = (np.array(r.modes) == Mode.KINEMATIC) & (r.t > 60.0)
+        assert sel.sum() > 500
+        ex = abs(float(np.mean(r.err_pos[sel, 0])))
+        assert lo <= ex < hi, ex
+
+
+def test_counters_gate_refused_rc_and_too_old() -> None:
+    def tamper(o: TsObservation) -> TsObservation | None:
+        k = int((o.t - T0) / 2.4)  # cycle number
+        if o.station == "ts3" and k % 5 == 0:
+            return dataclasses.replace(o, slope_m=o.slope_m + 0.05)  # a 5 cm blunder
+        if o.station == "ts4" and k % 4 == 0:
+            return dataclasses.replace(o, rc=1285)  # no distance: refused
+        if o.station == "ts2" and k % 7 == 0:
+            return dataclasses.replace(o, t=o.t - 2.0)  # far too old
+        return o
+
+    r = run(60.0, ts_filter=tamper)
+    st = r.nav.status()
+    assert st.counters["ts3"].rejected_gate >= 3
+    assert st.counters["ts4"].refused_quality >= 3
+    assert st.counters["ts2"].too_old >= 2
+    sel = r.t > 30.0
+    assert np.all(rms(r.err_pos[sel]) < 1.5e-3)
+
+
+def test_missing_weather_is_survivable_and_said() -> None:
+    r = run(60.0, weather=False)
+    assert r.nav.status().detail["ppm"] == "none"
+    sel = r.t > 30.0
+    assert np.all(rms(r.err_pos[sel]) < 3e-3)
+
+
+def test_imu_silence_makes_the_pose_invalid_and_bad_input_is_counted() -> None:
+    nav = StewartNavigator()
+    assert nav.estimate() is None
+    assert nav.status().mode == Mode.INVALID
+    nav.feed_ts(TsObservation(T0, "ts9", 0.0, 1.0, 100.0))
+    nav.feed_ts(TsObservation(T0, "ts1", math.nan, 1.0, 100.0))
+    nav.feed_ts(TsObservation(T0, "ts1", 0.1, 1.0, 100.0, rc=1292))
+    st = nav.status()
+    assert st.counters["ts9"].refused_quality == 1
+    assert st.counters["ts1"].refused_quality == 2
+    r = run(25.0)
+    nav = r.nav
+    assert r.estimates[-1].mode == Mode.TS_INS
+    from fusion.types import WeatherSample
+
+    nav.feed_weather(WeatherSample(T0 + 25.5, 15.0, 890.0, 70.0))
+    assert nav.estimate().mode == Mode.INVALID  # type: ignore[union-attr]
+    assert nav.status().mode == Mode.INVALID
