@@ -66,7 +66,10 @@ def scenario_config(scn: Scenario, base: FeedNavConfig | None = None) -> FeedNav
             s["latency_s"] = float(d["gnss"]["latency_s"])
         elif kind == "total_station":
             s["instrument_delay_s"] = delay
-            s["reply_timeout_s"] = max(2.0, cycle + 1.0 + delay)
+            # the driver waits for each reply (reply_timeout_s, default 2 s) and pauses
+            # poll_interval_s after it: with a 2.4 s cycle, ask 1 s before the next result
+            s["poll_interval_s"] = max(0.0, cycle - 1.0) if not fast else 0.0
+            s["reply_timeout_s"] = max(float(s["reply_timeout_s"]), 1.5 + delay)
             s["ppm_mode"] = str(ts["ppm_mode"])
             s["angle_sigma_arcsec"] = float(ts["angle_sigma_arcsec"])
             s["distance_sigma_mm"] = float(ts["distance_sigma_mm"])
@@ -155,7 +158,7 @@ def write_capture(path: Path, cfg: FeedNavConfig, chunks: list[streams.Chunk],
 
 def write_truth(truth: FeedSupportTruth, out: Path) -> None:
     rate = float(truth.scn.data["truth"]["rate_hz"])
-    n = int(math.floor((truth.t_end - truth.t_begin) * rate)) + 1
+    n = math.floor((truth.t_end - truth.t_begin) * rate) + 1
     t = truth.t_begin + np.arange(n) / rate
     for name, traj in (("cabin", truth.cabin), ("stewart", truth.stewart)):
         pos, ypr = traj.pose(t)

@@ -147,7 +147,7 @@ class FeedSupportTruth:
 
         margin = 2.0
         step = float(plan["grid_s"])
-        n = int(math.ceil((self.t_end - self.t_begin + 2 * margin) / step)) + 1
+        n = math.ceil((self.t_end - self.t_begin + 2 * margin) / step) + 1
         self.t_grid = self.t_begin - margin + step * np.arange(n)
         self._sky_setup(margin)
         s_hat = self.pointing(self.t_grid)
@@ -189,7 +189,7 @@ class FeedSupportTruth:
     def _sky_setup(self, margin: float) -> None:
         src = self.scn.data["source"]
         step = float(src["sky_step_s"])
-        n = int(math.ceil((self.t_end - self.t_begin + 2 * margin + 2 * step) / step)) + 1
+        n = math.ceil((self.t_end - self.t_begin + 2 * margin + 2 * step) / step) + 1
         t = self.t_begin - margin - step + step * np.arange(n)
         az, za = source_az_za(str(src["ra"]), str(src["dec"]), t, self.origin_ecef,
                               str(src.get("frame", "icrs")))

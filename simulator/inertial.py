@@ -66,7 +66,7 @@ class EarthF:
         sl, cl, so, co = np.sin(lat), np.cos(lat), np.sin(lon), np.cos(lon)
         z = np.zeros_like(lat)
         m_en = np.stack([-so, -sl * co, cl * co, co, -sl * so, cl * so, z, cl, sl],
-                        -1).reshape(lat.shape + (3, 3))
+                        -1).reshape((*lat.shape, 3, 3))
         return np.asarray(self.mat_Fe @ m_en, dtype=float)
 
 

@@ -264,6 +264,8 @@ def ts_dialogue(truth: FeedSupportTruth, s: TotalStationSensor, p: dict[str, Any
             st = call(6021)
             if st is not None and st[0] == 0 and st[1] and st[1][0] == "0":
                 lock()
+        if s.poll_interval_s > 0:
+            state["t"] = float(state["t"]) + float(s.poll_interval_s)
     # drop what falls after the window (the last reply may be late)
     keep = [i for i, t in enumerate(out.t) if t < tb]
     out.t = [out.t[i] for i in keep]
