@@ -167,8 +167,9 @@ class StreamRouter(APIRouter):
         self.events_sent = 0
         self.refused = 0
         self._encoder = _Encoder(snapshot, self.period_s)
-        self._closing = asyncio.Event()
-        self._loop: asyncio.AbstractEventLoop | None = None
+        self._closed = False
+        # the event that wakes sleeping streams, made on the loop that serves them
+        self._wake: tuple[asyncio.AbstractEventLoop, asyncio.Event] | None = None
         self.add_api_route("/", self._page, methods=["GET"], include_in_schema=False)
         self.add_api_route(
             "/static/{name:path}", self._static, methods=["GET"], include_in_schema=False
@@ -186,15 +187,24 @@ class StreamRouter(APIRouter):
 
         Safe to call from any thread.
         """
-        loop = self._loop
+        self._closed = True
+        if self._wake is None:
+            return
+        loop, event = self._wake
         try:
             running: asyncio.AbstractEventLoop | None = asyncio.get_running_loop()
         except RuntimeError:
             running = None
-        if loop is not None and loop is not running and not loop.is_closed():
-            loop.call_soon_threadsafe(self._closing.set)
-        else:
-            self._closing.set()
+        if loop is running:
+            event.set()
+        elif not loop.is_closed():
+            loop.call_soon_threadsafe(event.set)
+
+    def _event(self) -> asyncio.Event:
+        loop = asyncio.get_running_loop()
+        if self._wake is None or self._wake[0] is not loop:
+            self._wake = (loop, asyncio.Event())
+        return self._wake[1]
 
     async def _page(self) -> Response:
         return FileResponse(STATIC_DIR / "index.html", headers=_NO_CACHE)
@@ -208,14 +218,13 @@ class StreamRouter(APIRouter):
         return FileResponse(path, media_type=media, headers=_NO_CACHE)
 
     async def _stream(self, request: Request) -> Response:
-        if self._closing.is_set() or self.active_streams >= self.max_streams:
+        if self._closed or self.active_streams >= self.max_streams:
             self.refused += 1
             return JSONResponse(
                 {"detail": f"too many live streams (at most {self.max_streams})"},
                 status_code=503,
                 headers={"Retry-After": "5"},
             )
-        self._loop = asyncio.get_running_loop()
         self.active_streams += 1
         return _EventStream(self._events(), self._stream_ended)
 
@@ -226,7 +235,8 @@ class StreamRouter(APIRouter):
         yield f"retry: {RETRY_MS}\n: feednav stream, {self.rate_hz:g} updates/s\n\n"
         sent_config: str | None = None
         last_tick = -1
-        while not self._closing.is_set():
+        wake = self._event()
+        while not self._closed:
             tick, data, config = self._encoder.current()
             if config is not None and config != sent_config:
                 sent_config = config
@@ -238,7 +248,7 @@ class StreamRouter(APIRouter):
             # Wake at the next tick; never catch up: a client that was slow skips ticks.
             delay = self._encoder.next_tick_at(tick) - time.monotonic()
             with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(self._closing.wait(), max(delay, 0.0))
+                await asyncio.wait_for(wake.wait(), max(delay, 0.0))
         yield "event: bye\ndata: {}\n\n"
 
 

@@ -334,3 +334,24 @@ def test_to_json_dumps_models_and_sets():
         "s": ["a", "b"],
     }
     assert Path(STATIC_DIR / "index.html").is_file()
+
+
+def test_router_serves_from_a_new_event_loop_after_the_old_one_ended(plant: FakePlant):
+    # the service's tests and restarts may run the same app on successive loops
+    router = make_router(plant.snapshot, 10.0)
+    app = FastAPI()
+    app.include_router(router)
+    for _ in range(2):
+        server = LiveServer(app).start()
+        try:
+            events = read_events(server.url, 2)
+            assert events[0]["event"] == "config" and "id" in events[1]
+        finally:
+            server.stop()
+    router.close_streams()  # from a thread with no loop, after the loops ended
+    server = LiveServer(app).start()
+    try:
+        with httpx.Client(timeout=5) as c:
+            assert c.get(server.url + "/stream").status_code == 503
+    finally:
+        server.stop()
