@@ -36,7 +36,7 @@ from typing import Any
 
 from adapters.geocom import GeoComDriver
 from adapters.stats import DecoderStats
-from adapters.transports import Link, open_link
+from adapters.transports import Link, UdpLink, open_link
 
 log = logging.getLogger(__name__)
 
@@ -172,8 +172,9 @@ class SensorSupervisor:
         elif hasattr(d, "clock") and hasattr(d.clock, "resets"):
             s.detail = {"clock_resets": d.clock.resets, "gaps": getattr(d, "gaps", 0),
                         "missing_frames": getattr(d, "missing", 0)}
-        if self._link is not None and hasattr(self._link, "overflow"):
+        if isinstance(self._link, UdpLink):
             s.detail["udp_overflow"] = self._link.overflow
+            s.detail["local_address"] = list(self._link.local_address)
         return SupervisorState(**{k: _copy(getattr(s, k)) for k in s.__slots__})
 
     # --------------------------------------------------------------------------- internals
