@@ -33,7 +33,10 @@ def _load(name: str) -> tuple[ModuleType | None, str | None]:
         return None, f"{type(err).__name__}: {err}"
 
 
-def build_parser() -> tuple[argparse.ArgumentParser, dict[str, ModuleType | str]]:
+def build_parser(
+    only: str | None = None,
+) -> tuple[argparse.ArgumentParser, dict[str, ModuleType | str]]:
+    """The parser; with ``only``, just that command's module is imported (fast start)."""
     parser = argparse.ArgumentParser(
         prog="feednav",
         description="Real-time position and attitude of FAST's feed cabin and Stewart manipulator.",
@@ -41,6 +44,10 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, ModuleType | str]
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     loaded: dict[str, ModuleType | str] = {}
     for name in COMMANDS:
+        if only is not None and name != only:
+            sub.add_parser(name, help="(see feednav --help)", add_help=False)
+            loaded[name] = "not loaded"
+            continue
         mod, err = _load(name)
         if mod is None or not hasattr(mod, "main"):
             why = err or "module has no main()"
@@ -57,7 +64,10 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, ModuleType | str]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser, loaded = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    first = next((a for a in argv if not a.startswith("-")), None)
+    only = first if first in COMMANDS and "-h" not in argv[:1] else None
+    parser, loaded = build_parser(only)
     args, rest = parser.parse_known_args(argv)
     if args.command is None:
         parser.print_help()
