@@ -2,8 +2,8 @@
 
 Framing is ours (:class:`adapters.framing.LineFramer`, lines from the last ``$``), checksums
 are always checked. Fields of single sentences are read either by pynmeagps (``fast=False``)
-or by the fast path below for the sentences FeedNav uses (GGA, GST, RMC, VTG, ZDA, HDT); the
-tests check that both agree with gpsd's decoding of real receivers' logs.
+or by the fast path (:mod:`adapters.nmea_fields`) for the sentences FeedNav uses (GGA, GST,
+RMC, VTG, ZDA, HDT); the tests check that both agree with gpsd's decoding of real receivers' logs.
 
 :class:`NmeaSentenceDecoder` gives one dict per sentence (``feednav decode nmea``);
 :class:`NmeaDecoder` assembles GGA + GST + RMC/VTG (+ ZDA) of one UTC time into one
@@ -19,25 +19,33 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from adapters.framing import LineFramer
+from adapters.nmea_fields import (
+    FAST_TYPES,
+    KNOTS_TO_MPS,
+    BadSentenceError,
+    Sentence,
+    check_frame,
+    checksum,
+    parse_fast,
+    parse_line,
+    parse_pynmeagps,
+)
 from adapters.stats import DecoderStats
 from fusion.types import GnssFix
 
-KNOTS_TO_MPS = 1852.0 / 3600.0
+__all__ = [
+    "FAST_TYPES", "KNOTS_TO_MPS", "BadSentenceError", "NmeaDecoder", "NmeaSentenceDecoder",
+    "Sentence", "UtcDater", "check_frame", "checksum", "encode_gga", "encode_gst",
+    "encode_rmc", "encode_vtg", "encode_zda", "iso_utc", "parse_fast", "parse_line",
+    "parse_pynmeagps",
+]
+
 MAX_SENTENCE = 512
 _EPOCH = _dt.datetime(1970, 1, 1, tzinfo=_dt.UTC)
 _DAY = 86400.0
-FAST_TYPES = frozenset({"GGA", "GST", "RMC", "VTG", "ZDA", "HDT"})
 
 
 # ----------------------------------------------------------------------------------- encoding
-
-
-def checksum(body: bytes) -> int:
-    """Return the XOR of ``body`` (the bytes between ``$`` and ``*``)."""
-    c = 0
-    for b in body:
-        c ^= b
-    return c
 
 
 def _sentence(fields: list[str]) -> bytes:
@@ -130,255 +138,6 @@ def encode_zda(t: float, talker: str = "GN") -> bytes:
         f"{talker}ZDA", hms, f"{date.day:02d}", f"{date.month:02d}", f"{date.year:04d}",
         "00", "00",
     ])
-
-
-# ----------------------------------------------------------------------------------- parsing
-
-
-@dataclass(slots=True)
-class Sentence:
-    """One checked sentence's fields in SI units; None where the field was empty."""
-
-    talker: str
-    type: str
-    tod: float | None = None
-    date: _dt.date | None = None
-    lat: float | None = None
-    lon: float | None = None
-    alt_msl: float | None = None
-    geoid_sep: float | None = None
-    quality: int | None = None
-    n_sats: int | None = None
-    hdop: float | None = None
-    status: str | None = None
-    mode: str | None = None
-    speed: float | None = None
-    track: float | None = None
-    heading: float | None = None
-    sigma_lat: float | None = None
-    sigma_lon: float | None = None
-    sigma_alt: float | None = None
-    extra: dict[str, Any] = field(default_factory=dict)
-
-
-class BadSentenceError(ValueError):
-    """A frame refused, with the reason as its message."""
-
-
-def _f(s: str) -> float | None:
-    if not s:
-        return None
-    v = float(s)
-    if not math.isfinite(v):
-        raise BadSentenceError("malformed")
-    return v
-
-
-def _i(s: str) -> int | None:
-    return int(s) if s else None
-
-
-def _tod(s: str) -> float | None:
-    if not s:
-        return None
-    if len(s) < 6 or not s[:6].isdigit():
-        raise BadSentenceError("malformed")
-    hh, mm, ss = int(s[0:2]), int(s[2:4]), float(s[4:])
-    if hh > 23 or mm > 59 or not 0.0 <= ss < 61.0:
-        raise BadSentenceError("malformed")
-    return hh * 3600.0 + mm * 60.0 + ss
-
-
-def _latlon(v: str, hemi: str, deg_digits: int, limit: float) -> float | None:
-    if not v:
-        return None
-    dot = v.find(".")
-    split = (dot if dot >= 0 else len(v)) - 2
-    if split < 1 or split > deg_digits:
-        raise BadSentenceError("malformed")
-    deg = int(v[:split])
-    mins = float(v[split:])
-    if not 0.0 <= mins < 60.0:
-        raise BadSentenceError("malformed")
-    x = deg + mins / 60.0
-    if hemi in ("S", "W"):
-        x = -x
-    elif hemi not in ("N", "E"):
-        raise BadSentenceError("malformed")
-    if abs(x) > limit:
-        raise BadSentenceError("malformed")
-    return x
-
-
-def _date_ddmmyy(s: str) -> _dt.date | None:
-    if not s:
-        return None
-    if len(s) != 6 or not s.isdigit():
-        raise BadSentenceError("malformed")
-    yy = int(s[4:6])
-    return _dt.date(2000 + yy if yy < 80 else 1900 + yy, int(s[2:4]), int(s[0:2]))
-
-
-def check_frame(line: bytes) -> tuple[str, str, list[str]]:
-    """Check framing and checksum of one line; return (talker, type, fields after the address)."""
-    if not line.startswith(b"$") or len(line) < 7:
-        raise BadSentenceError("malformed")
-    star = line.rfind(b"*")
-    if star < 0:
-        raise BadSentenceError("no_checksum")
-    try:
-        given = int(line[star + 1 : star + 3], 16)
-    except ValueError:
-        raise BadSentenceError("checksum") from None
-    if len(line) != star + 3 or given != checksum(line[1:star]):
-        raise BadSentenceError("checksum")
-    try:
-        text = line[1:star].decode("ascii")
-    except UnicodeDecodeError:
-        raise BadSentenceError("malformed") from None
-    parts = text.split(",")
-    addr = parts[0]
-    if addr.startswith("P") or len(addr) != 5:
-        return addr[:1], addr, parts[1:]
-    return addr[:2], addr[2:], parts[1:]
-
-
-def _need(fields: list[str], n: int) -> None:
-    if len(fields) < n:
-        raise BadSentenceError("malformed")
-
-
-def parse_fast(talker: str, typ: str, f: list[str]) -> Sentence:
-    """Read the fields of a checked GGA/GST/RMC/VTG/ZDA/HDT sentence."""
-    s = Sentence(talker, typ)
-    if typ == "GGA":
-        _need(f, 11)
-        s.tod = _tod(f[0])
-        s.lat = _latlon(f[1], f[2], 2, 90.0)
-        s.lon = _latlon(f[3], f[4], 3, 180.0)
-        s.quality = _i(f[5])
-        s.n_sats = _i(f[6])
-        s.hdop = _f(f[7])
-        s.alt_msl = _f(f[8])
-        s.geoid_sep = _f(f[10])
-    elif typ == "RMC":
-        _need(f, 9)
-        s.tod = _tod(f[0])
-        s.status = f[1] or None
-        s.lat = _latlon(f[2], f[3], 2, 90.0)
-        s.lon = _latlon(f[4], f[5], 3, 180.0)
-        kn = _f(f[6])
-        s.speed = None if kn is None else kn * KNOTS_TO_MPS
-        s.track = _f(f[7])
-        s.date = _date_ddmmyy(f[8])
-        s.mode = f[11] if len(f) > 11 and f[11] else None
-    elif typ == "VTG":
-        _need(f, 7)
-        s.track = _f(f[0])
-        kn = _f(f[4])
-        if kn is not None:
-            s.speed = kn * KNOTS_TO_MPS
-        else:
-            kmh = _f(f[6])
-            s.speed = None if kmh is None else kmh / 3.6
-        s.mode = f[8] if len(f) > 8 and f[8] else None
-    elif typ == "GST":
-        _need(f, 8)
-        s.tod = _tod(f[0])
-        s.extra["rms"] = _f(f[1])
-        s.sigma_lat = _f(f[5])
-        s.sigma_lon = _f(f[6])
-        s.sigma_alt = _f(f[7])
-    elif typ == "ZDA":
-        _need(f, 4)
-        s.tod = _tod(f[0])
-        if f[1] and f[2] and f[3]:
-            s.date = _dt.date(int(f[3]), int(f[2]), int(f[1]))
-    elif typ == "HDT":
-        _need(f, 1)
-        s.heading = _f(f[0])
-    else:
-        raise BadSentenceError("unsupported")
-    return s
-
-
-def _opt(v: Any) -> Any:
-    return None if v == "" else v
-
-
-def parse_pynmeagps(line: bytes, talker: str, typ: str) -> Sentence:
-    """Read the fields of a checked sentence with pynmeagps."""
-    from pynmeagps import NMEAReader
-
-    if typ not in FAST_TYPES:
-        raise BadSentenceError("unsupported")
-    try:
-        m = NMEAReader.parse(line + b"\r\n")
-    except Exception:
-        raise BadSentenceError("malformed") from None
-    s = Sentence(talker, typ)
-
-    def tod_of(t: Any) -> float | None:
-        t = _opt(t)
-        if t is None:
-            return None
-        return float(t.hour * 3600.0 + t.minute * 60.0 + t.second + t.microsecond * 1e-6)
-
-    if typ == "GGA":
-        s.tod = tod_of(m.time)
-        s.lat, s.lon = _opt(m.lat), _opt(m.lon)
-        s.quality = _opt(m.quality)
-        s.n_sats = _opt(m.numSV)
-        s.hdop = _opt(m.HDOP)
-        s.alt_msl = _opt(m.alt)
-        s.geoid_sep = _opt(m.sep)
-    elif typ == "RMC":
-        s.tod = tod_of(m.time)
-        s.status = _opt(m.status)
-        s.lat, s.lon = _opt(m.lat), _opt(m.lon)
-        kn = _opt(m.spd)
-        s.speed = None if kn is None else kn * KNOTS_TO_MPS
-        s.track = _opt(m.cog)
-        s.date = _opt(m.date)
-        s.mode = _opt(getattr(m, "posMode", None))
-    elif typ == "VTG":
-        s.track = _opt(m.cogt)
-        kn = _opt(m.sogn)
-        if kn is not None:
-            s.speed = kn * KNOTS_TO_MPS
-        else:
-            kmh = _opt(m.sogk)
-            s.speed = None if kmh is None else kmh / 3.6
-        s.mode = _opt(getattr(m, "posMode", None))
-    elif typ == "GST":
-        s.tod = tod_of(m.time)
-        s.extra["rms"] = _opt(m.rangeRms)
-        s.sigma_lat, s.sigma_lon, s.sigma_alt = _opt(m.stdLat), _opt(m.stdLong), _opt(m.stdAlt)
-    elif typ == "ZDA":
-        s.tod = tod_of(m.time)
-        d, mo, y = _opt(m.day), _opt(m.month), _opt(m.year)
-        if d and mo and y:
-            s.date = _dt.date(int(y), int(mo), int(d))
-    elif typ == "HDT":
-        s.heading = _opt(getattr(m, "headingT", None))
-    for name in ("lat", "lon", "alt_msl", "speed", "track"):
-        v = getattr(s, name)
-        if v is not None and not math.isfinite(float(v)):
-            raise BadSentenceError("malformed")
-    return s
-
-
-def parse_line(line: bytes, fast: bool = True) -> Sentence:
-    """Check and read one sentence (no terminator); raise BadSentenceError with a reason."""
-    talker, typ, fields = check_frame(line)
-    try:
-        if fast:
-            return parse_fast(talker, typ, fields)
-        return parse_pynmeagps(line, talker, typ)
-    except BadSentenceError:
-        raise
-    except (ValueError, IndexError, OverflowError):
-        raise BadSentenceError("malformed") from None
 
 
 # ------------------------------------------------------------------------------------- dating
