@@ -209,6 +209,11 @@ class StewartNavigator:
         self._nis: deque[float] = deque(maxlen=200)
         self._last: NavEstimate | None = None
         self._t_other: float | None = None
+        self._fn_key: tuple[float, float] | None = None
+        self._blending = False
+        self._src_cache: tuple[float, tuple[str, ...]] = (-math.inf, ())
+        self._mat_Fn = np.eye(3)
+        self._sig_key: tuple[object, Vec3 | None, Vec3 | None] = (None, None, None)
         self.resets = 0
         self.last_reset_reason: str | None = None
 
@@ -375,6 +380,7 @@ class StewartNavigator:
                 self._nis.append(v)
         if out.applied and self._t_imu is not None and self._t_imu < self._blend_until:
             after = self._nominal_body()
+            self._blending = True
             self._blend_pos += after[0] - before[0]
             self._blend_att += rotvec_from_mat(after[1] @ before[1].T)
         return bool(out.accepted), bool(out.rejected)
@@ -382,16 +388,30 @@ class StewartNavigator:
     def _nominal_body(self) -> tuple[Array, Array, Array]:
         """(pos_F, mat_Fs, vel_F) of the body origin from the filter's nominal state."""
         assert self.filter is not None
-        st = self.filter.state()
-        mat_Fn = self.frame.mat_Fn(st.lat, st.lon)
-        mat_Fb = mat_Fn @ st.mat_nb
-        pos_imu = self.frame.geodetic_to_F(st.lat, st.lon, st.h)
-        return pos_imu + mat_Fb @ self._origin_b, mat_Fb @ self._mat_si.T, mat_Fn @ st.vel_n
+        sd = self.filter.sd
+        key = (round(sd.lat, 8), round(sd.lon, 8))  # n turns against F by 1e-8 rad per 6 cm
+        if key != self._fn_key:
+            self._fn_key = key
+            self._mat_Fn = self.frame.mat_Fn(sd.lat, sd.lon)
+        mat_Fn = self._mat_Fn
+        mat_Fb = mat_Fn @ mat_from_quat(sd.q)
+        pos_imu = np.array(self.frame.geodetic_to_F_t(sd.lat, sd.lon, sd.h))
+        vel_F = mat_Fn @ np.array((sd.ve, sd.vn, sd.vu))
+        return pos_imu + mat_Fb @ self._origin_b, mat_Fb @ self._mat_si.T, vel_F
 
     def _decay_blend(self, dt: float) -> None:
+        if not self._blending:
+            return
         k = math.exp(-dt / self.cfg.blend_tau_s)
         self._blend_pos *= k
         self._blend_att *= k
+        if (
+            float(np.max(np.abs(self._blend_pos))) < 1e-7
+            and float(np.max(np.abs(self._blend_att))) < 1e-9
+        ):
+            self._blend_pos[:] = 0.0
+            self._blend_att[:] = 0.0
+            self._blending = False
 
     def _cabin_at(self, t: float) -> NavEstimate | None:
         cab = self._cabin
@@ -588,12 +608,16 @@ class StewartNavigator:
         f = self.filter
         if f is None:
             return None, None
+        if f.P is self._sig_key[0]:  # P is replaced, never changed in place, by the filter
+            return self._sig_key[1], self._sig_key[2]
         sp = f.sigma_pos_m()
         # attitude covariance about the body axes: yaw about z, pitch about x, roll about y
         mat_ns = f.mat_nb @ self._mat_si.T
         pb = mat_ns.T @ f.P[0:3, 0:3] @ mat_ns
         d = np.degrees(np.sqrt(np.maximum(np.diag(pb), 0.0)))
-        return _t3(sp), (float(d[2]), float(d[0]), float(d[1]))
+        out = _t3(sp), (float(d[2]), float(d[0]), float(d[1]))
+        self._sig_key = (f.P, out[0], out[1])
+        return out
 
     def _stations_used(self) -> list[str]:
         t = self._t_imu
@@ -606,6 +630,14 @@ class StewartNavigator:
         ]
 
     def _sources(self) -> tuple[str, ...]:
+        t = self._t_imu
+        if t is not None and t < self._src_cache[0]:
+            return self._src_cache[1]
+        out = self._sources_now()
+        self._src_cache = ((t or 0.0) + 0.05, out)
+        return out
+
+    def _sources_now(self) -> tuple[str, ...]:
         src = self._stations_used()
         t = self._t_imu
         if (
@@ -620,7 +652,8 @@ class StewartNavigator:
         assert self._t_imu is not None
         pos, mat, vel = self._nominal_body()
         pos = pos - self._blend_pos
-        mat = mat_from_rotvec(-self._blend_att) @ mat
+        if self._blending:
+            mat = mat_from_rotvec(-self._blend_att) @ mat
         q = quat_from_mat(mat)
         ypr = tuple(math.degrees(v) for v in ypr_from_mat(mat))
         sigp, siga = self._sigmas()
