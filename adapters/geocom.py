@@ -262,7 +262,9 @@ class GeoComDriver:
     """Run the GeoCOM dialogue over a (reader, writer) stream pair and time each reply.
 
     ``await driver.run(reader, writer)`` runs until the stream ends (returns) or fails
-    (raises); call it again with a new stream pair after a reconnect (TrIds continue).
+    (raises; :class:`InstrumentSilentError` after ``max_silent`` unanswered requests in a
+    row, so that a supervisor reopens a serial line that gives no EOF); call it again with a
+    new stream pair after a reconnect (TrIds continue).
     Observations go to ``on_samples`` (a list per reply) and to :meth:`observations`.
     Every chunk read and every request written goes to ``on_chunk(t, "rx"|"tx", data)``.
     """
@@ -286,8 +288,11 @@ class GeoComDriver:
         on_chunk: ChunkCallback | None = None,
         clock: Callable[[], float] = time.time,
         queue_size: int = 1000,
+        max_silent: int = 5,
     ) -> None:
         self.station = station
+        self.max_silent = max_silent
+        self._silent = 0
         self.instrument_delay_s = instrument_delay_s
         self.ppm_mode = ppm_mode
         self.ppm_source = ppm_source
@@ -333,6 +338,7 @@ class GeoComDriver:
     async def run(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         """Run the dialogue on one connection until it ends or :meth:`stop` is called."""
         self._stopping = False
+        self._silent = 0
         self._writer = writer
         self._replies = asyncio.Queue()
         task = asyncio.create_task(self._read_loop(reader))
@@ -378,13 +384,17 @@ class GeoComDriver:
         deadline = t_tx + self.reply_timeout_s
         while True:
             remaining = deadline - self.clock()
-            if remaining <= 0:
-                self.stats.drop("timeout")
-                return None
             try:
+                if remaining <= 0:
+                    raise TimeoutError
                 item = await asyncio.wait_for(self._replies.get(), remaining)
             except TimeoutError:
                 self.stats.drop("timeout")
+                self._silent += 1
+                if self.max_silent and self._silent >= self.max_silent:
+                    raise InstrumentSilentError(
+                        f"{self.station}: {self._silent} requests without a reply"
+                    ) from None
                 return None
             if item is _EOF:
                 raise _StreamEndedError
@@ -404,6 +414,7 @@ class GeoComDriver:
                 self.stats.drop(f"com_rc_{rep.com_rc}")
                 return None
             self.stats.frames += 1
+            self._silent = 0
             lat = t_rx - t_tx
             self.last_latency_s = lat
             self.mean_latency_s = lat if self.mean_latency_s is None else (
@@ -488,6 +499,10 @@ class GeoComDriver:
 
 class _StreamEndedError(Exception):
     pass
+
+
+class InstrumentSilentError(ConnectionError):
+    """Raised by :meth:`GeoComDriver.run` after ``max_silent`` unanswered requests in a row."""
 
 
 class GeoComCaptureDecoder:

@@ -11,7 +11,12 @@ from typing import Any
 
 import pytest
 
-from adapters.geocom import GeoComCaptureDecoder, GeoComDriver, encode_reply
+from adapters.geocom import (
+    GeoComCaptureDecoder,
+    GeoComDriver,
+    InstrumentSilentError,
+    encode_reply,
+)
 from adapters.transports import Link, open_link
 from fusion.types import TsObservation
 
@@ -187,3 +192,16 @@ async def test_observations_iterator() -> None:
     link.close()
     await link.wait_closed()
     assert [o.station for o in got] == ["ts9"] * 3
+
+
+async def test_silent_instrument_ends_the_session() -> None:
+    inst = TinyInstrument(silent_trids=set(range(6, 100)))
+    link = await _tcp(inst)
+    drv = GeoComDriver("ts1", reply_timeout_s=0.05, max_silent=3)
+    assert link.reader is not None and link.writer is not None
+    with pytest.raises(InstrumentSilentError):
+        await asyncio.wait_for(drv.run(link.reader, link.writer), 5)
+    assert drv.stats.dropped == {"timeout": 3}
+    await inst.close()
+    link.close()
+    await link.wait_closed()

@@ -214,3 +214,20 @@ def test_never_raises_on_random_bytes() -> None:
             junk += HEADER + junk[:10]
         dec.feed(junk, float(i))
     assert len(dec.feed(good + encode_frame((0, 0, 0), (0, 0, 0), 1), 300.0)) >= 1
+
+
+@pytest.mark.parametrize("rate", [200.0, 1000.0])
+def test_oscillator_drift_is_followed(rate: float) -> None:
+    # The IMU's clock runs 100 ppm fast: true frame times are n / (rate (1 + 1e-4)).
+    rng = random.Random(7)
+    dec = KvhDecoder(rate, "imu")
+    worst = 0.0
+    n_frames = int(20 * rate)
+    for i in range(n_frames):
+        t_true = 1.7e9 + i / (rate * (1 + 1e-4))
+        got = dec.feed(encode_frame((0, 0, 0), (0, 0, 0), i), t_true + rng.uniform(0, 0.002))
+        if i > n_frames // 2:
+            worst = max(worst, abs(got[0].t - 0.001 - t_true))
+    # steady lag of a first-order loop: drift per frame / gain = 1e-4 / rate / 0.01
+    assert worst < 1e-4 / rate / 0.01 + 5e-4
+    assert dec.clock.resets == 0
