@@ -589,6 +589,7 @@ class StewartNavigator:
         self._mode = mode
         self._mode_since = t
         self._t_mode_change = t
+        self._src_cache = (-math.inf, ())
         self._start_blend(t)
 
     def _start_blend(self, t: float) -> None:
