@@ -191,9 +191,17 @@ class FeedSupportTruth:
         step = float(src["sky_step_s"])
         n = math.ceil((self.t_end - self.t_begin + 2 * margin + 2 * step) / step) + 1
         t = self.t_begin - margin - step + step * np.arange(n)
-        az, za = source_az_za(str(src["ra"]), str(src["dec"]), t, self.origin_ecef,
-                              str(src.get("frame", "icrs")))
-        self._sky = CubicSpline(t, unit_from_az_za(az, za))
+
+        def track(offset: float) -> CubicSpline:
+            az, za = source_az_za(str(src["ra"]), str(src["dec"]), t + offset, self.origin_ecef,
+                                  str(src.get("frame", "icrs")))
+            return CubicSpline(t, unit_from_az_za(az, za))
+
+        # sky_offset_s: the sky is seen at t + offset (live runs replay the scenario's sky now)
+        self.sky_offset_s = float(src.get("sky_offset_s", 0.0))
+        self._sky = track(self.sky_offset_s)
+        prev = self.scn.data["slew"].get("from_sky_offset_s")
+        self._sky_prev = None if prev is None else track(float(prev))
 
     def source_unit(self, t: Array) -> Array:
         """Unit vector to the source in F (from astropy, splined)."""
@@ -204,11 +212,18 @@ class FeedSupportTruth:
         return az_za_from_unit(self.source_unit(t))
 
     def pointing(self, t: Array) -> Array:
-        """The pointed direction: the previous pointing, a smooth slew, then the source."""
+        """The pointed direction: the previous pointing, a smooth slew, then the source.
+
+        The slew blends the two with a 7th-order smoothstep (zero velocity, acceleration and
+        jerk at both ends when the previous pointing is fixed)."""
         sl = self.scn.data["slew"]
         t = np.asarray(t, dtype=float)
-        prev = unit_from_az_za(np.full(t.shape, math.radians(sl["from_az_deg"])),
-                               np.full(t.shape, math.radians(sl["from_za_deg"])))
+        if self._sky_prev is not None:  # coming from the same source's earlier track (live)
+            prev = self._sky_prev(t)
+            prev = prev / np.linalg.norm(prev, axis=-1, keepdims=True)
+        else:
+            prev = unit_from_az_za(np.full(t.shape, math.radians(sl["from_az_deg"])),
+                                   np.full(t.shape, math.radians(sl["from_za_deg"])))
         t0 = self.scn.t_start
         a, b = t0 + float(sl["start_s"]), t0 + float(sl["end_s"])
         w = smoothstep7((t - a) / (b - a))

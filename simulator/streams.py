@@ -9,6 +9,7 @@ consecutive windows (the sample grids are global, so windows join without a seam
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -170,7 +171,9 @@ def actuator_chunk(truth: FeedSupportTruth, s: ActuatorSensor, p: dict[str, Any]
 
 
 def make_instrument(truth: FeedSupportTruth, s: TotalStationSensor, p: dict[str, Any],
-                    seed: int, t0: float, errors: bool = True) -> Instrument:
+                    seed: int, t0: float, errors: bool = True,
+                    truth_at: Callable[[float], FeedSupportTruth] | None = None) -> Instrument:
+    """The instrument of station ``s`` looking at ``truth`` (or at ``truth_at(t)``)."""
     ef = EarthF(truth.origin_ecef)
     pos = np.asarray(s.station_F_m, dtype=float)
     geom = StationGeometry(pos, station_frame(ef.frame, pos, math.radians(s.hz_zero_azimuth_deg)))
@@ -178,11 +181,13 @@ def make_instrument(truth: FeedSupportTruth, s: TotalStationSensor, p: dict[str,
     lost_iv = truth.scn.rel(p.get("lost", []))
 
     def prism_at(t: float) -> Array:
-        pos_s, ypr_s = truth.stewart.pose(np.array([t]))
+        tr = truth if truth_at is None else truth_at(t)
+        pos_s, ypr_s = tr.stewart.pose(np.array([t]))
         return np.asarray(pos_s + att.mat_from_ypr(ypr_s) @ prism, dtype=float)
 
     def atm(t: float) -> float:
-        return float(truth.atm_ppm(np.array([t]))[0])
+        tr = truth if truth_at is None else truth_at(t)
+        return float(tr.atm_ppm(np.array([t]))[0])
 
     def lost(t: float) -> bool:
         return bool(sensors.in_intervals(np.array([t]), lost_iv)[0])
