@@ -11,8 +11,8 @@ COM_NullProc (0), BAP_SetTargetType (17021: 0), AUT_LockIn (9013), TMC_SetAtmPpm
 in a loop, with MOT_ReadLockStatus (6021) after every 10th measurement. TrIds count 1, 2, 3...
 and wrap after 32767. A reply is accepted when its TrId is the outstanding request's and it
 arrived (receive time of the chunk that completed its line) within ``reply_timeout_s`` of
-the request, plus ``wait_ms`` for a measurement call (:func:`reply_deadline`); anything else
-is dropped as ``late`` or ``mismatched``. A 2108 reply with RC 0, 1283 or 1284 gives a
+the request (the simulator's scripted driver applies the same rule); anything else is
+dropped as ``late`` or ``mismatched``. A 2108 reply with RC 0, 1283 or 1284 gives a
 TsObservation at ``t_rx - instrument_delay_s`` with ``ppm_set`` the last ppm acknowledged
 (RC 0) by the instrument. RC 1285, 1292, 87xx (no distance, lost lock), or lock status 0,
 make the driver re-send AUT_LockIn and TMC_DoMeasure and carry on; 1293, 6, 13 (busy) make
@@ -228,17 +228,6 @@ def trid_is_past(trid: int, current: int) -> bool:
     return 0 < d < TRID_MAX // 2
 
 
-def reply_deadline(req_rpc: int, params: Sequence[object], t_tx: float, timeout_s: float) -> float:
-    """Return the latest acceptable reply time: the timeout, plus the wait time of a
-    measurement call (TMC_GetSimpleMea / TMC_GetFullMeas may take that long to answer)."""
-    extra = 0.0
-    if req_rpc in (RPC_GET_SIMPLE_MEA, 2167) and params:
-        p0 = params[0]
-        if isinstance(p0, int | float) and not isinstance(p0, bool) and 0 <= p0 < 1e6:
-            extra = float(p0) / 1000.0
-    return t_tx + timeout_s + extra
-
-
 def is_lost_lock(rc: int) -> bool:
     """Return True for the codes after which the driver locks in again."""
     return rc in RC_LOST or 8700 <= rc < 8800
@@ -394,7 +383,7 @@ class GeoComDriver:
         writer.write(data)
         await writer.drain()
         self.requests += 1
-        deadline = reply_deadline(rpc, params, t_tx, self.reply_timeout_s)
+        deadline = t_tx + self.reply_timeout_s
         while True:
             remaining = deadline - self.clock()
             try:
@@ -563,7 +552,7 @@ class GeoComCaptureDecoder:
                 continue
             req, t_tx = self._out
             self._out = None
-            if t > reply_deadline(req.rpc, req.params, t_tx, self.reply_timeout_s):
+            if t > t_tx + self.reply_timeout_s:
                 self.stats.drop("late")
                 continue
             if rep.com_rc != 0:

@@ -105,11 +105,11 @@ async def test_lock_status_zero_relocks() -> None:
 
 async def test_late_mismatched_and_missing_replies() -> None:
     # TrId 7 (a 2108) gets a stale reply of TrId 6 and a foreign TrId first; TrId 9 is never
-    # answered (timeout); TrId 11 is answered after its deadline (0.3 s + 100 ms wait).
+    # answered (timeout); TrId 11 is answered after its 0.3 s deadline.
     inst = TinyInstrument(
         extra_before={7: [encode_reply(0, [], 6), encode_reply(0, [1.0, 1.0, 9.0], 999)]},
         silent_trids={9},
-        late_after={11: 0.55},
+        late_after={11: 0.35},
     )
     run = Run(await _tcp(inst), reply_timeout_s=0.3)
     await run.until(lambda: len(run.obs) >= 8 and run.driver.stats.dropped.get("late", 0) >= 2)
