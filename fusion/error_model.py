@@ -95,48 +95,64 @@ def system_matrix(
     mat_nb: Array,
     spec: ImuErrorSpec,
 ) -> Array:
-    """Continuous-time F (15x15) of the error model, evaluated on the nominal trajectory."""
+    """Continuous-time F (15x15) of the error model, evaluated on the nominal trajectory.
+
+    Blocks as in PSINS (Yan Gongmin): Maa = -(w_in x), Mav, Map = M1 + M2, Mva = (f^n x),
+    Mvv = (V x) Mav - ((w_ie + w_in) x), Mvp = (V x)(2 M1 + M2) + gravity gradient,
+    Mpv, Mpp; biases as first-order Gauss-Markov.
+    """
     rm, rn = earth.radii(lat)
     rmh, rnh = rm + h, rn + h
     sl, cl = math.sin(lat), math.cos(lat)
     tl, secl = sl / cl, 1.0 / cl
     ve, vn, vu = float(vel_n[0]), float(vel_n[1]), float(vel_n[2])
     wie = earth.OMEGA_IE
-    w_ie = np.array([0.0, wie * cl, wie * sl])
-    w_en = np.array([-vn / rmh, ve / rnh, ve * tl / rnh])
-    w_in = w_ie + w_en
+    wx, wy, wz = -vn / rmh, wie * cl + ve / rnh, wie * sl + ve * tl / rnh  # w_in
+    ux, uy, uz = wx, wy + wie * cl, wz + wie * sl  # w_ie + w_in
     F = np.zeros((N_STATES, N_STATES))
-    Mav = np.array([[0.0, -1.0 / rmh, 0.0], [1.0 / rnh, 0.0, 0.0], [tl / rnh, 0.0, 0.0]])
+    # phi row
+    F[0, 1], F[0, 2] = wz, -wy
+    F[1, 0], F[1, 2] = -wz, wx
+    F[2, 0], F[2, 1] = wy, -wx
+    F[0, 4] = -1.0 / rmh
+    F[1, 3] = 1.0 / rnh
+    F[2, 3] = tl / rnh
+    rmh2, rnh2 = rmh * rmh, rnh * rnh
+    F[0, 8] = vn / rmh2
+    F[1, 6] = -wie * sl
+    F[1, 8] = -ve / rnh2
+    F[2, 6] = wie * cl + ve * secl * secl / rnh
+    F[2, 8] = -ve * tl / rnh2
+    F[0:3, 9:12] = -mat_nb
+    # dV row
+    fx, fy, fz = float(f_n[0]), float(f_n[1]), float(f_n[2])
+    F[3, 1], F[3, 2] = -fz, fy
+    F[4, 0], F[4, 2] = fz, -fx
+    F[5, 0], F[5, 1] = -fy, fx
+    Mav = F[0:3, 3:6].copy()
+    sv = np.array([[0.0, -vu, vn], [vu, 0.0, -ve], [-vn, ve, 0.0]])
+    F[3:6, 3:6] = sv @ Mav - np.array([[0.0, -uz, uy], [uz, 0.0, -ux], [-uy, ux, 0.0]])
     M1 = np.array([[0.0, 0.0, 0.0], [-wie * sl, 0.0, 0.0], [wie * cl, 0.0, 0.0]])
     M2 = np.array(
         [
-            [0.0, 0.0, vn / rmh**2],
-            [0.0, 0.0, -ve / rnh**2],
-            [ve * secl * secl / rnh, 0.0, -ve * tl / rnh**2],
+            [0.0, 0.0, vn / rmh2],
+            [0.0, 0.0, -ve / rnh2],
+            [ve * secl * secl / rnh, 0.0, -ve * tl / rnh2],
         ]
     )
-    sv = _skew(vel_n)
-    F[PHI, PHI] = -_skew(w_in)
-    F[PHI, DV] = Mav
-    F[PHI, DP] = M1 + M2
-    F[PHI, EPS] = -mat_nb
-    F[DV, PHI] = _skew(f_n)
-    F[DV, DV] = sv @ Mav - _skew(w_ie + w_in)
-    Mvp = sv @ (2.0 * M1 + M2)
-    Mvp[2, 2] += 2.0 * earth.gravity(lat, h) / math.sqrt(rmh * rnh)
-    F[DV, DP] = Mvp
-    F[DV, NAB] = mat_nb
-    F[DP, DV] = np.array([[0.0, 1.0 / rmh, 0.0], [secl / rnh, 0.0, 0.0], [0.0, 0.0, 1.0]])
-    F[DP, DP] = np.array(
-        [
-            [0.0, 0.0, -vn / rmh**2],
-            [ve * secl * tl / rnh, 0.0, -ve * secl / rnh**2],
-            [0.0, 0.0, 0.0],
-        ]
-    )
-    F[EPS, EPS] = -np.eye(3) / spec.gyro_bias_tau
-    F[NAB, NAB] = -np.eye(3) / spec.accel_bias_tau
-    _ = vu
+    F[3:6, 6:9] = sv @ (2.0 * M1 + M2)
+    F[5, 8] += 2.0 * earth.gravity(lat, h) / math.sqrt(rmh * rnh)
+    F[3:6, 12:15] = mat_nb
+    # position row
+    F[6, 4] = 1.0 / rmh
+    F[7, 3] = secl / rnh
+    F[8, 5] = 1.0
+    F[6, 8] = -vn / rmh2
+    F[7, 6] = ve * secl * tl / rnh
+    F[7, 8] = -ve * secl / rnh2
+    gb, ab = -1.0 / spec.gyro_bias_tau, -1.0 / spec.accel_bias_tau
+    F[9, 9] = F[10, 10] = F[11, 11] = gb
+    F[12, 12] = F[13, 13] = F[14, 14] = ab
     return F
 
 

@@ -56,6 +56,30 @@ from fusion.strapdown import Strapdown
 from fusion.types import ImuSample
 
 Array = NDArray[np.float64]
+_EYE = np.eye(N_STATES)
+
+
+def _block_nis(S: Array, z: Array, blocks: tuple[tuple[str, int, int], ...]) -> list[float]:
+    """NIS of each block on its own (batched when the blocks have equal size)."""
+    sizes = {i1 - i0 for _, i0, i1 in blocks}
+    try:
+        if len(blocks) > 1 and len(sizes) == 1 and blocks[-1][2] == len(z):
+            m = sizes.pop()
+            nb = len(blocks)
+            if blocks[0][1] == 0 and all(b[1] == k * m for k, b in enumerate(blocks)):
+                Sb = np.empty((nb, m, m))
+                for k in range(nb):
+                    Sb[k] = S[k * m : (k + 1) * m, k * m : (k + 1) * m]
+                zb = z.reshape(nb, m)
+                sol = np.linalg.solve(Sb, zb[:, :, None])[:, :, 0]
+                return [float(v) for v in np.einsum("ij,ij->i", zb, sol)]
+        out = []
+        for _, i0, i1 in blocks:
+            zb = z[i0:i1]
+            out.append(float(zb @ np.linalg.solve(S[i0:i1, i0:i1], zb)))
+        return out
+    except np.linalg.LinAlgError:
+        return [math.inf] * len(blocks)
 
 
 @dataclass(frozen=True, slots=True)
@@ -132,6 +156,7 @@ class InsFilter:
         self._acc_w = [0.0, 0.0, 0.0]
         self._w_b = (0.0, 0.0, 0.0)
         self.F_last: Array = np.zeros((N_STATES, N_STATES))
+        self.p_version = getattr(self, "p_version", 0) + 1
         self.history.clear()
         self._push_history()
 
@@ -167,6 +192,11 @@ class InsFilter:
     @property
     def omega_ib_b(self) -> Array:
         return np.array(self._w_b)
+
+    @property
+    def omega_ib_t(self) -> tuple[float, float, float]:
+        """The latest bias-corrected angular rate in b, rad/s, as a tuple."""
+        return self._w_b
 
     def state(self) -> NominalState:
         """The nominal state now."""
@@ -263,6 +293,7 @@ class InsFilter:
         F = system_matrix(sd.lat, sd.h, self.vel_n, f_n, self.mat_nb, self.spec)
         Phi, Qd = discretize_series(F, self._Qc, T)
         self.P = kalman.predict(self.P, Phi, Qd)
+        self.p_version += 1
         self.F_last = F
         self._acc_dt = 0.0
         self._acc_f = [0.0, 0.0, 0.0]
@@ -284,21 +315,19 @@ class InsFilter:
         z, R = meas.z, meas.R
         if not (np.all(np.isfinite(z)) and np.all(np.isfinite(H)) and np.all(np.isfinite(R))):
             return UpdateResult(applied=False)
-        PHt = self.P @ H.T
+        P = self.P
+        PHt = P @ H.T
         S = H @ PHt + R
+        blocks = meas.block_list()
+        nis_vals = _block_nis(S, z, blocks)
         keep: list[int] = []
         acc_names: list[str] = []
         rej_names: list[str] = []
         nis_map: dict[str, float] = {}
-        for name, i0, i1 in meas.block_list():
-            Sb = S[i0:i1, i0:i1]
-            zb = z[i0:i1]
-            try:
-                nb = float(zb @ np.linalg.solve(Sb, zb))
-            except np.linalg.LinAlgError:
-                nb = math.inf
+        prob = self.cfg.gate_probability
+        for (name, i0, i1), nb in zip(blocks, nis_vals, strict=True):
             nis_map[name] = nb
-            if nb <= kalman.chi2_threshold(self.cfg.gate_probability, i1 - i0):
+            if nb <= kalman.chi2_threshold(prob, i1 - i0):
                 keep.extend(range(i0, i1))
                 acc_names.append(name)
             else:
@@ -311,17 +340,24 @@ class InsFilter:
         if len(keep) < len(z):
             idx = np.array(keep)
             z, H, R = z[idx], H[idx], R[np.ix_(idx, idx)]
-        corr = kalman.correct(self.P, z, H, R)
-        self.P = corr.P
-        self._feedback(corr.dx)
+            PHt = PHt[:, idx]
+            S = S[np.ix_(idx, idx)]
+        Sinv = np.linalg.inv(0.5 * (S + S.T))
+        K = PHt @ Sinv
+        dx = K @ z
+        IKH = _EYE - K @ H
+        Pn = IKH @ P @ IKH.T + K @ R @ K.T
+        self.P = 0.5 * (Pn + Pn.T)
+        self.p_version += 1
+        self._feedback(dx)
         return UpdateResult(
             applied=True,
             accepted=tuple(acc_names),
             rejected=tuple(rej_names),
             nis=nis_map,
             dof=len(z),
-            nis_total=corr.nis,
-            dx=corr.dx,
+            nis_total=float(z @ Sinv @ z),
+            dx=dx,
         )
 
     def _feedback(self, dx: Array) -> None:

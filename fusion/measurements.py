@@ -110,26 +110,27 @@ class AntennaPositions:
         names = [n for n in self.fixes if n in self.levers_b]
         if not names:
             return None
-        m = 3 * len(names)
-        z = np.empty(m)
-        H = np.zeros((m, N_STATES))
-        r = np.zeros(m)
+        k = len(names)
         men = state.mat_en()
-        r_imu = state.pos_ecef()
-        mp = state.mat_pos_m()
         C = state.mat_nb
-        blocks = []
-        for i, n in enumerate(names):
-            lat, lon, h, sig = self.fixes[n]
-            arm_n = C @ self.levers_b[n]
-            pred = r_imu + men @ arm_n
-            meas = earth.geodetic_to_ecef(lat, lon, h)
-            z[3 * i : 3 * i + 3] = men.T @ (pred - meas)
-            H[3 * i : 3 * i + 3, PHI] = skew(arm_n)
-            H[3 * i : 3 * i + 3, DP] = mp
-            r[3 * i : 3 * i + 3] = np.square(sig)
-            blocks.append((n, 3 * i, 3 * i + 3))
-        return Measurement(z=z, H=H, R=np.diag(r), blocks=tuple(blocks))
+        lev = np.array([self.levers_b[n] for n in names])  # (k, 3)
+        arms = lev @ C.T  # (k, 3) in n
+        meas = np.array([earth.geodetic_to_ecef_t(*self.fixes[n][:3]) for n in names])
+        r_imu = np.array(earth.geodetic_to_ecef_t(state.lat, state.lon, state.h))
+        z = ((r_imu - meas) @ men + arms).ravel()
+        H = np.zeros((3 * k, N_STATES))
+        Hv = H.reshape(k, 3, N_STATES)
+        # skew(arm) rows
+        Hv[:, 0, 1] = -arms[:, 2]
+        Hv[:, 0, 2] = arms[:, 1]
+        Hv[:, 1, 0] = arms[:, 2]
+        Hv[:, 1, 2] = -arms[:, 0]
+        Hv[:, 2, 0] = -arms[:, 1]
+        Hv[:, 2, 1] = arms[:, 0]
+        Hv[:, :, 6:9] = state.mat_pos_m()
+        r = np.square(np.array([self.fixes[n][3] for n in names])).ravel()
+        blocks = tuple((n, 3 * i, 3 * i + 3) for i, n in enumerate(names))
+        return Measurement(z=z, H=H, R=np.diag(r), blocks=blocks)
 
 
 @dataclass
@@ -232,3 +233,31 @@ class FixedPosition:
     def evaluate(self, state: NominalState) -> Measurement | None:
         z, H = _point_enu_residual(state, np.zeros(3), self._ecef)
         return Measurement(z=z, H=H, R=np.eye(3) * self.sigma_m**2, blocks=((self.name, 0, 3),))
+
+
+@dataclass
+class Stacked:
+    """Several models evaluated on the same state and applied as one update."""
+
+    models: list[MeasurementModel]
+    name: str = "stacked"
+
+    def evaluate(self, state: NominalState) -> Measurement | None:
+        parts = [m.evaluate(state) for m in self.models]
+        got = [p for p in parts if p is not None]
+        if not got:
+            return None
+        if len(got) == 1:
+            return got[0]
+        z = np.concatenate([p.z for p in got])
+        H = np.vstack([p.H for p in got])
+        n = len(z)
+        R = np.zeros((n, n))
+        blocks: list[tuple[str, int, int]] = []
+        o = 0
+        for p in got:
+            k = len(p.z)
+            R[o : o + k, o : o + k] = p.R
+            blocks.extend((name, o + i0, o + i1) for name, i0, i1 in p.block_list())
+            o += k
+        return Measurement(z=z, H=H, R=R, blocks=tuple(blocks))

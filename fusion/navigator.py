@@ -1,0 +1,614 @@
+"""The cabin navigator: alignment, then GNSS/SINS navigation of the feed cabin (paper §3).
+
+One IMU sample in, one estimate out. The filter is ``fusion.ins_filter.InsFilter`` on the IMU
+sensor frame i; every GNSS antenna is its own lever-arm position measurement (the antenna
+geometry makes yaw, pitch and roll observable inside the filter: the multi-antenna heading),
+applied at the receiver's UTC epoch, not at arrival. The antennas of one epoch are batched
+into one update (each gated on its own). Modes (DESIGN §6):
+
+* ``aligning``: coarse alignment (attitude from the antenna baselines when three or more
+  antennas report, else gravity in the inertial frame with a zero-velocity fine alignment on
+  the swaying base), then ``fine_align_s`` of filtering;
+* ``gnss_ins``: an antenna was accepted within ``gnss_timeout_s``;
+* ``ins_only``: coasting on the SINS, at most ``ins_only_limit_s`` and within the sigma limits;
+* ``invalid``: beyond those, or no IMU for ``imu_timeout_s`` (pass ``now`` to ``estimate`` /
+  ``status``).
+
+Divergence (a window of normalised innovations far above its chi-square mean, or every
+antenna rejected for ``reject_streak_s``, or a non-finite state) resets the filter from the
+antennas and is reported in ``status()``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fusion import earth
+from fusion.alignment import attitude_from_baselines, coarse_align_inertial, sigma_ypr
+from fusion.error_model import ImuErrorSpec, initial_covariance
+from fusion.ins_filter import InsFilter, InsFilterConfig
+from fusion.measurements import (
+    AntennaPositions,
+    FixedPosition,
+    GnssVelocity,
+    MeasurementModel,
+    Stacked,
+    ZeroVelocity,
+)
+from fusion.rotation import QuatT, mat_from_quat, quat_from_mat, quat_from_rotvec_t, quat_mult_t
+from fusion.types import GnssFix, ImuSample, Mode, NavEstimate, NavStatus, SourceCounters
+
+Array = NDArray[np.float64]
+DEG = math.pi / 180.0
+
+
+@dataclass(frozen=True)
+class CabinNavigatorConfig:
+    """Everything the cabin navigator needs, in SI (service/navconfig.py maps the TOML)."""
+
+    mat_ci: Array = field(default_factory=lambda: np.eye(3))  # IMU sensor frame i -> c
+    imu_lever_c: tuple[float, float, float] = (0.0, 0.0, 0.0)  # IMU origin in c, m
+    imu_spec: ImuErrorSpec = field(default_factory=ImuErrorSpec)
+    imu_rate_hz: float = 200.0
+    antennas_c: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    antenna_groups: dict[str, str] = field(default_factory=dict)
+    origin_ecef: tuple[float, float, float] = earth.FAST_ORIGIN_ECEF
+    gate_probability: float = 0.9999
+    float_policy: str = "downweight"  # refuse | downweight | accept
+    float_sigma_m: float = 0.10
+    min_quality: int = 4
+    latency_horizon_s: float = 0.4
+    coarse_align_s: float = 5.0
+    fine_align_s: float = 60.0
+    gnss_timeout_s: float = 1.0
+    imu_timeout_s: float = 0.1
+    ins_only_limit_s: float = 60.0
+    max_sigma_position_m: float = 0.05
+    max_sigma_attitude_deg: float = 0.5
+    nees_window: int = 200
+    default_sigma_enu_m: tuple[float, float, float] = (0.006, 0.006, 0.0085)
+    min_sigma_m: float = 0.001
+    use_gnss_velocity: bool = True
+    gnss_velocity_sigma_mps: float = 0.03
+    align_velocity_sigma_mps: float = 0.05
+    align_position_sigma_m: float = 0.3
+    align_update_interval_s: float = 0.1
+    init_sigma_att_deg: float = 0.5
+    init_sigma_vel_mps: float = 0.5
+    divergence_nis: float = 4.0
+    reject_streak_s: float = 3.0
+    cov_interval_s: float = 0.05
+    output_every: int = 1
+    body: str = "cabin"
+
+
+_Fix = tuple[float, float, float, Array, "tuple[float, float] | None"]
+
+
+class CabinNavigator:
+    """GNSS/SINS navigator of one body carrying several GNSS antennas."""
+
+    def __init__(self, cfg: CabinNavigatorConfig) -> None:
+        self.cfg = cfg
+        self.frame = earth.FastFrame(cfg.origin_ecef)
+        mat_ic = np.asarray(cfg.mat_ci, dtype=float).T
+        self._mat_ic = mat_ic
+        self._q_ic: QuatT = tuple(float(x) for x in quat_from_mat(mat_ic))  # type: ignore[assignment]
+        lever = np.asarray(cfg.imu_lever_c, dtype=float)
+        self._levers_i = {
+            n: mat_ic @ (np.asarray(p, dtype=float) - lever) for n, p in cfg.antennas_c.items()
+        }
+        o = mat_ic @ (-lever)
+        self._origin_i = (float(o[0]), float(o[1]), float(o[2]))
+        self._fcfg = InsFilterConfig(
+            spec=cfg.imu_spec,
+            gate_probability=cfg.gate_probability,
+            cov_interval_s=cfg.cov_interval_s,
+            history_s=cfg.latency_horizon_s + 0.1,
+        )
+        self.filt: InsFilter | None = None
+        self.counters: dict[str, SourceCounters] = {n: SourceCounters() for n in cfg.antennas_c}
+        self.counters["imu"] = SourceCounters()
+        self._pending: dict[float, dict[str, _Fix]] = {}
+        self._next_check = math.inf
+        self._last_fix_t: dict[str, float] = {}
+        self._last_used_t: dict[str, float] = {}
+        self._align_buf: list[ImuSample] = []
+        self._recent: deque[ImuSample] = deque(
+            maxlen=int((cfg.latency_horizon_s + 0.2) * cfg.imu_rate_hz) + 10
+        )
+        self._need_init = True
+        self._align_t0: float | None = None
+        self._aligned_t: float | None = None
+        self._align_method = ""
+        self._still: MeasurementModel | None = None
+        self._next_still = math.inf
+        self._t_imu: float | None = None
+        self._mode = Mode.ALIGNING
+        self._mode_since: float | None = None
+        self._resets = 0
+        self._reset_reason: str | None = None
+        self._nis: deque[float] = deque(maxlen=cfg.nees_window)
+        self._last_accept_t: float | None = None
+        self._reject_since: float | None = None
+        self._k = 0
+        self._q_Fn: QuatT = (1.0, 0.0, 0.0, 0.0)
+        self._Fn_latlon = (math.inf, math.inf)
+        self._p_version = -1
+        self._sig_pos: tuple[float, float, float] = (math.inf,) * 3
+        self._sig_att_deg: tuple[float, float, float] = (math.inf,) * 3
+        self._last: NavEstimate | None = None
+        self._imu_gaps = 0
+        self._src: tuple[str, ...] = ()
+        self._src_valid_until = -math.inf
+        self._src_version = -1
+        self._used_version = 0
+
+    # -- IMU ---------------------------------------------------------------------------
+    def feed_imu(self, s: ImuSample) -> NavEstimate | None:
+        """Propagate with one IMU sample; returns the estimate at ``s.t`` (None while aligning
+        has no attitude yet, or between decimated outputs)."""
+        c = self.counters["imu"]
+        if not s.valid or not all(math.isfinite(x) for x in (*s.dtheta, *s.dvel, s.t, s.dt)):
+            c.rejected_gate += 1
+            return None
+        if self._t_imu is not None and s.t <= self._t_imu:
+            c.too_old += 1
+            return None
+        c.used += 1
+        c.last_t = s.t
+        if s.gap:
+            self._imu_gaps += s.gap
+        self._t_imu = s.t
+        self._recent.append(s)
+        f = self.filt
+        if f is None:
+            self._align_step(s)
+            return None
+        f.propagate(s)
+        if s.t >= self._next_still and self._still is not None:
+            self._next_still = s.t + self.cfg.align_update_interval_s
+            f.update(s.t, self._still)
+        if s.t >= self._next_check:
+            self._process_pending(s.t)
+        self._k += 1
+        if self._k % self.cfg.output_every:
+            return None
+        return self._output()
+
+    def _align_step(self, s: ImuSample) -> None:
+        if self._align_t0 is None:
+            self._align_t0 = s.t - s.dt
+            self._set_mode(Mode.ALIGNING, s.t)
+        self._align_buf.append(s)
+        if s.t >= self._next_check:
+            self._process_pending(s.t)
+        if self.filt is None and s.t - self._align_t0 >= self.cfg.coarse_align_s:
+            self._coarse_align_inertial(s.t)
+
+    def _coarse_align_inertial(self, t: float) -> None:
+        """No antenna geometry yet: gravity in the inertial frame, then a swaying-base KF."""
+        cfg = self.cfg
+        buf = self._align_buf
+        th = np.array([b.dtheta for b in buf])
+        dv = np.array([b.dvel for b in buf])
+        dt = float(np.median([b.dt for b in buf]))
+        o = self.frame
+        lat, lon, h = o.lat0, o.lon0, o.h0
+        if self._last_fix_t:
+            # any recent antenna position is better than the frame origin
+            for ep in sorted(self._pending, reverse=True):
+                for v in self._pending[ep].values():
+                    lat, lon, h = v[0], v[1], v[2]
+                    break
+                break
+        C0 = coarse_align_inertial(th, dv, dt, lat, h)
+        # carry the start attitude to now with the gyros (the base sways)
+        Cb0b = np.eye(3)
+        for b in buf:
+            Cb0b = Cb0b @ mat_from_quat(_qrv(b.dtheta))
+        C = C0 @ Cb0b
+        P0 = initial_covariance(
+            cfg.imu_spec,
+            (2.0 * DEG, 2.0 * DEG, 20.0 * DEG),
+            cfg.align_velocity_sigma_mps,
+            cfg.align_position_sigma_m,
+            lat,
+            h,
+        )
+        self.filt = InsFilter(self._fcfg, t, lat, lon, h, (0.0, 0.0, 0.0), quat_from_mat(C), P0)
+        self._still = Stacked(
+            [
+                ZeroVelocity(cfg.align_velocity_sigma_mps),
+                FixedPosition(lat, lon, h, cfg.align_position_sigma_m),
+            ]
+        )
+        self._next_still = t + cfg.align_update_interval_s
+        self._aligned_t = None
+        self._align_method = "inertial"
+        self._align_buf = []
+
+    def _init_from_antennas(self, t: float, fixes: dict[str, _Fix], now: float) -> bool:
+        """Attitude and position from three or more antennas of one epoch (Wahba / SVD)."""
+        names = [n for n in fixes if n in self._levers_i]
+        if len(names) < 3:
+            return False
+        ecef = np.array([earth.geodetic_to_ecef(*fixes[n][:3]) for n in names])
+        cen = ecef.mean(0)
+        clat, clon, _ = earth.ecef_to_geodetic(cen)
+        men = earth.mat_en(clat, clon)
+        vec_n = (ecef - cen) @ men
+        lev = np.array([self._levers_i[n] for n in names])
+        lc = lev.mean(0)
+        vec_b = lev - lc
+        if np.linalg.matrix_rank(vec_b, tol=0.1) < 2:
+            return False
+        C = attitude_from_baselines(list(vec_n), list(vec_b))
+        p_imu = cen - men @ (C @ lc)
+        lat, lon, h = earth.ecef_to_geodetic(p_imu)
+        vels = [fixes[n][4] for n in names if fixes[n][4] is not None]
+        vel = (0.0, 0.0, 0.0)
+        sv = self.cfg.init_sigma_vel_mps
+        if vels:
+            ve = float(np.mean([v[0] for v in vels if v is not None]))
+            vn = float(np.mean([v[1] for v in vels if v is not None]))
+            vel = (ve, vn, 0.0)
+            sv = min(sv, 0.1)
+        cfg = self.cfg
+        sa = cfg.init_sigma_att_deg * DEG
+        P0 = initial_covariance(cfg.imu_spec, (sa, sa, sa), sv, 0.05, lat, h)
+        if self.filt is None:
+            self.filt = InsFilter(self._fcfg, t, lat, lon, h, vel, quat_from_mat(C), P0)
+        else:
+            self.filt.reset(t, lat, lon, h, vel, quat_from_mat(C), P0)
+        # the epoch is in the past: bring the state to the newest IMU time
+        for b in self._recent:
+            if b.t > t:
+                self.filt.propagate(b)
+        self._align_buf = []
+        self._need_init = False
+        self._still = None
+        self._next_still = math.inf
+        self._aligned_t = None
+        self._align_t0 = self._align_t0 if self._align_t0 is not None else t
+        self._align_method = "gnss"
+        self._nis.clear()
+        self._reject_since = None
+        return True
+
+    # -- GNSS --------------------------------------------------------------------------
+    def feed_gnss(self, f: GnssFix) -> None:
+        """Queue one antenna's epoch; it is applied at its own UTC time."""
+        cfg = self.cfg
+        c = self.counters.get(f.antenna)
+        if c is None or f.antenna not in self._levers_i:
+            c = self.counters.setdefault(f.antenna, SourceCounters())
+            c.refused_quality += 1
+            return
+        vals = (f.t, f.lat_deg, f.lon_deg, f.h_m)
+        if not all(math.isfinite(v) for v in vals) or abs(f.lat_deg) > 90:
+            c.refused_quality += 1
+            return
+        sig = self._sigma_for(f)
+        if sig is None:
+            c.refused_quality += 1
+            return
+        t_now = self._t_imu
+        if t_now is not None and f.t < t_now - cfg.latency_horizon_s:
+            c.too_old += 1
+            return
+        key = round(f.t, 3)
+        vel = f.vel_en_mps if cfg.use_gnss_velocity else None
+        if vel is not None and not all(math.isfinite(v) for v in vel):
+            vel = None
+        ep = self._pending.setdefault(key, {})
+        ep[f.antenna] = (math.radians(f.lat_deg), math.radians(f.lon_deg), f.h_m, sig, vel)
+        self._last_fix_t[f.antenna] = max(self._last_fix_t.get(f.antenna, -math.inf), f.t)
+        self._schedule()
+        if t_now is not None and t_now >= self._next_check:
+            self._process_pending(t_now)
+
+    def _sigma_for(self, f: GnssFix) -> Array | None:
+        cfg = self.cfg
+        q = f.quality
+        if f.sigma_enu_m is not None and all(math.isfinite(v) and v > 0 for v in f.sigma_enu_m):
+            sig: Array = np.maximum(np.asarray(f.sigma_enu_m, dtype=float), cfg.min_sigma_m)
+        else:
+            sig = np.asarray(cfg.default_sigma_enu_m, dtype=float)
+        if q == 5:
+            if cfg.float_policy == "refuse":
+                return None
+            if cfg.float_policy == "downweight":
+                sig = np.maximum(sig, cfg.float_sigma_m)
+            return sig
+        if q == 4:
+            return sig if cfg.min_quality <= 4 else None
+        if q <= 0 or q < cfg.min_quality or q > 5:
+            return None
+        return sig
+
+    def _n_active(self, t: float) -> int:
+        lim = t - self.cfg.gnss_timeout_s
+        return sum(1 for v in self._last_fix_t.values() if v >= lim)
+
+    def _schedule(self) -> None:
+        nxt = math.inf
+        if self._pending:
+            h = self.cfg.latency_horizon_s
+            n_act = self._n_active(max(self._pending))
+            for t, ep in self._pending.items():
+                due = t if len(ep) >= n_act else t + h
+                nxt = min(nxt, due)
+        self._next_check = nxt
+
+    def _process_pending(self, t_now: float) -> None:
+        h = self.cfg.latency_horizon_s
+        for t in sorted(self._pending):
+            ep = self._pending[t]
+            complete = len(ep) >= self._n_active(t)
+            if t_now >= (t if complete else t + h):
+                del self._pending[t]
+                self._apply_epoch(t, ep, t_now)
+        self._schedule()
+
+    def _apply_epoch(self, t: float, ep: dict[str, _Fix], now: float) -> None:
+        cfg = self.cfg
+        f = self.filt
+        if f is None or self._need_init:
+            if self._init_from_antennas(t, ep, now):
+                for n in ep:
+                    self.counters[n].used += 1
+                    self.counters[n].last_t = t
+                    self._last_used_t[n] = t
+                    self._used_version += 1
+                self._used_version += 1
+                self._last_accept_t = t
+            return
+        fixes = {n: (v[0], v[1], v[2], v[3]) for n, v in ep.items()}
+        models: list[MeasurementModel] = [AntennaPositions(fixes, self._levers_i)]
+        vels = [(n, v[4]) for n, v in ep.items() if v[4] is not None]
+        if vels:
+            ve = float(np.mean([v[0] for _, v in vels if v is not None]))
+            vn = float(np.mean([v[1] for _, v in vels if v is not None]))
+            lever = np.mean([self._levers_i[n] for n, _ in vels], axis=0)
+            models.append(GnssVelocity((ve, vn), lever, cfg.gnss_velocity_sigma_mps))
+        r = f.update(t, models[0] if len(models) == 1 else Stacked(models))
+        if r.too_old:
+            for n in ep:
+                self.counters[n].too_old += 1
+            return
+        for n in r.accepted:
+            c = self.counters.get(n)
+            if c is not None:
+                c.used += 1
+                c.last_t = t
+                self._last_used_t[n] = t
+                self._used_version += 1
+        for n in r.rejected:
+            c = self.counters.get(n)
+            if c is not None:
+                c.rejected_gate += 1
+        for n, v in r.nis.items():
+            if n in self._levers_i:
+                self._nis.append(v / 3.0)
+        if any(n in self._levers_i for n in r.accepted):
+            self._last_accept_t = t
+            self._reject_since = None
+        elif r.rejected and self._reject_since is None:
+            self._reject_since = t
+        self._check_divergence(t, ep, now)
+
+    def _check_divergence(self, t: float, ep: dict[str, _Fix], now: float) -> None:
+        f = self.filt
+        assert f is not None
+        reason = None
+        if not (np.all(np.isfinite(f.P)) and math.isfinite(f.lat) and math.isfinite(f.h)):
+            reason = "non-finite state"
+        elif self._reject_since is not None and t - self._reject_since >= self.cfg.reject_streak_s:
+            reason = "all antennas rejected"
+        elif len(self._nis) == self._nis.maxlen and float(np.mean(self._nis)) > (
+            self.cfg.divergence_nis
+        ):
+            reason = "innovations inconsistent (NIS)"
+        if reason is None:
+            return
+        self._resets += 1
+        self._reset_reason = reason
+        self._nis.clear()
+        self._reject_since = None
+        self._align_t0 = None
+        if not self._init_from_antennas(t, ep, now):
+            self.filt = None
+            self._need_init = True
+            self._align_buf = []
+
+    # -- output ------------------------------------------------------------------------
+    def _refresh_sigmas(self) -> None:
+        f = self.filt
+        assert f is not None
+        sp = f.sigma_pos_m()
+        self._sig_pos = (float(sp[0]), float(sp[1]), float(sp[2]))
+        mat_nc = f.mat_nb @ self._mat_ic
+        sy = sigma_ypr(f.P[0:3, 0:3], mat_nc)
+        self._sig_att_deg = (sy[0] / DEG, sy[1] / DEG, sy[2] / DEG)
+        self._p_version = f.p_version
+
+    def _current_mode(self, t: float) -> Mode:
+        cfg = self.cfg
+        f = self.filt
+        if f is None:
+            return Mode.ALIGNING
+        if self._aligned_t is None:
+            t0 = self._align_t0 if self._align_t0 is not None else t
+            if self._align_method == "gnss" and t - t0 >= cfg.coarse_align_s + cfg.fine_align_s:
+                self._aligned_t = t
+            else:
+                return Mode.ALIGNING
+        sp, sa = self._sig_pos, self._sig_att_deg
+        if max(sp) > cfg.max_sigma_position_m or max(sa) > cfg.max_sigma_attitude_deg:
+            return Mode.INVALID
+        last = self._last_accept_t
+        if last is not None and t - last <= cfg.gnss_timeout_s:
+            return Mode.GNSS_INS
+        since = last if last is not None else self._aligned_t
+        if t - since > cfg.ins_only_limit_s:
+            return Mode.INVALID
+        return Mode.INS_ONLY
+
+    def _set_mode(self, m: Mode, t: float) -> None:
+        if m != self._mode or self._mode_since is None:
+            self._mode = m
+            self._mode_since = t
+
+    def _sources(self, t: float) -> tuple[str, ...]:
+        if t < self._src_valid_until and self._src_version == self._used_version:
+            return self._src
+        lim = t - self.cfg.gnss_timeout_s
+        self._src = tuple(sorted(n for n, v in self._last_used_t.items() if v >= lim))
+        self._src_valid_until = t + 0.05
+        self._src_version = self._used_version
+        return self._src
+
+    def _output(self) -> NavEstimate:
+        f = self.filt
+        assert f is not None
+        sd = f.sd
+        if f.p_version != self._p_version:
+            self._refresh_sigmas()
+        t = sd.t
+        mode = self._current_mode(t)
+        self._set_mode(mode, t)
+        lat, lon = sd.lat, sd.lon
+        if abs(lat - self._Fn_latlon[0]) > 1e-7 or abs(lon - self._Fn_latlon[1]) > 1e-7:
+            self._q_Fn = tuple(float(x) for x in quat_from_mat(self.frame.mat_Fn(lat, lon)))  # type: ignore[assignment]
+            self._Fn_latlon = (lat, lon)
+        q_Fi = quat_mult_t(self._q_Fn, sd.q)
+        q_Fc = quat_mult_t(q_Fi, self._q_ic)
+        w, x, y, z = q_Fi
+        c00 = 1.0 - 2.0 * (y * y + z * z)
+        c01 = 2.0 * (x * y - w * z)
+        c02 = 2.0 * (x * z + w * y)
+        c10 = 2.0 * (x * y + w * z)
+        c11 = 1.0 - 2.0 * (x * x + z * z)
+        c12 = 2.0 * (y * z - w * x)
+        c20 = 2.0 * (x * z - w * y)
+        c21 = 2.0 * (y * z + w * x)
+        c22 = 1.0 - 2.0 * (x * x + y * y)
+        ox, oy, oz = self._origin_i
+        px, py, pz = self.frame.geodetic_to_F_t(lat, sd.lon, sd.h)
+        pos = (
+            px + c00 * ox + c01 * oy + c02 * oz,
+            py + c10 * ox + c11 * oy + c12 * oz,
+            pz + c20 * ox + c21 * oy + c22 * oz,
+        )
+        # velocity of the cabin point: V^n (rotated to F) + omega x arm
+        ve, vn, vu = sd.ve, sd.vn, sd.vu
+        wx, wy, wz = f.omega_ib_t
+        ax, ay, az = wy * oz - wz * oy, wz * ox - wx * oz, wx * oy - wy * ox
+        rx = c00 * ax + c01 * ay + c02 * az
+        ry = c10 * ax + c11 * ay + c12 * az
+        rz = c20 * ax + c21 * ay + c22 * az
+        vel = _rotate(self._q_Fn, (ve, vn, vu))
+        vel = (vel[0] + rx, vel[1] + ry, vel[2] + rz)
+        w, x, y, z = q_Fc
+        m21 = 2.0 * (y * z + w * x)
+        m01 = 2.0 * (x * y - w * z)
+        m11 = 1.0 - 2.0 * (x * x + z * z)
+        m20 = 2.0 * (x * z - w * y)
+        m22 = 1.0 - 2.0 * (x * x + y * y)
+        pitch = math.asin(max(-1.0, min(1.0, m21)))
+        yaw = math.atan2(-m01, m11)
+        roll = math.atan2(-m20, m22)
+        if w < 0.0:
+            q_Fc = (-w, -x, -y, -z)
+        last = self._last_accept_t
+        est = NavEstimate(
+            t=t,
+            body=self.cfg.body,
+            pos_F=pos,
+            vel_F=vel,
+            quat_Fb=q_Fc,
+            ypr_deg=(yaw / DEG, pitch / DEG, roll / DEG),
+            sigma_pos_m=self._sig_pos,
+            sigma_att_deg=self._sig_att_deg,
+            mode=mode,
+            sources=self._sources(t),
+            aiding_age_s=None if last is None else t - last,
+        )
+        self._last = est
+        return est
+
+    def estimate(self, now: float | None = None) -> NavEstimate | None:
+        """The newest estimate (None before the first attitude); ``now`` checks the IMU timeout."""
+        if self.filt is None:
+            return None
+        est = self._last if self._last is not None and self._last.t == self.filt.t else None
+        if est is None:
+            est = self._output()
+        if (
+            now is not None
+            and self._t_imu is not None
+            and now - self._t_imu > self.cfg.imu_timeout_s
+        ):
+            est = dataclasses.replace(est, mode=Mode.INVALID)
+        return est
+
+    def status(self, now: float | None = None) -> NavStatus:
+        mode = self._mode
+        t = self._t_imu
+        if now is not None and (t is None or now - t > self.cfg.imu_timeout_s):
+            mode = Mode.INVALID
+        lost = sorted(
+            n
+            for n in self._levers_i
+            if t is None or self._last_used_t.get(n, -math.inf) < t - self.cfg.gnss_timeout_s
+        )
+        detail = {
+            "alignment": self._align_method or "waiting",
+            "antennas_lost": ",".join(lost),
+            "imu_gaps": str(self._imu_gaps),
+        }
+        groups: dict[str, list[str]] = {}
+        for n, g in self.cfg.antenna_groups.items():
+            groups.setdefault(g, []).append(n)
+        for g, names in groups.items():
+            if all(n in lost for n in names):
+                detail[f"group_{g}"] = "lost"
+        f = self.filt
+        return NavStatus(
+            body=self.cfg.body,
+            mode=mode,
+            mode_since=self._mode_since,
+            sources=self._sources(t) if t is not None else (),
+            counters=self.counters,
+            resets=self._resets,
+            last_reset_reason=self._reset_reason,
+            nis_mean=float(np.mean(self._nis)) if self._nis else None,
+            sigma_pos_m=self._sig_pos if f is not None else None,
+            sigma_att_deg=self._sig_att_deg if f is not None else None,
+            detail=detail,
+        )
+
+
+def _rotate(q: QuatT, v: tuple[float, float, float]) -> tuple[float, float, float]:
+    w, x, y, z = q
+    vx, vy, vz = v
+    # t = 2 q_vec x v ; v' = v + w t + q_vec x t
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    return (
+        vx + w * tx + (y * tz - z * ty),
+        vy + w * ty + (z * tx - x * tz),
+        vz + w * tz + (x * ty - y * tx),
+    )
+
+
+def _qrv(rv: tuple[float, float, float]) -> QuatT:
+    return quat_from_rotvec_t(rv)
