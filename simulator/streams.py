@@ -62,8 +62,8 @@ def rng_for(seed: int, *labels: object) -> np.random.Generator:
 
 def _grid(t0: float, rate: float, ta: float, tb: float) -> tuple[int, Array]:
     """Global sample grid t0 + k / rate restricted to [ta, tb): first k and the times."""
-    k0 = max(0, math.ceil((ta - t0) * rate - 1e-9))
-    k1 = max(k0, math.ceil((tb - t0) * rate - 1e-9))
+    k0 = max(0, math.ceil((ta - t0) * rate - 1e-3))
+    k1 = max(k0, math.ceil((tb - t0) * rate - 1e-3))
     return k0, t0 + np.arange(k0, k1) / rate
 
 
