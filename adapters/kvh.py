@@ -233,7 +233,10 @@ class KvhDecoder:
         if not valid and not self.keep_invalid:
             self.stats.drop("status")
             return None
+        resets = self.clock.resets
         t = self.clock.date(self._n, t_rx)
+        if self.clock.resets != resets:
+            self.stats.flag("clock_reset")
         self.stats.frames += 1
         self.stats.last_t = t
         return ImuSample(
@@ -257,6 +260,11 @@ class KvhDecoder:
         elif d > SEQ_MOD // 2 and elapsed < d / 4:
             return -1
         if elapsed > SEQ_MOD * 0.75:
+            # A long silence: the counter may have wrapped k times. Believe it only when the
+            # receive times agree to a few frames; otherwise the host clock stepped.
             k = max(0, round((elapsed - d) / SEQ_MOD))
-            d += k * SEQ_MOD
+            if abs(elapsed - (d + k * SEQ_MOD)) <= max(3.0, 0.02 * self.rate_hz):
+                d += k * SEQ_MOD
+            else:
+                self.stats.flag("unexplained_time_jump")
         return d

@@ -191,6 +191,16 @@ def test_clock_step_resets_and_counts() -> None:
     assert back[-1] == pytest.approx(1000.0 + 699 / rate + 2.0, abs=1e-3)
 
 
+def test_decoder_counts_clock_resets() -> None:
+    dec = KvhDecoder(100.0, "imu")
+    for n in range(200):
+        step = 3.0 if n >= 100 else 0.0
+        dec.feed(encode_frame((0, 0, 0), (0, 0, 0), n), 50.0 + n / 100.0 + step)
+    # the 3 s jump is not taken for 300 lost frames: no gap, one reset
+    assert dec.stats.flagged == {"clock_reset": 1, "unexplained_time_jump": 1}
+    assert dec.stats.dropped == {}
+
+
 def test_stall_and_burst_does_not_reset() -> None:
     rate = 200.0
     clk = SeqClock(rate)
