@@ -16,6 +16,10 @@ class SensorHealth(BaseModel):
     bytes_rx: int = 0
     frames: int = 0
     bad_frames: dict[str, int] = Field(default_factory=dict, description="dropped, by reason")
+    flagged: dict[str, int] = Field(
+        default_factory=dict,
+        description="counted remarks, by reason (sequence gaps, invalid fields, return codes)",
+    )
     last_sample_age: float | None = Field(default=None, description="s")
     rate_hz: float | None = Field(default=None, description="measured over the last seconds")
     nominal_rate_hz: float | None = None

@@ -292,6 +292,7 @@ class Service:
             bytes_rx=int(link.get("bytes_rx") or (st.bytes if st is not None else 0)),
             frames=st.frames if st is not None else 0,
             bad_frames=dropped,
+            flagged=dict(st.flagged) if st is not None else {},
             last_sample_age=age,
             rate_hz=meter.rate(now) if meter is not None else None,
             nominal_rate_hz=nominal,

@@ -39,6 +39,9 @@ class ServiceCollector(Collector):
         bad = CounterMetricFamily(
             "feednav_sensor_bad_frames", "refused frames by reason", labels=["sensor", "reason"]
         )
+        flagged = CounterMetricFamily(
+            "feednav_sensor_flagged", "counted remarks by reason", labels=["sensor", "reason"]
+        )
         age = GaugeMetricFamily(
             "feednav_sensor_last_sample_age_seconds", "age of the newest sample", labels=["sensor"]
         )
@@ -61,6 +64,8 @@ class ServiceCollector(Collector):
             nbytes.add_metric([s.name], s.bytes_rx)
             for reason, n in s.bad_frames.items():
                 bad.add_metric([s.name, reason], n)
+            for reason, n in s.flagged.items():
+                flagged.add_metric([s.name, reason], n)
             if s.last_sample_age is not None:
                 age.add_metric([s.name], s.last_sample_age)
             if s.rate_hz is not None:
@@ -69,7 +74,7 @@ class ServiceCollector(Collector):
             used.add_metric([s.name], s.used)
             rej.add_metric([s.name], s.rejected_outliers)
             refq.add_metric([s.name], s.refused_quality)
-        yield from (conn, frames, nbytes, bad, age, rate, rec, used, rej, refq)
+        yield from (conn, frames, nbytes, bad, flagged, age, rate, rec, used, rej, refq)
 
         mode = GaugeMetricFamily(
             "feednav_navigator_mode", "1 for the current mode", labels=["body", "mode"]
