@@ -41,6 +41,9 @@ __all__ = [
 ]
 
 MAX_SENTENCE = 512
+# NMEA 0183 talkers of GNSS receivers (GPS, GLONASS, Galileo, BeiDou both ways, QZSS,
+# NavIC, combined); the epoch decoder refuses fixes from any other talker.
+GNSS_TALKERS = frozenset({"GP", "GL", "GA", "GB", "BD", "GQ", "GI", "GN"})
 _EPOCH = _dt.datetime(1970, 1, 1, tzinfo=_dt.UTC)
 _DAY = 86400.0
 
@@ -273,7 +276,8 @@ class NmeaDecoder:
     """Assemble one antenna's sentences of each UTC epoch into :class:`GnssFix` es.
 
     Epochs without a usable GGA (no position, or quality 0) are dropped as ``no_fix``; a
-    GGA that cannot be dated is dropped as ``no_date``. :meth:`flush` emits a pending epoch.
+    GGA that cannot be dated is dropped as ``no_date``; a sentence whose talker is not a
+    GNSS one (:data:`GNSS_TALKERS`) as ``talker``. :meth:`flush` emits a pending epoch.
     """
 
     def __init__(self, antenna: str, fast: bool = True, max_len: int = MAX_SENTENCE) -> None:
@@ -304,6 +308,9 @@ class NmeaDecoder:
                     self.stats.flag("ignored")
                 else:
                     self.stats.drop(str(e))
+                continue
+            if s.talker not in GNSS_TALKERS:
+                self.stats.drop("talker")  # not a satellite receiver's sentence
                 continue
             self.stats.frames += 1
             self._add(s, t_rx, out)
