@@ -15,12 +15,22 @@ from adapters.kvh import (
     KvhDecoder,
     SeqClock,
     crc32_mpeg2,
+    crc32_mpeg2_reference,
     encode_frame,
 )
 
 
 def test_crc_check_value() -> None:
     assert crc32_mpeg2(b"123456789") == 0x0376E6E7
+    assert crc32_mpeg2_reference(b"123456789") == 0x0376E6E7
+
+
+def test_fast_crc_equals_reference() -> None:
+    rng = random.Random(0)
+    for n in (0, 1, 31, 32, 100):
+        for _ in range(50):
+            d = bytes(rng.randrange(256) for _ in range(n))
+            assert crc32_mpeg2(d) == crc32_mpeg2_reference(d)
 
 
 def test_frame_layout() -> None:
