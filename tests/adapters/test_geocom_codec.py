@@ -50,3 +50,21 @@ def test_bad_crc_and_malformed() -> None:
     assert parse_reply(b"\xff%R1P,0,1:0") is None
     assert parse_request(b"%R1Q,abc:1") is None
     assert parse_reply(b"%R1P,0,1,99:0") is None  # a CRC that does not match
+
+
+def test_never_raises_on_random_bytes() -> None:
+    import random
+
+    from adapters.geocom import GeoComCaptureDecoder, parse_request_ex
+
+    rng = random.Random(8)
+    good = [encode_request(2108, [100, 1], 3), encode_reply(0, [1.0, 2.0, 3.0], 3, crc=True)]
+    dec = GeoComCaptureDecoder("ts", 0.01)
+    for i in range(500):
+        b = bytearray(rng.choice(good))
+        for _ in range(rng.randint(1, 5)):
+            b[rng.randrange(len(b))] = rng.randrange(256)
+        parse_reply_ex(bytes(b))
+        parse_request_ex(bytes(b))
+        dec.feed(bytes(b), float(i), rng.choice(["rx", "tx"]))
+    assert dec.stats.bytes > 0
