@@ -304,6 +304,8 @@ class SensorSupervisor:
                 raise OSError(f"{link.kind} link cannot carry a GeoCOM dialogue")
             await self.decoder.run(link.reader, link.writer)
             return
+        if isinstance(link, UdpLink):
+            link.on_datagram = self._feed  # straight from the protocol: no wake-up per datagram
         while not self._closing:
             data = await link.read()
             if not data:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 from urllib.parse import parse_qs, urlsplit
@@ -126,13 +127,16 @@ class _UdpProtocol(asyncio.DatagramProtocol):
 class UdpLink(Link):
     """A UDP socket bound to HOST:PORT; each datagram is one chunk.
 
-    Datagrams wait in a bounded queue; when the reader falls behind, the oldest are
-    dropped and counted in ``overflow``.
+    Datagrams wait in a bounded queue for :meth:`read`; when the reader falls behind, the
+    oldest are dropped and counted in ``overflow``. With ``on_datagram`` set, each datagram
+    is handed to it directly from the protocol callback instead (no task switch per
+    datagram), and :meth:`read` only reports the end.
     """
 
     kind = "udp"
 
     def __init__(self, max_queue: int = 10000) -> None:
+        self.on_datagram: Callable[[bytes], None] | None = None
         self._q: deque[bytes] = deque()
         self._max = max_queue
         self._event = asyncio.Event()
@@ -142,6 +146,9 @@ class UdpLink(Link):
         self.errors = 0
 
     def _push(self, data: bytes) -> None:
+        if data and self.on_datagram is not None:
+            self.on_datagram(data)
+            return
         if not data:
             self._closed = True
         elif len(self._q) >= self._max:
