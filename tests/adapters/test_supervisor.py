@@ -89,8 +89,7 @@ async def test_serial_survives_other_end_closing_and_reopening(tmp_path: Path) -
     assert sup.snapshot().state == "connected"
     pty.close()  # the device goes away: the slave hangs up
     await _until(lambda: sup.snapshot().state != "connected")
-    await asyncio.sleep(0.3)  # it keeps trying (the old pty is gone)
-    assert sup.snapshot().connect_failures >= 1
+    await _until(lambda: sup.snapshot().connect_failures >= 2)  # it keeps trying (pty gone)
     pty = Pty(dev)  # the device comes back under the same name
     await _until(lambda: sup.snapshot().state == "connected")
     n0 = len(fixes)
