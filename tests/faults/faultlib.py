@@ -144,9 +144,14 @@ class NmeaInjector(Injector):
     epoch (so an epoch is broken whole). Otherwise every ``every``-th sentence.
     """
 
-    def __init__(self, kinds: list[tuple[str, Callable[[bytes], tuple[list[bytes], bool]]]],
-                 every: int = 1, budget: int = 10**9, gga: bool = True,
-                 epochs: bool = False) -> None:
+    def __init__(
+        self,
+        kinds: list[tuple[str, Callable[[bytes], tuple[list[bytes], bool]]]],
+        every: int = 1,
+        budget: int = 10**9,
+        gga: bool = True,
+        epochs: bool = False,
+    ) -> None:
         super().__init__(kinds, every, budget)
         self.gga = gga
         self.epochs = epochs
@@ -158,9 +163,7 @@ class NmeaInjector(Injector):
         if self.epochs:
             if is_gga:
                 self._epoch_n += 1
-                self._in_epoch = (
-                    self.armed and self.budget > 0 and self._epoch_n % self.every == 0
-                )
+                self._in_epoch = self.armed and self.budget > 0 and self._epoch_n % self.every == 0
             if not self._in_epoch:
                 return [frame]
             with self.lock:

@@ -91,12 +91,26 @@ class ServiceProcess:
         env["PYTHONUNBUFFERED"] = "1"
         if self.api_key is not None:
             env["FEEDNAV_API_KEY"] = self.api_key
-        cmd = [sys.executable, "-m", "service.cli", self.command, "--config",
-               str(self.config_path), "--log-level", "WARNING", *self.extra_args]
+        cmd = [
+            sys.executable,
+            "-m",
+            "service.cli",
+            self.command,
+            "--config",
+            str(self.config_path),
+            "--log-level",
+            "WARNING",
+            *self.extra_args,
+        ]
         self._log = self.log_path.open("wb")
         self.proc = subprocess.Popen(
-            cmd, cwd=ROOT, env=env, stdin=subprocess.DEVNULL, stdout=self._log,
-            stderr=subprocess.STDOUT, start_new_session=True,
+            cmd,
+            cwd=ROOT,
+            env=env,
+            stdin=subprocess.DEVNULL,
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
         )
 
         def ready() -> bool:
@@ -187,7 +201,9 @@ def parse_metrics(text: str) -> dict[tuple[str, tuple[tuple[str, str], ...]], fl
     return out
 
 
-def metric(m: dict[tuple[str, tuple[tuple[str, str], ...]], float], name: str, **labels: str) -> float:
+def metric(
+    m: dict[tuple[str, tuple[tuple[str, str], ...]], float], name: str, **labels: str
+) -> float:
     return m.get((name, tuple(sorted(labels.items()))), 0.0)
 
 

@@ -16,6 +16,7 @@ the frames the plant put on the wire (good ones in ``sent``, deliberately bad on
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
 import socket
 import threading
@@ -157,12 +158,11 @@ class Plant:
             if isinstance(s, GnssSensor):
                 self.antenna_F[s.name] = tr.pos_c + tr.mat_Fc @ np.asarray(s.antenna_c_m)
         self.prism_F = {
-            name: tr.pos_s + tr.mat_Fs @ np.asarray(p) for name, p in cfg.geometry.prisms_s_m.items()
+            name: tr.pos_s + tr.mat_Fs @ np.asarray(p)
+            for name, p in cfg.geometry.prisms_s_m.items()
         }
         self.stations = {
-            s.name: make_station(
-                self.frame, s.name, s.station_F_m, s.hz_zero_azimuth_deg, s.prism
-            )
+            s.name: make_station(self.frame, s.name, s.station_F_m, s.hz_zero_azimuth_deg, s.prism)
             for s in cfg.sensors
             if isinstance(s, TotalStationSensor)
         }
@@ -223,10 +223,8 @@ class Plant:
             w(data)
             return
         if target is not None:
-            try:
+            with contextlib.suppress(OSError):
                 self._sock.sendto(data, target)
-            except OSError:
-                pass
 
     def call(self, fn: Callable[[], Any]) -> None:
         """Run ``fn`` on the plant's loop thread (thread-safe)."""
@@ -329,7 +327,9 @@ class Plant:
                     n_mea += 1
                     await asyncio.sleep(b.reply_delay_s)
                     rc = 0
-                    if b.error_rc is not None and (b.error_every <= 1 or n_mea % b.error_every == 0):
+                    if b.error_rc is not None and (
+                        b.error_every <= 1 or n_mea % b.error_every == 0
+                    ):
                         rc = b.error_rc
                     if rc == 0:
                         hz, v, d = self.ts_values(s.name, b.prism)
@@ -351,7 +351,7 @@ class Plant:
                         reply = _break_crc(reply)
                         b.count("bad_crc")
                     out.append(reply)
-                    b.count("rc_%d" % rc)
+                    b.count(f"rc_{rc}")
                     prev_trid = req.trid
                 elif req.rpc == 6021:
                     out.append(encode_reply(0, (1,), trid=req.trid, crc=s.crc))

@@ -67,19 +67,23 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Run]:
         "imu_stewart": fl.Splitter(),
         "gnss1": fl.NmeaInjector(
             [("garbage", fl.nmea_garbage_line), ("garbage", fl.nmea_garbage_prefix)],
-            every=2, budget=40, gga=False,
+            every=2,
+            budget=40,
+            gga=False,
         ),
         "gnss2": fl.NmeaInjector([("checksum", fl.nmea_bad_checksum)], every=3, budget=20),
         "gnss3": fl.NmeaInjector(
             [("no_checksum", fl.nmea_truncated), ("oversize", fl.nmea_oversized)],
-            every=3, budget=20,
+            every=3,
+            budget=20,
         ),
         "gnss4": fl.NmeaInjector(
             [("talker", fl.nmea_talker)], every=2, budget=15, gga=False, epochs=True
         ),
         "gnss5": fl.NmeaInjector(
             [("nan", fl.nmea_nan_lat), ("inf", fl.nmea_inf_alt), ("range", fl.nmea_lat_range)],
-            every=3, budget=21,
+            every=3,
+            budget=21,
         ),
         "gnss6": fl.Splitter(),
     }
@@ -100,7 +104,9 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Run]:
             plant.start()
             wait_for(
                 lambda: svc.mode("cabin") == "gnss_ins" and svc.mode("stewart") == "ts_ins",
-                40.0, 0.25, "both bodies aided",
+                40.0,
+                0.25,
+                "both bodies aided",
             )
             time.sleep(1.0)
             t0 = time.time()
@@ -127,13 +133,20 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Run]:
             plant.stop()
             listener.close()
         yield Run(
-            svc, plant, inj, health, {s["name"]: s for s in health["sensors"]}, metrics,
-            poses, behaviour,
+            svc,
+            plant,
+            inj,
+            health,
+            {s["name"]: s for s in health["sensors"]},
+            metrics,
+            poses,
+            behaviour,
         )
 
 
-def _check_accounts(r: Run, name: str, dropped: dict[str, int], replaced: int,
-                    flagged: dict[str, int] | None = None) -> None:
+def _check_accounts(
+    r: Run, name: str, dropped: dict[str, int], replaced: int, flagged: dict[str, int] | None = None
+) -> None:
     s = r.sensors[name]
     assert s["bad_frames"] == dropped, (name, s["bad_frames"])
     assert s["frames"] == r.plant.sent[name] - replaced, (name, s["frames"], r.plant.sent[name])
@@ -169,13 +182,18 @@ def test_kvh_garbage_crc_nan_inf_out_of_range(run: Run) -> None:
     c = inj.counts
     assert sum(c.values()) == 60
     dropped = {
-        "garbage": c["garbage"], "crc": c["crc"], "nan": c["nan"] + c["nan_inf"],
-        "gyro_range": c["gyro_range"], "accel_range": c["accel_range"],
+        "garbage": c["garbage"],
+        "crc": c["crc"],
+        "nan": c["nan"] + c["nan_inf"],
+        "gyro_range": c["gyro_range"],
+        "accel_range": c["accel_range"],
     }
     # a frame lost to its CRC is a gap in the sequence the next frame reports
     flagged = {"gap": c["crc"], "missing_frames": c["crc"]}
     _check_accounts(run, "imu_cabin", dropped, inj.replaced, flagged)
-    assert fl_metric(run, "feednav_sensor_flagged_total", sensor="imu_cabin", reason="gap") == c["crc"]
+    assert (
+        fl_metric(run, "feednav_sensor_flagged_total", sensor="imu_cabin", reason="gap") == c["crc"]
+    )
 
 
 def test_kvh_frames_split_at_every_byte_boundary(run: Run) -> None:
@@ -201,9 +219,7 @@ def test_nmea_truncated_and_oversized_lines(run: Run) -> None:
     inj = run.inj["gnss3"]
     c = inj.counts
     assert c["no_checksum"] == c["oversize"] == 10
-    _check_accounts(
-        run, "gnss3", {"no_checksum": 10, "no_gga": 10, "oversize": 10}, inj.replaced
-    )
+    _check_accounts(run, "gnss3", {"no_checksum": 10, "no_gga": 10, "oversize": 10}, inj.replaced)
 
 
 def test_nmea_wrong_talker(run: Run) -> None:
