@@ -103,3 +103,25 @@ def test_fast_path_agrees_with_pynmeagps(name: str) -> None:
             else:
                 assert v == y[k]
     assert fast.stats.dropped == slow.stats.dropped
+
+
+@pytest.mark.skipif(not LOGS, reason="shared gpsd data not present")
+@pytest.mark.parametrize("name", LOGS)
+def test_epoch_decoder_on_real_logs(name: str) -> None:
+    from adapters.nmea import NmeaDecoder
+
+    data = (DATA / f"{name}.log").read_bytes()
+    fast, slow = NmeaDecoder(name, fast=True), NmeaDecoder(name, fast=False)
+    a = fast.feed(data, 1.7e9) + fast.flush()
+    b = slow.feed(data, 1.7e9) + slow.flush()
+    assert len(a) == len(b)
+    for x, y in zip(a, b, strict=True):
+        assert x.t == y.t and x.quality == y.quality and x.n_sats == y.n_sats
+        assert x.lat_deg == pytest.approx(y.lat_deg, abs=1e-9)
+        assert x.h_m == pytest.approx(y.h_m, abs=1e-6)
+    # one fix per GGA with a position (gpsd's rule: quality > 0 and satellites used)
+    n_gga = sum(
+        1 for d in NmeaSentenceDecoder().feed(data) if d["sentence"] == "GGA" and "lat" in d
+        and "altMSL" in d
+    )
+    assert len(a) == n_gga
