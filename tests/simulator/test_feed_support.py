@@ -60,7 +60,7 @@ def test_cabin_error_within_the_30_mm_control_accuracy(truth: FeedSupportTruth) 
     pos, _ = truth.cabin.pose(t)
     plan = truth.cabin_plan.state(t).pos
     err = np.linalg.norm(pos - plan, axis=1)
-    assert 0.003 < np.sqrt(np.mean(err**2)) and err.max() < 0.045
+    assert np.sqrt(np.mean(err**2)) > 0.003 and err.max() < 0.045
 
 
 def test_cabin_modes_in_their_band() -> None:

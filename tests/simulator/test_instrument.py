@@ -117,7 +117,7 @@ def test_fast_mode_rate_latency_gaps_and_noise(truth: FeedSupportTruth) -> None:
     dt = np.diff(meas)
     span = meas[-1] - meas[0]
     assert 5.0 < len(meas) / span < 7.0
-    assert 0.195 <= min(lat) and max(lat) <= 0.295
+    assert min(lat) >= 0.195 and max(lat) <= 0.295
     gaps = dt[dt > 0.7]
     assert 2 <= gaps.size <= 8 and span / gaps.size == pytest.approx(60, rel=0.5)
     hz, v, d = hz_v_slope(inst.geom, _prism_F(truth, s, np.array(meas)))

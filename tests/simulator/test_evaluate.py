@@ -1,0 +1,88 @@
+"""evaluate(): the paper's tables from estimates against truth, report files, figures, CLI."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from service.cli import main as feednav
+from simulator.evaluate import KEYS, PAPER, monte_carlo_summary
+
+BIAS = np.array([0.002, -0.001, 0.0005, 0.01, -0.02, 0.03])  # m, m, m, deg, deg, deg
+NOISE = np.array([0.003, 0.002, 0.004, 0.01, 0.02, 0.005])
+
+
+def _fake_estimates(run: Path, seed: int = 0) -> None:
+    rng = np.random.default_rng(seed)
+    for body in ("cabin", "stewart"):
+        d = np.loadtxt(run / f"truth_{body}.csv", delimiter=",", skiprows=1)[::2]
+        d[:, 1:] += BIAS + rng.standard_normal((d.shape[0], 6)) * NOISE
+        d[:, 4] = (d[:, 4] + 180.0) % 360.0 - 180.0
+        np.savetxt(run / f"est_{body}.csv", d, delimiter=",", header="t,x,y,z,yaw,pitch,roll",
+                   comments="", fmt="%.9f")
+
+
+@pytest.fixture(scope="module")
+def run(short_path: str, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("run")
+    assert feednav(["simulate", "--scenario", short_path, "--out", str(d), "--seed", "2",
+                    "--quiet"]) == 0
+    _fake_estimates(d)
+    return d
+
+
+def test_report_json_has_the_issue_structure_and_right_numbers(run: Path,
+                                                               capsys: pytest.CaptureFixture[str]
+                                                               ) -> None:
+    assert feednav(["evaluate", str(run), "--quiet"]) == 0
+    out = capsys.readouterr().out
+    rep = json.loads((run / "report.json").read_text())
+    assert set(rep) == {"cabin", "stewart"}
+    scale = np.array([1e3, 1e3, 1e3, 1, 1, 1])
+    for body in ("cabin", "stewart"):
+        assert set(rep[body]) == {"changing", "tracking"}
+        for ph in ("changing", "tracking"):
+            st = rep[body][ph]
+            assert list(st["ave"]) == list(KEYS) and list(st["rms"]) == list(KEYS)
+            ave = np.array([st["ave"][k] for k in KEYS])
+            rms = np.array([st["rms"][k] for k in KEYS])
+            np.testing.assert_allclose(ave, BIAS * scale, atol=4 * NOISE.max() * 1e3 / 10)
+            np.testing.assert_allclose(rms, NOISE * scale, rtol=0.12)
+    md = (run / "report.md").read_text()
+    assert md in out
+    assert "| paper RMS | 5.58 | 4.05 | 5.62 | 0.018 | 0.095 | 0.095 |" in md
+    assert "| requirement (RMS) | 15 | 15 | 15 | 0.1 | 0.1 | 0.1 |" in md
+    assert "| requirement (RMS) | 3 | 3 | 3 | 0.1 | 0.1 | 0.1 |" in md
+    assert "**meets**" in md  # cabin: 4 mm noise is within 15 mm
+    assert "**misses**" in md  # Stewart: 4 mm noise is not within 3 mm
+    figs = sorted(p.name for p in run.glob("fig*.png"))
+    assert len(figs) == 9 and figs[0].startswith("fig04") and figs[-1].startswith("fig12")
+    assert all((run / f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for f in figs)
+
+
+def test_evaluate_needs_the_estimates(tmp_path: Path, run: Path) -> None:
+    for name in ("scenario.json", "truth_cabin.csv", "truth_stewart.csv", "source.csv"):
+        (tmp_path / name).write_bytes((run / name).read_bytes())
+    assert feednav(["evaluate", str(tmp_path), "--quiet", "--no-figures"]) == 1
+
+
+def test_monte_carlo_summary_spread() -> None:
+    reps = []
+    for k in range(5):
+        reps.append({b: {"tracking": {
+            s: {key: float(k) for key in KEYS} for s in ("ave", "rms", "rms_total")}}
+            for b in ("cabin", "stewart")})
+    s = monte_carlo_summary(reps)
+    assert s["runs"] == 5
+    cell = s["cabin"]["tracking"]["rms"]["x_mm"]
+    assert cell["mean"] == 2.0 and cell["min"] == 0.0 and cell["max"] == 4.0
+    assert cell["std"] == pytest.approx(np.std([0, 1, 2, 3, 4]))
+
+
+def test_paper_tables_are_the_papers() -> None:
+    assert PAPER["cabin"]["changing"]["rms"]["x_mm"] == 14.56
+    assert PAPER["stewart"]["changing"]["rms"]["z_mm"] == 2.99
+    assert PAPER["stewart"]["tracking"]["rms"]["roll_deg"] == 0.093
