@@ -76,11 +76,17 @@ def body_rate_dot(ypr: Array, ypr_d: Array, ypr_dd: Array) -> Array:
     dps, dth, dph = ypr_d[..., 0], ypr_d[..., 1], ypr_d[..., 2]
     aps, ath, aph = ypr_dd[..., 0], ypr_dd[..., 1], ypr_dd[..., 2]
     sth, cth, sph, cph = np.sin(th), np.cos(th), np.sin(ph), np.cos(ph)
-    w1 = (-sph * dph * dth + cph * ath
-          - (cph * dph * cth * dps - sph * sth * dth * dps + sph * cth * aps))
+    w1 = (
+        -sph * dph * dth
+        + cph * ath
+        - (cph * dph * cth * dps - sph * sth * dth * dps + sph * cth * aps)
+    )
     w2 = aph + cth * dth * dps + sth * aps
-    w3 = (cph * dph * dth + sph * ath
-          + (-sph * dph * cth * dps - cph * sth * dth * dps + cph * cth * aps))
+    w3 = (
+        cph * dph * dth
+        + sph * ath
+        + (-sph * dph * cth * dps - cph * sth * dth * dps + cph * cth * aps)
+    )
     return np.stack([w1, w2, w3], axis=-1)
 
 
@@ -102,8 +108,10 @@ def mat_to_rotvec(m: Array) -> Array:
     m = np.asarray(m, dtype=float)
     tr = np.clip((np.trace(m, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
     ang = np.arccos(tr)
-    v = np.stack([m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0],
-                  m[..., 1, 0] - m[..., 0, 1]], axis=-1)
+    v = np.stack(
+        [m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]],
+        axis=-1,
+    )
     sa = np.sin(ang)
     scale = np.where(sa < 1e-9, 0.5, ang / (2.0 * np.where(sa < 1e-9, 1.0, sa)))
     return np.asarray(v * scale[..., None], dtype=float)

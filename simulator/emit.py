@@ -40,9 +40,16 @@ from simulator.scenario import Scenario
 Progress = Callable[[float, float], None]
 
 _IMU_SPEC_KEYS = (
-    "gyro_arw_deg_rt_h", "gyro_bias_instability_deg_h", "gyro_bias_repeatability_deg_h",
-    "gyro_bias_corr_time_s", "gyro_scale_ppm", "accel_vrw_ug_rt_hz", "accel_bias_ug",
-    "accel_bias_instability_ug", "accel_bias_corr_time_s", "accel_scale_ppm",
+    "gyro_arw_deg_rt_h",
+    "gyro_bias_instability_deg_h",
+    "gyro_bias_repeatability_deg_h",
+    "gyro_bias_corr_time_s",
+    "gyro_scale_ppm",
+    "accel_vrw_ug_rt_hz",
+    "accel_bias_ug",
+    "accel_bias_instability_ug",
+    "accel_bias_corr_time_s",
+    "accel_scale_ppm",
 )
 
 
@@ -98,9 +105,16 @@ def gnss_silence(scn: Scenario, name: str) -> list[tuple[float, float]]:
     return iv
 
 
-def sensor_chunks(truth: FeedSupportTruth, cfg: FeedNavConfig, seed: int, ta: float, tb: float,
-                  errors: bool = True, with_ts: bool = True,
-                  progress: Callable[[str], None] | None = None) -> list[streams.Chunk]:
+def sensor_chunks(
+    truth: FeedSupportTruth,
+    cfg: FeedNavConfig,
+    seed: int,
+    ta: float,
+    tb: float,
+    errors: bool = True,
+    with_ts: bool = True,
+    progress: Callable[[str], None] | None = None,
+) -> list[streams.Chunk]:
     """Every enabled sensor's chunks over [ta, tb)."""
     scn = truth.scn
     d = scn.data
@@ -111,8 +125,11 @@ def sensor_chunks(truth: FeedSupportTruth, cfg: FeedNavConfig, seed: int, ta: fl
         if isinstance(s, ImuSensor):
             out.append(streams.imu_chunk(truth, s, d["imu"], seed, ta, tb, errors))
         elif isinstance(s, GnssSensor):
-            out.append(streams.gnss_chunk(truth, s, d["gnss"], seed, ta, tb, errors,
-                                          gnss_silence(scn, s.name)))
+            out.append(
+                streams.gnss_chunk(
+                    truth, s, d["gnss"], seed, ta, tb, errors, gnss_silence(scn, s.name)
+                )
+            )
         elif isinstance(s, WeatherSensor):
             out.append(streams.weather_chunk(truth, s, d["weather_sensor"], seed, ta, tb, errors))
         elif isinstance(s, ActuatorSensor):
@@ -126,8 +143,9 @@ def sensor_chunks(truth: FeedSupportTruth, cfg: FeedNavConfig, seed: int, ta: fl
     return out
 
 
-def write_capture(path: Path, cfg: FeedNavConfig, chunks: list[streams.Chunk],
-                  started: float) -> int:
+def write_capture(
+    path: Path, cfg: FeedNavConfig, chunks: list[streams.Chunk], started: float
+) -> int:
     """Merge the chunks by time into a capture file; return the number of records."""
     t = np.concatenate([np.asarray(c.t, dtype=float) for c in chunks] + [np.zeros(0)])
     idx = np.concatenate([np.full(len(c.t), i) for i, c in enumerate(chunks)] + [np.zeros(0)])
@@ -147,8 +165,10 @@ def write_capture(path: Path, cfg: FeedNavConfig, chunks: list[streams.Chunk],
             c = chunks[int(idx[k])]
             j = int(pos[k])
             dr = "rx" if c.dirs is None else c.dirs[j]
-            lines.append(f'{{"t":{c.t[j]:.6f},{heads[int(idx[k])]}"{dr}","data":"'
-                         f'{b64(c.data[j]).decode()}"}}\n')
+            lines.append(
+                f'{{"t":{c.t[j]:.6f},{heads[int(idx[k])]}"{dr}","data":"'
+                f'{b64(c.data[j]).decode()}"}}\n'
+            )
             if len(lines) >= 20000:
                 f.write("".join(lines))
                 lines.clear()
@@ -164,14 +184,24 @@ def write_truth(truth: FeedSupportTruth, out: Path) -> None:
         pos, ypr = traj.pose(t)
         deg = np.degrees(ypr)
         deg[:, 0] = (deg[:, 0] + 180.0) % 360.0 - 180.0
-        np.savetxt(out / f"truth_{name}.csv", np.column_stack([t, pos, deg]), delimiter=",",
-                   fmt=["%.4f", "%.6f", "%.6f", "%.6f", "%.8f", "%.8f", "%.8f"],
-                   header="t,x,y,z,yaw,pitch,roll", comments="")
+        np.savetxt(
+            out / f"truth_{name}.csv",
+            np.column_stack([t, pos, deg]),
+            delimiter=",",
+            fmt=["%.4f", "%.6f", "%.6f", "%.6f", "%.8f", "%.8f", "%.8f"],
+            header="t,x,y,z,yaw,pitch,roll",
+            comments="",
+        )
     ts = np.arange(math.ceil(truth.t_begin), truth.t_end + 1e-9, 1.0)
     az, za = truth.source_az_za(ts)
-    np.savetxt(out / "source.csv", np.column_stack([ts, np.degrees(az), np.degrees(za)]),
-               delimiter=",", fmt=["%.3f", "%.6f", "%.6f"], header="t,az_deg,za_deg",
-               comments="")
+    np.savetxt(
+        out / "source.csv",
+        np.column_stack([ts, np.degrees(az), np.degrees(za)]),
+        delimiter=",",
+        fmt=["%.3f", "%.6f", "%.6f"],
+        header="t,az_deg,za_deg",
+        comments="",
+    )
 
 
 @dataclass
@@ -183,9 +213,14 @@ class SimResult:
     phases: list[dict[str, Any]]
 
 
-def simulate(scenario: str | Scenario, out_dir: str | Path, seed: int = 0,
-             errors: bool = True, progress: Progress | None = None,
-             base_config: FeedNavConfig | None = None) -> SimResult:
+def simulate(
+    scenario: str | Scenario,
+    out_dir: str | Path,
+    seed: int = 0,
+    errors: bool = True,
+    progress: Progress | None = None,
+    base_config: FeedNavConfig | None = None,
+) -> SimResult:
     """Simulate a scenario into ``out_dir`` (see the module docstring)."""
     scn = scenario if isinstance(scenario, Scenario) else Scenario.load(scenario)
     out = Path(out_dir)

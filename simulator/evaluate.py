@@ -38,16 +38,24 @@ def _row(vals: tuple[float, ...]) -> dict[str, float]:
 # seed paper Tables 4 (cabin, tracking), 5 (Stewart, tracking), 6 (both, changing source)
 PAPER: dict[str, dict[str, dict[str, dict[str, float]]]] = {
     "cabin": {
-        "tracking": {"ave": _row((-0.11, 0.27, 2.84, -0.175, -0.002, -0.001)),
-                     "rms": _row((5.58, 4.05, 5.62, 0.018, 0.095, 0.095))},
-        "changing": {"ave": _row((-0.96, 6.72, 2.90, -0.120, -0.141, -0.137)),
-                     "rms": _row((14.56, 6.43, 6.12, 0.088, 0.094, 0.061))},
+        "tracking": {
+            "ave": _row((-0.11, 0.27, 2.84, -0.175, -0.002, -0.001)),
+            "rms": _row((5.58, 4.05, 5.62, 0.018, 0.095, 0.095)),
+        },
+        "changing": {
+            "ave": _row((-0.96, 6.72, 2.90, -0.120, -0.141, -0.137)),
+            "rms": _row((14.56, 6.43, 6.12, 0.088, 0.094, 0.061)),
+        },
     },
     "stewart": {
-        "tracking": {"ave": _row((-2.82, -1.00, 2.48, 0.110, -0.004, -0.001)),
-                     "rms": _row((2.62, 1.91, 2.76, 0.027, 0.078, 0.093))},
-        "changing": {"ave": _row((-0.62, -0.13, 4.26, 0.078, 0.006, -0.172)),
-                     "rms": _row((2.99, 2.48, 2.99, 0.049, 0.093, 0.075))},
+        "tracking": {
+            "ave": _row((-2.82, -1.00, 2.48, 0.110, -0.004, -0.001)),
+            "rms": _row((2.62, 1.91, 2.76, 0.027, 0.078, 0.093)),
+        },
+        "changing": {
+            "ave": _row((-0.62, -0.13, 4.26, 0.078, 0.006, -0.172)),
+            "rms": _row((2.99, 2.48, 2.99, 0.049, 0.093, 0.075)),
+        },
     },
 }
 
@@ -89,12 +97,17 @@ def phase_stats(err: Array) -> dict[str, Any]:
     ave = err.mean(axis=0)
     rms = err.std(axis=0)
     tot = np.sqrt(np.mean(err**2, axis=0))
-    return {"ave": _row(tuple(float(v) for v in ave)), "rms": _row(tuple(float(v) for v in rms)),
-            "rms_total": _row(tuple(float(v) for v in tot)), "n": int(err.shape[0])}
+    return {
+        "ave": _row(tuple(float(v) for v in ave)),
+        "rms": _row(tuple(float(v) for v in rms)),
+        "rms_total": _row(tuple(float(v) for v in tot)),
+        "n": int(err.shape[0]),
+    }
 
 
-def evaluate(run_dir: str | Path, figures: bool = True,
-             progress: Progress | None = None) -> dict[str, Any]:
+def evaluate(
+    run_dir: str | Path, figures: bool = True, progress: Progress | None = None
+) -> dict[str, Any]:
     """Write report.json, report.md (and the figures) into ``run_dir``; return the report."""
     run = Path(run_dir)
     meta = json.loads((run / "scenario.json").read_text())
@@ -142,33 +155,46 @@ def _verdict(body: str, stats: dict[str, Any]) -> str:
     if not (math.isfinite(worst_mm) and math.isfinite(worst_deg)):
         return "no estimates in this phase"
     ok = worst_mm <= req_mm and worst_deg <= req_deg
-    return (f"worst total RMS {worst_mm:.2f} mm, {worst_deg:.3f}° against "
-            f"{req_mm:g} mm, {req_deg:g}°: **{'meets' if ok else 'misses'}** the requirement")
+    return (
+        f"worst total RMS {worst_mm:.2f} mm, {worst_deg:.3f}° against "
+        f"{req_mm:g} mm, {req_deg:g}°: **{'meets' if ok else 'misses'}** the requirement"
+    )
 
 
 def markdown(report: dict[str, Any], meta: dict[str, Any], figs: list[str]) -> str:
-    lines = [f"# Evaluation: scenario `{meta['name']}` (seed {meta['seed']})", "",
-             str(meta.get("description", "")), "",
-             "Error = estimate − truth. Ave and RMS per axis as in the seed paper's Tables 4–6 "
-             "(RMS about the mean, as the paper's figures imply; `RMS total` includes the "
-             "mean). Units mm and degrees. `paper` rows: the paper's measured values; "
-             "requirement (DESIGN §1): cabin 15 mm / 0.1°, Stewart 3 mm / 0.1° RMS.", ""]
+    lines = [
+        f"# Evaluation: scenario `{meta['name']}` (seed {meta['seed']})",
+        "",
+        str(meta.get("description", "")),
+        "",
+        "Error = estimate − truth. Ave and RMS per axis as in the seed paper's Tables 4–6 "
+        "(RMS about the mean, as the paper's figures imply; `RMS total` includes the "
+        "mean). Units mm and degrees. `paper` rows: the paper's measured values; "
+        "requirement (DESIGN §1): cabin 15 mm / 0.1°, Stewart 3 mm / 0.1° RMS.",
+        "",
+    ]
     for body in BODIES:
         req_mm, req_deg = REQUIREMENT[body]
         for phase, stats in report.get(body, {}).items():
-            lines += [f"## {body.capitalize()} — {phase} ({stats['n']} estimates)", "",
-                      "| | " + " | ".join(f"{lab} ({'mm' if j < 3 else 'deg'})"
-                                         for j, lab in enumerate(LABELS)) + " |",
-                      "|---|" + "---:|" * 6]
+            lines += [
+                f"## {body.capitalize()} — {phase} ({stats['n']} estimates)",
+                "",
+                "| | "
+                + " | ".join(f"{lab} ({'mm' if j < 3 else 'deg'})" for j, lab in enumerate(LABELS))
+                + " |",
+                "|---|" + "---:|" * 6,
+            ]
             paper = PAPER.get(body, {}).get(phase)
-            rows = [("Ave", stats["ave"]), ("RMS", stats["rms"]),
-                    ("RMS total", stats["rms_total"])]
+            rows = [("Ave", stats["ave"]), ("RMS", stats["rms"]), ("RMS total", stats["rms_total"])]
             if paper is not None:
                 rows += [("paper Ave", paper["ave"]), ("paper RMS", paper["rms"])]
             for name, vals in rows:
                 lines.append(f"| {name} | " + " | ".join(_fmt(vals[k], k) for k in KEYS) + " |")
-            lines.append("| requirement (RMS) | " + " | ".join(
-                f"{req_mm:g}" if j < 3 else f"{req_deg:g}" for j in range(6)) + " |")
+            lines.append(
+                "| requirement (RMS) | "
+                + " | ".join(f"{req_mm:g}" if j < 3 else f"{req_deg:g}" for j in range(6))
+                + " |"
+            )
             lines += ["", _verdict(body, stats), ""]
     if figs:
         lines += ["## Figures", ""] + [f"![{Path(f).stem}]({Path(f).name})" for f in figs] + [""]
@@ -187,27 +213,48 @@ def monte_carlo_summary(reports: list[dict[str, Any]]) -> dict[str, Any]:
         for ph in phases:
             out[body][ph] = {}
             for stat in ("ave", "rms", "rms_total"):
-                vals = np.array([[r[body][ph][stat][k] for k in KEYS] for r in reports
-                                 if ph in r.get(body, {})], dtype=float)
+                vals = np.array(
+                    [
+                        [r[body][ph][stat][k] for k in KEYS]
+                        for r in reports
+                        if ph in r.get(body, {})
+                    ],
+                    dtype=float,
+                )
                 out[body][ph][stat] = {
-                    k: {"mean": float(np.nanmean(vals[:, j])), "std": float(np.nanstd(vals[:, j])),
-                        "min": float(np.nanmin(vals[:, j])), "max": float(np.nanmax(vals[:, j]))}
-                    for j, k in enumerate(KEYS)}
+                    k: {
+                        "mean": float(np.nanmean(vals[:, j])),
+                        "std": float(np.nanstd(vals[:, j])),
+                        "min": float(np.nanmin(vals[:, j])),
+                        "max": float(np.nanmax(vals[:, j])),
+                    }
+                    for j, k in enumerate(KEYS)
+                }
     return out
 
 
 def monte_carlo_markdown(summary: dict[str, Any], scenario: str, seeds: list[int]) -> str:
-    lines = [f"# Monte Carlo: scenario `{scenario}`, {summary['runs']} runs (seeds "
-             f"{', '.join(map(str, seeds))})", "", "mean ± standard deviation over the runs "
-             "[min, max]; units mm and degrees.", ""]
+    lines = [
+        f"# Monte Carlo: scenario `{scenario}`, {summary['runs']} runs (seeds "
+        f"{', '.join(map(str, seeds))})",
+        "",
+        "mean ± standard deviation over the runs [min, max]; units mm and degrees.",
+        "",
+    ]
     for body in BODIES:
         for ph, st in summary.get(body, {}).items():
-            lines += [f"## {body.capitalize()} — {ph}", "",
-                      "| | " + " | ".join(LABELS) + " |", "|---|" + "---:|" * 6]
+            lines += [
+                f"## {body.capitalize()} — {ph}",
+                "",
+                "| | " + " | ".join(LABELS) + " |",
+                "|---|" + "---:|" * 6,
+            ]
             for stat in ("ave", "rms", "rms_total"):
-                cells = [f"{_fmt(st[stat][k]['mean'], k)} ± {_fmt(st[stat][k]['std'], k)} "
-                         f"[{_fmt(st[stat][k]['min'], k)}, {_fmt(st[stat][k]['max'], k)}]"
-                         for k in KEYS]
+                cells = [
+                    f"{_fmt(st[stat][k]['mean'], k)} ± {_fmt(st[stat][k]['std'], k)} "
+                    f"[{_fmt(st[stat][k]['min'], k)}, {_fmt(st[stat][k]['max'], k)}]"
+                    for k in KEYS
+                ]
                 lines.append(f"| {stat} | " + " | ".join(cells) + " |")
             lines.append("")
     return "\n".join(lines)

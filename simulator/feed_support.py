@@ -48,8 +48,9 @@ def slerp(a: Array, b: Array, w: Array) -> Array:
     w = np.asarray(w, dtype=float)[..., None]
     small = s < 1e-12
     s_safe = np.where(small, 1.0, s)
-    out = np.where(small, a * (1 - w) + b * w,
-                   (np.sin((1 - w) * ang) * a + np.sin(w * ang) * b) / s_safe)
+    out = np.where(
+        small, a * (1 - w) + b * w, (np.sin((1 - w) * ang) * a + np.sin(w * ang) * b) / s_safe
+    )
     return np.asarray(out / np.linalg.norm(out, axis=-1, keepdims=True), dtype=float)
 
 
@@ -57,8 +58,14 @@ def atm_ppm(temp_c: Array, pressure_hpa: Array, humidity_pct: Array) -> Array:
     """DESIGN §4 first velocity correction (ppm), vectorised (fusion.atmosphere.ppm_tm30)."""
     x = 7.5 * temp_c / (237.3 + temp_c) + 0.7857
     scale = 1.0 + atmosphere.ALPHA_PER_C * temp_c
-    return np.asarray(atmosphere.K1_TM30 - (atmosphere.K2_TM30 * pressure_hpa / scale
-                      - atmosphere.HUMIDITY_COEF * humidity_pct / scale * 10.0**x), dtype=float)
+    return np.asarray(
+        atmosphere.K1_TM30
+        - (
+            atmosphere.K2_TM30 * pressure_hpa / scale
+            - atmosphere.HUMIDITY_COEF * humidity_pct / scale * 10.0**x
+        ),
+        dtype=float,
+    )
 
 
 @dataclass
@@ -81,12 +88,15 @@ class BodyState:
 class Trajectory:
     """A body: a spline of its plan plus perturbations (each a SinusoidSum on 6 columns)."""
 
-    def __init__(self, t_grid: Array, pos: Array, ypr: Array,
-                 perturbations: list[tuple[SinusoidSum, Array]]) -> None:
+    def __init__(
+        self, t_grid: Array, pos: Array, ypr: Array, perturbations: list[tuple[SinusoidSum, Array]]
+    ) -> None:
         self._pos = make_interp_spline(t_grid, pos, k=5)
         self._ypr = make_interp_spline(t_grid, ypr, k=5)
-        self._d = [(self._pos.derivative(1), self._ypr.derivative(1)),
-                   (self._pos.derivative(2), self._ypr.derivative(2))]
+        self._d = [
+            (self._pos.derivative(1), self._ypr.derivative(1)),
+            (self._pos.derivative(2), self._ypr.derivative(2)),
+        ]
         self.perturbations = perturbations
         self.t_min, self.t_max = float(t_grid[0]), float(t_grid[-1])
 
@@ -121,9 +131,15 @@ def _rng_for(seed: int, label: str) -> np.random.Generator:
 class FeedSupportTruth:
     """Plan and truth of the feed support system over [t_begin, t_end] (UTC POSIX s)."""
 
-    def __init__(self, scn: Scenario, cfg: FeedNavConfig, seed: int = 0,
-                 t_begin: float | None = None, t_end: float | None = None,
-                 t_ref: float | None = None) -> None:
+    def __init__(
+        self,
+        scn: Scenario,
+        cfg: FeedNavConfig,
+        seed: int = 0,
+        t_begin: float | None = None,
+        t_end: float | None = None,
+        t_ref: float | None = None,
+    ) -> None:
         self.scn, self.cfg, self.seed = scn, cfg, seed
         d = scn.data
         self.t_begin = scn.t_begin if t_begin is None else t_begin
@@ -143,7 +159,8 @@ class FeedSupportTruth:
         self.yaw0 = math.radians(float(plan["yaw_deg"]))
         self.tilt_share = float(plan["cabin_tilt_share"])
         self.cabin_max_incl = math.radians(
-            min(float(plan["cabin_max_inclination_deg"]), g.cabin_max_inclination_deg))
+            min(float(plan["cabin_max_inclination_deg"]), g.cabin_max_inclination_deg)
+        )
 
         margin = 2.0
         step = float(plan["grid_s"])
@@ -156,24 +173,59 @@ class FeedSupportTruth:
 
         te = d["cabin"]["tracking_error"]
         rng = _rng_for(seed, "cabin-tracking")
-        sig = np.array([te["sigma_xy_mm"] * 1e-3, te["sigma_xy_mm"] * 1e-3, te["sigma_z_mm"] * 1e-3,
-                        math.radians(te["sigma_yaw_deg"]), math.radians(te["sigma_tilt_deg"]),
-                        math.radians(te["sigma_tilt_deg"])])
+        sig = np.array(
+            [
+                te["sigma_xy_mm"] * 1e-3,
+                te["sigma_xy_mm"] * 1e-3,
+                te["sigma_z_mm"] * 1e-3,
+                math.radians(te["sigma_yaw_deg"]),
+                math.radians(te["sigma_tilt_deg"]),
+                math.radians(te["sigma_tilt_deg"]),
+            ]
+        )
         cab_pert: list[tuple[SinusoidSum, Array]] = [
-            (band_process(rng, sig, te["f_min_hz"], te["f_max_hz"], int(te["n_terms"]),
-                          self.t_ref), np.eye(6))]
+            (
+                band_process(
+                    rng, sig, te["f_min_hz"], te["f_max_hz"], int(te["n_terms"]), self.t_ref
+                ),
+                np.eye(6),
+            )
+        ]
         gain = float(d["wind"]["mode_gain"])
         for i, m in enumerate(d["cabin"].get("modes", [])):
-            shape = np.concatenate([np.asarray(m["sigma_pos_mm"], float) * 1e-3,
-                                    np.radians(np.asarray(m["sigma_att_deg"], float))]) * gain
-            proc = mode_process(_rng_for(seed, f"mode{i}"), np.ones(1), float(m["freq_hz"]),
-                                float(m["damping"]), int(d["wind"]["n_terms_per_mode"]),
-                                self.t_ref)
+            shape = (
+                np.concatenate(
+                    [
+                        np.asarray(m["sigma_pos_mm"], float) * 1e-3,
+                        np.radians(np.asarray(m["sigma_att_deg"], float)),
+                    ]
+                )
+                * gain
+            )
+            proc = mode_process(
+                _rng_for(seed, f"mode{i}"),
+                np.ones(1),
+                float(m["freq_hz"]),
+                float(m["damping"]),
+                int(d["wind"]["n_terms_per_mode"]),
+                self.t_ref,
+            )
             cab_pert.append((proc, shape[None, :]))
         ce = d["stewart"]["control_error"]
         sig_s = np.array([ce["sigma_pos_mm"] * 1e-3] * 3 + [math.radians(ce["sigma_att_deg"])] * 3)
-        st_pert = [(band_process(_rng_for(seed, "stewart-control"), sig_s, ce["f_min_hz"],
-                                 ce["f_max_hz"], int(ce["n_terms"]), self.t_ref), np.eye(6))]
+        st_pert = [
+            (
+                band_process(
+                    _rng_for(seed, "stewart-control"),
+                    sig_s,
+                    ce["f_min_hz"],
+                    ce["f_max_hz"],
+                    int(ce["n_terms"]),
+                    self.t_ref,
+                ),
+                np.eye(6),
+            )
+        ]
         self.cabin_plan = Trajectory(self.t_grid, cab_pos, cab_ypr, [])
         self.stewart_plan = Trajectory(self.t_grid, st_pos, st_ypr, [])
         self.cabin = Trajectory(self.t_grid, cab_pos, cab_ypr, cab_pert)
@@ -182,7 +234,11 @@ class FeedSupportTruth:
         self._wobble = band_process(
             _rng_for(seed, "weather"),
             np.array([w["temp_wobble_c"], w["pressure_wobble_hpa"], w["humidity_wobble_pct"]]),
-            1.0 / 1800.0, 1.0 / 300.0, 8, self.t_ref)
+            1.0 / 1800.0,
+            1.0 / 300.0,
+            8,
+            self.t_ref,
+        )
 
     # -- plan -----------------------------------------------------------------------------
 
@@ -193,8 +249,13 @@ class FeedSupportTruth:
         t = self.t_begin - margin - step + step * np.arange(n)
 
         def track(offset: float) -> CubicSpline:
-            az, za = source_az_za(str(src["ra"]), str(src["dec"]), t + offset, self.origin_ecef,
-                                  str(src.get("frame", "icrs")))
+            az, za = source_az_za(
+                str(src["ra"]),
+                str(src["dec"]),
+                t + offset,
+                self.origin_ecef,
+                str(src.get("frame", "icrs")),
+            )
             return CubicSpline(t, unit_from_az_za(az, za))
 
         # sky_offset_s: the sky is seen at t + offset (live runs replay the scenario's sky now)
@@ -222,8 +283,10 @@ class FeedSupportTruth:
             prev = self._sky_prev(t)
             prev = prev / np.linalg.norm(prev, axis=-1, keepdims=True)
         else:
-            prev = unit_from_az_za(np.full(t.shape, math.radians(sl["from_az_deg"])),
-                                   np.full(t.shape, math.radians(sl["from_za_deg"])))
+            prev = unit_from_az_za(
+                np.full(t.shape, math.radians(sl["from_az_deg"])),
+                np.full(t.shape, math.radians(sl["from_za_deg"])),
+            )
         t0 = self.scn.t_start
         a, b = t0 + float(sl["start_s"]), t0 + float(sl["end_s"])
         w = smoothstep7((t - a) / (b - a))
@@ -280,9 +343,11 @@ class FeedSupportTruth:
         return {"ab": ab, "legs": legs, "pos_base_s": pos_base_s, "mat_base_s": mat_base_s}
 
     def leg_lengths(self, pos_base_s: Array, mat_base_s: Array) -> Array:
-        joints = (pos_base_s[:, None, :]
-                  + np.einsum("nij,kj->nki", mat_base_s, self.platform_joints)
-                  - self.base_joints[None])
+        joints = (
+            pos_base_s[:, None, :]
+            + np.einsum("nij,kj->nki", mat_base_s, self.platform_joints)
+            - self.base_joints[None]
+        )
         return np.asarray(np.linalg.norm(joints, axis=-1), dtype=float)
 
     # -- weather --------------------------------------------------------------------------
@@ -295,8 +360,7 @@ class FeedSupportTruth:
         h = (t - self.scn.t_start) / 3600.0
         temp = w["temp_c"] + w["temp_drift_c_per_h"] * h + wob[:, 0]
         pres = w["pressure_hpa"] + w["pressure_drift_hpa_per_h"] * h + wob[:, 1]
-        hum = np.clip(w["humidity_pct"] + w["humidity_drift_pct_per_h"] * h + wob[:, 2],
-                      1.0, 100.0)
+        hum = np.clip(w["humidity_pct"] + w["humidity_drift_pct_per_h"] * h + wob[:, 2], 1.0, 100.0)
         return temp, pres, hum
 
     def atm_ppm(self, t: Array) -> Array:
@@ -307,5 +371,9 @@ class FeedSupportTruth:
     # -- bookkeeping ----------------------------------------------------------------------
 
     def describe(self) -> dict[str, Any]:
-        return {"t_begin": self.t_begin, "t_end": self.t_end, "seed": self.seed,
-                "focal_radius_m": self.r_f}
+        return {
+            "t_begin": self.t_begin,
+            "t_end": self.t_end,
+            "seed": self.seed,
+            "focal_radius_m": self.r_f,
+        }

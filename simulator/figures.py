@@ -28,8 +28,13 @@ def _plt() -> Any:
 
 def _shade(ax: Any, meta: dict[str, Any], t0: float) -> None:
     for p in meta["phases"]:
-        ax.axvspan(p["start"] - t0, p["end"] - t0, color=PHASE_COLOURS.get(p["name"], "#f4f4f4"),
-                   zorder=0, lw=0)
+        ax.axvspan(
+            p["start"] - t0,
+            p["end"] - t0,
+            color=PHASE_COLOURS.get(p["name"], "#f4f4f4"),
+            zorder=0,
+            lw=0,
+        )
 
 
 def _tracking(meta: dict[str, Any]) -> tuple[float, float]:
@@ -39,8 +44,16 @@ def _tracking(meta: dict[str, Any]) -> tuple[float, float]:
     return float(meta["t_begin"]), float(meta["t_end"])
 
 
-def _pose_figure(path: Path, title: str, series: dict[str, Any], cols: slice, names: tuple[
-        str, ...], unit: str, scale: float, meta: dict[str, Any]) -> None:
+def _pose_figure(
+    path: Path,
+    title: str,
+    series: dict[str, Any],
+    cols: slice,
+    names: tuple[str, ...],
+    unit: str,
+    scale: float,
+    meta: dict[str, Any],
+) -> None:
     plt = _plt()
     a, b = _tracking(meta)
     tt, tv = series["truth"]
@@ -61,8 +74,15 @@ def _pose_figure(path: Path, title: str, series: dict[str, Any], cols: slice, na
     plt.close(fig)
 
 
-def _error_figure(path: Path, title: str, series: dict[str, Any], cols: slice, names: tuple[
-        str, ...], unit: str, meta: dict[str, Any]) -> None:
+def _error_figure(
+    path: Path,
+    title: str,
+    series: dict[str, Any],
+    cols: slice,
+    names: tuple[str, ...],
+    unit: str,
+    meta: dict[str, Any],
+) -> None:
     plt = _plt()
     t, err = series["err"]
     t0 = float(meta["t_start"])
@@ -108,12 +128,12 @@ def draw_all(run: Path, meta: dict[str, Any], series: dict[str, Any]) -> list[st
         s = series[body]
         n = first
         p = run / f"fig{n:02d}_{body}_position.png"
-        _pose_figure(p, f"{label}: position during tracking (F)", s, slice(0, 3), POS, "m", 1.0,
-                     meta)
+        _pose_figure(
+            p, f"{label}: position during tracking (F)", s, slice(0, 3), POS, "m", 1.0, meta
+        )
         out.append(str(p))
         p = run / f"fig{n + 1:02d}_{body}_attitude.png"
-        _pose_figure(p, f"{label}: attitude during tracking", s, slice(3, 6), ATT, "deg", 1.0,
-                     meta)
+        _pose_figure(p, f"{label}: attitude during tracking", s, slice(3, 6), ATT, "deg", 1.0, meta)
         out.append(str(p))
         p = run / f"fig{n + 2:02d}_{body}_position_error.png"
         _error_figure(p, f"{label}: position error", s, slice(0, 3), POS, "mm", meta)

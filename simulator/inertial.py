@@ -37,8 +37,9 @@ class EarthF:
         lon = np.arctan2(y, x)
         p = np.hypot(x, y)
         th = np.arctan2(z * earth.A, p * earth.B)
-        lat = np.arctan2(z + earth.EP2 * earth.B * np.sin(th) ** 3,
-                         p - earth.E2 * earth.A * np.cos(th) ** 3)
+        lat = np.arctan2(
+            z + earth.EP2 * earth.B * np.sin(th) ** 3, p - earth.E2 * earth.A * np.cos(th) ** 3
+        )
         for _ in range(3):
             sl = np.sin(lat)
             rn = earth.A / np.sqrt(1.0 - earth.E2 * sl * sl)
@@ -54,9 +55,11 @@ class EarthF:
         lat, lon, h = self.geodetic(pos_F)
         s2 = np.sin(lat) ** 2
         g0 = earth.GAMMA_E * (1.0 + earth.SOMIGLIANA_K * s2) / np.sqrt(1.0 - earth.E2 * s2)
-        g = g0 * (1.0 - 2.0 / earth.A * (1.0 + earth.FLATTENING + earth._M
-                                         - 2.0 * earth.FLATTENING * s2) * h
-                  + 3.0 * h * h / (earth.A * earth.A))
+        g = g0 * (
+            1.0
+            - 2.0 / earth.A * (1.0 + earth.FLATTENING + earth._M - 2.0 * earth.FLATTENING * s2) * h
+            + 3.0 * h * h / (earth.A * earth.A)
+        )
         up_e = np.stack([np.cos(lat) * np.cos(lon), np.cos(lat) * np.sin(lon), np.sin(lat)], -1)
         return np.asarray(-g[:, None] * (up_e @ self.mat_Fe.T), dtype=float)
 
@@ -65,13 +68,15 @@ class EarthF:
         lat, lon, _ = self.geodetic(pos_F)
         sl, cl, so, co = np.sin(lat), np.cos(lat), np.sin(lon), np.cos(lon)
         z = np.zeros_like(lat)
-        m_en = np.stack([-so, -sl * co, cl * co, co, -sl * so, cl * so, z, cl, sl],
-                        -1).reshape((*lat.shape, 3, 3))
+        m_en = np.stack([-so, -sl * co, cl * co, co, -sl * so, cl * so, z, cl, sl], -1).reshape(
+            (*lat.shape, 3, 3)
+        )
         return np.asarray(self.mat_Fe @ m_en, dtype=float)
 
 
-def imu_rates(traj: Trajectory, t: Array, mat_bi: Array, lever_b: Array,
-              earth_F: EarthF) -> tuple[Array, Array]:
+def imu_rates(
+    traj: Trajectory, t: Array, mat_bi: Array, lever_b: Array, earth_F: EarthF
+) -> tuple[Array, Array]:
     """(omega_ib^i, f^i) at times t, in the IMU frame."""
     st = traj.state(t)
     mat = st.mat
@@ -89,19 +94,25 @@ def imu_rates(traj: Trajectory, t: Array, mat_bi: Array, lever_b: Array,
     return w_ib @ mat_bi, f_b @ mat_bi  # mat_ib @ x == x @ mat_bi
 
 
-def imu_increments(traj: Trajectory, t_edges: Array, mat_bi: Array, lever_b: Array,
-                   earth_F: EarthF, chunk: int = 20000) -> tuple[Array, Array]:
+def imu_increments(
+    traj: Trajectory,
+    t_edges: Array,
+    mat_bi: Array,
+    lever_b: Array,
+    earth_F: EarthF,
+    chunk: int = 20000,
+) -> tuple[Array, Array]:
     """Exact (Simpson) delta angles and delta velocities over [t_edges[k], t_edges[k+1]]."""
     n = t_edges.size - 1
     dth = np.empty((n, 3))
     dv = np.empty((n, 3))
     for i in range(0, n, chunk):
-        e = t_edges[i:min(n, i + chunk) + 1]
+        e = t_edges[i : min(n, i + chunk) + 1]
         mid = 0.5 * (e[:-1] + e[1:])
         tt = np.empty(2 * e.size - 1)
         tt[0::2], tt[1::2] = e, mid
         w, f = imu_rates(traj, tt, mat_bi, lever_b, earth_F)
         h = np.diff(e)[:, None] / 6.0
-        dth[i:i + e.size - 1] = h * (w[0:-1:2] + 4.0 * w[1::2] + w[2::2])
-        dv[i:i + e.size - 1] = h * (f[0:-1:2] + 4.0 * f[1::2] + f[2::2])
+        dth[i : i + e.size - 1] = h * (w[0:-1:2] + 4.0 * w[1::2] + w[2::2])
+        dv[i : i + e.size - 1] = h * (f[0:-1:2] + 4.0 * f[1::2] + f[2::2])
     return dth, dv

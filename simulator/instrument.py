@@ -38,8 +38,9 @@ RC_NOT_IMPLEMENTED = 5  # GRC_NOT_IMPL
 class MeasurementClock:
     """Measurement instants and the instant each result is ready, generated lazily."""
 
-    def __init__(self, rng: np.random.Generator, p: dict[str, Any], t0: float,
-                 errors: bool = True) -> None:
+    def __init__(
+        self, rng: np.random.Generator, p: dict[str, Any], t0: float, errors: bool = True
+    ) -> None:
         self.rng, self.p, self.errors = rng, p, errors
         self.fast = str(p["mode"]) == "fast"
         self.t_next = t0 + (rng.uniform(0.0, 1.0) * self._interval() if errors else 0.0)
@@ -128,8 +129,10 @@ class Instrument:
         hz0, v0 = float(hz[0]), float(v[0])
         if self.errors:
             s_a = float(self.p["angle_sigma_arcsec"]) * ARCSEC
-            s_d = float(self.p["distance_sigma_mm"]) * 1e-3 + float(
-                self.p["distance_sigma_ppm"]) * 1e-6 * d_rep
+            s_d = (
+                float(self.p["distance_sigma_mm"]) * 1e-3
+                + float(self.p["distance_sigma_ppm"]) * 1e-6 * d_rep
+            )
             hz0 = (hz0 + float(self.rng.normal(0.0, s_a))) % (2.0 * math.pi)
             v0 += float(self.rng.normal(0.0, s_a))
             d_rep += float(self.rng.normal(0.0, s_d))
@@ -140,8 +143,9 @@ class Instrument:
         rpc, trid = req.rpc, req.trid
         info: dict[str, Any] = {"rpc": rpc}
 
-        def reply(t_r: float, rc: int, values: tuple[object, ...] = ()) -> tuple[
-                float, bytes, dict[str, Any]]:
+        def reply(
+            t_r: float, rc: int, values: tuple[object, ...] = ()
+        ) -> tuple[float, bytes, dict[str, Any]]:
             info["rc"] = rc
             return t_r, encode_reply(rc, values, trid, crc=self.crc), info
 

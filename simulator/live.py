@@ -90,8 +90,9 @@ class Segments:
     """Truth for consecutive live segments: the first is the scenario started now, the
     next ones change source back to the scenario's track start and track again."""
 
-    def __init__(self, scn: Scenario, cfg: FeedNavConfig, seed: int, t0: float,
-                 track_s: float) -> None:
+    def __init__(
+        self, scn: Scenario, cfg: FeedNavConfig, seed: int, t0: float, track_s: float
+    ) -> None:
         self.base, self.cfg, self.seed, self.track_s = scn, cfg, seed, track_s
         self.t_ref = t0
         ch = float(scn.data["phases"]["changing_s"])
@@ -148,14 +149,19 @@ class _Clock:
         return max(0.0, (t_sim - self.now()) / self.speed)
 
 
-async def _instrument_server(s: TotalStationSensor, segs: Segments, p: dict[str, Any],
-                             seed: int, clock: _Clock, control: LiveControl,
-                             stop: asyncio.Event, handlers: set[asyncio.Task[Any]]
-                             ) -> asyncio.Server:
+async def _instrument_server(
+    s: TotalStationSensor,
+    segs: Segments,
+    p: dict[str, Any],
+    seed: int,
+    clock: _Clock,
+    control: LiveControl,
+    stop: asyncio.Event,
+    handlers: set[asyncio.Task[Any]],
+) -> asyncio.Server:
     u = urlparse(s.transport)
     # the instrument follows whichever segment is current
-    inst = streams.make_instrument(segs.at(clock.now()), s, p, seed, clock.now(),
-                                   truth_at=segs.at)
+    inst = streams.make_instrument(segs.at(clock.now()), s, p, seed, clock.now(), truth_at=segs.at)
 
     async def serve(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         task = asyncio.current_task()
@@ -188,10 +194,16 @@ async def _instrument_server(s: TotalStationSensor, segs: Segments, p: dict[str,
     return await asyncio.start_server(serve, u.hostname or "127.0.0.1", u.port)
 
 
-async def run_live(scenario: str, cfg: FeedNavConfig, stop: asyncio.Event, seed: int = 0,
-                   speed: float = 1.0, control: LiveControl | None = None,
-                   track_s: float = 3600.0,
-                   on_send: Callable[[str, float, bytes], None] | None = None) -> None:
+async def run_live(
+    scenario: str,
+    cfg: FeedNavConfig,
+    stop: asyncio.Event,
+    seed: int = 0,
+    speed: float = 1.0,
+    control: LiveControl | None = None,
+    track_s: float = 3600.0,
+    on_send: Callable[[str, float, bytes], None] | None = None,
+) -> None:
     """Stream every enabled sensor of ``cfg`` in real time until ``stop`` is set."""
     scn = Scenario.load(scenario)
     control = control or LiveControl()
@@ -202,8 +214,11 @@ async def run_live(scenario: str, cfg: FeedNavConfig, stop: asyncio.Event, seed:
     servers = []
     for s in cfg.sensors:
         if s.enabled and isinstance(s, TotalStationSensor) and s.transport.startswith("tcp://"):
-            servers.append(await _instrument_server(s, segs, scn.data["ts"], seed, clock,
-                                                    control, stop, handlers))
+            servers.append(
+                await _instrument_server(
+                    s, segs, scn.data["ts"], seed, clock, control, stop, handlers
+                )
+            )
     udp: dict[str, tuple[str, int]] = {}
     for s in cfg.sensors:
         tgt = _udp_target(s.transport) if s.enabled else None
@@ -219,8 +234,12 @@ async def run_live(scenario: str, cfg: FeedNavConfig, stop: asyncio.Event, seed:
         if tb > seg.t_end:
             tb = seg.t_end
         chunks = sensor_chunks(seg, cfg, seed, ta, tb, True, with_ts=False)
-        items = [(t, c.stream, d) for c in chunks if c.stream in udp
-                 for t, d in zip(c.t, c.data, strict=True)]
+        items = [
+            (t, c.stream, d)
+            for c in chunks
+            if c.stream in udp
+            for t, d in zip(c.t, c.data, strict=True)
+        ]
         items.sort(key=lambda x: x[0])
         if tb >= seg.t_end - 1e-9:
             segs.next_segment()
@@ -289,11 +308,15 @@ def _load_cfg(path: str | None) -> FeedNavConfig:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m simulator.live", description=__doc__.split(
-        "\n")[0])
+    ap = argparse.ArgumentParser(
+        prog="python -m simulator.live", description=__doc__.split("\n")[0]
+    )
     ap.add_argument("--scenario", default="paper")
-    ap.add_argument("--config", help="FeedNav configuration (TOML or JSON); default: the "
-                    "reference layout on 127.0.0.1:9101..")
+    ap.add_argument(
+        "--config",
+        help="FeedNav configuration (TOML or JSON); default: the "
+        "reference layout on 127.0.0.1:9101..",
+    )
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--speed", type=float, default=1.0)
     ap.add_argument("--track-s", type=float, default=3600.0)
@@ -313,8 +336,15 @@ def main(argv: list[str] | None = None) -> int:
                 loop.add_signal_handler(sig, stop.set)
         if args.duration > 0:
             loop.call_later(args.duration, stop.set)
-        await run_live(args.scenario, cfg, stop, args.seed, args.speed,
-                       LiveControl(args.control_file), args.track_s)
+        await run_live(
+            args.scenario,
+            cfg,
+            stop,
+            args.seed,
+            args.speed,
+            LiveControl(args.control_file),
+            args.track_s,
+        )
 
     asyncio.run(go())
     return 0
@@ -322,4 +352,3 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     raise SystemExit(main())
-

@@ -51,17 +51,21 @@ class SinusoidSum:
         w = self.omega[:, None]
         outs = [np.empty((t.size, self.amp.shape[1])) for _ in range(up_to + 1)]
         for i in range(0, t.size, _CHUNK):
-            sn, cs = self._trig(t[i:i + _CHUNK])
-            outs[0][i:i + _CHUNK] = sn @ ac + cs @ as_
+            sn, cs = self._trig(t[i : i + _CHUNK])
+            outs[0][i : i + _CHUNK] = sn @ ac + cs @ as_
             if up_to >= 1:
-                outs[1][i:i + _CHUNK] = cs @ (w * ac) - sn @ (w * as_)
+                outs[1][i : i + _CHUNK] = cs @ (w * ac) - sn @ (w * as_)
             if up_to >= 2:
-                outs[2][i:i + _CHUNK] = -(sn @ (w * w * ac) + cs @ (w * w * as_))
+                outs[2][i : i + _CHUNK] = -(sn @ (w * w * ac) + cs @ (w * w * as_))
         return outs
 
 
 def band_process(
-    rng: np.random.Generator, sigma: Array, f_min_hz: float, f_max_hz: float, n_terms: int,
+    rng: np.random.Generator,
+    sigma: Array,
+    f_min_hz: float,
+    f_max_hz: float,
+    n_terms: int,
     t_ref: float,
 ) -> SinusoidSum:
     """Independent columns with 1-sigma ``sigma``, frequencies log-uniform in a band."""
@@ -74,8 +78,12 @@ def band_process(
 
 
 def mode_process(
-    rng: np.random.Generator, shape_sigma: Array, freq_hz: float, damping: float,
-    n_terms: int, t_ref: float,
+    rng: np.random.Generator,
+    shape_sigma: Array,
+    freq_hz: float,
+    damping: float,
+    n_terms: int,
+    t_ref: float,
 ) -> SinusoidSum:
     """A lightly damped mode rung by broadband wind: one narrow-band modal coordinate.
 

@@ -39,9 +39,7 @@ def load_dict(name_or_path: str, _depth: int = 0) -> dict[str, Any]:
     if not path.suffix:
         path = SCENARIO_DIR / f"{name_or_path}.toml"
     if not path.is_file():
-        raise FileNotFoundError(
-            f"no scenario {name_or_path!r}; shipped: {', '.join(available())}"
-        )
+        raise FileNotFoundError(f"no scenario {name_or_path!r}; shipped: {', '.join(available())}")
     with path.open("rb") as f:
         data = tomllib.load(f)
     base = data.pop("base", None)

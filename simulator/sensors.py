@@ -23,8 +23,9 @@ UG = 9.80665e-6  # micro-g -> m/s^2
 ARCSEC = math.pi / (180.0 * 3600.0)
 
 
-def gauss_markov(rng: np.random.Generator, n: int, dim: int, sigma: Array | float,
-                 tau_s: float, dt: float) -> Array:
+def gauss_markov(
+    rng: np.random.Generator, n: int, dim: int, sigma: Array | float, tau_s: float, dt: float
+) -> Array:
     """First-order Gauss-Markov samples (n, dim), stationary with 1-sigma ``sigma``."""
     phi = math.exp(-dt / tau_s)
     q = math.sqrt(1.0 - phi * phi)
@@ -55,19 +56,25 @@ class ImuOutput:
     accel_bias: Array  # m/s^2
 
 
-def imu_model(rng: np.random.Generator, t_end: Array, dth: Array, dv: Array,
-              p: dict[str, Any], errors: bool = True) -> ImuOutput:
+def imu_model(
+    rng: np.random.Generator,
+    t_end: Array,
+    dth: Array,
+    dv: Array,
+    p: dict[str, Any],
+    errors: bool = True,
+) -> ImuOutput:
     """Biases (repeatability + Gauss-Markov instability), random walks, scale factors,
     misalignments and quantisation on the true increments; receive delay and jitter."""
     n = dth.shape[0]
     dt = 1.0 / float(p["rate_hz"])
     if errors:
-        bg = (rng.standard_normal(3) * p["gyro_bias_repeatability_deg_h"] * DEG_H
-              + gauss_markov(rng, n, 3, p["gyro_bias_instability_deg_h"] * DEG_H,
-                             p["gyro_bias_corr_time_s"], dt))
-        ba = (rng.standard_normal(3) * p["accel_bias_ug"] * UG
-              + gauss_markov(rng, n, 3, p["accel_bias_instability_ug"] * UG,
-                             p["accel_bias_corr_time_s"], dt))
+        bg = rng.standard_normal(3) * p["gyro_bias_repeatability_deg_h"] * DEG_H + gauss_markov(
+            rng, n, 3, p["gyro_bias_instability_deg_h"] * DEG_H, p["gyro_bias_corr_time_s"], dt
+        )
+        ba = rng.standard_normal(3) * p["accel_bias_ug"] * UG + gauss_markov(
+            rng, n, 3, p["accel_bias_instability_ug"] * UG, p["accel_bias_corr_time_s"], dt
+        )
         mis = p["misalignment_arcsec"] * ARCSEC
 
         def _m(scale_ppm: float) -> Array:
@@ -107,8 +114,9 @@ class GnssOutput:
     latency: Array  # (n,) s
 
 
-def gnss_model(rng: np.random.Generator, n: int, p: dict[str, Any],
-               errors: bool = True) -> GnssOutput:
+def gnss_model(
+    rng: np.random.Generator, n: int, p: dict[str, Any], errors: bool = True
+) -> GnssOutput:
     """Per-antenna error: half white, half 60 s Gauss-Markov; float episodes; latency."""
     dt = 1.0 / float(p["rate_hz"])
     sig = np.array([p["sigma_h_mm"], p["sigma_h_mm"], p["sigma_v_mm"]]) * 1e-3
@@ -116,10 +124,12 @@ def gnss_model(rng: np.random.Generator, n: int, p: dict[str, Any],
     quality = np.full(n, 4, dtype=int)
     sigma = np.tile(sig, (n, 1))
     if not errors:
-        return GnssOutput(np.zeros((n, 3)), quality, sigma, np.zeros((n, 2)),
-                          np.full(n, float(p["latency_s"])))
-    err = (rng.standard_normal((n, 3)) * sig * math.sqrt(ws)
-           + gauss_markov(rng, n, 3, sig * math.sqrt(1.0 - ws), p["gm_corr_time_s"], dt))
+        return GnssOutput(
+            np.zeros((n, 3)), quality, sigma, np.zeros((n, 2)), np.full(n, float(p["latency_s"]))
+        )
+    err = rng.standard_normal((n, 3)) * sig * math.sqrt(ws) + gauss_markov(
+        rng, n, 3, sig * math.sqrt(1.0 - ws), p["gm_corr_time_s"], dt
+    )
     # float episodes: Poisson arrivals, a large wandering offset, quality 5, honest GST
     rate = float(p["float_rate_per_h"]) / 3600.0
     t_run = n * dt
@@ -148,8 +158,9 @@ def gnss_model(rng: np.random.Generator, n: int, p: dict[str, Any],
 # ---------------------------------------------------------------------------------- weather
 
 
-def weather_noise(rng: np.random.Generator, n: int, p: dict[str, Any],
-                  errors: bool = True) -> Array:
+def weather_noise(
+    rng: np.random.Generator, n: int, p: dict[str, Any], errors: bool = True
+) -> Array:
     """(n, 3) measurement noise of (temperature, pressure, humidity)."""
     if not errors:
         return np.zeros((n, 3))
@@ -160,8 +171,9 @@ def weather_noise(rng: np.random.Generator, n: int, p: dict[str, Any],
 # ---------------------------------------------------------------------------------- encoders
 
 
-def encoder_noise(rng: np.random.Generator, n: int, p: dict[str, Any],
-                  errors: bool = True) -> tuple[Array, Array]:
+def encoder_noise(
+    rng: np.random.Generator, n: int, p: dict[str, Any], errors: bool = True
+) -> tuple[Array, Array]:
     """(n, 2) A-B angle noise (rad) and (n, 6) leg noise (m)."""
     if not errors:
         return np.zeros((n, 2)), np.zeros((n, 6))

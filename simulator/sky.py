@@ -24,7 +24,10 @@ def _offline_astropy() -> None:
 
 
 def source_az_za(
-    ra: str, dec: str, times_posix: Array, origin_ecef_m: tuple[float, float, float],
+    ra: str,
+    dec: str,
+    times_posix: Array,
+    origin_ecef_m: tuple[float, float, float],
     frame: str = "icrs",
 ) -> tuple[Array, Array]:
     """Azimuth and zenith angle (rad) of a source at POSIX times, seen from ``origin_ecef_m``."""

@@ -67,8 +67,15 @@ def _grid(t0: float, rate: float, ta: float, tb: float) -> tuple[int, Array]:
     return k0, t0 + np.arange(k0, k1) / rate
 
 
-def imu_chunk(truth: FeedSupportTruth, s: ImuSensor, p: dict[str, Any], seed: int,
-              ta: float, tb: float, errors: bool = True) -> Chunk:
+def imu_chunk(
+    truth: FeedSupportTruth,
+    s: ImuSensor,
+    p: dict[str, Any],
+    seed: int,
+    ta: float,
+    tb: float,
+    errors: bool = True,
+) -> Chunk:
     rate = float(s.rate_hz)
     k0, t_end = _grid(truth.t_begin, rate, ta, tb)
     out = Chunk(s.name)
@@ -90,9 +97,16 @@ def imu_chunk(truth: FeedSupportTruth, s: ImuSensor, p: dict[str, Any], seed: in
     return out
 
 
-def gnss_chunk(truth: FeedSupportTruth, s: GnssSensor, p: dict[str, Any], seed: int,
-               ta: float, tb: float, errors: bool = True,
-               silent: list[tuple[float, float]] | None = None) -> Chunk:
+def gnss_chunk(
+    truth: FeedSupportTruth,
+    s: GnssSensor,
+    p: dict[str, Any],
+    seed: int,
+    ta: float,
+    tb: float,
+    errors: bool = True,
+    silent: list[tuple[float, float]] | None = None,
+) -> Chunk:
     rate = float(s.rate_hz)
     k0, t = _grid(truth.t_begin, rate, ta, tb)
     out = Chunk(s.name)
@@ -125,17 +139,46 @@ def gnss_chunk(truth: FeedSupportTruth, s: GnssSensor, p: dict[str, Any], seed: 
         ti = float(t[i])
         q = int(e.quality[i])
         tr = ti + float(e.latency[i])
-        out.add(tr, encode_gga(ti, float(lat_d[i]), float(lon_d[i]), float(h[i]) - sep, sep, q,
-                               int(p["n_sats"]), float(p["hdop"]), talker))
+        out.add(
+            tr,
+            encode_gga(
+                ti,
+                float(lat_d[i]),
+                float(lon_d[i]),
+                float(h[i]) - sep,
+                sep,
+                q,
+                int(p["n_sats"]),
+                float(p["hdop"]),
+                talker,
+            ),
+        )
         sg = e.sigma_enu[i]
         out.add(tr + gap, encode_gst(ti, float(sg[1]), float(sg[0]), float(sg[2]), talker))
-        out.add(tr + 2 * gap, encode_rmc(ti, float(lat_d[i]), float(lon_d[i]), float(speed[i]),
-                                         float(track[i]), "R" if q == 4 else "F", talker))
+        out.add(
+            tr + 2 * gap,
+            encode_rmc(
+                ti,
+                float(lat_d[i]),
+                float(lon_d[i]),
+                float(speed[i]),
+                float(track[i]),
+                "R" if q == 4 else "F",
+                talker,
+            ),
+        )
     return out
 
 
-def weather_chunk(truth: FeedSupportTruth, s: WeatherSensor, p: dict[str, Any], seed: int,
-                  ta: float, tb: float, errors: bool = True) -> Chunk:
+def weather_chunk(
+    truth: FeedSupportTruth,
+    s: WeatherSensor,
+    p: dict[str, Any],
+    seed: int,
+    ta: float,
+    tb: float,
+    errors: bool = True,
+) -> Chunk:
     k0, t = _grid(truth.t_begin, float(s.rate_hz), ta, tb)
     out = Chunk(s.name)
     if t.size == 0:
@@ -144,14 +187,26 @@ def weather_chunk(truth: FeedSupportTruth, s: WeatherSensor, p: dict[str, Any], 
     noise = sensors.weather_noise(rng_for(seed, s.name, k0), t.size, p, errors)
     d = float(p["rx_delay_s"])
     for i in range(t.size):
-        out.add(float(t[i]) + d, encode_wxt(float(temp[i] + noise[i, 0]),
-                                            float(np.clip(hum[i] + noise[i, 2], 0.0, 100.0)),
-                                            float(pres[i] + noise[i, 1])))
+        out.add(
+            float(t[i]) + d,
+            encode_wxt(
+                float(temp[i] + noise[i, 0]),
+                float(np.clip(hum[i] + noise[i, 2], 0.0, 100.0)),
+                float(pres[i] + noise[i, 1]),
+            ),
+        )
     return out
 
 
-def actuator_chunk(truth: FeedSupportTruth, s: ActuatorSensor, p: dict[str, Any], seed: int,
-                   ta: float, tb: float, errors: bool = True) -> Chunk:
+def actuator_chunk(
+    truth: FeedSupportTruth,
+    s: ActuatorSensor,
+    p: dict[str, Any],
+    seed: int,
+    ta: float,
+    tb: float,
+    errors: bool = True,
+) -> Chunk:
     k0, t = _grid(truth.t_begin, float(s.rate_hz), ta, tb)
     out = Chunk(s.name)
     if t.size == 0:
@@ -170,9 +225,15 @@ def actuator_chunk(truth: FeedSupportTruth, s: ActuatorSensor, p: dict[str, Any]
 # ---------------------------------------------------------------------------- total stations
 
 
-def make_instrument(truth: FeedSupportTruth, s: TotalStationSensor, p: dict[str, Any],
-                    seed: int, t0: float, errors: bool = True,
-                    truth_at: Callable[[float], FeedSupportTruth] | None = None) -> Instrument:
+def make_instrument(
+    truth: FeedSupportTruth,
+    s: TotalStationSensor,
+    p: dict[str, Any],
+    seed: int,
+    t0: float,
+    errors: bool = True,
+    truth_at: Callable[[float], FeedSupportTruth] | None = None,
+) -> Instrument:
     """The instrument of station ``s`` looking at ``truth`` (or at ``truth_at(t)``)."""
     ef = EarthF(truth.origin_ecef)
     pos = np.asarray(s.station_F_m, dtype=float)
@@ -192,14 +253,27 @@ def make_instrument(truth: FeedSupportTruth, s: TotalStationSensor, p: dict[str,
     def lost(t: float) -> bool:
         return bool(sensors.in_intervals(np.array([t]), lost_iv)[0])
 
-    pp = dict(p, angle_sigma_arcsec=s.angle_sigma_arcsec, distance_sigma_mm=s.distance_sigma_mm,
-              distance_sigma_ppm=s.distance_sigma_ppm)
-    return Instrument(s.name, geom, prism_at, atm, lost, pp, rng_for(seed, s.name, "ts"), t0,
-                      s.crc, errors)
+    pp = dict(
+        p,
+        angle_sigma_arcsec=s.angle_sigma_arcsec,
+        distance_sigma_mm=s.distance_sigma_mm,
+        distance_sigma_ppm=s.distance_sigma_ppm,
+    )
+    return Instrument(
+        s.name, geom, prism_at, atm, lost, pp, rng_for(seed, s.name, "ts"), t0, s.crc, errors
+    )
 
 
-def ts_dialogue(truth: FeedSupportTruth, s: TotalStationSensor, p: dict[str, Any], seed: int,
-                ta: float, tb: float, errors: bool = True, link_s: float = 0.0005) -> Chunk:
+def ts_dialogue(
+    truth: FeedSupportTruth,
+    s: TotalStationSensor,
+    p: dict[str, Any],
+    seed: int,
+    ta: float,
+    tb: float,
+    errors: bool = True,
+    link_s: float = 0.0005,
+) -> Chunk:
     """The dialogue of adapters.geocom.GeoComDriver with an instrument, as a capture has it."""
     inst = make_instrument(truth, s, p, seed, ta, errors)
     out = Chunk(s.name)

@@ -11,11 +11,19 @@ from simulator.evaluate import evaluate, monte_carlo_markdown, monte_carlo_summa
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("dir", help="run directory (simulate + replay output); with --monte-carlo "
-                   "the directory that receives one sub-directory per seed")
+    p.add_argument(
+        "dir",
+        help="run directory (simulate + replay output); with --monte-carlo "
+        "the directory that receives one sub-directory per seed",
+    )
     p.add_argument("--no-figures", action="store_true", help="tables only")
-    p.add_argument("--monte-carlo", type=int, metavar="N", default=0,
-                   help="simulate, replay and evaluate N seeds, then summarise the spread")
+    p.add_argument(
+        "--monte-carlo",
+        type=int,
+        metavar="N",
+        default=0,
+        help="simulate, replay and evaluate N seeds, then summarise the spread",
+    )
     p.add_argument("--scenario", default="paper", help="scenario for --monte-carlo")
     p.add_argument("--seed", type=int, default=0, help="first seed for --monte-carlo")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -17,8 +17,11 @@ from simulator.emit import simulate
 
 
 def _digest(d: Path) -> dict[str, str]:
-    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(d.iterdir()) if p.is_file()}
+    return {
+        p.name: hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(d.iterdir())
+        if p.is_file()
+    }
 
 
 def test_short_scenario_files_and_determinism(short_path: str, tmp_path: Path) -> None:
@@ -28,8 +31,7 @@ def test_short_scenario_files_and_determinism(short_path: str, tmp_path: Path) -
     simulate(short_path, b, seed=4)
     simulate(short_path, c, seed=5)
     assert calls and calls[-1][0] == calls[-1][1]
-    names = {"capture.jsonl", "truth_cabin.csv", "truth_stewart.csv", "source.csv",
-             "scenario.json"}
+    names = {"capture.jsonl", "truth_cabin.csv", "truth_stewart.csv", "source.csv", "scenario.json"}
     assert names <= {p.name for p in a.iterdir()}
     assert _digest(a) == _digest(b)
     assert _digest(a)["capture.jsonl"] != _digest(c)["capture.jsonl"]

@@ -21,22 +21,30 @@ def _fake_estimates(run: Path, seed: int = 0) -> None:
         d = np.loadtxt(run / f"truth_{body}.csv", delimiter=",", skiprows=1)[::2]
         d[:, 1:] += BIAS + rng.standard_normal((d.shape[0], 6)) * NOISE
         d[:, 4] = (d[:, 4] + 180.0) % 360.0 - 180.0
-        np.savetxt(run / f"est_{body}.csv", d, delimiter=",", header="t,x,y,z,yaw,pitch,roll",
-                   comments="", fmt="%.9f")
+        np.savetxt(
+            run / f"est_{body}.csv",
+            d,
+            delimiter=",",
+            header="t,x,y,z,yaw,pitch,roll",
+            comments="",
+            fmt="%.9f",
+        )
 
 
 @pytest.fixture(scope="module")
 def run(short_path: str, tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("run")
-    assert feednav(["simulate", "--scenario", short_path, "--out", str(d), "--seed", "2",
-                    "--quiet"]) == 0
+    assert (
+        feednav(["simulate", "--scenario", short_path, "--out", str(d), "--seed", "2", "--quiet"])
+        == 0
+    )
     _fake_estimates(d)
     return d
 
 
-def test_report_json_has_the_issue_structure_and_right_numbers(run: Path,
-                                                               capsys: pytest.CaptureFixture[str]
-                                                               ) -> None:
+def test_report_json_has_the_issue_structure_and_right_numbers(
+    run: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     assert feednav(["evaluate", str(run), "--quiet"]) == 0
     out = capsys.readouterr().out
     rep = json.loads((run / "report.json").read_text())
@@ -72,9 +80,16 @@ def test_evaluate_needs_the_estimates(tmp_path: Path, run: Path) -> None:
 def test_monte_carlo_summary_spread() -> None:
     reps = []
     for k in range(5):
-        reps.append({b: {"tracking": {
-            s: {key: float(k) for key in KEYS} for s in ("ave", "rms", "rms_total")}}
-            for b in ("cabin", "stewart")})
+        reps.append(
+            {
+                b: {
+                    "tracking": {
+                        s: {key: float(k) for key in KEYS} for s in ("ave", "rms", "rms_total")
+                    }
+                }
+                for b in ("cabin", "stewart")
+            }
+        )
     s = monte_carlo_summary(reps)
     assert s["runs"] == 5
     cell = s["cabin"]["tracking"]["rms"]["x_mm"]

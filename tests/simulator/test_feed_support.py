@@ -111,7 +111,8 @@ def test_encoder_values_reproduce_the_stewart_pose(truth: FeedSupportTruth) -> N
     params = StewartParams(
         base_joints=tuple(tuple(b) for b in g.stewart.base_joints_m),
         platform_joints=tuple(tuple(p) for p in g.stewart.platform_joints_m),
-        home_s_in_base=g.stewart.home_s_in_base_m)
+        home_s_in_base=g.stewart.home_s_in_base_m,
+    )
     for smp in samples:
         t = np.array([smp.t])
         fk = forward_kinematics(params, np.asarray(smp.legs_m))

@@ -9,8 +9,15 @@ from simulator.feed_support import FeedSupportTruth, Trajectory
 from simulator.inertial import EarthF, imu_increments
 
 
-def _strapdown(c0: np.ndarray, v0: np.ndarray, r0: np.ndarray, dth: np.ndarray,
-               dv: np.ndarray, dt: float, ef: EarthF) -> tuple[np.ndarray, np.ndarray]:
+def _strapdown(
+    c0: np.ndarray,
+    v0: np.ndarray,
+    r0: np.ndarray,
+    dth: np.ndarray,
+    dv: np.ndarray,
+    dt: float,
+    ef: EarthF,
+) -> tuple[np.ndarray, np.ndarray]:
     """Plain F-frame mechanization (coning and sculling terms, midpoint frame rotation)."""
     om = ef.omega_F
     rot_e = att.rotvec_to_mat(-om * dt)
@@ -36,8 +43,14 @@ def _strapdown(c0: np.ndarray, v0: np.ndarray, r0: np.ndarray, dth: np.ndarray,
     return pos, mats
 
 
-def _check(truth: FeedSupportTruth, traj: Trajectory, t0: float, seconds: float,
-           lever: np.ndarray, rot_deg: tuple[float, float, float]) -> tuple[float, float]:
+def _check(
+    truth: FeedSupportTruth,
+    traj: Trajectory,
+    t0: float,
+    seconds: float,
+    lever: np.ndarray,
+    rot_deg: tuple[float, float, float],
+) -> tuple[float, float]:
     ef = EarthF(truth.origin_ecef)
     rate = 200.0
     edges = t0 + np.arange(int(seconds * rate) + 1) / rate
@@ -52,22 +65,35 @@ def _check(truth: FeedSupportTruth, traj: Trajectory, t0: float, seconds: float,
     c_i = mat @ mat_bi
     pos, mats = _strapdown(c_i[0], v_i[0], r_i[0], dth, dv, 1.0 / rate, ef)
     dpos = float(np.max(np.linalg.norm(pos - r_i[1:], axis=1)))
-    dang = float(np.max(np.linalg.norm(att.mat_to_rotvec(
-        np.swapaxes(mats, -1, -2) @ c_i[1:]), axis=1)))
+    dang = float(
+        np.max(np.linalg.norm(att.mat_to_rotvec(np.swapaxes(mats, -1, -2) @ c_i[1:]), axis=1))
+    )
     return dpos, dang
 
 
 def test_cabin_increments_integrate_back_while_changing_source(truth: FeedSupportTruth) -> None:
     # 20 s in the middle of the slew (up to 0.35 m/s), IMU off the reference point and rotated
-    dpos, dang = _check(truth, truth.cabin, truth.scn.t_start + 80.0, 20.0,
-                        np.array([0.5, 0.3, 0.2]), (30.0, 2.0, -1.0))
+    dpos, dang = _check(
+        truth,
+        truth.cabin,
+        truth.scn.t_start + 80.0,
+        20.0,
+        np.array([0.5, 0.3, 0.2]),
+        (30.0, 2.0, -1.0),
+    )
     assert dpos < 1e-4, dpos
     assert dang < 1e-8, dang
 
 
 def test_stewart_increments_integrate_back_while_tracking(truth: FeedSupportTruth) -> None:
-    dpos, dang = _check(truth, truth.stewart, truth.scn.t_start + 300.0, 20.0,
-                        np.array([0.3, 0.0, 0.1]), (0.0, 0.0, 0.0))
+    dpos, dang = _check(
+        truth,
+        truth.stewart,
+        truth.scn.t_start + 300.0,
+        20.0,
+        np.array([0.3, 0.0, 0.1]),
+        (0.0, 0.0, 0.0),
+    )
     assert dpos < 1e-4, dpos
     assert dang < 1e-8, dang
 

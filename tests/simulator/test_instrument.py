@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -45,7 +46,7 @@ def test_dialogue_is_the_drivers(truth: FeedSupportTruth) -> None:
     assert [r.trid for r in tx if r is not None] == list(range(1, len(tx) + 1))
     # MOT_ReadLockStatus after every 10th measurement request
     n = 0
-    for a, b in zip(rpcs, rpcs[1:], strict=False):
+    for a, b in itertools.pairwise(rpcs):
         if a == 2108:
             n += 1
             assert (b == 6021) == (n % 10 == 0)
@@ -57,7 +58,8 @@ def test_dialogue_is_the_drivers(truth: FeedSupportTruth) -> None:
 
 
 def test_error_free_observations_are_the_geometry_with_the_atmosphere(
-        truth: FeedSupportTruth) -> None:
+    truth: FeedSupportTruth,
+) -> None:
     s = _station(truth)
     ta = truth.scn.t_start + 200
     p = dict(truth.scn.data["ts"], delay_jitter_s=0.0)
@@ -77,8 +79,7 @@ def test_error_free_observations_are_the_geometry_with_the_atmosphere(
     assert np.all(d - rep > 0.004)  # uncorrected, 21-48 ppm over 100-320 m: millimetres
 
 
-def test_levelled_on_its_own_vertical_and_hz_from_its_zero_azimuth(
-        truth: FeedSupportTruth) -> None:
+def test_levelled_on_its_own_vertical_and_hz_from_its_zero_azimuth(truth: FeedSupportTruth) -> None:
     s = _station(truth, hz_zero_azimuth_deg=0.0)
     inst = make_instrument(truth, s, truth.scn.data["ts"], 0, truth.t_begin)
     up = inst.geom.mat_Ft[:, 2]
@@ -139,7 +140,8 @@ def test_fog_loses_lock_and_the_driver_relocks(truth: FeedSupportTruth) -> None:
     obs = [o for t, d, dr in zip(ch.t, ch.data, ch.dirs, strict=True) for o in dec.feed(d, t, dr)]
     assert obs and not any(ta + 20.0 < o.t < ta + 50.0 for o in obs)
     assert any(o.t > ta + 52.0 for o in obs)  # locked in again after the fog
-    replies = [(t, parse_reply(d)) for t, d, dr in zip(ch.t, ch.data, ch.dirs, strict=True)
-               if dr == "rx"]
+    replies = [
+        (t, parse_reply(d)) for t, d, dr in zip(ch.t, ch.data, ch.dirs, strict=True) if dr == "rx"
+    ]
     rcs = {r.rc for t, r in replies if r is not None and ta + 21 < t < ta + 49}
     assert 1292 in rcs and 8710 in rcs

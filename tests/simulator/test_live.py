@@ -76,8 +76,12 @@ async def test_live_streams_sensors_and_answers_geocom(tmp_path: Path) -> None:
                 await asyncio.sleep(0.1)
         else:
             pytest.fail("no GeoCOM server")
-        drv = GeoComDriver(ts.name, instrument_delay_s=ts.instrument_delay_s,
-                           reply_timeout_s=ts.reply_timeout_s, on_samples=obs.extend)
+        drv = GeoComDriver(
+            ts.name,
+            instrument_delay_s=ts.instrument_delay_s,
+            reply_timeout_s=ts.reply_timeout_s,
+            on_samples=obs.extend,
+        )
         dtask = asyncio.create_task(drv.run(reader, writer))
         fixes = []
 

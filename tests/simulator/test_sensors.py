@@ -19,8 +19,9 @@ from simulator.inertial import EarthF
 from simulator.streams import gnss_chunk, imu_chunk, weather_chunk
 
 
-def _decode_gnss(truth: FeedSupportTruth, p: dict, name: str, seed: int,
-                 ta: float, tb: float) -> tuple[list[GnssFix], np.ndarray]:
+def _decode_gnss(
+    truth: FeedSupportTruth, p: dict, name: str, seed: int, ta: float, tb: float
+) -> tuple[list[GnssFix], np.ndarray]:
     """Fixes of one antenna and their ENU errors against the antenna's truth."""
     ant = (6.5 * math.cos(math.radians(60)), 6.5 * math.sin(math.radians(60)), 1.2)
     s = GnssSensor(name=name, transport="udp://127.0.0.1:9", antenna_c_m=ant)
@@ -32,15 +33,18 @@ def _decode_gnss(truth: FeedSupportTruth, p: dict, name: str, seed: int,
     t = np.array([f.t for f in fixes])
     pos_c, ypr_c = truth.cabin.pose(t)
     true_F = pos_c + att.mat_from_ypr(ypr_c) @ np.asarray(ant)
-    meas_F = np.array([ef.frame.geodetic_to_F_t(math.radians(f.lat_deg), math.radians(f.lon_deg),
-                                                f.h_m) for f in fixes])
+    meas_F = np.array(
+        [
+            ef.frame.geodetic_to_F_t(math.radians(f.lat_deg), math.radians(f.lon_deg), f.h_m)
+            for f in fixes
+        ]
+    )
     mat_Fn = ef.mat_Fn(true_F)
     err = np.einsum("nji,nj->ni", mat_Fn, meas_F - true_F)
     return fixes, err
 
 
-def test_gnss_error_is_6_mm_horizontal_8_5_mm_vertical_half_white(
-        truth: FeedSupportTruth) -> None:
+def test_gnss_error_is_6_mm_horizontal_8_5_mm_vertical_half_white(truth: FeedSupportTruth) -> None:
     p = dict(truth.scn.data["gnss"], float_rate_per_h=0.0)
     errs = []
     for k in range(4):
@@ -58,13 +62,23 @@ def test_gnss_error_is_6_mm_horizontal_8_5_mm_vertical_half_white(
 
 
 def test_gnss_model_half_white_half_60s_gauss_markov() -> None:
-    p = {"rate_hz": 20.0, "sigma_h_mm": 6.0, "sigma_v_mm": 8.5, "white_share": 0.5,
-         "gm_corr_time_s": 60.0, "float_rate_per_h": 0.0, "float_duration_s": [5.0, 30.0],
-         "float_sigma_mm": [20.0, 150.0], "velocity_sigma_mps": 0.003, "latency_s": 0.05,
-         "latency_jitter_s": 0.005}
+    p = {
+        "rate_hz": 20.0,
+        "sigma_h_mm": 6.0,
+        "sigma_v_mm": 8.5,
+        "white_share": 0.5,
+        "gm_corr_time_s": 60.0,
+        "float_rate_per_h": 0.0,
+        "float_duration_s": [5.0, 30.0],
+        "float_sigma_mm": [20.0, 150.0],
+        "velocity_sigma_mps": 0.003,
+        "latency_s": 0.05,
+        "latency_jitter_s": 0.005,
+    }
     n = 20 * 3600 * 3
-    e = np.vstack([sensors.gnss_model(np.random.default_rng(k), n, p).err_enu
-                   for k in range(4)]).reshape(4, n, 3)
+    e = np.vstack(
+        [sensors.gnss_model(np.random.default_rng(k), n, p).err_enu for k in range(4)]
+    ).reshape(4, n, 3)
     sd = np.sqrt(np.mean(e**2, axis=(0, 1))) * 1e3
     np.testing.assert_allclose(sd, [6.0, 6.0, 8.5], rtol=0.06)
 
@@ -107,19 +121,32 @@ def test_gnss_silence_intervals(truth: FeedSupportTruth) -> None:
 
 
 def test_imu_model_noise_and_bias_statistics() -> None:
-    p = {"rate_hz": 200.0, "gyro_arw_deg_rt_h": 0.001, "gyro_bias_repeatability_deg_h": 0.01,
-         "gyro_bias_instability_deg_h": 0.01, "gyro_bias_corr_time_s": 3600.0,
-         "gyro_scale_ppm": 20.0, "accel_vrw_ug_rt_hz": 10.0, "accel_bias_ug": 100.0,
-         "accel_bias_instability_ug": 100.0, "accel_bias_corr_time_s": 3600.0,
-         "accel_scale_ppm": 100.0, "misalignment_arcsec": 0.0, "gyro_quantum_rad": 0.0,
-         "accel_quantum_mps": 0.0, "rx_delay_s": 0.002, "rx_jitter_s": 0.0005,
-         "drop_prob": 0.0}
+    p = {
+        "rate_hz": 200.0,
+        "gyro_arw_deg_rt_h": 0.001,
+        "gyro_bias_repeatability_deg_h": 0.01,
+        "gyro_bias_instability_deg_h": 0.01,
+        "gyro_bias_corr_time_s": 3600.0,
+        "gyro_scale_ppm": 20.0,
+        "accel_vrw_ug_rt_hz": 10.0,
+        "accel_bias_ug": 100.0,
+        "accel_bias_instability_ug": 100.0,
+        "accel_bias_corr_time_s": 3600.0,
+        "accel_scale_ppm": 100.0,
+        "misalignment_arcsec": 0.0,
+        "gyro_quantum_rad": 0.0,
+        "accel_quantum_mps": 0.0,
+        "rx_delay_s": 0.002,
+        "rx_jitter_s": 0.0005,
+        "drop_prob": 0.0,
+    }
     n, dt = 20000, 0.005
     t = np.arange(1, n + 1) * dt
     biases_g, biases_a = [], []
     for seed in range(60):
-        out = sensors.imu_model(np.random.default_rng(seed), t, np.zeros((n, 3)),
-                                np.zeros((n, 3)), p)
+        out = sensors.imu_model(
+            np.random.default_rng(seed), t, np.zeros((n, 3)), np.zeros((n, 3)), p
+        )
         biases_g.append(out.gyro_bias[0])
         biases_a.append(out.accel_bias[0])
         if seed == 0:
@@ -138,12 +165,25 @@ def test_imu_model_noise_and_bias_statistics() -> None:
 
 
 def test_imu_scale_factor_and_quantisation_keep_sums() -> None:
-    p = {"rate_hz": 200.0, "gyro_arw_deg_rt_h": 1e-9, "gyro_bias_repeatability_deg_h": 0.0,
-         "gyro_bias_instability_deg_h": 1e-12, "gyro_bias_corr_time_s": 3600.0,
-         "gyro_scale_ppm": 20.0, "accel_vrw_ug_rt_hz": 1e-9, "accel_bias_ug": 0.0,
-         "accel_bias_instability_ug": 1e-12, "accel_bias_corr_time_s": 3600.0,
-         "accel_scale_ppm": 100.0, "misalignment_arcsec": 0.0, "gyro_quantum_rad": 1e-6,
-         "accel_quantum_mps": 1e-4, "rx_delay_s": 0.0, "rx_jitter_s": 0.0, "drop_prob": 0.0}
+    p = {
+        "rate_hz": 200.0,
+        "gyro_arw_deg_rt_h": 1e-9,
+        "gyro_bias_repeatability_deg_h": 0.0,
+        "gyro_bias_instability_deg_h": 1e-12,
+        "gyro_bias_corr_time_s": 3600.0,
+        "gyro_scale_ppm": 20.0,
+        "accel_vrw_ug_rt_hz": 1e-9,
+        "accel_bias_ug": 0.0,
+        "accel_bias_instability_ug": 1e-12,
+        "accel_bias_corr_time_s": 3600.0,
+        "accel_scale_ppm": 100.0,
+        "misalignment_arcsec": 0.0,
+        "gyro_quantum_rad": 1e-6,
+        "accel_quantum_mps": 1e-4,
+        "rx_delay_s": 0.0,
+        "rx_jitter_s": 0.0,
+        "drop_prob": 0.0,
+    }
     n = 2000
     dth = np.full((n, 3), 0.01 * 0.005)
     dv = np.full((n, 3), 9.8 * 0.005)
@@ -151,8 +191,9 @@ def test_imu_scale_factor_and_quantisation_keep_sums() -> None:
     for seed in range(30):
         out = sensors.imu_model(np.random.default_rng(seed), np.arange(n) * 0.005, dth, dv, p)
         ratios.append(out.dtheta.sum(axis=0) / dth.sum(axis=0) - 1)
-        assert np.allclose(out.dvel.sum(axis=0), dv.sum(axis=0) * (out.dvel.sum(axis=0)
-                                                                    / dv.sum(axis=0)))
+        assert np.allclose(
+            out.dvel.sum(axis=0), dv.sum(axis=0) * (out.dvel.sum(axis=0) / dv.sum(axis=0))
+        )
         assert np.all(np.abs(np.round(out.dtheta / 1e-6) - out.dtheta / 1e-6) < 1e-6)
     assert np.std(ratios) * 1e6 == pytest.approx(20.0, rel=0.35)
 
@@ -171,12 +212,11 @@ def test_imu_stream_decodes_at_rate_with_sequence(truth: FeedSupportTruth) -> No
 
 def test_weather_1_hz_and_atmospheric_ppm_in_the_fast_range(truth: FeedSupportTruth) -> None:
     s = WeatherSensor(name="weather", transport="udp://127.0.0.1:9")
-    ch = weather_chunk(truth, s, truth.scn.data["weather_sensor"], 0, truth.t_begin,
-                       truth.t_end)
+    ch = weather_chunk(truth, s, truth.scn.data["weather_sensor"], 0, truth.t_begin, truth.t_end)
     dec = WxtDecoder("weather")
     out = [x for t, d in zip(ch.t, ch.data, strict=True) for x in dec.feed(d, t)]
     assert len(out) == round(truth.t_end - truth.t_begin)
-    temp, pres, hum = truth.weather(np.array([x.t for x in out]))
+    temp, _, _ = truth.weather(np.array([x.t for x in out]))
     assert np.std([x.temp_c for x in out] - temp) == pytest.approx(0.1, rel=0.3)
     ppm = truth.atm_ppm(np.array([x.t for x in out]))
     assert np.all((ppm > 21) & (ppm < 48))
