@@ -141,7 +141,10 @@ def _plain_chunks(kind: str, data: bytes, rate: float) -> Iterator[tuple[bytes, 
 
 def _is_capture(path: Path) -> bool:
     with path.open("rb") as f:
-        first = f.readline(4096)
+        if not f.read(64).lstrip().startswith(b"{"):
+            return False
+        f.seek(0)
+        first = f.readline(64 << 20)  # the header holds the whole configuration
     try:
         head = json.loads(first)
     except ValueError:

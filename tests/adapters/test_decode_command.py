@@ -90,6 +90,28 @@ def test_capture_with_stream_filter(tmp_path: Path) -> None:
     assert w[0]["stream"] == "weather" and w[0]["pressure_hpa"] == 900.0 and "time" in w[0]
 
 
+def test_capture_written_by_the_service_with_a_full_config(tmp_path: Path) -> None:
+    from api_schema.defaults import default_config
+    from service.capture import CaptureWriter
+
+    cfg = default_config()
+    imu = next(s for s in cfg.sensors if s.kind == "imu")
+    ts = next(s for s in cfg.sensors if s.kind == "total_station")
+    f = tmp_path / "run.jsonl"
+    w = CaptureWriter(f, cfg.model_dump(mode="json"), fsync=False)
+    for i in range(3):
+        w.write(T + i / imu.rate_hz, imu.name, "rx", encode_frame((0, 0, 0), (0, 0, 0), i))
+    w.write(T, ts.name, "tx", encode_request(2108, [100, 1], 1))
+    w.write(T + 0.2, ts.name, "rx", encode_reply(0, [1.0, 1.5, 99.0], 1))
+    w.close()
+    assert len(f.read_text().splitlines()[0]) > 4096
+    kvh = _run("kvh", f)
+    assert [(o["stream"], o["seq"]) for o in kvh] == [(imu.name, 0), (imu.name, 1), (imu.name, 2)]
+    assert kvh[0]["time"].startswith("2020-02-25T15:52:10")
+    (obs,) = _run("geocom", f)
+    assert obs["stream"] == ts.name and obs["t"] == T + 0.2 - ts.instrument_delay_s
+
+
 def test_cli_entry_point(tmp_path: Path) -> None:
     f = tmp_path / "w.txt"
     f.write_bytes(encode_wxt(1.0, 2.0, 900.0) + b"xx\r\n")
