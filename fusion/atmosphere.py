@@ -41,6 +41,9 @@ def weather_is_plausible(temp_c: float, pressure_hpa: float, humidity_pct: float
     vals = (temp_c, pressure_hpa, humidity_pct)
     if not all(math.isfinite(v) for v in vals):
         return False
+    # a saturated hygrometer reads a little over 100 %: plausible (clip it before use)
     return (
-        -50.0 <= temp_c <= 60.0 and 500.0 <= pressure_hpa <= 1100.0 and 0.0 <= humidity_pct <= 100.0
+        -50.0 <= temp_c <= 60.0
+        and 500.0 <= pressure_hpa <= 1100.0
+        and -2.0 <= humidity_pct <= 110.0
     )

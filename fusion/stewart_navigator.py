@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 
 from fusion.atmosphere import ppm_tm30, weather_is_plausible
 from fusion.earth import FAST_ORIGIN_ECEF, FastFrame
+from fusion.earth import radii as earth_radii
 from fusion.error_model import ImuErrorSpec, initial_covariance
 from fusion.ins_filter import InsFilter, InsFilterConfig
 from fusion.measurements import MeasurementModel, PoseMeasurement
@@ -141,7 +142,9 @@ class StewartNavigatorConfig:
     cabin_max_age_s: float = 0.3
     calibrate_chain: bool = True
     calibration_tau_s: float = 30.0
-    calibration_drift_m_rt_s: float = 2e-4
+    cabin_error_tau_s: float = 60.0
+    lockout_count: int = 12
+    reopen_sigma_m: float = 0.02
     blend_tau_s: float = 1.0
     blend_window_s: float = 10.0
     init_sigma_vel_mps: float = 0.05
@@ -215,6 +218,11 @@ class StewartNavigator:
         self._mat_Fn = np.eye(3)
         self._sig_key: tuple[object, Vec3 | None, Vec3 | None] = (None, None, None)
         self.resets = 0
+        self.imu_gaps = 0
+        self.reopenings = 0
+        self._var_corr: Array | None = None
+        self._ts_rejected_row = 0
+        self._chain_rejected_row = 0
         self.last_reset_reason: str | None = None
 
     # ---------------------------------------------------------------------------- inputs
@@ -229,6 +237,16 @@ class StewartNavigator:
         if self.filter is None or self._t_init is None:
             self._try_init(s)
             return None
+        if s.gap > 0:
+            # the missing frames' increments are lost: bridge them at this frame's rates
+            k = float(s.gap + 1)
+            s = replace(
+                s,
+                dt=s.dt * k,
+                dtheta=(s.dtheta[0] * k, s.dtheta[1] * k, s.dtheta[2] * k),
+                dvel=(s.dvel[0] * k, s.dvel[1] * k, s.dvel[2] * k),
+            )
+            self.imu_gaps += s.gap
         self.filter.propagate(s)
         self._decay_blend(s.dt)
         self._chain_step()
@@ -262,6 +280,9 @@ class StewartNavigator:
             return
         if self._mode != Mode.TS_INS:
             self._start_blend(self._t_imu)  # total stations (re)take the position over
+            if self._var_corr is not None:  # widen to what the chain really knew
+                self._floor_position(self._var_corr)
+                self._var_corr = None
         scale = self.cfg.reduced_accuracy_scale if o.rc in REDUCED_RC else 1.0
         ppm_sigma = 0.0
         ppm = self._ppm_at(o.t)
@@ -293,6 +314,12 @@ class StewartNavigator:
             self._t_aid = self._t_ts_used if self._t_aid is None else max(self._t_aid, o.t)
         if rejected:
             c.rejected_gate += 1
+        if accepted and not rejected:
+            self._ts_rejected_row = 0
+        elif rejected:
+            self._ts_rejected_row += 1
+            if self._ts_rejected_row >= self.cfg.lockout_count:
+                self._open_position(f"total stations rejected {self._ts_rejected_row} in a row")
 
     def feed_weather(self, w: WeatherSample) -> None:
         self._note_time(w.t)
@@ -300,7 +327,7 @@ class StewartNavigator:
         if not weather_is_plausible(w.temp_c, w.pressure_hpa, w.humidity_pct):
             c.refused_quality += 1
             return
-        self._ppm = ppm_tm30(w.temp_c, w.pressure_hpa, w.humidity_pct)
+        self._ppm = ppm_tm30(w.temp_c, w.pressure_hpa, min(100.0, max(0.0, w.humidity_pct)))
         self._t_weather = w.t
         c.used += 1
         c.last_t = w.t
@@ -357,6 +384,8 @@ class StewartNavigator:
                 "ppm": "none" if self._ppm is None else f"{self._ppm:.1f}",
                 "chain_calibration_mm": ",".join(f"{1e3 * v:.2f}" for v in self._calib),
                 "stations_used": ",".join(self._stations_used()),
+                "reopenings": str(self.reopenings),
+                "imu_gaps": str(self.imu_gaps),
             },
         )
 
@@ -510,14 +539,15 @@ class StewartNavigator:
             cov[0:3, 3:6] = 0.0
             cov[3:6, 0:3] = 0.0
         else:
-            pos_meas = cp.pos_F + self._calib
-            dt = 0.0 if self._calib_t is None else max(0.0, ta - self._calib_t)
-            var = self._calib_var + self.cfg.calibration_drift_m_rt_s**2 * dt
-            if self._calib_t is None:  # never calibrated: the cabin's own uncertainty
-                cov[0:3, 0:3] += np.diag(self._cab_pos_var)
+            # the cabin's error as a Gauss-Markov process: the offset calibrated against the
+            # total stations fades, and its uncertainty grows back to the cabin's own
+            if self._calib_t is None:
+                rho = 0.0
             else:
-                cov[0:3, 0:3] += np.eye(3) * var
-            cov[0:3, 0:3] += np.eye(3) * self.cfg.chain_pos_floor_m**2
+                rho = math.exp(-max(0.0, ta - self._calib_t) / self.cfg.cabin_error_tau_s)
+            pos_meas = cp.pos_F + rho * self._calib
+            var_corr = self._cab_pos_var * (1.0 - rho**2) + self._calib_var * rho**2
+            cov[0:3, 0:3] += np.diag(var_corr) + np.eye(3) * self.cfg.chain_pos_floor_m**2
         lat, lon, _ = self.frame.F_to_geodetic(pos_meas)
         mat_nF = self.frame.mat_Fn(lat, lon).T
         rot6 = np.zeros((6, 6))
@@ -541,8 +571,43 @@ class StewartNavigator:
             self._t_chain_used = ta
             if not ts_ok:
                 self._t_aid = ta if self._t_aid is None else max(self._t_aid, ta)
+                # the chain's error is correlated in time: the filter, which takes each chain
+                # pose as independent, believes it has averaged it away; keep it apart
+                self._var_corr = var_corr
         if res[1]:
             c.rejected_gate += 1
+            self._chain_rejected_row += 1
+            if self._chain_rejected_row >= self.cfg.lockout_count:
+                self._open_position(f"chain rejected {self._chain_rejected_row} times in a row")
+        else:
+            self._chain_rejected_row = 0
+
+    def _floor_position(self, var_m2: Array) -> None:
+        """Raise the position variances (E, N, U in m^2) of the filter to at least ``var_m2``."""
+        f = self.filter
+        assert f is not None
+        sd = f.sd
+        rm, rn = earth_radii(sd.lat)
+        scale = np.array([(rm + sd.h) ** 2, ((rn + sd.h) * math.cos(sd.lat)) ** 2, 1.0])
+        # states 6, 7, 8 are dL, dlambda, dh; var_m2 is E, N, U
+        want = np.array([var_m2[1], var_m2[0], var_m2[2]]) / scale
+        d = np.diag(f.P)[6:9]
+        add = np.maximum(want - d, 0.0)
+        if np.any(add > 0.0):
+            P = f.P.copy()
+            P[6:9, 6:9] += np.diag(add)
+            f.P = P
+
+    def _open_position(self, reason: str) -> None:
+        """The filter has locked itself out (every aiding rejected): widen it and say so."""
+        self._ts_rejected_row = 0
+        self._chain_rejected_row = 0
+        self.reopenings += 1
+        self.last_reset_reason = reason
+        s = self.cfg.reopen_sigma_m
+        self._floor_position(np.array([s * s, s * s, s * s]))
+        if self._t_imu is not None:
+            self._start_blend(self._t_imu)
 
     def _calibrate(self, cp: ChainPose, ta: float) -> None:
         """Low-pass the offset filter - chain (the cabin solution's slow error) while TS aid."""
@@ -612,6 +677,8 @@ class StewartNavigator:
         if f.P is self._sig_key[0]:  # P is replaced, never changed in place, by the filter
             return self._sig_key[1], self._sig_key[2]
         sp = f.sigma_pos_m()
+        if self._var_corr is not None:  # kinematic: the chain's correlated error is not in P
+            sp = np.sqrt(sp**2 + self._var_corr)
         # attitude covariance about the body axes: yaw about z, pitch about x, roll about y
         mat_ns = f.mat_nb @ self._mat_si.T
         pb = mat_ns.T @ f.P[0:3, 0:3] @ mat_ns

@@ -81,7 +81,13 @@ def test_without_the_chain_calibration_the_cabin_error_shows() -> None:
                 for e in out
             ]
 
-    cal = run(90.0, ts_gap=(50.0, 200.0), truth=BiasedCabin())
+    # a persistent cabin bias: the calibration's fading time (cabin_error_tau_s) set long
+    cal = run(
+        90.0,
+        ts_gap=(50.0, 200.0),
+        truth=BiasedCabin(),
+        cfg=StewartNavigatorConfig(cabin_error_tau_s=1e4),
+    )
     raw = run(
         90.0,
         ts_gap=(50.0, 200.0),
