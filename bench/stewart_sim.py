@@ -1,4 +1,4 @@
-"""Stewart navigator on the simulator's truth and sensor models, in process (no wire, no cabin filter).
+"""Stewart navigator on the simulator's truth and sensor models, in process (no wire, no cabin KF).
 
 The simulator's Stewart IMU, total stations (measurement clock, noise, atmosphere, fog), weather
 station and encoders feed ``fusion.stewart_navigator`` directly; the cabin's NavEstimate is the
