@@ -4,6 +4,12 @@ from __future__ import annotations
 
 import io
 import os
+import random
+import shutil
+import signal
+import socket
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -13,6 +19,8 @@ from typing import Any
 import pytest
 from fastapi import FastAPI
 
+from api_schema.defaults import default_config
+from service.settings import save_config, validate_config
 from service.stream import make_router
 from tests.service.live_http import FakePlant, LiveServer
 
@@ -260,3 +268,169 @@ def test_page_retries_when_the_stream_is_refused(browser: Any):
             if not first.is_closed():
                 first.close()
             router.close_streams()
+
+
+# ---- end to end: `feednav demo` on free ports, the simulator streaming, a real browser ----
+
+REPO = Path(__file__).resolve().parents[2]
+GNSS = [f"gnss{k}" for k in range(1, 7)]
+
+
+def _port_free(port: int) -> bool:
+    for kind in (socket.SOCK_STREAM, socket.SOCK_DGRAM):
+        with socket.socket(socket.AF_INET, kind) as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                return False
+    return True
+
+
+def free_base_port(span: int = 40) -> int:
+    """A base port whose next ``span`` ports are free for TCP and UDP on loopback."""
+    rng = random.Random(os.getpid() ^ int(time.time()))
+    for _ in range(200):
+        base = rng.randrange(20000, 60000, 50)
+        if all(_port_free(base + k) for k in range(1, span + 1)):
+            return base
+    raise RuntimeError("no free block of ports")
+
+
+class Child:
+    """A subprocess in its own session whose output lines are collected by a thread."""
+
+    def __init__(self, cmd: list[str], cwd: Path) -> None:
+        self.proc = subprocess.Popen(
+            cmd,
+            cwd=cwd,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            start_new_session=True,
+        )
+        self.lines: list[str] = []
+        self.reader = threading.Thread(target=self._read, daemon=True)
+        self.reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip("\n"))
+
+    def wait_line(self, prefix: str, timeout_s: float) -> str:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            for line in list(self.lines):
+                if line.startswith(prefix):
+                    return line
+            if self.proc.poll() is not None:
+                break
+            time.sleep(0.05)
+        raise AssertionError(f"no line {prefix!r}; output:\n" + "\n".join(self.lines[-40:]))
+
+    def stop(self) -> int | None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait(5)
+        self.reader.join(5)
+        if self.proc.stdout is not None:
+            self.proc.stdout.close()
+        return self.proc.returncode
+
+
+@pytest.mark.slow
+def test_demo_end_to_end(browser: Any, tmp_path: Path):
+    base = free_base_port()
+    cfg_path = tmp_path / "demo.toml"
+    raw = default_config(base_port=base).model_dump(mode="python")
+    raw["filter"]["fine_align_s"] = 10.0  # reach GNSS/INS within the test's time
+    raw["capture"]["directory"] = str(tmp_path / "captures")
+    save_config(validate_config(raw, "test"), cfg_path, comments=True)
+    control = tmp_path / "silenced.txt"
+    feednav = [sys.executable, "-m", "service.cli"]
+    if (Path(sys.executable).parent / "feednav").exists():
+        feednav = [str(Path(sys.executable).parent / "feednav")]
+    # The simulator is started here rather than by the demo so that the test holds its
+    # control file (which sensors are silenced).
+    demo = Child(
+        [
+            *feednav,
+            "demo",
+            "--config",
+            str(cfg_path),
+            "--no-simulator",
+            "--workdir",
+            str(tmp_path),
+            "--http-port",
+            "0",
+            "--zenoh-listen",
+            f"tcp/127.0.0.1:{base + 45}",
+            "--status-interval",
+            "0",
+            "--duration",
+            "120",
+        ],
+        cwd=REPO,
+    )
+    sim: Child | None = None
+    page = None
+    try:
+        url = demo.wait_line("REST http://", 30).split()[1]
+        sim = Child(
+            [
+                sys.executable,
+                "-m",
+                "simulator.live",
+                "--config",
+                str(cfg_path),
+                "--control-file",
+                str(control),
+                "--duration",
+                "120",
+            ],
+            cwd=REPO,
+        )
+        page = browser.new_page(viewport=VIEWPORT)
+        errors: list[str] = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto(url + "/")
+        page.wait_for_selector("#conn.state-good", timeout=15_000)
+        x = page.locator('#card-cabin [data-k="x"]')
+        page.wait_for_function(
+            "() => /\\d/.test(document.querySelector('#card-cabin [data-k=\"x\"]').textContent)",
+            timeout=30_000,
+        )
+        first = x.inner_text()
+        page.wait_for_function(
+            "(v) => document.querySelector('#card-cabin [data-k=\"x\"]').textContent !== v",
+            arg=first,
+            timeout=10_000,
+        )
+        page.wait_for_selector('#card-cabin[data-mode="gnss_ins"]', timeout=45_000)
+        page.wait_for_selector('tr[data-sensor="gnss1"].row-good', timeout=10_000)
+        shot = tmp_path / "operator-page.png"
+        page.screenshot(path=str(shot), full_page=True)
+        if os.environ.get("FEEDNAV_SCREENSHOT"):
+            shutil.copyfile(shot, os.environ["FEEDNAV_SCREENSHOT"])
+
+        # The six GNSS receivers stop: their rows turn red and the cabin coasts on its SINS.
+        control.write_text("\n".join(GNSS) + "\n")
+        for name in GNSS:
+            page.wait_for_selector(f'tr[data-sensor="{name}"].row-bad', timeout=15_000)
+        page.wait_for_selector('#card-cabin[data-mode="ins_only"]', timeout=15_000)
+        assert "INS ONLY" in page.inner_text("#card-cabin .mode")
+        assert page.locator('tr[data-sensor="imu_cabin"].row-bad').count() == 0
+        page.screenshot(path=str(tmp_path / "operator-page-gnss-lost.png"), full_page=True)
+        assert errors == []
+    finally:
+        if page is not None:
+            page.close()
+        if sim is not None:
+            sim.stop()
+        rc = demo.stop()
+    assert rc == 0, "\n".join(demo.lines[-30:])
