@@ -313,11 +313,11 @@ function seedHistory(history) {
   }
 }
 
-// rows: [label, unit, [column indexes], digits]
+// rows: [label, unit, [column indexes], digits, log scale]; sigmas span decades (alignment)
 const PLOT_ROWS = [
-  ["X", "m", [1], 4], ["Y", "m", [2], 4], ["Z", "m", [3], 4],
-  ["yaw", "°", [4], 4], ["pitch", "°", [5], 4], ["roll", "°", [6], 4],
-  ["σ pos x y z", "mm", [7, 8, 9], 1], ["σ att y p r", "°", [10, 11, 12], 3],
+  ["X", "m", [1], 4, false], ["Y", "m", [2], 4, false], ["Z", "m", [3], 4, false],
+  ["yaw", "°", [4], 4, false], ["pitch", "°", [5], 4, false], ["roll", "°", [6], 4, false],
+  ["σ pos x y z", "mm log", [7, 8, 9], 1, true], ["σ att y p r", "° log", [10, 11, 12], 3, true],
 ];
 const WINDOWS_S = [60, 120, 300];
 const LINE_STYLES = [["#58a6ff", []], ["#f0883e", [8, 4]], ["#d2a8ff", [2, 3]]];
@@ -343,7 +343,8 @@ function drawPlot(body) {
   const xOf = (t) => left + ((t - tStart) / windowS) * (W - left - right);
   ctx.font = "12px DejaVu Sans Mono, monospace";
   ctx.textBaseline = "middle";
-  PLOT_ROWS.forEach(([label, unit, cols, digits], r) => {
+  PLOT_ROWS.forEach(([label, unit, cols, digits, log], r) => {
+    const tr = log ? (v) => (v > 0 ? Math.log10(v) : NaN) : (v) => v;
     const y0 = top + r * rowH, y1 = y0 + rowH;
     ctx.strokeStyle = "#30363d"; ctx.lineWidth = 1; ctx.setLineDash([]);
     ctx.beginPath(); ctx.moveTo(left, y1 - 0.5); ctx.lineTo(W - right, y1 - 0.5); ctx.stroke();
@@ -352,9 +353,13 @@ function drawPlot(body) {
     ctx.fillText(unit, 4, y0 + rowH * 0.72);
     if (!data.length) return;
     let lo = Infinity, hi = -Infinity;
-    for (const row of data) for (const c of cols) { const v = row[c]; if (fin(v)) { if (v < lo) lo = v; if (v > hi) hi = v; } }
+    let vlo = Infinity, vhi = -Infinity;
+    for (const row of data) for (const c of cols) {
+      const raw = row[c], v = tr(raw);
+      if (fin(v)) { if (v < lo) lo = v; if (v > hi) hi = v; if (raw < vlo) vlo = raw; if (raw > vhi) vhi = raw; }
+    }
     if (!fin(lo)) return;
-    const span0 = hi - lo;
+    const span0 = vhi - vlo;
     const pad = span0 > 0 ? span0 * 0.08 : Math.max(Math.abs(hi) * 1e-6, 1e-6);
     lo -= pad; hi += pad;
     const yOf = (v) => y1 - 2 - ((v - lo) / (hi - lo)) * (rowH - 4);
@@ -364,7 +369,7 @@ function drawPlot(body) {
       ctx.beginPath();
       let pen = false, prevT = null;
       for (const row of data) {
-        const v = row[c];
+        const v = tr(row[c]);
         if (!fin(v) || (prevT !== null && row[0] - prevT > 5 * HISTORY_STEP_S + 1)) { pen = false; }
         if (fin(v)) {
           const x = xOf(row[0]), y = yOf(v);
@@ -380,7 +385,7 @@ function drawPlot(body) {
     ctx.fillStyle = "#e6edf3"; ctx.textAlign = "left";
     ctx.fillText(fmt(last[cols[0]], digits), W - right + 6, y0 + rowH * 0.35);
     ctx.fillStyle = "#8b949e";
-    ctx.fillText(`span ${fmt(span0, digits)}`, W - right + 6, y0 + rowH * 0.72);
+    ctx.fillText(log ? `${fmt(vlo, digits)}…${fmt(vhi, digits)}` : `span ${fmt(span0, digits)}`, W - right + 6, y0 + rowH * 0.72);
   });
   ctx.fillStyle = "#8b949e"; ctx.textAlign = "center"; ctx.textBaseline = "alphabetic";
   const ticks = W - left - right > 420 ? 5 : 2;
