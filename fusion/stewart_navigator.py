@@ -130,7 +130,10 @@ class StewartNavigatorConfig:
     ins_only_limit_s: float = 60.0
     max_sigma_position_m: float = 0.05
     max_sigma_attitude_deg: float = 0.5
-    fine_align_s: float = 20.0
+    fine_align_s: float = 60.0
+    min_align_s: float = 10.0
+    aligned_sigma_pos_m: float = 0.003
+    aligned_sigma_att_deg: float = 0.05
     use_ts_angles: bool = True
     reduced_accuracy_scale: float = 3.0
     weather_max_age_s: float = 600.0
@@ -637,7 +640,7 @@ class StewartNavigator:
             and max(sigp) < self.cfg.max_sigma_position_m
             and max(siga) < self.cfg.max_sigma_attitude_deg
         )
-        if t - self._t_init < self.cfg.fine_align_s:
+        if self._mode == Mode.ALIGNING and not self._aligned(t, sigp, siga, ts_ok or chain_ok):
             mode = Mode.ALIGNING
         elif ts_ok:
             mode = Mode.TS_INS
@@ -649,6 +652,22 @@ class StewartNavigator:
             mode = Mode.INVALID
         if mode != self._mode:
             self._set_mode(mode, t)
+
+    def _aligned(self, t: float, sigp: Vec3 | None, siga: Vec3 | None, aided: bool) -> bool:
+        """Fine alignment is over after ``fine_align_s``, or earlier once the filter has
+        converged (``min_align_s`` at least, sigmas below the ``aligned_*`` limits)."""
+        assert self._t_init is not None
+        dt = t - self._t_init
+        if dt >= self.cfg.fine_align_s:
+            return True
+        return (
+            aided
+            and dt >= self.cfg.min_align_s
+            and sigp is not None
+            and siga is not None
+            and max(sigp) < self.cfg.aligned_sigma_pos_m
+            and max(siga) < self.cfg.aligned_sigma_att_deg
+        )
 
     def _set_mode(self, mode: Mode, t: float) -> None:
         self._mode = mode
