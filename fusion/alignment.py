@@ -166,7 +166,7 @@ class FineAlignConfig:
     spec: ImuErrorSpec = field(default_factory=ImuErrorSpec)
     coarse: str = "inertial"  # or "double_vector" (eqs. 1-2 on the first coarse_s)
     coarse_s: float = 60.0
-    update_interval_s: float = 0.1
+    update_interval_s: float = 0.2
     zupt_sigma: float = 0.01
     position_sigma_m: float = 0.05
     sigma_tilt0: float = math.radians(0.5)
@@ -209,7 +209,9 @@ def align(
         spec, (cfg.sigma_tilt0, cfg.sigma_tilt0, cfg.sigma_yaw0), 0.01, cfg.position_sigma_m, lat, h
     )
     filt = InsFilter(
-        InsFilterConfig(spec=spec, cov_interval_s=max(cfg.update_interval_s, dt_nom)),
+        InsFilterConfig(
+            spec=spec, cov_interval_s=max(cfg.update_interval_s, dt_nom), history_s=0.0
+        ),
         float(t[i0] - dt_nom),
         lat,
         lon,

@@ -210,9 +210,15 @@ def discretize_series(F: Array, Qc: Array, dt: float) -> tuple[Array, Array]:
     """
     Fdt = F * dt
     Phi = np.eye(F.shape[0]) + Fdt + 0.5 * (Fdt @ Fdt)
-    FQ = F @ Qc
-    Qd = Qc * dt + (FQ + FQ.T) * (0.5 * dt * dt) + (F @ Qc @ F.T) * (dt**3 / 3.0)
-    return Phi, 0.5 * (Qd + Qd.T)
+    q = np.diagonal(Qc)
+    if np.count_nonzero(Qc) == np.count_nonzero(q):  # diagonal Qc: cheaper products
+        FQ = F * q[None, :]
+        FQF = FQ @ F.T
+    else:
+        FQ = F @ Qc
+        FQF = FQ @ F.T
+    Qd = Qc * dt + (FQ + FQ.T) * (0.5 * dt * dt) + FQF * (dt**3 / 3.0)
+    return Phi, Qd
 
 
 def _skew(v: Array) -> Array:

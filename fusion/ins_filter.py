@@ -125,6 +125,7 @@ class InsFilter:
         self.spec = cfg.spec
         self._Qc = noise_matrix(cfg.spec)
         self.history = NominalHistory(cfg.history_s)
+        self._keep_history = cfg.history_s > 0.0
         self.gate_rejections: dict[str, int] = defaultdict(int)
         self.skipped_samples = 0
         self.resets = 0
@@ -274,7 +275,8 @@ class InsFilter:
         acc[2] += f[2]
         self._acc_dt += dt
         self._w_b = (dth[0] / dt, dth[1] / dt, dth[2] / dt)
-        self._push_history()
+        if self._keep_history:
+            self._push_history()
         if self._acc_dt >= self.cfg.cov_interval_s:
             self.flush()
 

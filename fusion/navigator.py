@@ -82,8 +82,12 @@ class CabinNavigatorConfig:
     init_sigma_att_deg: float = 0.5
     init_sigma_vel_mps: float = 0.5
     divergence_nis: float = 4.0
+    # time-correlated (multipath) part of each antenna's error, 1-sigma E, N, U in m: the
+    # filter treats GNSS noise as white, so the reported sigmas never fall below what this
+    # part, averaged over the antennas in use, leaves in position and attitude
+    gnss_correlated_sigma_m: tuple[float, float, float] = (0.0042, 0.0042, 0.006)
     reject_streak_s: float = 3.0
-    cov_interval_s: float = 0.05
+    cov_interval_s: float = 0.1
     output_every: int = 1
     body: str = "cabin"
 
@@ -141,11 +145,14 @@ class CabinNavigator:
         self._q_Fn: QuatT = (1.0, 0.0, 0.0, 0.0)
         self._Fn_latlon = (math.inf, math.inf)
         self._p_version = -1
+        self._sig_due = -math.inf
         self._sig_pos: tuple[float, float, float] = (math.inf,) * 3
         self._sig_att_deg: tuple[float, float, float] = (math.inf,) * 3
         self._last: NavEstimate | None = None
         self._imu_gaps = 0
         self._src: tuple[str, ...] = ()
+        self._floor_names: tuple[str, ...] = ()
+        self._floor: tuple[Array, Array] | None = None
         self._src_valid_until = -math.inf
         self._src_version = -1
         self._used_version = 0
@@ -429,14 +436,39 @@ class CabinNavigator:
             self._align_buf = []
 
     # -- output ------------------------------------------------------------------------
+    def _floors(self) -> tuple[Array, Array]:
+        """Position (E, N, U) and attitude (yaw, pitch, roll) floors of the antennas in use."""
+        names = self._src if self._src else self._floor_names
+        if names != self._floor_names or self._floor is None:
+            self._floor_names = names
+            sig = np.asarray(self.cfg.gnss_correlated_sigma_m, dtype=float)
+            pts = np.array([self.cfg.antennas_c[n] for n in names if n in self.cfg.antennas_c])
+            if len(pts) == 0:
+                self._floor = (np.zeros(3), np.zeros(3))
+            else:
+                n = len(pts)
+                d = pts - pts.mean(0)
+                sx, sy = float(np.sum(d[:, 0] ** 2)), float(np.sum(d[:, 1] ** 2))
+                big = 1e9
+                att = np.array(
+                    [
+                        sig[0] / math.sqrt(sx + sy) if sx + sy > 1e-6 else big,
+                        sig[2] / math.sqrt(sy) if sy > 1e-6 else big,
+                        sig[2] / math.sqrt(sx) if sx > 1e-6 else big,
+                    ]
+                )
+                self._floor = (sig / math.sqrt(n), np.minimum(att, math.pi))
+        return self._floor
+
     def _refresh_sigmas(self) -> None:
         f = self.filt
         assert f is not None
-        sp = f.sigma_pos_m()
+        fp, fa = self._floors()
+        sp = np.sqrt(f.sigma_pos_m() ** 2 + fp**2)
         self._sig_pos = (float(sp[0]), float(sp[1]), float(sp[2]))
         mat_nc = f.mat_nb @ self._mat_ic
-        sy = sigma_ypr(f.P[0:3, 0:3], mat_nc)
-        self._sig_att_deg = (sy[0] / DEG, sy[1] / DEG, sy[2] / DEG)
+        sy = np.sqrt(np.square(sigma_ypr(f.P[0:3, 0:3], mat_nc)) + fa**2) / DEG
+        self._sig_att_deg = (float(sy[0]), float(sy[1]), float(sy[2]))
         self._p_version = f.p_version
 
     def _current_mode(self, t: float) -> Mode:
@@ -479,9 +511,10 @@ class CabinNavigator:
         f = self.filt
         assert f is not None
         sd = f.sd
-        if f.p_version != self._p_version:
-            self._refresh_sigmas()
         t = sd.t
+        if f.p_version != self._p_version and (t >= self._sig_due or self._p_version < 0):
+            self._refresh_sigmas()
+            self._sig_due = t + 0.1
         mode = self._current_mode(t)
         self._set_mode(mode, t)
         lat, lon = sd.lat, sd.lon

@@ -34,6 +34,7 @@ class Strapdown:
         "_cache_h",
         "_cache_lat",
         "_g",
+        "_om",
         "_rmh",
         "_rnh",
         "_sL",
@@ -58,7 +59,9 @@ class Strapdown:
         h: float,
         vel_n: Vec3T,
         q_nb: QuatT,
+        earth_rate: float = _OM,
     ) -> None:
+        self._om = earth_rate
         self.t = t
         self.lat, self.lon, self.h = lat, lon, h
         self.ve, self.vn, self.vu = vel_n
@@ -93,7 +96,8 @@ class Strapdown:
         sL, cL = self._sL, self._cL
         ve, vn, vu = self.ve, self.vn, self.vu
         # rates in n
-        wie_n, wie_u = _OM * cL, _OM * sL
+        om = self._om
+        wie_n, wie_u = om * cL, om * sL
         wen_e, wen_n, wen_u = -vn / rmh, ve / rnh, ve * tL / rnh
         zx, zy, zz = wen_e * dt, (wie_n + wen_n) * dt, (wie_u + wen_u) * dt
         ax, ay, az = dth

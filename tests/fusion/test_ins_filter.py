@@ -1,0 +1,135 @@
+"""InsFilter: delayed measurements applied at their own time, per-block gating with counts."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from fusion import earth
+from fusion.error_model import ImuErrorSpec, initial_covariance
+from fusion.ins_filter import InsFilter, InsFilterConfig
+from fusion.measurements import AntennaPositions, PointPosition
+from fusion.rotation import quat_from_mat
+from fusion.types import ImuSample
+
+from .fusion_truth import Motion, generate
+
+LEVERS = {
+    f"a{i}": np.array(
+        [6.5 * math.cos(math.radians(60 * i)), 6.5 * math.sin(math.radians(60 * i)), 1.2]
+    )
+    for i in range(6)
+}
+
+
+def _setup(duration: float = 20.0):
+    tr = generate(Motion(), duration, 100.0)
+    ff = tr.frame
+    p0, C0 = tr.imu_pose(np.array([0.0]))
+    lat, lon, h = ff.F_to_geodetic(p0[0])
+    Cn = ff.mat_Fn(lat, lon).T @ C0[0]
+    spec = ImuErrorSpec()
+    # start with errors: 3 cm position, 0.05 deg attitude
+    rm, _ = earth.radii(lat)
+    P0 = initial_covariance(spec, (1e-3,) * 3, 0.05, 0.05, lat, h)
+    err = np.radians([0.03, -0.02, 0.05])
+    from fusion.rotation import mat_from_rotvec
+
+    q = quat_from_mat(mat_from_rotvec(-err) @ Cn)
+    mk = lambda: InsFilter(  # noqa: E731
+        InsFilterConfig(spec=spec), 0.0, lat + 0.03 / rm, lon, h - 0.02, (0, 0, 0), q, P0
+    )
+    return tr, mk
+
+
+def _fixes(tr, t: float, outlier: str | None = None) -> AntennaPositions:
+    fixes = {}
+    for n, l in LEVERS.items():
+        p = tr.point_F(np.array([t]), l)[0]
+        if n == outlier:
+            p = p + np.array([0.0, 0.0, 1.0])
+        lat, lon, h = tr.frame.F_to_geodetic(p)
+        fixes[n] = (lat, lon, h, np.array([0.006, 0.006, 0.0085]))
+    return AntennaPositions(fixes, LEVERS)
+
+
+def _sample(tr, k: int) -> ImuSample:
+    a, v = tr.dtheta[k], tr.dvel[k]
+    return ImuSample(t=float(tr.t[k]), dt=0.01, dtheta=tuple(a), dvel=tuple(v))  # type: ignore[arg-type]
+
+
+def test_delayed_measurement_equals_timely_one() -> None:
+    tr, mk = _setup()
+    timely, late = mk(), mk()
+    delay = 25  # samples = 250 ms
+    meas_k = list(range(50, 1800, 50))  # every 0.5 s
+    queue: list[tuple[int, float]] = []
+    for k in range(len(tr.t)):
+        s = _sample(tr, k)
+        timely.propagate(s)
+        late.propagate(s)
+        if k in meas_k:
+            t = float(tr.t[k])
+            r = timely.update(t, _fixes(tr, t))
+            assert r.applied and len(r.accepted) == 6
+            queue.append((k + delay, t))
+        while queue and queue[0][0] == k:
+            _, t = queue.pop(0)
+            r = late.update(t, _fixes(tr, t))
+            assert r.applied and not r.too_old
+    # both converge on the truth and on each other
+    pT, _ = tr.imu_pose(np.array([tr.t[-1]]))
+    pa = tr.frame.geodetic_to_F(timely.lat, timely.lon, timely.h)
+    pb = tr.frame.geodetic_to_F(late.lat, late.lon, late.h)
+    assert np.max(np.abs(pa - pT[0])) < 0.003
+    assert np.max(np.abs(pb - pT[0])) < 0.003
+    assert np.max(np.abs(pa - pb)) < 0.001
+    qa, qb = timely.quat_nb, late.quat_nb
+    assert 2 * math.degrees(math.acos(min(1.0, abs(float(qa @ qb))))) < 0.005
+
+
+def test_measurement_older_than_history_is_refused() -> None:
+    tr, mk = _setup(3.0)
+    f = mk()
+    for k in range(len(tr.t)):
+        f.propagate(_sample(tr, k))
+    r = f.update(float(tr.t[-1]) - 2.0, _fixes(tr, float(tr.t[-1]) - 2.0))
+    assert r.too_old and not r.applied
+
+
+def test_outlier_antenna_rejected_and_counted_others_used() -> None:
+    tr, mk = _setup(5.0)
+    f = mk()
+    n_rej = 0
+    for k in range(len(tr.t)):
+        f.propagate(_sample(tr, k))
+        if k % 10 == 0 and k > 0:
+            t = float(tr.t[k])
+            r = f.update(t, _fixes(tr, t, outlier="a3" if k > 200 else None))
+            if k > 250:
+                assert "a3" in r.rejected and len(r.accepted) == 5
+                n_rej += 1
+    assert f.gate_rejections["a3"] >= n_rej > 0
+    assert all(v == 0 for n, v in f.gate_rejections.items() if n != "a3")
+
+
+def test_point_position_model_pulls_towards_measurement() -> None:
+    tr, mk = _setup(1.0)
+    f = mk()
+    for k in range(50):
+        f.propagate(_sample(tr, k))
+    t = float(tr.t[49])
+    p = tr.point_F(np.array([t]), np.zeros(3))[0]
+    lever_b = -np.zeros(3)
+    _, Ci = tr.imu_pose(np.array([t]))
+    r = f.update(
+        t,
+        PointPosition(
+            lever_b, tr.frame.F_to_ecef(tr.imu_pose(np.array([t]))[0][0]), np.eye(3) * 1e-6
+        ),
+    )
+    assert r.applied
+    _ = (p, Ci)
+    pa = tr.frame.geodetic_to_F(f.lat, f.lon, f.h)
+    assert np.max(np.abs(pa - tr.imu_pose(np.array([t]))[0][0])) < 0.003

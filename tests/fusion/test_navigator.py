@@ -1,0 +1,185 @@
+"""CabinNavigator on the compact truth: accuracy, outage, lost receiver group, float fixes,
+latency, consistency (NEES), divergence reset, timeouts."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+import scipy.stats
+
+from fusion.error_model import initial_covariance
+from fusion.navigator import CabinNavigator
+from fusion.rotation import mat_from_quat, quat_from_rotvec_t, quat_mult_t
+from fusion.types import GnssFix, ImuSample, Mode, NavEstimate
+
+from . import fusion_scenario as fs
+
+
+def _run(sc: fs.Scenario, nav: CabinNavigator | None = None, hook=None):
+    nav = nav or CabinNavigator(sc.cfg)
+    out: list[NavEstimate] = []
+    for _, ev in sc.events:
+        if isinstance(ev, ImuSample):
+            e = nav.feed_imu(ev)
+            if e is not None:
+                out.append(e)
+                if hook is not None:
+                    hook(nav, e)
+        else:
+            assert isinstance(ev, GnssFix)
+            nav.feed_gnss(ev)
+    return nav, out
+
+
+def _rms(x: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.mean(x**2, axis=0))
+
+
+@pytest.fixture(scope="module")
+def nominal():
+    sc = fs.make(200.0, seed=1, rate_hz=100.0)
+    return sc, *_run(sc)
+
+
+def test_six_antennas_meet_the_accuracy_target(nominal) -> None:
+    sc, nav, out = nominal
+    modes = [e.mode for e in out]
+    assert modes[0] == Mode.ALIGNING and modes[-1] == Mode.GNSS_INS
+    _, dp, da = fs.errors(sc.truth, out)
+    sel = np.array([m == Mode.GNSS_INS for m in modes])
+    assert sel.sum() > 100 * 100
+    assert np.all(_rms(dp[sel]) < 0.005), _rms(dp[sel])
+    assert np.all(_rms(da[sel]) < 0.03), _rms(da[sel])
+    st = nav.status()
+    assert st.resets == 0 and st.mode == Mode.GNSS_INS
+    assert len(out[-1].sources) == 6
+    assert all(st.counters[n].used > 3000 for n in sc.cfg.antennas_c)
+    # stated sigmas cover the errors
+    sig = np.array([e.sigma_pos_m for e in out])[sel]
+    assert np.mean(np.abs(dp[sel]) < 3 * sig) > 0.95
+    siga = np.array([e.sigma_att_deg for e in out])[sel]
+    assert np.mean(np.abs(da[sel]) < 3 * siga) > 0.95
+
+
+def test_gnss_outage_coasts_ins_only_within_limits() -> None:
+    sc = fs.make(160.0, seed=2, rate_hz=100.0, outage=(130.0, 140.0))
+    _, out = _run(sc)
+    t, dp, da = fs.errors(sc.truth, out)
+    rel = t - sc.truth.t[0]
+    gap = (rel > 131.5) & (rel < 140.0)
+    assert all(out[i].mode == Mode.INS_ONLY for i in np.flatnonzero(gap))
+    assert out[-1].mode == Mode.GNSS_INS
+    win = (rel > 130.0) & (rel < 140.0)
+    assert np.max(np.abs(dp[win])) < 0.015
+    assert np.max(np.abs(da[win])) < 0.1
+
+
+def test_one_receiver_group_lost() -> None:
+    leica = ("gnss2", "gnss4", "gnss6")
+    sc = fs.make(200.0, seed=3, rate_hz=100.0, lost=leica, lost_after=100.0)
+    nav, out = _run(sc)
+    t, dp, da = fs.errors(sc.truth, out)
+    rel = t - sc.truth.t[0]
+    after = rel > 102.0
+    assert all(out[i].mode == Mode.GNSS_INS for i in np.flatnonzero(after))
+    assert out[-1].sources == ("gnss1", "gnss3", "gnss5")
+    assert np.all(_rms(dp[after]) < 0.005) and np.all(_rms(da[after]) < 0.03)
+    st = nav.status()
+    assert st.detail["group_leica"] == "lost"
+    assert st.detail["antennas_lost"] == "gnss2,gnss4,gnss6"
+
+
+@pytest.mark.parametrize("policy", ["downweight", "refuse"])
+def test_float_fixes_downweighted_or_refused(policy: str) -> None:
+    sc = fs.make(120.0, seed=4, rate_hz=100.0, float_episode=("gnss1", 80.0, 110.0))
+    cfg = dataclasses.replace(sc.cfg, float_policy=policy)
+    nav, out = _run(sc, CabinNavigator(cfg))
+    t, dp, da = fs.errors(sc.truth, out)
+    rel = t - sc.truth.t[0]
+    ep = (rel > 80.0) & (rel < 110.0)
+    assert np.max(np.abs(dp[ep])) < 0.012
+    assert np.max(np.abs(da[ep])) < 0.06
+    c = nav.status().counters["gnss1"]
+    if policy == "refuse":
+        assert c.refused_quality >= 500
+    else:
+        assert c.refused_quality == 0
+
+
+def test_filter_is_consistent_on_white_gnss_noise() -> None:
+    """NEES of the IMU position and attitude against the filter's own P."""
+    sc = fs.make(160.0, seed=5, rate_hz=100.0, correlated=False)
+    cfg = dataclasses.replace(sc.cfg, gnss_correlated_sigma_m=(0.0, 0.0, 0.0))
+    tr = sc.truth
+    nees: list[float] = []
+
+    def hook(nav: CabinNavigator, e: NavEstimate) -> None:
+        if e.mode != Mode.GNSS_INS or round(e.t * 100) % 200:
+            return
+        f = nav.filt
+        assert f is not None
+        st = f.state()
+        p_true, C_true = tr.imu_pose(np.array([e.t - tr.t[0] + 0.01]))
+        p_est = tr.frame.geodetic_to_F(st.lat, st.lon, st.h)
+        C_est = tr.frame.mat_Fn(st.lat, st.lon) @ st.mat_nb
+        E = C_true[0] @ C_est.T
+        phi = 0.5 * np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
+        err = np.concatenate([phi, p_est - p_true[0]])
+        T = np.zeros((6, 15))
+        T[0:3, 0:3] = np.eye(3)
+        T[3:6, 6:9] = st.mat_pos_m()
+        P6 = T @ f.P @ T.T
+        nees.append(float(err @ np.linalg.solve(P6, err)))
+
+    _run(sc, CabinNavigator(cfg), hook)
+    x = np.array(nees)
+    assert len(x) > 40
+    # mean NEES inside its chi-square band (samples 2 s apart, taken as independent)
+    lo, hi = (scipy.stats.chi2.ppf(q, 6 * len(x)) / len(x) for q in (0.0005, 0.9995))
+    assert lo < float(np.mean(x)) < hi * 1.5, (np.mean(x), lo, hi)
+
+
+def test_divergence_is_detected_reset_and_reported() -> None:
+    sc = fs.make(120.0, seed=6, rate_hz=100.0)
+    done = {"k": False}
+
+    def hook(nav: CabinNavigator, e: NavEstimate) -> None:
+        if not done["k"] and e.t - sc.truth.t[0] > 80.0:
+            f = nav.filt
+            assert f is not None
+            f.sd.q = quat_mult_t(quat_from_rotvec_t((0.0, 0.0, math.radians(3.0))), f.sd.q)
+            f.P[:] = initial_covariance(f.spec, (1e-6,) * 3, 1e-4, 1e-4, f.lat, f.h)
+            done["k"] = True
+
+    nav, out = _run(sc, hook=hook)
+    st = nav.status()
+    assert st.resets >= 1 and st.last_reset_reason is not None
+    t, dp, da = fs.errors(sc.truth, out)
+    rel = t - sc.truth.t[0]
+    tail = rel > 110.0
+    assert np.max(np.abs(da[tail])) < 0.1 and np.max(np.abs(dp[tail])) < 0.02
+    _ = mat_from_quat
+
+
+def test_latency_and_timeouts(nominal) -> None:
+    _, nav, out = nominal
+    last = out[-1]
+    # a fix older than the latency horizon is refused as too old
+    old = GnssFix(
+        t=last.t - 5.0, antenna="gnss1", lat_deg=25.6, lon_deg=106.8, h_m=1200.0, quality=4
+    )
+    before = nav.status().counters["gnss1"].too_old
+    nav.feed_gnss(old)
+    assert nav.status().counters["gnss1"].too_old == before + 1
+    # an unknown antenna and a bad quality are counted, never raised on
+    nav.feed_gnss(dataclasses.replace(old, antenna="nope", t=last.t))
+    nav.feed_gnss(dataclasses.replace(old, quality=0, t=last.t))
+    assert nav.status().counters["gnss1"].refused_quality >= 1
+    # IMU silence: invalid when the caller's clock runs past the timeout
+    est = nav.estimate(now=last.t + 1.0)
+    assert est is not None and est.mode == Mode.INVALID
+    assert nav.status(now=last.t + 1.0).mode == Mode.INVALID
+    assert nav.estimate(now=last.t + 0.01).mode == Mode.GNSS_INS  # type: ignore[union-attr]
