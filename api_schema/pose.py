@@ -42,7 +42,11 @@ class Pose(BaseModel):
     model_config = ConfigDict(frozen=True)
 
     body: BodyName
-    seq: int = Field(ge=0, description="message counter per body, +1 per publication")
+    seq: int = Field(
+        ge=0,
+        description="message counter per body, +1 per new pose; a repeat of the last pose "
+        "with mode invalid (no new estimate for a while) keeps its seq",
+    )
     t: float = Field(description="time of validity, UTC POSIX seconds")
     position: Vector3 = Field(description="m, in F")
     velocity: Vector3 = Field(description="m/s, in F")

@@ -219,20 +219,17 @@ class Service:
         self.bus.publish_pose(e.body, pose_bytes(p))
 
     async def _watchdog(self) -> None:
-        """A body whose estimates stopped is published as ``invalid`` at the pose rate."""
+        """A body without a new estimate for ``watchdog_s`` has its last pose repeated at the
+        pose rate with mode ``invalid`` (same seq and t: nothing new is claimed)."""
         period = 1.0 / self._cfg.output.pose_rate_hz
         while True:
             await asyncio.sleep(period)
             now = time.time()
             for body, wall in list(self.fusion.latest_wall.items()):
-                if now - wall <= self.watchdog_s:
+                last = self.last_pose.get(body)
+                if now - wall <= self.watchdog_s or last is None:
                     continue
-                e = self.fusion.latest.get(body)
-                if e is None:
-                    continue
-                seq = self.decimator.seq.get(body, 0)
-                self.decimator.seq[body] = seq + 1
-                p = pose_from_estimate(e, seq, mode=Mode.INVALID.value)
+                p = last.model_copy(update={"mode": Mode.INVALID.value})
                 self.last_pose[body] = p
                 self.bus.publish_pose(body, pose_bytes(p))
                 self.watchdog_publications += 1

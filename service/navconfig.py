@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib
 import math
 from typing import Any
 
@@ -15,6 +14,8 @@ from api_schema.config import (
     TotalStationSensor,
 )
 from fusion.error_model import ImuErrorSpec
+from fusion.navigator import CabinNavigator, CabinNavigatorConfig
+from fusion.rotation import mat_from_ypr
 from fusion.stewart import ABRotatorParams, StewartParams
 from fusion.stewart_navigator import StationConfig, StewartNavigator, StewartNavigatorConfig
 
@@ -61,7 +62,7 @@ def stewart_config(cfg: FeedNavConfig) -> StewartNavigatorConfig:
     act = next((s for s in cfg.sensors if isinstance(s, ActuatorSensor) and s.enabled), None)
     ab = geo.ab_rotator
     st = geo.stewart
-    kw: dict[str, object] = {}
+    kw: dict[str, Any] = {}
     if act is not None:
         kw["ab_sigma_arcsec"] = act.ab_sigma_arcsec
         kw["leg_sigma_mm"] = act.leg_sigma_mm
@@ -95,7 +96,7 @@ def stewart_config(cfg: FeedNavConfig) -> StewartNavigatorConfig:
         max_sigma_position_m=f.max_sigma_position_m,
         max_sigma_attitude_deg=f.max_sigma_attitude_deg,
         fine_align_s=f.fine_align_s,
-        **kw,  # type: ignore[arg-type]
+        **kw,
     )
 
 
@@ -103,15 +104,42 @@ def gnss_antennas(cfg: FeedNavConfig) -> dict[str, tuple[float, float, float]]:
     return {s.name: s.antenna_c_m for s in cfg.sensors if isinstance(s, GnssSensor) and s.enabled}
 
 
-def build_navigators(cfg: FeedNavConfig) -> tuple[Any, StewartNavigator | None]:
+def cabin_config(cfg: FeedNavConfig) -> CabinNavigatorConfig:
+    f = cfg.filter
+    imu = body_imu(cfg, "cabin")
+    gnss = [s for s in cfg.sensors if isinstance(s, GnssSensor) and s.enabled]
+    kw: dict[str, Any] = {}
+    if imu is not None:
+        y, p, r = (math.radians(v) for v in imu.mounting.rotation_deg)
+        kw["mat_ci"] = mat_from_ypr(y, p, r)
+        kw["imu_lever_c"] = imu.mounting.lever_arm_m
+        kw["imu_spec"] = imu_error_spec(imu.spec)
+        kw["imu_rate_hz"] = imu.rate_hz
+    return CabinNavigatorConfig(
+        antennas_c={s.name: s.antenna_c_m for s in gnss},
+        antenna_groups={s.name: s.group for s in gnss},
+        origin_ecef=cfg.site.origin_ecef_m,
+        gate_probability=f.gate_probability,
+        float_policy=f.float_policy,
+        float_sigma_m=f.float_sigma_m,
+        min_quality=f.min_gnss_quality,
+        latency_horizon_s=f.latency_horizon_s,
+        coarse_align_s=f.coarse_align_s,
+        fine_align_s=f.fine_align_s,
+        gnss_timeout_s=f.gnss_timeout_s,
+        imu_timeout_s=f.imu_timeout_s,
+        ins_only_limit_s=f.ins_only_limit_s,
+        max_sigma_position_m=f.max_sigma_position_m,
+        max_sigma_attitude_deg=f.max_sigma_attitude_deg,
+        nees_window=f.nees_window,
+        **kw,
+    )
+
+
+def build_navigators(
+    cfg: FeedNavConfig,
+) -> tuple[CabinNavigator | None, StewartNavigator | None]:
     """The cabin and Stewart navigators for ``cfg`` (None for a body without an IMU)."""
     stewart = StewartNavigator(stewart_config(cfg)) if body_imu(cfg, "stewart") else None
-    cabin = None
-    if body_imu(cfg, "cabin") is not None:
-        try:
-            mod = importlib.import_module("service.navconfig_cabin")
-        except ImportError:
-            cabin = None
-        else:
-            cabin = mod.build_cabin(cfg)
+    cabin = CabinNavigator(cabin_config(cfg)) if body_imu(cfg, "cabin") else None
     return cabin, stewart

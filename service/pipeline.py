@@ -66,6 +66,7 @@ class Pipeline:
         cfg: FeedNavConfig,
         cabin: CabinNav | None,
         stewart: StewartNav | None,
+        status_every: int = 200,
     ) -> None:
         self.cfg = cfg
         self.cabin = cabin
@@ -74,6 +75,11 @@ class Pipeline:
             s.name: s.body for s in cfg.sensors if isinstance(s, ImuSensor) and s.enabled
         }
         self.stats = PipelineStats()
+        # navigators' status() may update their state (mode on silence, cached sigmas): it is
+        # asked only here, every ``status_every`` samples, so live and replay stay identical
+        self.status_every = status_every
+        self.statuses: dict[str, NavStatus] = {}
+        self._n = 0
 
     @classmethod
     def from_config(cls, cfg: FeedNavConfig) -> Pipeline:
@@ -132,27 +138,23 @@ class Pipeline:
             self._error(type(s).__name__, err)
         for e in out:
             self.stats.estimates[e.body] = self.stats.estimates.get(e.body, 0) + 1
+        self._n += 1
+        if self._n % self.status_every == 1:
+            self._refresh_status()
         return out
 
-    def estimate(self, body: str) -> NavEstimate | None:
-        nav = self.cabin if body == "cabin" else self.stewart
-        if nav is None:
-            return None
-        try:
-            return nav.estimate()
-        except Exception as err:
-            self._error(f"{body}.estimate", err)
-            return None
+    def _refresh_status(self) -> None:
+        for body, nav in (("cabin", self.cabin), ("stewart", self.stewart)):
+            if nav is None:
+                continue
+            try:
+                self.statuses[body] = nav.status()
+            except Exception as err:
+                self._error(f"{body}.status", err)
 
     def status(self, body: str) -> NavStatus | None:
-        nav = self.cabin if body == "cabin" else self.stewart
-        if nav is None:
-            return None
-        try:
-            return nav.status()
-        except Exception as err:
-            self._error(f"{body}.status", err)
-            return None
+        """The navigator's status as of the last refresh (see ``status_every``)."""
+        return self.statuses.get(body)
 
 
 class PoseDecimator:

@@ -246,6 +246,71 @@ def save_config(cfg: FeedNavConfig, path: str | Path, comments: bool = False) ->
     write_atomic(path, render_toml(cfg, comments=comments))
 
 
+# Meanings of the fields api_schema leaves without a description (TOML comments, README).
+FIELD_NOTES: dict[str, str] = {
+    "site.origin_ecef_m": "ECEF position of the F frame's origin (reflector sphere centre), m",
+    "site.name": "site name (reports only)",
+    "geometry.reflector_radius_m": "reflector sphere radius R, m",
+    "geometry.focal_length_m": "focal length f, m (focal surface radius R - f)",
+    "geometry.max_zenith_deg": "largest zenith angle the telescope points to, deg",
+    "geometry.cabin_max_inclination_deg": "largest cabin tilt, deg",
+    "geometry.ab_rotator.pivot_c_m": "A-B rotator pivot in the cabin frame c, m",
+    "geometry.ab_rotator.a_limit_deg": "A axis travel limit, deg",
+    "geometry.ab_rotator.b_limit_deg": "B axis travel limit, deg",
+    "geometry.stewart.base_joints_m": "six base joints in the Stewart base frame, m",
+    "geometry.stewart.platform_joints_m": "six platform joints in the Stewart frame s, m",
+    "geometry.stewart.leg_min_m": "shortest leg, m",
+    "geometry.stewart.leg_max_m": "longest leg, m",
+    "geometry.stewart.max_inclination_deg": "largest platform tilt, deg",
+    "filter.float_policy": "RTK float fixes: refuse, downweight (float_sigma_m) or accept",
+    "filter.coarse_align_s": "coarse alignment time, s",
+    "filter.fine_align_s": "fine alignment time after the coarse one (mode aligning), s",
+    "filter.max_sigma_position_m": "1-sigma position above this: invalid",
+    "filter.max_sigma_attitude_deg": "1-sigma attitude above this: invalid",
+    "filter.nees_window": "innovations in the divergence test window",
+    "output.mode": "Zenoh session mode: peer or client",
+    "output.listen": "Zenoh endpoints to listen on",
+    "output.connect": "Zenoh endpoints (routers or peers) to connect to",
+    "output.multicast_scouting": "Zenoh multicast scouting (off: never touches the plant LAN)",
+    "output.key_prefix": "prefix of every Zenoh key",
+    "output.pose_rate_hz": "pose publications per second and body",
+    "output.health_rate_hz": "health publications per second",
+    "output.instance": "instance name: liveliness token <prefix>/service/<instance>",
+    "rest.host": "REST bind address (loopback unless told otherwise)",
+    "rest.port": "REST port (0: any free port)",
+    "rest.max_body_bytes": "request bodies larger than this get 413",
+    "rest.stream_rate_hz": "operator page updates per second (/stream)",
+    "capture.enabled": "write a capture file of every byte exchanged",
+    "capture.directory": "directory of the capture files",
+    "capture.flush_interval_s": "fsync the capture this often, s",
+    "capture.fsync": "fsync at all (off: a power cut may lose the page cache)",
+    "name": "sensor name: capture stream, health row, measurement source",
+    "enabled": "false: configured but not read",
+    "kind": "imu, gnss, total_station, weather or actuators",
+    "protocol": "wire protocol (fixed by kind)",
+    "body": "body the sensor is on: cabin or stewart",
+    "rate_hz": "nominal output rate, Hz",
+    "spec.gyro_arw_deg_rt_h": "gyro angle random walk, deg/sqrt(h)",
+    "spec.gyro_bias_instability_deg_h": "gyro bias instability, deg/h",
+    "spec.gyro_bias_repeatability_deg_h": "gyro turn-on bias, deg/h",
+    "spec.gyro_bias_corr_time_s": "gyro bias correlation time, s",
+    "spec.gyro_scale_ppm": "gyro scale factor error, ppm",
+    "spec.gyro_range_deg_s": "gyro range (frames beyond it are dropped), deg/s",
+    "spec.accel_bias_ug": "accelerometer turn-on bias, ug",
+    "spec.accel_bias_instability_ug": "accelerometer bias instability, ug",
+    "spec.accel_bias_corr_time_s": "accelerometer bias correlation time, s",
+    "spec.accel_scale_ppm": "accelerometer scale factor error, ppm",
+    "spec.accel_range_g": "accelerometer range (frames beyond it are dropped), g",
+    "instrument_delay_s": "instrument delay: observation time = reply time - this, s",
+    "reply_timeout_s": "a reply later than this is dropped (late), s",
+    "angle_sigma_arcsec": "angle 1-sigma, arcsec",
+    "distance_sigma_mm": "distance 1-sigma, constant part, mm",
+    "distance_sigma_ppm": "distance 1-sigma, proportional part, ppm",
+    "ab_sigma_arcsec": "A-B encoder 1-sigma, arcsec",
+    "leg_sigma_mm": "leg encoder 1-sigma, mm",
+}
+
+
 # ---- TOML rendering (with the field descriptions as comments) ----
 
 
@@ -276,6 +341,13 @@ def _submodel(model: type[BaseModel], name: str) -> type[BaseModel] | None:
     return None
 
 
+def _note(header: str, name: str) -> str | None:
+    if header == "sensors":
+        return FIELD_NOTES.get(name)
+    h = header.split(".", 1)[1] if header.startswith("sensors.") else header
+    return FIELD_NOTES.get(f"{h}.{name}")
+
+
 def _emit_table(
     lines: list[str],
     header: str,
@@ -295,7 +367,7 @@ def _emit_table(
     for k, v in scalars.items():
         if k == "prisms_s_m":
             continue
-        d = _description(model, k) if (comments and model is not None) else None
+        d = (_description(model, k) or _note(header, k)) if (comments and model) else None
         if d:
             lines.append(f"# {d}")
         lines.append(f"{k} = {_toml_value(v)}")
@@ -395,3 +467,58 @@ def apply_overrides(cfg: FeedNavConfig, args: Any) -> FeedNavConfig:
     if getattr(args, "instance", None):
         out["instance"] = args.instance
     return validate_config(raw, "command line")
+
+
+# ---- reference table (README) ----
+
+
+def _field_rows(model: type[BaseModel], prefix: str) -> list[tuple[str, str, str]]:
+    rows: list[tuple[str, str, str]] = []
+    for name, f in model.model_fields.items():
+        sub = _submodel(model, name)
+        if sub is not None and name != "sensors":
+            rows += _field_rows(sub, f"{prefix}{name}.")
+            continue
+        if f.default_factory is not None:
+            default: Any = f.default_factory()  # type: ignore[call-arg]
+        else:
+            default = f.default
+        if isinstance(default, BaseModel):
+            default = default.model_dump(mode="json")
+        shown = "required" if f.is_required() else json.dumps(default, default=str)
+        if len(shown) > 40:
+            shown = shown[:37] + "..."
+        key = f"{prefix}{name}"
+        rows.append((key, shown, f.description or FIELD_NOTES.get(key, "")))
+    return rows
+
+
+def config_reference_markdown() -> str:
+    """Every configuration field with its default and description, as Markdown tables."""
+    from api_schema import config as schema
+
+    out = ["| field | default | meaning |", "|---|---|---|"]
+    for section in ("site", "geometry", "filter", "output", "rest", "capture"):
+        sub = _submodel(FeedNavConfig, section)
+        assert sub is not None
+        for k, d, m in _field_rows(sub, f"{section}."):
+            out.append(f"| `{k}` | `{d}` | {m} |")
+    kinds: list[type[BaseModel]] = [
+        schema.ImuSensor,
+        schema.GnssSensor,
+        schema.TotalStationSensor,
+        schema.WeatherSensor,
+        schema.ActuatorSensor,
+    ]
+    for model in kinds:
+        kind = model.model_fields["kind"].default
+        out += [
+            "",
+            f'`[[sensors]]` with `kind = "{kind}"`:',
+            "",
+            "| field | default | meaning |",
+            "|---|---|---|",
+        ]
+        for k, d, m in _field_rows(model, ""):
+            out.append(f"| `{k}` | `{d}` | {m} |")
+    return "\n".join(out) + "\n"

@@ -69,6 +69,11 @@ def demo_config_path(args: argparse.Namespace) -> Path:
     cfg = default_config(base_port=args.base_port)
     raw = cfg.model_dump(mode="python")
     raw["capture"]["directory"] = str(work / "captures")
+    for sensor in raw["sensors"]:
+        if sensor["kind"] == "total_station":
+            # the simulated instruments answer once per measuring cycle (2.4 s, as the
+            # paper's); the driver must wait longer than that for a reply
+            sensor["reply_timeout_s"] = max(sensor["reply_timeout_s"], 4.0)
     from service.settings import validate_config
 
     save_config(validate_config(raw, "demo"), path, comments=True)

@@ -63,7 +63,7 @@ async def test_a_big_backlog_is_processed_in_many_steps() -> None:
     assert ft.stats.processed == 30000
     assert ft.stats.steps > 1 and ticks >= ft.stats.steps - 1
     assert sum(ft.stats.step_hist) == ft.stats.steps
-    assert 0 < ft.stats.longest_step_s
+    assert ft.stats.longest_step_s > 0
     # unrouted: the configuration has IMUs but this pipeline was given no navigators
     assert ft.pipeline.stats.unrouted == 30000
 

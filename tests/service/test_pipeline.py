@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 from fusion.types import Mode, NavEstimate
 from service.pipeline import PoseDecimator
 
@@ -30,7 +32,7 @@ def test_200hz_to_50hz_exactly() -> None:
     times = [1000.0 + i * 0.005 + (1e-6 if i % 3 else -1e-6) for i in range(400)]
     got = taken(d, times)
     assert len(got) == 100
-    gaps = [b - a for a, b in zip(got, got[1:], strict=False)]
+    gaps = [b - a for a, b in itertools.pairwise(got)]
     assert min(gaps) > 0.0199 and max(gaps) < 0.0201
     assert d.seq["cabin"] == 100
 
