@@ -171,6 +171,7 @@ function renderBody(body, pose, nav, t) {
   }
   const sources = (pose && pose.sources) || (nav && nav.sources) || [];
   setText($(".sources", card), sources.length ? sources.join(" ") : "none");
+  $(".sources", card).title = sources.join(" ");
   setText($(".aiding", card), pose && fin(pose.aiding_age) ? `${pose.aiding_age.toFixed(2)} s` : "—");
   setText($(".seq", card), pose ? String(pose.seq) : "—");
   setText($(".resets", card), nav ? String(nav.resets || 0) : "—");

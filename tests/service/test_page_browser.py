@@ -286,7 +286,7 @@ def _port_free(port: int) -> bool:
     return True
 
 
-def free_base_port(span: int = 40) -> int:
+def free_base_port(span: int = 46) -> int:
     """A base port whose next ``span`` ports are free for TCP and UDP on loopback."""
     rng = random.Random(os.getpid() ^ int(time.time()))
     for _ in range(200):
