@@ -402,7 +402,9 @@ class CabinNavigator:
             if c is not None:
                 c.rejected_gate += 1
         for n, v in r.nis.items():
-            if n in self._levers_i:
+            # consistency of the filter with the antennas it used: one antenna refused by the
+            # gate (a jump, multipath) says nothing about divergence and must not reset it
+            if n in self._levers_i and n in r.accepted:
                 self._nis.append(v / 3.0)
         if any(n in self._levers_i for n in r.accepted):
             self._last_accept_t = t
