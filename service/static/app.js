@@ -27,6 +27,7 @@ const state = {
   messages: 0,
   sinceConnect: 0,
   lastPose: { cabin: null, stewart: null },
+  pending: null,
   retryTimer: null,
   snapT: null,
 };
@@ -75,6 +76,7 @@ function connect() {
     setConnected(true);
     state.messages += 1;
     state.sinceConnect += 1;
+    if (document.hidden) { keep(snap); return; } // a background tab only keeps its history
     render(snap);
   };
   es.addEventListener("config", (ev) => {
@@ -122,6 +124,16 @@ function navigatorOf(health, body) {
   const navs = (health && health.navigators) || [];
   return navs.find((n) => n.body === body) || null;
 }
+
+function keep(snap) {
+  state.pending = snap;
+  if (snap.history && state.sinceConnect === 1) seedHistory(snap.history);
+  for (const body of BODIES) { const pose = (snap.poses || {})[body]; if (pose) remember(body, pose); }
+}
+
+document.addEventListener("visibilitychange", () => {
+  if (!document.hidden && state.pending) { const snap = state.pending; state.pending = null; render(snap); }
+});
 
 function render(snap) {
   const health = snap.health || {};

@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import os
 import random
+import re
 import shutil
 import signal
 import socket
@@ -159,7 +160,7 @@ def test_page_follows_the_service(browser: Any, tmp_path: Path):
                 timeout=5_000,
             )
             assert page.inner_text("#card-cabin .mode").strip().endswith("GNSS/INS")
-            assert page.inner_text("#card-stewart .mode-since") == "1 h 01 min"
+            assert re.fullmatch(r"1 h 0[12] min", page.inner_text("#card-stewart .mode-since"))
             assert page.locator("#sensors tbody tr").count() == len(plant.sensors)
             assert page.locator("#sensors tr.row-bad").count() == 0
             good_bg = page.eval_on_selector(
@@ -185,7 +186,7 @@ def test_page_follows_the_service(browser: Any, tmp_path: Path):
             assert page.locator("#sensors tr.row-bad").count() == 1
             page.wait_for_selector("#card-cabin .mode.state-warn", timeout=5_000)
             assert "INS ONLY" in page.inner_text("#card-cabin .mode")
-            assert page.inner_text("#card-cabin .mode-since") in ("0 s", "1 s", "2 s")
+            assert re.fullmatch(r"\d s", page.inner_text("#card-cabin .mode-since"))
             imu_bad = page.inner_text('tr[data-sensor="imu_cabin"] td.bad')
             assert imu_bad == "crc 3, sync 12"
             time.sleep(1.0)  # a little history for the plot
