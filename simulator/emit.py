@@ -7,6 +7,8 @@
   and each total station's GeoCOM dialogue, tx requests and rx replies);
 - ``truth_cabin.csv``, ``truth_stewart.csv``: ``t,x,y,z,yaw,pitch,roll`` of the c and s origins
   (m in F, deg) at ``truth.rate_hz``;
+- ``plan_cabin.csv``, ``plan_stewart.csv``: the planned trajectories (no control errors, no
+  cable modes): the paper's "astronomical observation trajectory" reference;
 - ``source.csv``: ``t,az_deg,za_deg`` of the source at 1 Hz;
 - ``scenario.json``: the scenario as run, with its phases.
 """
@@ -180,12 +182,18 @@ def write_truth(truth: FeedSupportTruth, out: Path) -> None:
     rate = float(truth.scn.data["truth"]["rate_hz"])
     n = math.floor((truth.t_end - truth.t_begin) * rate) + 1
     t = truth.t_begin + np.arange(n) / rate
-    for name, traj in (("cabin", truth.cabin), ("stewart", truth.stewart)):
+    bodies = (
+        ("truth_cabin", truth.cabin),
+        ("truth_stewart", truth.stewart),
+        ("plan_cabin", truth.cabin_plan),
+        ("plan_stewart", truth.stewart_plan),
+    )
+    for name, traj in bodies:
         pos, ypr = traj.pose(t)
         deg = np.degrees(ypr)
         deg[:, 0] = (deg[:, 0] + 180.0) % 360.0 - 180.0
         np.savetxt(
-            out / f"truth_{name}.csv",
+            out / f"{name}.csv",
             np.column_stack([t, pos, deg]),
             delimiter=",",
             fmt=["%.4f", "%.6f", "%.6f", "%.6f", "%.8f", "%.8f", "%.8f"],

@@ -106,17 +106,29 @@ def phase_stats(err: Array) -> dict[str, Any]:
 
 
 def evaluate(
-    run_dir: str | Path, figures: bool = True, progress: Progress | None = None
+    run_dir: str | Path,
+    figures: bool = True,
+    progress: Progress | None = None,
+    reference: str = "truth",
 ) -> dict[str, Any]:
-    """Write report.json, report.md (and the figures) into ``run_dir``; return the report."""
+    """Write report.json, report.md (and the figures) into ``run_dir``; return the report.
+
+    ``reference="plan"`` compares with the planned trajectories instead (the seed paper's
+    reference for the Stewart platform, which then includes its control error) and writes
+    report_plan.json / report_plan.md and no figures.
+    """
+    if reference not in ("truth", "plan"):
+        raise ValueError(f"reference must be 'truth' or 'plan', not {reference!r}")
     run = Path(run_dir)
+    suffix = "" if reference == "truth" else "_plan"
+    figures = figures and reference == "truth"
     meta = json.loads((run / "scenario.json").read_text())
     phases = [p for p in meta["phases"] if p["name"] != "align"]
     report: dict[str, Any] = {}
     series: dict[str, Any] = {}
     steps = float(len(BODIES) + (1 if figures else 0))
     for i, body in enumerate(BODIES):
-        tt, tv = load_trajectory(run / f"truth_{body}.csv")
+        tt, tv = load_trajectory(run / f"{reference}_{body}.csv")
         est_path = run / f"est_{body}.csv"
         if not est_path.exists():
             raise FileNotFoundError(f"{est_path} missing: run `feednav replay` first")
@@ -129,7 +141,7 @@ def evaluate(
         series[body] = {"truth": (tt, tv), "est": (et, ev), "err": (t, err)}
         if progress is not None:
             progress(float(i + 1), steps)
-    (run / "report.json").write_text(json.dumps(report, indent=1) + "\n")
+    (run / f"report{suffix}.json").write_text(json.dumps(report, indent=1) + "\n")
     figs: list[str] = []
     if figures:
         from simulator.figures import draw_all
@@ -137,7 +149,7 @@ def evaluate(
         figs = draw_all(run, meta, series)
         if progress is not None:
             progress(steps, steps)
-    (run / "report.md").write_text(markdown(report, meta, figs))
+    (run / f"report{suffix}.md").write_text(markdown(report, meta, figs, reference))
     return report
 
 
@@ -161,13 +173,16 @@ def _verdict(body: str, stats: dict[str, Any]) -> str:
     )
 
 
-def markdown(report: dict[str, Any], meta: dict[str, Any], figs: list[str]) -> str:
+def markdown(
+    report: dict[str, Any], meta: dict[str, Any], figs: list[str], reference: str = "truth"
+) -> str:
     lines = [
         f"# Evaluation: scenario `{meta['name']}` (seed {meta['seed']})",
         "",
         str(meta.get("description", "")),
         "",
-        "Error = estimate − truth. Ave and RMS per axis as in the seed paper's Tables 4–6 "
+        f"Error = estimate − {'planned trajectory' if reference == 'plan' else 'truth'}. "
+        "Ave and RMS per axis as in the seed paper's Tables 4–6 "
         "(RMS about the mean, as the paper's figures imply; `RMS total` includes the "
         "mean). Units mm and degrees. `paper` rows: the paper's measured values; "
         "requirement (DESIGN §1): cabin 15 mm / 0.1°, Stewart 3 mm / 0.1° RMS.",

@@ -18,6 +18,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--no-figures", action="store_true", help="tables only")
     p.add_argument(
+        "--reference",
+        choices=("truth", "plan"),
+        default="truth",
+        help="compare with the truth (default) or with the planned trajectory, as the seed "
+        "paper does for the Stewart platform (writes report_plan.md/json)",
+    )
+    p.add_argument(
         "--monte-carlo",
         type=int,
         metavar="N",
@@ -29,14 +36,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-def _one(run: Path, figures: bool, quiet: bool) -> dict[str, object]:
+def _one(run: Path, figures: bool, quiet: bool, reference: str = "truth") -> dict[str, object]:
     progress = None
     if not quiet:
         from service.progress import Progress
 
         progress = Progress(f"evaluate {run.name}", unit="steps")
     try:
-        return evaluate(run, figures=figures, progress=progress)
+        return evaluate(run, figures=figures, progress=progress, reference=reference)
     finally:
         if progress is not None:
             progress.close()
@@ -53,7 +60,7 @@ def _monte_carlo(args: argparse.Namespace) -> int:
         run = root / f"seed{seed:03d}"
         simulate(args.scenario, run, seed=seed)
         replay_capture(run / "capture.jsonl", run)
-        reports.append(_one(run, figures=False, quiet=True))
+        reports.append(_one(run, figures=False, quiet=True, reference=args.reference))
         print(f"seed {seed}: done ({run})", file=sys.stderr)
     summary = monte_carlo_summary(reports)
     (root / "report_mc.json").write_text(json.dumps(summary, indent=1) + "\n")
@@ -66,9 +73,10 @@ def main(args: argparse.Namespace) -> int:
     try:
         if args.monte_carlo > 0:
             return _monte_carlo(args)
-        _one(Path(args.dir), not args.no_figures, args.quiet)
+        _one(Path(args.dir), not args.no_figures, args.quiet, args.reference)
     except (OSError, ValueError, KeyError) as err:
         print(f"feednav evaluate: {err}", file=sys.stderr)
         return 1
-    print((Path(args.dir) / "report.md").read_text())
+    name = "report.md" if args.reference == "truth" else "report_plan.md"
+    print((Path(args.dir) / name).read_text())
     return 0

@@ -101,3 +101,17 @@ def test_paper_tables_are_the_papers() -> None:
     assert PAPER["cabin"]["changing"]["rms"]["x_mm"] == 14.56
     assert PAPER["stewart"]["changing"]["rms"]["z_mm"] == 2.99
     assert PAPER["stewart"]["tracking"]["rms"]["roll_deg"] == 0.093
+
+
+def test_plan_reference_adds_the_stewart_control_error(run: Path) -> None:
+    from simulator.evaluate import evaluate
+
+    truth_rep = evaluate(run, figures=False)
+    plan_rep = evaluate(run, figures=False, reference="plan")
+    assert (run / "report_plan.json").exists() and (run / "report_plan.md").exists()
+    a = truth_rep["stewart"]["tracking"]["rms"]["x_mm"]
+    b = plan_rep["stewart"]["tracking"]["rms"]["x_mm"]
+    # the control error (1.5 mm) adds in quadrature to the 3 mm estimate noise
+    assert b > a and b == pytest.approx(np.hypot(a, 1.5), rel=0.4)
+    with pytest.raises(ValueError):
+        evaluate(run, figures=False, reference="nonsense")
