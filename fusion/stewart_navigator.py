@@ -27,7 +27,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from fusion.atmosphere import ppm_tm30, weather_is_plausible
+from fusion.atmosphere import corrected_distance, ppm_tm30, weather_is_plausible
 from fusion.earth import FAST_ORIGIN_ECEF, FastFrame
 from fusion.earth import radii as earth_radii
 from fusion.error_model import ImuErrorSpec, initial_covariance
@@ -42,7 +42,13 @@ from fusion.rotation import (
     ypr_from_mat,
 )
 from fusion.stewart import ABRotatorParams, ChainPose, FkResult, StewartParams, chain_pose
-from fusion.ts_measurements import ARCSEC, Station, TsObservationModel, make_station
+from fusion.ts_measurements import (
+    ARCSEC,
+    Station,
+    TsObservationModel,
+    make_station,
+    position_from_observation,
+)
 from fusion.types import (
     ActuatorSample,
     ImuSample,
@@ -141,6 +147,7 @@ class StewartNavigatorConfig:
     chain_rate_ts_hz: float = 1.0
     chain_rate_kinematic_hz: float = 10.0
     chain_att_floor_deg: float = 0.01
+    chain_att_floor_ts_deg: float = 0.05
     chain_pos_floor_m: float = 0.5e-3
     cabin_max_age_s: float = 0.3
     calibrate_chain: bool = True
@@ -151,6 +158,10 @@ class StewartNavigatorConfig:
     blend_tau_s: float = 1.0
     blend_window_s: float = 10.0
     init_sigma_vel_mps: float = 0.05
+    ts_init_window_s: float = 3.0
+    ts_init_sigma_att_deg: float = 1.0
+    ts_init_sigma_pos_m: float = 0.03
+    ts_init_sigma_vel_mps: float = 0.3
 
 
 class StewartNavigator:
@@ -223,6 +234,7 @@ class StewartNavigator:
         self.resets = 0
         self.imu_gaps = 0
         self.reopenings = 0
+        self._init_fixes: dict[str, deque[tuple[float, Array]]] = {}
         self._var_corr: Array | None = None
         self._ts_rejected_row = 0
         self._chain_rejected_row = 0
@@ -273,7 +285,7 @@ class StewartNavigator:
             c.refused_quality += 1
             return
         if self._t_init is None or self._t_imu is None:
-            c.too_old += 1  # nothing to apply it to yet
+            self._keep_for_init(st, o)
             return
         if o.t < self._t_imu - self.cfg.latency_horizon_s:
             c.too_old += 1
@@ -490,26 +502,78 @@ class StewartNavigator:
         self._fk_warm = cp.fk
         return cp, a.t
 
+    def _keep_for_init(self, st: Station, o: TsObservation) -> None:
+        """Before the start, polar fixes of the prisms wait for a TS-only initialisation."""
+        ppm = self._ppm_at(o.t)
+        d = corrected_distance(o.slope_m, o.ppm_set, 0.0 if ppm is None else ppm)
+        fixes = self._init_fixes.setdefault(st.prism, deque(maxlen=8))
+        fixes.append((o.t, position_from_observation(st, o.hz_rad, o.v_rad, d)))
+
+    def _init_from_ts(self, s: ImuSample) -> None:
+        """No cabin pose: place and orient the platform on its prisms' latest polar fixes."""
+        window = self.cfg.ts_init_window_s
+        body, world = [], []
+        for name, fixes in self._init_fixes.items():
+            recent = [p for t, p in fixes if s.t - window <= t <= s.t + 0.05]
+            if recent and name in self.cfg.prisms_s:
+                body.append(np.asarray(self.cfg.prisms_s[name], dtype=float))
+                world.append(np.mean(recent, axis=0))
+        if len(body) < 3:
+            return
+        b = np.array(body)
+        w = np.array(world)
+        bc, wc = b.mean(axis=0), w.mean(axis=0)
+        u, sv, vt = np.linalg.svd((w - wc).T @ (b - bc))
+        if sv[1] < 1e-3 * sv[0]:
+            return  # prisms (nearly) on a line: no attitude
+        dfix = np.diag([1.0, 1.0, float(np.sign(np.linalg.det(u @ vt)))])
+        mat_Fs = u @ dfix @ vt
+        pos_F = wc - mat_Fs @ bc
+        self._start(
+            s,
+            pos_F,
+            mat_Fs,
+            np.zeros(3),
+            self.cfg.ts_init_sigma_att_deg,
+            self.cfg.ts_init_sigma_pos_m,
+            self.cfg.ts_init_sigma_vel_mps,
+        )
+
     def _try_init(self, s: ImuSample) -> None:
         got = self._chain(s.t)
         if got is None:
+            self._init_from_ts(s)
             return
         cp, _ = got
-        mat_Fb = cp.mat_Fs @ self._mat_si
-        pos_imu_F = cp.pos_F + cp.mat_Fs @ self._lever_s
         vel_F = np.asarray(self._cabin[-1].vel_F, dtype=float)
-        sa = np.sqrt(np.diag(cp.cov)[3:6]) + math.radians(0.01)
-        sig_att = (float(sa[0]), float(sa[1]), float(sa[2]))
+        sa = np.degrees(np.sqrt(np.diag(cp.cov)[3:6])) + 0.01
         sig_pos = float(np.sqrt(np.max(np.diag(cp.cov)[0:3] + self._cab_pos_var)))
+        self._start(
+            s, cp.pos_F, cp.mat_Fs, vel_F, float(np.max(sa)), sig_pos, self.cfg.init_sigma_vel_mps
+        )
+
+    def _start(
+        self,
+        s: ImuSample,
+        pos_F: Array,
+        mat_Fs: Array,
+        vel_F: Array,
+        sig_att_deg: float,
+        sig_pos_m: float,
+        sig_vel_mps: float,
+    ) -> None:
+        """Start the filter on a pose of the body origin in F."""
+        mat_Fb = mat_Fs @ self._mat_si
+        pos_imu_F = pos_F + mat_Fs @ self._lever_s
         lat, lon, h = self.frame.F_to_geodetic(pos_imu_F)
         mat_nF = self.frame.mat_Fn(lat, lon).T
-        P0 = initial_covariance(
-            self.cfg.imu_spec, sig_att, self.cfg.init_sigma_vel_mps, sig_pos, lat, h
-        )
+        sa = math.radians(sig_att_deg)
+        P0 = initial_covariance(self.cfg.imu_spec, (sa, sa, sa), sig_vel_mps, sig_pos_m, lat, h)
         self.filter = InsFilter(
             self._filter_cfg, s.t, lat, lon, h, mat_nF @ vel_F, quat_from_mat(mat_nF @ mat_Fb), P0
         )
         self._t_init = s.t
+        self._init_fixes.clear()
         self._set_mode(Mode.ALIGNING, s.t)
 
     def _chain_step(self) -> None:
@@ -532,7 +596,10 @@ class StewartNavigator:
             self.counters["chain"].too_old += 1
             return
         cov = cp.cov.copy()
-        cov[3:6, 3:6] += np.eye(3) * math.radians(self.cfg.chain_att_floor_deg) ** 2
+        # the cabin's attitude error is slow: with total stations (which see the attitude on
+        # their three prisms) the chain's attitude is only a weak pull, mostly on the yaw
+        floor = self.cfg.chain_att_floor_ts_deg if ts_ok else self.cfg.chain_att_floor_deg
+        cov[3:6, 3:6] += np.eye(3) * math.radians(floor) ** 2
         pos_meas = cp.pos_F
         if ts_ok:
             if self.cfg.calibrate_chain:

@@ -34,6 +34,7 @@ def run(
     ts_latency_s: float = 0.2,
     ts_filter=None,  # type: ignore[no-untyped-def]
     out_every: int = 4,
+    cabin: bool = True,
 ) -> RunResult:
     tr = truth or Truth()
     nav = StewartNavigator(cfg or StewartNavigatorConfig())
@@ -61,7 +62,7 @@ def run(
     for a in tr.actuators(t_end):
         events.append((a.t + 0.002, k, "act", a))
         k += 1
-    for e in tr.cabin_estimates(t_end):
+    for e in tr.cabin_estimates(t_end) if cabin else []:
         events.append((e.t + 0.01, k, "cab", e))
         k += 1
     heapq.heapify(events)

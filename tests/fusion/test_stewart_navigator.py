@@ -146,3 +146,14 @@ def test_imu_silence_makes_the_pose_invalid_and_bad_input_is_counted() -> None:
     nav.feed_weather(WeatherSample(T0 + 25.5, 15.0, 890.0, 70.0))
     assert nav.estimate().mode == Mode.INVALID  # type: ignore[union-attr]
     assert nav.status().mode == Mode.INVALID
+
+
+def test_starts_on_the_total_stations_alone_without_a_cabin_pose() -> None:
+    r = run(50.0, cabin=False)
+    m = np.array(r.modes)
+    assert r.t[0] < 5.0  # started on the first TS cycle with all three prisms
+    sel = (m == Mode.TS_INS) & (r.t > 25.0)
+    assert sel.sum() > 500
+    assert np.all(rms(r.err_pos[sel]) < 1.5e-3)
+    assert np.all(rms(r.err_att_deg[sel]) < 0.03)
+    assert "chain" not in r.estimates[-1].sources
