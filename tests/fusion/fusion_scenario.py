@@ -56,6 +56,7 @@ def make(
     float_episode: tuple[str, float, float] | None = None,
     spec: ImuErrorSpec | None = None,
     correlated: bool = True,
+    fine_align_s: float = 20.0,
 ) -> Scenario:
     rng = np.random.default_rng(seed)
     spec = spec or ImuErrorSpec()
@@ -145,6 +146,7 @@ def make(
         antenna_groups={n: ("beidou" if i % 2 == 0 else "leica") for i, n in enumerate(ants)},
         origin_ecef=tuple(float(x) for x in tr.frame.origin_ecef),  # type: ignore[arg-type]
         use_gnss_velocity=False,
+        fine_align_s=fine_align_s,
     )
     return Scenario(tr, events, cfg)
 

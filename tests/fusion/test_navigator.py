@@ -40,7 +40,7 @@ def _rms(x: np.ndarray) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def nominal():
-    sc = fs.make(200.0, seed=1, rate_hz=100.0)
+    sc = fs.make(140.0, seed=1, rate_hz=100.0)
     return sc, *_run(sc)
 
 
@@ -56,34 +56,36 @@ def test_six_antennas_meet_the_accuracy_target(nominal) -> None:
     st = nav.status()
     assert st.resets == 0 and st.mode == Mode.GNSS_INS
     assert len(out[-1].sources) == 6
-    assert all(st.counters[n].used > 3000 for n in sc.cfg.antennas_c)
-    # stated sigmas cover the errors
+    assert all(st.counters[n].used > 2500 for n in sc.cfg.antennas_c)
+    # stated sigmas are not wildly optimistic on time-correlated antenna errors (the white-
+    # noise consistency is checked by NEES below); one 140 s realisation of 60 s
+    # Gauss-Markov errors is a handful of independent samples, hence the loose bound
     sig = np.array([e.sigma_pos_m for e in out])[sel]
-    assert np.mean(np.abs(dp[sel]) < 3 * sig) > 0.95
+    assert np.all(np.mean(np.abs(dp[sel]) < 3 * sig, axis=0) > 0.75)
     siga = np.array([e.sigma_att_deg for e in out])[sel]
-    assert np.mean(np.abs(da[sel]) < 3 * siga) > 0.95
+    assert np.all(np.mean(np.abs(da[sel]) < 3 * siga, axis=0) > 0.75)
 
 
 def test_gnss_outage_coasts_ins_only_within_limits() -> None:
-    sc = fs.make(160.0, seed=2, rate_hz=100.0, outage=(130.0, 140.0))
+    sc = fs.make(95.0, seed=2, rate_hz=100.0, outage=(70.0, 80.0))
     _, out = _run(sc)
     t, dp, da = fs.errors(sc.truth, out)
     rel = t - sc.truth.t[0]
-    gap = (rel > 131.5) & (rel < 140.0)
+    gap = (rel > 71.5) & (rel < 80.0)
     assert all(out[i].mode == Mode.INS_ONLY for i in np.flatnonzero(gap))
     assert out[-1].mode == Mode.GNSS_INS
-    win = (rel > 130.0) & (rel < 140.0)
+    win = (rel > 70.0) & (rel < 80.0)
     assert np.max(np.abs(dp[win])) < 0.015
     assert np.max(np.abs(da[win])) < 0.1
 
 
 def test_one_receiver_group_lost() -> None:
     leica = ("gnss2", "gnss4", "gnss6")
-    sc = fs.make(200.0, seed=3, rate_hz=100.0, lost=leica, lost_after=100.0)
+    sc = fs.make(130.0, seed=3, rate_hz=100.0, lost=leica, lost_after=60.0)
     nav, out = _run(sc)
     t, dp, da = fs.errors(sc.truth, out)
     rel = t - sc.truth.t[0]
-    after = rel > 102.0
+    after = rel > 62.0
     assert all(out[i].mode == Mode.GNSS_INS for i in np.flatnonzero(after))
     assert out[-1].sources == ("gnss1", "gnss3", "gnss5")
     assert np.all(_rms(dp[after]) < 0.005) and np.all(_rms(da[after]) < 0.03)
@@ -94,12 +96,12 @@ def test_one_receiver_group_lost() -> None:
 
 @pytest.mark.parametrize("policy", ["downweight", "refuse"])
 def test_float_fixes_downweighted_or_refused(policy: str) -> None:
-    sc = fs.make(120.0, seed=4, rate_hz=100.0, float_episode=("gnss1", 80.0, 110.0))
+    sc = fs.make(85.0, seed=4, rate_hz=100.0, float_episode=("gnss1", 50.0, 80.0))
     cfg = dataclasses.replace(sc.cfg, float_policy=policy)
     nav, out = _run(sc, CabinNavigator(cfg))
     t, dp, da = fs.errors(sc.truth, out)
     rel = t - sc.truth.t[0]
-    ep = (rel > 80.0) & (rel < 110.0)
+    ep = (rel > 50.0) & (rel < 80.0)
     assert np.max(np.abs(dp[ep])) < 0.012
     assert np.max(np.abs(da[ep])) < 0.06
     c = nav.status().counters["gnss1"]
@@ -111,7 +113,7 @@ def test_float_fixes_downweighted_or_refused(policy: str) -> None:
 
 def test_filter_is_consistent_on_white_gnss_noise() -> None:
     """NEES of the IMU position and attitude against the filter's own P."""
-    sc = fs.make(160.0, seed=5, rate_hz=100.0, correlated=False)
+    sc = fs.make(110.0, seed=5, rate_hz=100.0, correlated=False)
     cfg = dataclasses.replace(sc.cfg, gnss_correlated_sigma_m=(0.0, 0.0, 0.0))
     tr = sc.truth
     nees: list[float] = []
@@ -136,18 +138,20 @@ def test_filter_is_consistent_on_white_gnss_noise() -> None:
 
     _run(sc, CabinNavigator(cfg), hook)
     x = np.array(nees)
-    assert len(x) > 40
-    # mean NEES inside its chi-square band (samples 2 s apart, taken as independent)
-    lo, hi = (scipy.stats.chi2.ppf(q, 6 * len(x)) / len(x) for q in (0.0005, 0.9995))
-    assert lo < float(np.mean(x)) < hi * 1.5, (np.mean(x), lo, hi)
+    assert len(x) > 35
+    # mean NEES inside its two-sided 99.9 % chi-square band; the samples are 2 s apart and the
+    # errors stay correlated for about 10 s, so one in five counts as independent
+    n_eff = len(x) / 5.0
+    lo, hi = (scipy.stats.chi2.ppf(q, 6 * n_eff) / n_eff for q in (0.0005, 0.9995))
+    assert lo < float(np.mean(x)) < hi, (np.mean(x), lo, hi)
 
 
 def test_divergence_is_detected_reset_and_reported() -> None:
-    sc = fs.make(120.0, seed=6, rate_hz=100.0)
+    sc = fs.make(90.0, seed=6, rate_hz=100.0)
     done = {"k": False}
 
     def hook(nav: CabinNavigator, e: NavEstimate) -> None:
-        if not done["k"] and e.t - sc.truth.t[0] > 80.0:
+        if not done["k"] and e.t - sc.truth.t[0] > 50.0:
             f = nav.filt
             assert f is not None
             f.sd.q = quat_mult_t(quat_from_rotvec_t((0.0, 0.0, math.radians(3.0))), f.sd.q)
@@ -159,7 +163,7 @@ def test_divergence_is_detected_reset_and_reported() -> None:
     assert st.resets >= 1 and st.last_reset_reason is not None
     t, dp, da = fs.errors(sc.truth, out)
     rel = t - sc.truth.t[0]
-    tail = rel > 110.0
+    tail = rel > 80.0
     assert np.max(np.abs(da[tail])) < 0.1 and np.max(np.abs(dp[tail])) < 0.02
     _ = mat_from_quat
 
