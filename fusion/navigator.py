@@ -306,6 +306,11 @@ class CabinNavigator:
         if sig is None:
             c.refused_quality += 1
             return
+        if f.t_rx > 0.0 and f.t > f.t_rx + cfg.latency_horizon_s:
+            # tagged after it was received: the receiver's clock and the host's disagree (a
+            # host clock step); applied at its tag it would be applied at the wrong time
+            c.refused_quality += 1
+            return
         t_now = self._t_imu
         if t_now is not None and f.t < t_now - cfg.latency_horizon_s:
             c.too_old += 1
