@@ -22,17 +22,17 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 import numpy as np
 from numpy.typing import NDArray
 
 from fusion.atmosphere import corrected_distance, ppm_tm30, weather_is_plausible
-from fusion.earth import FAST_ORIGIN_ECEF, FastFrame
+from fusion.earth import FastFrame
 from fusion.earth import radii as earth_radii
-from fusion.error_model import ImuErrorSpec, initial_covariance
+from fusion.error_model import initial_covariance
 from fusion.ins_filter import InsFilter, InsFilterConfig
-from fusion.measurements import MeasurementModel, PoseMeasurement
+from fusion.measurements import MeasurementModel
 from fusion.rotation import (
     mat_from_quat,
     mat_from_rotvec,
@@ -41,12 +41,13 @@ from fusion.rotation import (
     rotvec_from_mat,
     ypr_from_mat,
 )
-from fusion.stewart import ABRotatorParams, ChainPose, FkResult, StewartParams, chain_pose
+from fusion.stewart_chain import ChainAiding
+from fusion.stewart_config import StationConfig, StewartNavigatorConfig
 from fusion.ts_measurements import (
-    ARCSEC,
     Station,
     TsObservationModel,
     make_station,
+    pose_from_points,
     position_from_observation,
 )
 from fusion.types import (
@@ -62,106 +63,10 @@ from fusion.types import (
 )
 
 Array = NDArray[np.float64]
+__all__ = ["StationConfig", "StewartNavigator", "StewartNavigatorConfig"]
+
 GOOD_RC = 0
 REDUCED_RC = (1283, 1284)
-
-
-def _reference_stations() -> tuple[StationConfig, ...]:
-    piers = (
-        (100.0, 20.0),
-        (150.0, 80.0),
-        (200.0, 140.0),
-        (230.0, 200.0),
-        (130.0, 260.0),
-        (180.0, 320.0),
-    )
-    prisms = ("p1", "p1", "p1", "p1", "p2", "p3")
-    out = []
-    for i, ((r, az), prism) in enumerate(zip(piers, prisms, strict=True)):
-        z = -math.sqrt(300.0**2 - r**2) - 5.0 + 1.5
-        a = math.radians(az)
-        out.append(
-            StationConfig(
-                f"ts{i + 1}",
-                (r * math.sin(a), r * math.cos(a), z),
-                float((37 * (i + 1)) % 360),
-                prism,
-            )
-        )
-    return tuple(out)
-
-
-def _reference_prisms() -> dict[str, Vec3]:
-    c, s = math.cos, math.sin
-    r = math.radians
-    return {
-        "p1": (0.0, 0.0, -0.4),
-        "p2": (1.2 * c(r(210)), 1.2 * s(r(210)), -0.4),
-        "p3": (1.2 * c(r(330)), 1.2 * s(r(330)), -0.4),
-    }
-
-
-@dataclass(frozen=True)
-class StationConfig:
-    """One total station: centre in F, azimuth of its Hz zero, prism, data-sheet noise."""
-
-    name: str
-    pos_F: Vec3
-    hz_zero_azimuth_deg: float
-    prism: str
-    angle_sigma_arcsec: float = 0.5
-    distance_sigma_mm: float = 0.5
-    distance_sigma_ppm: float = 1.0
-
-
-@dataclass(frozen=True)
-class StewartNavigatorConfig:
-    """Everything the Stewart navigator needs, in plain numbers (the service maps the TOML)."""
-
-    stations: tuple[StationConfig, ...] = field(default_factory=_reference_stations)
-    prisms_s: dict[str, Vec3] = field(default_factory=_reference_prisms)
-    origin_ecef: Vec3 = FAST_ORIGIN_ECEF
-    imu_rotation_ypr_deg: Vec3 = (0.0, 0.0, 0.0)
-    imu_lever_s: Vec3 = (0.3, 0.0, 0.1)
-    imu_spec: ImuErrorSpec = field(default_factory=ImuErrorSpec)
-    ab: ABRotatorParams = field(default_factory=ABRotatorParams)
-    stewart: StewartParams = field(default_factory=StewartParams)
-    ab_sigma_arcsec: float = 0.4
-    leg_sigma_mm: float = 1.0
-    gate_probability: float = 0.9999
-    latency_horizon_s: float = 0.4
-    ts_timeout_s: float = 6.0
-    chain_timeout_s: float = 2.0
-    imu_timeout_s: float = 0.1
-    ins_only_limit_s: float = 60.0
-    max_sigma_position_m: float = 0.05
-    max_sigma_attitude_deg: float = 0.5
-    fine_align_s: float = 60.0
-    min_align_s: float = 10.0
-    aligned_sigma_pos_m: float = 0.003
-    aligned_sigma_att_deg: float = 0.05
-    use_ts_angles: bool = True
-    reduced_accuracy_scale: float = 3.0
-    weather_max_age_s: float = 600.0
-    no_weather_ppm_sigma: float = 30.0
-    chain_rate_ts_hz: float = 1.0
-    chain_rate_kinematic_hz: float = 10.0
-    chain_att_floor_deg: float = 0.01
-    chain_att_floor_ts_deg: float = 0.05
-    chain_pos_floor_m: float = 0.5e-3
-    cabin_max_age_s: float = 0.3
-    calibrate_chain: bool = True
-    calibration_tau_s: float = 30.0
-    cabin_error_tau_s: float = 60.0
-    lockout_count: int = 12
-    reopen_sigma_m: float = 0.02
-    blend_tau_s: float = 1.0
-    blend_window_s: float = 10.0
-    init_sigma_vel_mps: float = 0.05
-    ts_init_window_s: float = 3.0
-    ts_init_sigma_att_deg: float = 1.0
-    ts_init_sigma_pos_m: float = 0.03
-    ts_init_sigma_vel_mps: float = 0.3
 
 
 class StewartNavigator:
@@ -205,9 +110,7 @@ class StewartNavigator:
         self._t_init: float | None = None
         self._ppm: float | None = None
         self._t_weather: float | None = None
-        self._cabin: deque[NavEstimate] = deque(maxlen=64)
-        self._act: ActuatorSample | None = None
-        self._fk_warm: FkResult | None = None
+        self.chain = ChainAiding(cfg, self.frame, self._origin_b, self._mat_si)
         self._t_chain_last = -math.inf
         self._chain_att_only = True
         self._blend_until = -math.inf
@@ -217,10 +120,6 @@ class StewartNavigator:
         self._mode = Mode.INVALID
         self._mode_since: float | None = None
         self._t_mode_change = -math.inf
-        self._calib = np.zeros(3)
-        self._cab_pos_var = np.zeros(3)
-        self._calib_var = 0.0
-        self._calib_t: float | None = None
         self._blend_pos = np.zeros(3)
         self._blend_att = np.zeros(3)
         self._nis: deque[float] = deque(maxlen=200)
@@ -349,19 +248,12 @@ class StewartNavigator:
 
     def feed_actuators(self, a: ActuatorSample) -> None:
         self._note_time(a.t)
-        if not all(math.isfinite(v) for v in (a.t, *a.ab_rad, *a.legs_m)):
+        if not self.chain.feed_actuators(a):
             self.counters["chain"].refused_quality += 1
-            return
-        if self._act is None or a.t >= self._act.t:
-            self._act = a
 
     def feed_cabin(self, e: NavEstimate) -> None:
         self._note_time(e.t)
-        if e.mode in (Mode.INVALID, Mode.ALIGNING):
-            return
-        if self._cabin and e.t <= self._cabin[-1].t:
-            return
-        self._cabin.append(e)
+        self.chain.feed_cabin(e)
 
     # ---------------------------------------------------------------------------- outputs
     def estimate(self) -> NavEstimate | None:
@@ -397,7 +289,7 @@ class StewartNavigator:
             sigma_att_deg=siga,
             detail={
                 "ppm": "none" if self._ppm is None else f"{self._ppm:.1f}",
-                "chain_calibration_mm": ",".join(f"{1e3 * v:.2f}" for v in self._calib),
+                "chain_calibration_mm": ",".join(f"{1e3 * v:.2f}" for v in self.chain.calib),
                 "stations_used": ",".join(self._stations_used()),
                 "reopenings": str(self.reopenings),
                 "imu_gaps": str(self.imu_gaps),
@@ -457,51 +349,6 @@ class StewartNavigator:
             self._blend_att[:] = 0.0
             self._blending = False
 
-    def _cabin_at(self, t: float) -> NavEstimate | None:
-        cab = self._cabin
-        if not cab or t - cab[-1].t > self.cfg.cabin_max_age_s or t < cab[0].t:
-            return None
-        for i in range(len(cab) - 1, -1, -1):
-            if cab[i].t <= t:
-                return cab[i]
-        return None
-
-    def _chain(self, t_need: float | None = None) -> tuple[ChainPose, float] | None:
-        a = self._act
-        if a is None:
-            return None
-        if t_need is not None and abs(a.t - t_need) > self.cfg.cabin_max_age_s:
-            return None
-        e = self._cabin_at(a.t)
-        if e is None:
-            return None
-        dt = a.t - e.t
-        pos_c = np.asarray(e.pos_F, dtype=float) + dt * np.asarray(e.vel_F, dtype=float)
-        mat_c = mat_from_quat(np.asarray(e.quat_Fb, dtype=float))
-        sp = np.asarray(e.sigma_pos_m, dtype=float)
-        sa = np.radians(np.asarray(e.sigma_att_deg, dtype=float))
-        # the cabin's position error enters the chain one to one: kept apart (see _chain_step)
-        self._cab_pos_var = sp**2
-        cov_cab = np.diag(np.concatenate([np.zeros(3), sa**2]))
-        cp = chain_pose(
-            self.cfg.ab,
-            self.cfg.stewart,
-            pos_c,
-            mat_c,
-            a.ab_rad,
-            np.asarray(a.legs_m, dtype=float),
-            cov_cab,
-            self.cfg.ab_sigma_arcsec * ARCSEC,
-            self.cfg.leg_sigma_mm * 1e-3,
-            self._fk_warm,
-        )
-        if cp is None:
-            self.counters["chain"].refused_quality += 1
-            self._fk_warm = None
-            return None
-        self._fk_warm = cp.fk
-        return cp, a.t
-
     def _keep_for_init(self, st: Station, o: TsObservation) -> None:
         """Before the start, polar fixes of the prisms wait for a TS-only initialisation."""
         ppm = self._ppm_at(o.t)
@@ -520,15 +367,10 @@ class StewartNavigator:
                 world.append(np.mean(recent, axis=0))
         if len(body) < 3:
             return
-        b = np.array(body)
-        w = np.array(world)
-        bc, wc = b.mean(axis=0), w.mean(axis=0)
-        u, sv, vt = np.linalg.svd((w - wc).T @ (b - bc))
-        if sv[1] < 1e-3 * sv[0]:
+        fit = pose_from_points(np.array(body), np.array(world))
+        if fit is None:
             return  # prisms (nearly) on a line: no attitude
-        dfix = np.diag([1.0, 1.0, float(np.sign(np.linalg.det(u @ vt)))])
-        mat_Fs = u @ dfix @ vt
-        pos_F = wc - mat_Fs @ bc
+        pos_F, mat_Fs = fit
         self._start(
             s,
             pos_F,
@@ -540,14 +382,15 @@ class StewartNavigator:
         )
 
     def _try_init(self, s: ImuSample) -> None:
-        got = self._chain(s.t)
-        if got is None:
+        got = self.chain.pose(s.t)
+        cab = self.chain.latest_cabin()
+        if got is None or cab is None:
             self._init_from_ts(s)
             return
         cp, _ = got
-        vel_F = np.asarray(self._cabin[-1].vel_F, dtype=float)
+        vel_F = np.asarray(cab.vel_F, dtype=float)
         sa = np.degrees(np.sqrt(np.diag(cp.cov)[3:6])) + 0.01
-        sig_pos = float(np.sqrt(np.max(np.diag(cp.cov)[0:3] + self._cab_pos_var)))
+        sig_pos = float(np.sqrt(np.max(np.diag(cp.cov)[0:3] + self.chain.cab_pos_var)))
         self._start(
             s, cp.pos_F, cp.mat_Fs, vel_F, float(np.max(sa)), sig_pos, self.cfg.init_sigma_vel_mps
         )
@@ -588,62 +431,28 @@ class StewartNavigator:
         if not ts_ok and self._chain_att_only:
             self._start_blend(t)  # the chain takes over the position
         self._chain_att_only = ts_ok
-        got = self._chain(t)
-        if got is None:
-            return
-        cp, ta = got
-        if ta < t - self.cfg.latency_horizon_s:
-            self.counters["chain"].too_old += 1
-            return
-        cov = cp.cov.copy()
-        # the cabin's attitude error is slow: with total stations (which see the attitude on
-        # their three prisms) the chain's attitude is only a weak pull, mostly on the yaw
-        floor = self.cfg.chain_att_floor_ts_deg if ts_ok else self.cfg.chain_att_floor_deg
-        cov[3:6, 3:6] += np.eye(3) * math.radians(floor) ** 2
-        pos_meas = cp.pos_F
-        if ts_ok:
-            if self.cfg.calibrate_chain:
-                self._calibrate(cp, ta)
-            # with total stations the chain speaks for the attitude only (yaw transfer)
-            cov[0:3, 0:3] += np.eye(3) * 1.0
-            cov[0:3, 3:6] = 0.0
-            cov[3:6, 0:3] = 0.0
-        else:
-            # the cabin's error as a Gauss-Markov process: the offset calibrated against the
-            # total stations fades, and its uncertainty grows back to the cabin's own
-            if self._calib_t is None:
-                rho = 0.0
-            else:
-                rho = math.exp(-max(0.0, ta - self._calib_t) / self.cfg.cabin_error_tau_s)
-            pos_meas = cp.pos_F + rho * self._calib
-            var_corr = self._cab_pos_var * (1.0 - rho**2) + self._calib_var * rho**2
-            cov[0:3, 0:3] += np.diag(var_corr) + np.eye(3) * self.cfg.chain_pos_floor_m**2
-        lat, lon, _ = self.frame.F_to_geodetic(pos_meas)
-        mat_nF = self.frame.mat_Fn(lat, lon).T
-        rot6 = np.zeros((6, 6))
-        rot6[0:3, 0:3] = mat_nF
-        rot6[3:6, 3:6] = mat_nF
-        model = PoseMeasurement(
-            lever_b=self._origin_b,
-            pos_ecef=self.frame.F_to_ecef(pos_meas),
-            mat_nb_meas=mat_nF @ cp.mat_Fs @ self._mat_si,
-            cov=rot6 @ cov @ rot6.T,
-            name="chain",
-        )
-        res = self._update(ta, model)
         c = self.counters["chain"]
+        refused = self.chain.refused
+        m = self.chain.measurement(t, ts_ok, self._filter_pos_at)
+        c.refused_quality += self.chain.refused - refused
+        if m is None:
+            return
+        if m.t < t - self.cfg.latency_horizon_s:
+            c.too_old += 1
+            return
+        res = self._update(m.t, m.model)
         if res is None:
             c.too_old += 1
             return
         if res[0]:
             c.used += 1
-            c.last_t = ta
-            self._t_chain_used = ta
+            c.last_t = m.t
+            self._t_chain_used = m.t
             if not ts_ok:
-                self._t_aid = ta if self._t_aid is None else max(self._t_aid, ta)
+                self._t_aid = m.t if self._t_aid is None else max(self._t_aid, m.t)
                 # the chain's error is correlated in time: the filter, which takes each chain
                 # pose as independent, believes it has averaged it away; keep it apart
-                self._var_corr = var_corr
+                self._var_corr = m.var_corr
         if res[1]:
             c.rejected_gate += 1
             self._chain_rejected_row += 1
@@ -651,6 +460,16 @@ class StewartNavigator:
                 self._open_position(f"chain rejected {self._chain_rejected_row} times in a row")
         else:
             self._chain_rejected_row = 0
+
+    def _filter_pos_at(self, t: float) -> Array | None:
+        """The body origin in F from the filter's nominal state at a (recent) time."""
+        assert self.filter is not None
+        st = self.filter.state_at(t)
+        if st is None:
+            return None
+        mat_Fn = self._mat_Fn if self._fn_key is not None else self.frame.mat_Fn(st.lat, st.lon)
+        pos_imu = np.array(self.frame.geodetic_to_F_t(st.lat, st.lon, st.h))
+        return np.asarray(pos_imu + mat_Fn @ (st.mat_nb @ self._origin_b), dtype=float)
 
     def _floor_position(self, var_m2: Array) -> None:
         """Raise the position variances (E, N, U in m^2) of the filter to at least ``var_m2``."""
@@ -678,20 +497,6 @@ class StewartNavigator:
         self._floor_position(np.array([s * s, s * s, s * s]))
         if self._t_imu is not None:
             self._start_blend(self._t_imu)
-
-    def _calibrate(self, cp: ChainPose, ta: float) -> None:
-        """Low-pass the offset filter - chain (the cabin solution's slow error) while TS aid."""
-        pos, _, _ = self._nominal_body()
-        e = pos - cp.pos_F
-        if self._calib_t is None:
-            self._calib = e.copy()
-            self._calib_var = float(np.max(np.diag(cp.cov)[0:3] + self._cab_pos_var))
-        else:
-            a = min(1.0, max(0.0, ta - self._calib_t) / self.cfg.calibration_tau_s)
-            self._calib += a * (e - self._calib)
-            white = float(np.max(np.diag(cp.cov)[0:3] + self._cab_pos_var))
-            self._calib_var = (1 - a) ** 2 * self._calib_var + a**2 * white
-        self._calib_t = ta
 
     def _update_mode(self) -> None:
         t = self._t_imu
@@ -751,7 +556,7 @@ class StewartNavigator:
         self.last_reset_reason = reason
         self._t_init = None
         self.filter = None
-        self._fk_warm = None
+        self.chain.fk_warm = None
         self._blend_pos[:] = 0.0
         self._blend_att[:] = 0.0
         self._set_mode(Mode.INVALID, self._t_imu or 0.0)

@@ -170,6 +170,17 @@ def residual(
     return TsResidual(np.array(z), pred.jac_F[rows, :], np.diag(var), slope)
 
 
+def pose_from_points(body: Array, world: Array) -> tuple[Array, Array] | None:
+    """(pos, mat) with world = pos + mat @ body for three or more points (Kabsch, SVD)."""
+    bc, wc = body.mean(axis=0), world.mean(axis=0)
+    u, sv, vt = np.linalg.svd((world - wc).T @ (body - bc))
+    if len(body) < 3 or sv[1] < 1e-3 * sv[0]:
+        return None
+    dfix = np.diag([1.0, 1.0, float(np.sign(np.linalg.det(u @ vt)))])
+    mat = u @ dfix @ vt
+    return np.asarray(wc - mat @ bc, dtype=float), np.asarray(mat, dtype=float)
+
+
 @dataclass
 class TsObservationModel:
     """One station's observation of its prism as a filter measurement (``fusion.measurements``).

@@ -1,0 +1,190 @@
+"""The kinematic chain as an aiding source of the Stewart filter (cabin pose o A-B o legs).
+
+``ChainAiding`` keeps the newest encoder sample and a short ring of the cabin's estimates,
+evaluates ``fusion.stewart.chain_pose`` at the encoder time (the cabin pose carried to it with
+the cabin's velocity) and turns it into a pose measurement of the filter.
+
+The cabin's position error (GNSS multipath filtered by the cabin's SINS) is slow. While the
+total stations aid, the offset filter - chain is low-passed (``calibration_tau_s``); without
+them the chain's position is corrected by that offset, which is then treated as a
+Gauss-Markov process of correlation time ``cabin_error_tau_s``: it fades towards zero and
+its uncertainty grows back to the cabin's own sigma. With the total stations the chain is an
+attitude measurement only (the paper's yaw extrapolation), with a weak weight.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fusion.earth import FastFrame
+from fusion.measurements import PoseMeasurement
+from fusion.rotation import mat_from_quat
+from fusion.stewart import ChainPose, FkResult, chain_pose
+from fusion.stewart_config import StewartNavigatorConfig
+from fusion.ts_measurements import ARCSEC
+from fusion.types import ActuatorSample, Mode, NavEstimate
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class ChainMeasurement:
+    """A chain pose ready for ``InsFilter.update``; ``var_corr`` its slow (E, N, U) part."""
+
+    t: float
+    model: PoseMeasurement
+    pose: ChainPose
+    var_corr: Array
+
+
+class ChainAiding:
+    """Encoders + cabin estimates -> Stewart pose measurements, with the TS calibration."""
+
+    def __init__(
+        self, cfg: StewartNavigatorConfig, frame: FastFrame, origin_b: Array, mat_si: Array
+    ) -> None:
+        self.cfg = cfg
+        self.frame = frame
+        self._origin_b = origin_b
+        self._mat_si = mat_si
+        self.cabin: deque[NavEstimate] = deque(maxlen=64)
+        self.act: ActuatorSample | None = None
+        self.fk_warm: FkResult | None = None
+        self.cab_pos_var = np.zeros(3)
+        self.calib = np.zeros(3)
+        self.calib_var = 0.0
+        self.calib_t: float | None = None
+        self.refused = 0
+
+    def feed_actuators(self, a: ActuatorSample) -> bool:
+        """Keep the newest encoder sample; False for a refused one."""
+        if not all(math.isfinite(v) for v in (a.t, *a.ab_rad, *a.legs_m)):
+            return False
+        if self.act is None or a.t >= self.act.t:
+            self.act = a
+        return True
+
+    def feed_cabin(self, e: NavEstimate) -> None:
+        if e.mode in (Mode.INVALID, Mode.ALIGNING):
+            return
+        if self.cabin and e.t <= self.cabin[-1].t:
+            return
+        self.cabin.append(e)
+
+    def latest_cabin(self) -> NavEstimate | None:
+        return self.cabin[-1] if self.cabin else None
+
+    def _cabin_at(self, t: float) -> NavEstimate | None:
+        cab = self.cabin
+        if not cab or t - cab[-1].t > self.cfg.cabin_max_age_s or t < cab[0].t:
+            return None
+        for i in range(len(cab) - 1, -1, -1):
+            if cab[i].t <= t:
+                return cab[i]
+        return None
+
+    def pose(self, t_need: float | None = None) -> tuple[ChainPose, float] | None:
+        """The chain's Stewart pose at the newest encoder time (None: no fresh inputs)."""
+        a = self.act
+        if a is None:
+            return None
+        if t_need is not None and abs(a.t - t_need) > self.cfg.cabin_max_age_s:
+            return None
+        e = self._cabin_at(a.t)
+        if e is None:
+            return None
+        dt = a.t - e.t
+        pos_c = np.asarray(e.pos_F, dtype=float) + dt * np.asarray(e.vel_F, dtype=float)
+        mat_c = mat_from_quat(np.asarray(e.quat_Fb, dtype=float))
+        sp = np.asarray(e.sigma_pos_m, dtype=float)
+        sa = np.radians(np.asarray(e.sigma_att_deg, dtype=float))
+        if not (np.all(np.isfinite(sp)) and np.all(np.isfinite(sa))):
+            return None
+        # the cabin's position error enters the chain one to one: kept apart (slow, see above)
+        self.cab_pos_var = sp**2
+        cov_cab = np.diag(np.concatenate([np.zeros(3), sa**2]))
+        cp = chain_pose(
+            self.cfg.ab,
+            self.cfg.stewart,
+            pos_c,
+            mat_c,
+            a.ab_rad,
+            np.asarray(a.legs_m, dtype=float),
+            cov_cab,
+            self.cfg.ab_sigma_arcsec * ARCSEC,
+            self.cfg.leg_sigma_mm * 1e-3,
+            self.fk_warm,
+        )
+        if cp is None:
+            self.refused += 1
+            self.fk_warm = None
+            return None
+        self.fk_warm = cp.fk
+        return cp, a.t
+
+    def calibrate(self, cp: ChainPose, ta: float, filter_pos_F: Array) -> None:
+        """Low-pass the offset filter - chain at the encoder time while total stations aid."""
+        e = filter_pos_F - cp.pos_F
+        white = float(np.max(np.diag(cp.cov)[0:3] + self.cab_pos_var))
+        if self.calib_t is None:
+            self.calib = e.copy()
+            self.calib_var = white
+        else:
+            a = min(1.0, max(0.0, ta - self.calib_t) / self.cfg.calibration_tau_s)
+            self.calib += a * (e - self.calib)
+            self.calib_var = (1 - a) ** 2 * self.calib_var + a**2 * white
+        self.calib_t = ta
+
+    def measurement(
+        self,
+        t_need: float,
+        ts_ok: bool,
+        filter_pos_at: Callable[[float], Array | None],
+    ) -> ChainMeasurement | None:
+        """The chain pose as a filter measurement (attitude only while total stations aid)."""
+        got = self.pose(t_need)
+        if got is None:
+            return None
+        cp, ta = got
+        cov = cp.cov.copy()
+        # the cabin's attitude error is slow too: with total stations (which see the attitude
+        # on their three prisms) the chain's attitude is a weak pull, mostly on the yaw
+        floor = self.cfg.chain_att_floor_ts_deg if ts_ok else self.cfg.chain_att_floor_deg
+        cov[3:6, 3:6] += np.eye(3) * math.radians(floor) ** 2
+        pos_meas = cp.pos_F
+        var_corr = np.zeros(3)
+        if ts_ok:
+            if self.cfg.calibrate_chain:
+                pf = filter_pos_at(ta)
+                if pf is not None:
+                    self.calibrate(cp, ta, pf)
+            cov[0:3, 0:3] += np.eye(3) * 1.0
+            cov[0:3, 3:6] = 0.0
+            cov[3:6, 0:3] = 0.0
+        else:
+            if self.calib_t is None:
+                rho = 0.0
+            else:
+                rho = math.exp(-max(0.0, ta - self.calib_t) / self.cfg.cabin_error_tau_s)
+            pos_meas = cp.pos_F + rho * self.calib
+            var_corr = self.cab_pos_var * (1.0 - rho**2) + self.calib_var * rho**2
+            cov[0:3, 0:3] += np.diag(var_corr) + np.eye(3) * self.cfg.chain_pos_floor_m**2
+        lat, lon, _ = self.frame.F_to_geodetic(pos_meas)
+        mat_nF = self.frame.mat_Fn(lat, lon).T
+        rot6 = np.zeros((6, 6))
+        rot6[0:3, 0:3] = mat_nF
+        rot6[3:6, 3:6] = mat_nF
+        model = PoseMeasurement(
+            lever_b=self._origin_b,
+            pos_ecef=self.frame.F_to_ecef(pos_meas),
+            mat_nb_meas=mat_nF @ cp.mat_Fs @ self._mat_si,
+            cov=rot6 @ cov @ rot6.T,
+            name="chain",
+        )
+        return ChainMeasurement(ta, model, cp, var_corr)
