@@ -29,6 +29,7 @@ from api_schema.keys import Keys
 log = logging.getLogger("feednav.bus")
 
 ActuatorBytes = Callable[[bytes, float], None]
+DROP_WAIT_US = 4000
 
 
 def zenoh_password(out: ZenohOutput) -> str | None:
@@ -52,6 +53,11 @@ def zenoh_config(out: ZenohOutput) -> zenoh.Config:
     conf.insert_json5("listen/endpoints", json.dumps(list(out.listen)))
     conf.insert_json5("connect/endpoints", json.dumps(list(out.connect)))
     conf.insert_json5("scouting/multicast/enabled", json.dumps(out.multicast_scouting))
+    # a pose is dropped (never queued behind older ones) only after this wait, so that a
+    # starved transmit thread on a loaded host does not lose poses at once
+    conf.insert_json5(
+        "transport/link/tx/queue/congestion_control/drop/wait_before_drop", str(DROP_WAIT_US)
+    )
     if out.username:
         conf.insert_json5(
             "transport/auth/usrpwd",
