@@ -52,6 +52,7 @@ from fusion.error_model import (
 from fusion.history import NominalHistory
 from fusion.measurements import MeasurementModel, NominalState
 from fusion.rotation import mat_from_quat
+from fusion.smoother import RtsRecorder
 from fusion.strapdown import Strapdown
 from fusion.types import ImuSample
 
@@ -126,6 +127,7 @@ class InsFilter:
         self._Qc = noise_matrix(cfg.spec)
         self.history = NominalHistory(cfg.history_s)
         self._keep_history = cfg.history_s > 0.0
+        self.recorder: RtsRecorder | None = None
         self.gate_rejections: dict[str, int] = defaultdict(int)
         self.skipped_samples = 0
         self.resets = 0
@@ -294,7 +296,12 @@ class InsFilter:
         f_n = np.array(self._acc_f) / T
         F = system_matrix(sd.lat, sd.h, self.vel_n, f_n, self.mat_nb, self.spec)
         Phi, Qd = discretize_series(F, self._Qc, T)
+        rec = self.recorder
+        if rec is not None:
+            rec.close(self.P)
         self.P = kalman.predict(self.P, Phi, Qd)
+        if rec is not None:
+            rec.epoch(sd.t, self._state_tuple(), self.P, Phi)
         self.p_version += 1
         self.F_last = F
         self._acc_dt = 0.0
@@ -352,6 +359,8 @@ class InsFilter:
         self.P = 0.5 * (Pn + Pn.T)
         self.p_version += 1
         self._feedback(dx)
+        if self.recorder is not None:
+            self.recorder.correction(dx)
         return UpdateResult(
             applied=True,
             accepted=tuple(acc_names),
@@ -399,6 +408,17 @@ class InsFilter:
             )
         )
 
+    # -- smoothing -----------------------------------------------------------------------
+    def _state_tuple(self) -> tuple[float, ...]:
+        sd = self.sd
+        return (sd.lat, sd.lon, sd.h, sd.ve, sd.vn, sd.vu, *sd.q, *self._bg, *self._ba)
+
+    def attach_recorder(self, rec: RtsRecorder) -> None:
+        """Record from now on for ``fusion.smoother.rts_smooth`` (the current state opens it)."""
+        self.flush()
+        self.recorder = rec
+        rec.epoch(self.sd.t, self._state_tuple(), self.P, _EYE)
+
     # -- misc ----------------------------------------------------------------------------
     def reset(
         self,
@@ -413,6 +433,7 @@ class InsFilter:
         accel_bias: Array | None = None,
     ) -> None:
         self.resets += 1
+        self.recorder = None  # a smoothing segment ends at a reset
         self._init(t, lat, lon, h, vel_n, quat_nb, P0, gyro_bias, accel_bias)
 
     def sigma_att(self) -> Array:

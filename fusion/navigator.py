@@ -41,7 +41,15 @@ from fusion.measurements import (
     Stacked,
     ZeroVelocity,
 )
-from fusion.rotation import QuatT, mat_from_quat, quat_from_mat, quat_from_rotvec_t, quat_mult_t
+from fusion.rotation import (
+    QuatT,
+    mat_from_quat,
+    quat_from_mat,
+    quat_from_rotvec_t,
+    quat_mult_t,
+    ypr_from_mat,
+)
+from fusion.smoother import RtsRecorder, rts_smooth
 from fusion.types import GnssFix, ImuSample, Mode, NavEstimate, NavStatus, SourceCounters
 
 Array = NDArray[np.float64]
@@ -89,6 +97,7 @@ class CabinNavigatorConfig:
     reject_streak_s: float = 3.0
     cov_interval_s: float = 0.1
     output_every: int = 1
+    smoother: bool = False  # record for smoothed() (replays; memory grows with the run)
     body: str = "cabin"
 
 
@@ -150,6 +159,7 @@ class CabinNavigator:
         self._sig_att_deg: tuple[float, float, float] = (math.inf,) * 3
         self._last: NavEstimate | None = None
         self._imu_gaps = 0
+        self._segments: list[tuple[InsFilter, RtsRecorder]] = []
         self._src: tuple[str, ...] = ()
         self._floor_names: tuple[str, ...] = ()
         self._floor: tuple[Array, Array] | None = None
@@ -274,6 +284,10 @@ class CabinNavigator:
             self.filt = InsFilter(self._fcfg, t, lat, lon, h, vel, quat_from_mat(C), P0)
         else:
             self.filt.reset(t, lat, lon, h, vel, quat_from_mat(C), P0)
+        if cfg.smoother:
+            rec = RtsRecorder()
+            self.filt.attach_recorder(rec)
+            self._segments.append((self.filt, rec))
         # the epoch is in the past: bring the state to the newest IMU time
         for b in self._recent:
             if b.t > t:
@@ -583,6 +597,52 @@ class CabinNavigator:
         )
         self._last = est
         return est
+
+    def smoothed(self) -> list[NavEstimate]:
+        """RTS-smoothed cabin poses at the covariance epochs since alignment (``smoother``
+        must be set in the config); one list over all segments between resets."""
+        out: list[NavEstimate] = []
+        for f, rec in self._segments:
+            P_last = f.P if f.recorder is rec else None
+            if P_last is None and len(rec.P_post) < len(rec):
+                rec.P_post.append(rec.P_prior[-1])
+            for s in rts_smooth(rec, P_last):
+                out.append(self._pose(s.t, s.lat, s.lon, s.h, s.vel_n, s.quat_nb, s.P))
+        return out
+
+    def _pose(
+        self, t: float, lat: float, lon: float, h: float, vel_n: Array, q_ni: Array, P: Array
+    ) -> NavEstimate:
+        """A NavEstimate of the cabin point from an IMU state (numpy; not the hot path)."""
+        C_ni = mat_from_quat(q_ni)
+        m_Fn = self.frame.mat_Fn(lat, lon)
+        C_Fi = m_Fn @ C_ni
+        C_Fc = C_Fi @ self._mat_ic
+        pos = self.frame.geodetic_to_F(lat, lon, h) + C_Fi @ np.array(self._origin_i)
+        vel = m_Fn @ vel_n
+        q = quat_from_mat(C_Fc)
+        ypr = np.degrees(ypr_from_mat(C_Fc))
+        rm, rn = earth.radii(lat)
+        d = np.diag(P)
+        sp = np.sqrt(
+            np.maximum([d[7] * ((rn + h) * math.cos(lat)) ** 2, d[6] * (rm + h) ** 2, d[8]], 0)
+        )
+        sa = np.degrees(sigma_ypr(P[0:3, 0:3], C_ni @ self._mat_ic))
+        fp, fa = self._floors()
+        sp = np.sqrt(sp**2 + fp**2)
+        sa = np.sqrt(sa**2 + np.degrees(fa) ** 2)
+        return NavEstimate(
+            t=t,
+            body=self.cfg.body,
+            pos_F=(float(pos[0]), float(pos[1]), float(pos[2])),
+            vel_F=(float(vel[0]), float(vel[1]), float(vel[2])),
+            quat_Fb=(float(q[0]), float(q[1]), float(q[2]), float(q[3])),
+            ypr_deg=(float(ypr[0]), float(ypr[1]), float(ypr[2])),
+            sigma_pos_m=(float(sp[0]), float(sp[1]), float(sp[2])),
+            sigma_att_deg=(float(sa[0]), float(sa[1]), float(sa[2])),
+            mode=Mode.GNSS_INS,
+            sources=(),
+        )
 
     def estimate(self, now: float | None = None) -> NavEstimate | None:
         """The newest estimate (None before the first attitude); ``now`` checks the IMU timeout."""
