@@ -107,6 +107,7 @@ def rts_smooth(rec: RtsRecorder, P_last: Array | None = None) -> list[SmoothedSt
         rec.close(P_last)
     out: list[SmoothedState] = [None] * n  # type: ignore[list-item]
     D_post = np.zeros(15)
+    D_next = np.zeros(15)
     Ps = rec.P_post[-1]
     for k in range(n - 1, -1, -1):
         if k < n - 1:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 
 import numpy as np
 
@@ -18,9 +19,9 @@ def test_smoother_bridges_an_outage_better_than_the_filter() -> None:
     nav, out = _run(sc, CabinNavigator(cfg))
     sm = nav.smoothed()
     assert len(sm) > 500
-    assert all(b.t > a.t for a, b in zip(sm, sm[1:], strict=False))
-    t, dp, da = fs.errors(sc.truth, out)
-    ts, dps, das = fs.errors(sc.truth, sm)
+    assert all(b.t > a.t for a, b in itertools.pairwise(sm))
+    t, dp, _ = fs.errors(sc.truth, out)
+    ts, dps, _ = fs.errors(sc.truth, sm)
     w = (t - sc.truth.t[0] > 72) & (t - sc.truth.t[0] < 80)
     ws = (ts - sc.truth.t[0] > 72) & (ts - sc.truth.t[0] < 80)
     # errors: the smoothed solution in the gap is no worse, its stated sigma much smaller
