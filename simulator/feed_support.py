@@ -154,7 +154,8 @@ class FeedSupportTruth:
         self.base_joints = np.asarray(st.base_joints_m, dtype=float)
         self.platform_joints = np.asarray(st.platform_joints_m, dtype=float)
         self.home = np.asarray(st.home_s_in_base_m, dtype=float)
-        self.origin_ecef = tuple(float(v) for v in cfg.site.origin_ecef_m)
+        ox, oy, oz = (float(v) for v in cfg.site.origin_ecef_m)
+        self.origin_ecef: tuple[float, float, float] = (ox, oy, oz)
         plan = d["plan"]
         self.yaw0 = math.radians(float(plan["yaw_deg"]))
         self.tilt_share = float(plan["cabin_tilt_share"])
@@ -165,7 +166,7 @@ class FeedSupportTruth:
         margin = 2.0
         step = float(plan["grid_s"])
         n = math.ceil((self.t_end - self.t_begin + 2 * margin) / step) + 1
-        self.t_grid = self.t_begin - margin + step * np.arange(n)
+        self.t_grid: Array = self.t_begin - margin + step * np.arange(n, dtype=float)
         self._sky_setup(margin)
         s_hat = self.pointing(self.t_grid)
         cab_pos, cab_ypr, st_pos, st_ypr = self._plan(s_hat)
@@ -246,7 +247,7 @@ class FeedSupportTruth:
         src = self.scn.data["source"]
         step = float(src["sky_step_s"])
         n = math.ceil((self.t_end - self.t_begin + 2 * margin + 2 * step) / step) + 1
-        t = self.t_begin - margin - step + step * np.arange(n)
+        t: Array = self.t_begin - margin - step + step * np.arange(n, dtype=float)
 
         def track(offset: float) -> CubicSpline:
             az, za = source_az_za(

@@ -154,7 +154,7 @@ class Instrument:
         if rpc == 2148:  # TMC_SetAtmPpm
             if req.params:
                 try:
-                    self.ppm_set = float(req.params[0])  # type: ignore[arg-type]
+                    self.ppm_set = float(str(req.params[0]))
                 except (TypeError, ValueError):
                     return reply(t + self.turn, 2)  # GRC_IVPARAM
             return reply(t + self.turn, RC_OK)

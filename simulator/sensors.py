@@ -50,7 +50,7 @@ def quantise(x: Array, quantum: float) -> Array:
 class ImuOutput:
     dtheta: Array
     dvel: Array
-    keep: Array  # bool: frame sent (False: lost)
+    keep: NDArray[np.bool_]  # frame sent (False: lost)
     t_rx: Array
     gyro_bias: Array  # rad/s, for the record
     accel_bias: Array  # m/s^2
@@ -90,8 +90,8 @@ def imu_model(
         a = dv @ ma.T + ba * dt + rng.standard_normal((n, 3)) * vrw * math.sqrt(dt)
         g = quantise(g, float(p["gyro_quantum_rad"]))
         a = quantise(a, float(p["accel_quantum_mps"]))
-        keep = rng.uniform(size=n) >= float(p["drop_prob"])
-        jitter = rng.exponential(max(float(p["rx_jitter_s"]), 1e-12), n)
+        keep = np.asarray(rng.uniform(0.0, 1.0, n) >= float(p["drop_prob"]), dtype=bool)
+        jitter = np.asarray(rng.exponential(max(float(p["rx_jitter_s"]), 1e-12), n), dtype=float)
     else:
         bg = np.zeros((n, 3))
         ba = np.zeros((n, 3))

@@ -93,7 +93,7 @@ def imu_chunk(
     for i in range(t_end.size):
         if keep[i]:
             out.t.append(float(t_rx[i]))
-            out.data.append(encode_frame(g[i], a[i], k0 + i, temp_c=temp))  # type: ignore[arg-type]
+            out.data.append(encode_frame(g[i], a[i], k0 + i, temp_c=temp))
     return out
 
 
