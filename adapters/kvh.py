@@ -144,6 +144,11 @@ class KvhDecoder:
 
     Frames whose status is not all-valid are dropped (reason ``status``) unless
     ``keep_invalid`` is set, in which case they are passed on with ``valid=False``.
+
+    ``max_rate_factor`` (live use): a source sending faster than ``max_rate_factor * rate_hz``
+    on average (a flood, a misconfigured rate) would date its frames ahead of the host clock
+    by the counter; frames beyond a token bucket (refilled at that rate, ``burst_s`` deep,
+    on receive time) are dropped as ``over_rate`` and do not advance the counter.
     """
 
     def __init__(
@@ -154,8 +159,14 @@ class KvhDecoder:
         accel_range_g: float = 50.0,
         keep_invalid: bool = False,
         smoothing_gain: float = 0.01,
+        max_rate_factor: float | None = None,
+        burst_s: float = 0.5,
     ) -> None:
         self.rate_hz = float(rate_hz)
+        self.max_rate_factor = max_rate_factor
+        self._bucket_cap = max(2.0, self.rate_hz * burst_s)
+        self._tokens = self._bucket_cap
+        self._tokens_t: float | None = None
         self.dt = 1.0 / self.rate_hz
         self.sensor = sensor
         self.max_dtheta = math.radians(gyro_range_deg_s) * self.dt
@@ -177,6 +188,8 @@ class KvhDecoder:
         self._in_junk = False
         self._last_seq = None
         self._last_rx = None
+        self._tokens = self._bucket_cap
+        self._tokens_t = None
         self.clock.reset()
 
     def feed(self, data: bytes, t_rx: float) -> list[ImuSample]:
@@ -222,6 +235,11 @@ class KvhDecoder:
         if steps < 0:
             self.stats.drop("out_of_order")
             return None
+        if self.max_rate_factor is not None and not self._admit(t_rx):
+            self.stats.drop("over_rate")
+            self._last_seq = seq
+            self._last_rx = t_rx
+            return None
         self._last_seq = seq
         self._last_rx = t_rx
         self._n += steps
@@ -255,6 +273,19 @@ class KvhDecoder:
             t=t, dt=self.dt, dtheta=(gx, gy, gz), dvel=(ax, ay, az),
             seq=seq, valid=valid, gap=gap, sensor=self.sensor,
         )
+
+    def _admit(self, t_rx: float) -> bool:
+        """Take a token for a frame received at ``t_rx``; False when the bucket is empty."""
+        assert self.max_rate_factor is not None
+        if self._tokens_t is not None and t_rx > self._tokens_t:
+            refill = (t_rx - self._tokens_t) * self.rate_hz * self.max_rate_factor
+            self._tokens = min(self._bucket_cap, self._tokens + refill)
+        if self._tokens_t is None or t_rx > self._tokens_t:
+            self._tokens_t = t_rx
+        if self._tokens < 1.0:
+            return False
+        self._tokens -= 1.0
+        return True
 
     def _steps(self, seq: int, t_rx: float) -> int:
         """Return frames elapsed since the last one: the sequence step, unwrapped by time.

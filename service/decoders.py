@@ -29,6 +29,8 @@ from api_schema.config import (
 from service.pipeline import Sample
 
 ZENOH_ACTUATORS_STREAM = "actuators@zenoh"
+# an IMU sending faster than this times its configured rate has the excess dropped (over_rate)
+IMU_MAX_RATE_FACTOR = 1.1
 
 
 class Decoder(Protocol):
@@ -45,6 +47,7 @@ def make_decoder(s: Sensor) -> Decoder | GeoComCaptureDecoder:
             s.name,
             gyro_range_deg_s=s.spec.gyro_range_deg_s,
             accel_range_g=s.spec.accel_range_g,
+            max_rate_factor=IMU_MAX_RATE_FACTOR,
         )
     if isinstance(s, GnssSensor):
         return NmeaDecoder(s.name)
