@@ -18,11 +18,14 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
+import os
 import socket
 import threading
 import time
+import tty
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -50,6 +53,55 @@ from simulator.inertial import EarthF
 
 Vec = tuple[float, float, float]
 GEOID_SEP_M = -30.0
+
+
+class PtyPort:
+    """A serial device that can vanish: a pseudo-terminal behind a stable symlink.
+
+    ``unplug()`` closes the master side (the reader sees the line hang up) and removes the
+    link; ``plug()`` opens a new pseudo-terminal and points the link at it.
+    """
+
+    def __init__(self, link: Path) -> None:
+        self.link = link
+        self.master: int | None = None
+        self.lock = threading.Lock()
+        self.plug()
+
+    @property
+    def url(self) -> str:
+        return f"serial://{self.link}?baud=115200"
+
+    def plug(self) -> None:
+        with self.lock:
+            master, slave = os.openpty()
+            tty.setraw(slave)
+            os.set_blocking(master, False)
+            tmp = self.link.with_name(self.link.name + ".new")
+            with contextlib.suppress(FileNotFoundError):
+                tmp.unlink()
+            tmp.symlink_to(os.ttyname(slave))
+            os.replace(tmp, self.link)
+            os.close(slave)  # the device node stays while the master is open
+            self.master = master
+
+    def unplug(self) -> None:
+        with self.lock:
+            if self.master is not None:
+                os.close(self.master)
+                self.master = None
+            with contextlib.suppress(FileNotFoundError):
+                self.link.unlink()
+
+    def write(self, data: bytes) -> None:
+        with self.lock:
+            if self.master is None:
+                return
+            with contextlib.suppress(BlockingIOError, OSError):
+                os.write(self.master, data)
+
+    def close(self) -> None:
+        self.unplug()
 
 
 def udp_target(transport: str) -> tuple[str, int]:
@@ -246,11 +298,13 @@ class Plant:
         assert self._stop is not None
         t0 = time.time()
         k = 0
+        cur = self.rate_factor.get(name, 1.0)
         while not self._stop.is_set():
             f = self.rate_factor.get(name, 1.0)
-            period = 1.0 / (rate * f)
             now = time.time()
-            due = t0 + k * period
+            if f != cur:  # a new rate: a new grid from now
+                cur, t0, k = f, now, 0
+            due = t0 + k / (rate * f)
             if due > now:
                 await asyncio.sleep(due - now)
                 continue
@@ -259,11 +313,9 @@ class Plant:
                 due = now
             tick(k, due)
             k += 1
-            if f != self.rate_factor.get(name, 1.0):
-                t0, k = time.time(), 0
 
     def _imu_task(self, s: ImuSensor) -> Any:
-        target = udp_target(s.transport) if s.transport.startswith("udp://") else None
+        target = self._targets.get(s.name)
         seq = [0]
 
         def tick(_: int, __: float) -> None:
@@ -273,7 +325,7 @@ class Plant:
         return self._periodic(s.rate_hz, s.name, tick)
 
     def _gnss_task(self, s: GnssSensor) -> Any:
-        target = udp_target(s.transport)
+        target = self._targets.get(s.name)
         period = 1.0 / s.rate_hz
 
         def tick(_: int, due: float) -> None:
@@ -284,7 +336,7 @@ class Plant:
         return self._periodic(s.rate_hz, s.name, tick)
 
     def _weather_task(self, s: WeatherSensor) -> Any:
-        target = udp_target(s.transport)
+        target = self._targets.get(s.name)
 
         def tick(_: int, __: float) -> None:
             t, p, h = self.weather
@@ -293,7 +345,7 @@ class Plant:
         return self._periodic(s.rate_hz, s.name, tick)
 
     def _actuator_task(self, s: ActuatorSensor) -> Any:
-        target = udp_target(s.transport)
+        target = self._targets.get(s.name)
         legs = self.truth.legs.tolist()
 
         def tick(_: int, due: float) -> None:
