@@ -135,3 +135,11 @@ def test_write_atomic_replaces_whole_and_leaves_no_temp(tmp_path: Path) -> None:
     assert p.read_text() == "a = 2\n"
     assert oct(p.stat().st_mode & 0o777) == oct(0o600)
     assert [x.name for x in p.parent.iterdir()] == ["c.toml"]
+
+
+def test_readme_reference_table_is_current() -> None:
+    from service.settings import config_reference_markdown
+
+    text = (REPO / "README.md").read_text()
+    a, b = "<!-- config-reference:start -->\n", "<!-- config-reference:end -->"
+    assert text[text.index(a) + len(a) : text.index(b)] == config_reference_markdown()
