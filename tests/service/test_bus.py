@@ -144,3 +144,34 @@ async def test_stop_while_client_waits(tmp_path: Path) -> None:
     await asyncio.wait_for(task, 10.0)
     assert time.monotonic() - t0 < 5.0
     assert not svc.ready and threading.active_count() >= 1
+
+
+async def test_readme_controller_example_receives_poses(tmp_path: Path) -> None:
+    import re
+    import subprocess
+    import sys
+
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    code = re.search(r"A controller in ten lines.*?```python\n(.*?)```", readme, re.S)
+    assert code is not None
+    port = free_port()
+    src = code.group(1).replace("tcp/127.0.0.1:7447", f"tcp/127.0.0.1:{port}")
+    src = src.replace("time.sleep(10)", "time.sleep(4)")
+    svc = Service(service_config(tmp_path, zenoh_port=port), api_key=None)
+    assert await svc.start(asyncio.Event())
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable, "-c", src, stdout=subprocess.PIPE, stderr=subprocess.STDOUT
+    )
+    try:
+        for i in range(150):
+            svc._on_estimate(estimate("cabin", 2000.0 + 0.02 * i), i)
+            await asyncio.sleep(0.02)
+        out, _ = await asyncio.wait_for(proc.communicate(), 20)
+    finally:
+        if proc.returncode is None:
+            proc.kill()
+            await proc.wait()
+        await svc.shutdown()
+    lines = [ln for ln in out.decode().splitlines() if ln.startswith("cabin ")]
+    assert len(lines) > 20, out.decode()
+    assert "ts_ins" in lines[-1] and "'z': 160.5" in lines[-1]
