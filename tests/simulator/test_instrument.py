@@ -145,3 +145,20 @@ def test_fog_loses_lock_and_the_driver_relocks(truth: FeedSupportTruth) -> None:
     ]
     rcs = {r.rc for t, r in replies if r is not None and ta + 21 < t < ta + 49}
     assert 1292 in rcs and 8710 in rcs
+
+
+def test_paper_mode_cycle_and_10_ms_delay(truth: FeedSupportTruth) -> None:
+    s = _station(truth)
+    ta = truth.scn.t_start + 100
+    inst = make_instrument(truth, s, truth.scn.data["ts"], 3, ta)
+    inst.locked = True
+    t, meas, lat = ta, [], []
+    for trid in range(1, 30):
+        req = parse_request(encode_request(2108, (100, 1), trid))
+        assert req is not None
+        t_rep, _, info = inst.handle(req, t)
+        meas.append(info["t_meas"])
+        lat.append(t_rep - info["t_meas"])
+        t = t_rep + 1.4  # the driver's poll interval
+    np.testing.assert_allclose(np.diff(meas), 2.4, atol=1e-9)
+    assert min(lat) >= 0.009 and max(lat) <= 0.011

@@ -126,3 +126,29 @@ async def test_live_streams_sensors_and_answers_geocom(tmp_path: Path) -> None:
         await asyncio.wait_for(task, 10.0)
         for so in socks.values():
             so.close()
+
+
+def test_live_segments_join_smoothly() -> None:
+    """The run loops by changing source back to the track start: no jump at the seam."""
+    import numpy as np
+
+    from simulator.live import Segments
+
+    scn = Scenario.load("paper")
+    segs = Segments(scn, scenario_config(scn), 0, 1.8e9, track_s=20.0)
+    first = segs.segs[0]
+    second = segs.next_segment()
+    t = np.array([first.t_end - 0.5, first.t_end, first.t_end + 0.5])
+    assert segs.at(float(t[0])) is first and segs.at(float(t[2])) is second
+    for a, b in ((first.cabin, second.cabin), (first.stewart, second.stewart)):
+        sa, sb = a.state(t[:2]), b.state(t[:2])
+        np.testing.assert_allclose(sa.pos, sb.pos, atol=1e-6)
+        np.testing.assert_allclose(sa.vel, sb.vel, atol=1e-6)
+        np.testing.assert_allclose(sa.acc, sb.acc, atol=1e-5)
+        np.testing.assert_allclose(sa.ypr, sb.ypr, atol=1e-8)
+    # and the second segment really changes source: back to the scenario's track start
+    a2, z2 = second.source_az_za(np.array([second.scn.t_start + 180.0]))
+    a1, z1 = first.source_az_za(np.array([first.scn.t_start + 180.0]))
+    np.testing.assert_allclose([a2[0], z2[0]], [a1[0], z1[0]], atol=1e-9)
+    a0, _ = first.source_az_za(np.array([first.t_end]))
+    assert abs(float(a0[0] - a2[0])) > np.radians(0.05)  # the sky moved on; the plan goes back

@@ -220,3 +220,12 @@ def test_weather_1_hz_and_atmospheric_ppm_in_the_fast_range(truth: FeedSupportTr
     assert np.std([x.temp_c for x in out] - temp) == pytest.approx(0.1, rel=0.3)
     ppm = truth.atm_ppm(np.array([x.t for x in out]))
     assert np.all((ppm > 21) & (ppm < 48))
+
+
+def test_encoder_noise_is_0_4_arcsec_and_1_mm() -> None:
+    p = {"ab_sigma_arcsec": 0.4, "leg_sigma_mm": 1.0}
+    ab, legs = sensors.encoder_noise(np.random.default_rng(0), 20000, p)
+    assert np.std(ab) / sensors.ARCSEC == pytest.approx(0.4, rel=0.03)
+    assert np.std(legs) * 1e3 == pytest.approx(1.0, rel=0.03)
+    ab0, legs0 = sensors.encoder_noise(np.random.default_rng(0), 10, p, errors=False)
+    assert not ab0.any() and not legs0.any()
