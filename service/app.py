@@ -40,6 +40,7 @@ from service.settings import (
     restart_needed,
     save_config,
 )
+from service.stats import Histogram
 
 log = logging.getLogger("feednav.service")
 
@@ -101,7 +102,7 @@ class Service:
         self.decimator = PoseDecimator(cfg.output.pose_rate_hz)
         self.fusion = FusionTask(self.pipeline, self.decimator, sink=self._on_estimate)
         self.bus = ZenohBus(cfg.output, on_actuators=self._on_zenoh_actuators)
-        self.metrics_ = Metrics(self.health, lambda: self.fusion.stats)
+        self.metrics_ = Metrics(self.health, lambda: self.fusion.stats, self._histograms)
         self.links = SensorLinks(
             cfg, self.bank, self._link_chunk, self._samples, self._ppm_for_instrument
         )
@@ -116,6 +117,8 @@ class Service:
         self._tasks: list[asyncio.Task[Any]] = []
         self.watchdog_s = max(cfg.filter.imu_timeout_s, 2.0 / cfg.output.pose_rate_hz, 0.2)
         self.watchdog_publications = 0
+        self.loop_lag = Histogram()
+        self.pose_age: dict[str, Histogram] = {"cabin": Histogram(), "stewart": Histogram()}
         self.problems: list[str] = []
         self.config_generation = 0
         self._last_weather: tuple[float, float, float] | None = None
@@ -136,6 +139,22 @@ class Service:
 
     def pose(self, body: str) -> Pose | None:
         return self.last_pose.get(body)
+
+    def _histograms(self) -> dict[str, tuple[str, dict[str, str], Histogram]]:
+        out: dict[str, tuple[str, dict[str, str], Histogram]] = {
+            "feednav_loop_lag_seconds": (
+                "how late a 20 ms timer fired (event-loop blocking)",
+                {},
+                self.loop_lag,
+            )
+        }
+        for body, h in self.pose_age.items():
+            out[f"feednav_pose_age_seconds{{{body}}}"] = (
+                "publication time less the pose's time",
+                {"body": body},
+                h,
+            )
+        return out
 
     def metrics(self) -> tuple[bytes, str]:
         return self.metrics_.render()
@@ -217,13 +236,20 @@ class Service:
         p = pose_from_estimate(e, seq)
         self.last_pose[e.body] = p
         self.bus.publish_pose(e.body, pose_bytes(p))
+        age = self.pose_age.get(e.body)
+        if age is not None:
+            # host time at publication less the pose's time: IMU smoothing + queue + fusion
+            age.observe(max(0.0, time.time() - e.t))
 
     async def _watchdog(self) -> None:
         """A body without a new estimate for ``watchdog_s`` has its last pose repeated at the
         pose rate with mode ``invalid`` (same seq and t: nothing new is claimed)."""
         period = 1.0 / self._cfg.output.pose_rate_hz
         while True:
+            t0 = time.perf_counter()
             await asyncio.sleep(period)
+            # how late the loop woke us: what any blocking step cost everyone else
+            self.loop_lag.observe(max(0.0, time.perf_counter() - t0 - period))
             now = time.time()
             for body, wall in list(self.fusion.latest_wall.items()):
                 last = self.last_pose.get(body)
@@ -339,6 +365,8 @@ class Service:
                 "mean_step_s": fs.step_sum_s / fs.steps if fs.steps else None,
                 "navigator_errors": dict(self.pipeline.stats.errors),
                 "watchdog_publications": self.watchdog_publications,
+                "loop_lag": self.loop_lag.as_dict(),
+                "pose_age": {b: h.as_dict() for b, h in self.pose_age.items()},
             },
         )
 

@@ -20,12 +20,19 @@ from prometheus_client.registry import Collector
 from api_schema.health import Health
 from fusion.types import Mode
 from service.fusion_task import STEP_BUCKETS_S, FusionStats
+from service.stats import Histogram
 
 
 class ServiceCollector(Collector):
-    def __init__(self, health: Callable[[], Health], fusion: Callable[[], FusionStats]) -> None:
+    def __init__(
+        self,
+        health: Callable[[], Health],
+        fusion: Callable[[], FusionStats],
+        histograms: Callable[[], dict[str, tuple[str, dict[str, str], Histogram]]] | None = None,
+    ) -> None:
         self._health = health
         self._fusion = fusion
+        self._histograms = histograms
 
     def collect(self) -> Iterator[Metric]:
         h = self._health()
@@ -131,12 +138,26 @@ class ServiceCollector(Collector):
         records = h.capture.get("records")
         if isinstance(records, int):
             yield CounterMetricFamily("feednav_capture_records", "records written", value=records)
+        if self._histograms is not None:
+            fams: dict[str, HistogramMetricFamily] = {}
+            for name, (doc, labels, hist) in self._histograms().items():
+                metric = name.split("{")[0]
+                fam = fams.get(metric)
+                if fam is None:
+                    fam = fams[metric] = HistogramMetricFamily(metric, doc, labels=list(labels))
+                fam.add_metric(list(labels.values()), hist.cumulative(), sum_value=hist.total)
+            yield from fams.values()
 
 
 class Metrics:
-    def __init__(self, health: Callable[[], Health], fusion: Callable[[], FusionStats]) -> None:
+    def __init__(
+        self,
+        health: Callable[[], Health],
+        fusion: Callable[[], FusionStats],
+        histograms: Callable[[], dict[str, tuple[str, dict[str, str], Histogram]]] | None = None,
+    ) -> None:
         self.registry = CollectorRegistry(auto_describe=False)
-        self.registry.register(ServiceCollector(health, fusion))
+        self.registry.register(ServiceCollector(health, fusion, histograms))
 
     def render(self) -> tuple[bytes, str]:
         return generate_latest(self.registry), CONTENT_TYPE_LATEST

@@ -65,6 +65,9 @@ async def test_probes_health_metrics_docs(svc: Service) -> None:
         assert m.status_code == 200 and m.headers["content-type"].startswith("text/plain")
         assert "feednav_ready 1.0" in m.text
         assert "feednav_fusion_step_seconds_bucket" in m.text
+        assert "feednav_loop_lag_seconds_bucket" in m.text
+        assert 'feednav_pose_age_seconds_count{body="cabin"}' in m.text
+        assert h["fusion"]["loop_lag"]["n"] >= 0
         assert (await c.get("/docs")).status_code == 200
         paths = (await c.get("/openapi.json")).json()["paths"]
         assert {"/health", "/pose/{body}", "/config", "/metrics"} <= set(paths)
