@@ -61,26 +61,52 @@ _EYE = np.eye(N_STATES)
 
 
 def _block_nis(S: Array, z: Array, blocks: tuple[tuple[str, int, int], ...]) -> list[float]:
-    """NIS of each block on its own (batched when the blocks have equal size)."""
-    sizes = {i1 - i0 for _, i0, i1 in blocks}
-    try:
-        if len(blocks) > 1 and len(sizes) == 1 and blocks[-1][2] == len(z):
-            m = sizes.pop()
-            nb = len(blocks)
-            if blocks[0][1] == 0 and all(b[1] == k * m for k, b in enumerate(blocks)):
-                Sb = np.empty((nb, m, m))
-                for k in range(nb):
-                    Sb[k] = S[k * m : (k + 1) * m, k * m : (k + 1) * m]
-                zb = z.reshape(nb, m)
-                sol = np.linalg.solve(Sb, zb[:, :, None])[:, :, 0]
-                return [float(v) for v in np.einsum("ij,ij->i", zb, sol)]
-        out = []
-        for _, i0, i1 in blocks:
+    """NIS of each block on its own (closed form for blocks of 1 to 3 rows)."""
+    out: list[float] = []
+    Sl: list[list[float]] | None = None
+    zl = z.tolist()
+    for _, i0, i1 in blocks:
+        m = i1 - i0
+        if m > 3:
             zb = z[i0:i1]
-            out.append(float(zb @ np.linalg.solve(S[i0:i1, i0:i1], zb)))
-        return out
-    except np.linalg.LinAlgError:
-        return [math.inf] * len(blocks)
+            try:
+                out.append(float(zb @ np.linalg.solve(S[i0:i1, i0:i1], zb)))
+            except np.linalg.LinAlgError:
+                out.append(math.inf)
+            continue
+        if Sl is None:
+            Sl = S.tolist()
+        out.append(_nis_small(Sl, zl, i0, m))
+    return out
+
+
+def _nis_small(S: list[list[float]], z: list[float], i: int, m: int) -> float:
+    if m == 1:
+        s = S[i][i]
+        return z[i] * z[i] / s if s > 0.0 else math.inf
+    if m == 2:
+        a, b, d = S[i][i], S[i][i + 1], S[i + 1][i + 1]
+        det = a * d - b * b
+        if det <= 0.0:
+            return math.inf
+        x, y = z[i], z[i + 1]
+        return (d * x * x - 2.0 * b * x * y + a * y * y) / det
+    r0, r1, r2 = S[i], S[i + 1], S[i + 2]
+    a, b, c = r0[i], r0[i + 1], r0[i + 2]
+    d, e, f = r1[i + 1], r1[i + 2], r2[i + 2]
+    # inverse of the symmetric [[a b c] [b d e] [c e f]] by cofactors
+    A = d * f - e * e
+    B = c * e - b * f
+    C = b * e - c * d
+    det = a * A + b * B + c * C
+    if det <= 0.0:
+        return math.inf
+    D = a * f - c * c
+    E = b * c - a * e
+    G = a * d - b * b
+    x, y, w = z[i], z[i + 1], z[i + 2]
+    q = A * x * x + D * y * y + G * w * w + 2.0 * (B * x * y + C * x * w + E * y * w)
+    return q / det
 
 
 @dataclass(frozen=True, slots=True)
@@ -322,7 +348,7 @@ class InsFilter:
         if lag > 1e-6:
             H = H - (H @ self.F_last) * lag
         z, R = meas.z, meas.R
-        if not (np.all(np.isfinite(z)) and np.all(np.isfinite(H)) and np.all(np.isfinite(R))):
+        if not math.isfinite(float(z.sum()) + float(H.sum()) + float(R.sum())):
             return UpdateResult(applied=False)
         P = self.P
         PHt = P @ H.T

@@ -115,7 +115,13 @@ class AntennaPositions:
         C = state.mat_nb
         lev = np.array([self.levers_b[n] for n in names])  # (k, 3)
         arms = lev @ C.T  # (k, 3) in n
-        meas = np.array([earth.geodetic_to_ecef_t(*self.fixes[n][:3]) for n in names])
+        g = np.array([self.fixes[n][:3] for n in names])  # (k, 3) lat, lon, h
+        sl, cl = np.sin(g[:, 0]), np.cos(g[:, 0])
+        rn = earth.A / np.sqrt(1.0 - earth.E2 * sl * sl)
+        meas = np.empty((k, 3))
+        meas[:, 0] = (rn + g[:, 2]) * cl * np.cos(g[:, 1])
+        meas[:, 1] = (rn + g[:, 2]) * cl * np.sin(g[:, 1])
+        meas[:, 2] = (rn * (1.0 - earth.E2) + g[:, 2]) * sl
         r_imu = np.array(earth.geodetic_to_ecef_t(state.lat, state.lon, state.h))
         z = ((r_imu - meas) @ men + arms).ravel()
         H = np.zeros((3 * k, N_STATES))

@@ -1,0 +1,114 @@
+"""Cost of the navigation core: per IMU step, per update, and cabin replay speed.
+
+Run: .venv/bin/python bench/bench_fusion.py [--duration 120] [--rate 200]
+
+CPU time of this process (time.process_time), so the figures hold on a busy machine: one
+core. The scenario is the tests' compact truth (tests/fusion/fusion_scenario.py): a cabin
+swaying on its cables, the seed paper's Table 1 IMU, six antennas at 6.5 m radius with
+6 / 8.5 mm noise (half white, half 60 s Gauss-Markov) and 10-300 ms receiver latency.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from fusion.measurements import AntennaPositions
+from fusion.navigator import CabinNavigator
+from fusion.types import GnssFix, ImuSample
+from tests.fusion import fusion_scenario as fs
+
+cpu = time.process_time
+
+
+def per_call(fn: Callable[[], object], n: int) -> float:
+    fn()
+    t0 = cpu()
+    for _ in range(n):
+        fn()
+    return (cpu() - t0) / n * 1e6
+
+
+def replay(sc: fs.Scenario, nav: CabinNavigator) -> tuple[float, float, float, int, int]:
+    ti = tg = 0.0
+    ni = ng = 0
+    for _, ev in sc.events:
+        if isinstance(ev, ImuSample):
+            a = cpu()
+            nav.feed_imu(ev)
+            ti += cpu() - a
+            ni += 1
+        else:
+            assert isinstance(ev, GnssFix)
+            a = cpu()
+            nav.feed_gnss(ev)
+            tg += cpu() - a
+            ng += 1
+    return ti + tg, ti, tg, ni, ng
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--duration", type=float, default=120.0)
+    ap.add_argument("--rate", type=float, default=200.0)
+    args = ap.parse_args()
+    sc = fs.make(args.duration, seed=1, rate_hz=args.rate)
+    dur = float(sc.truth.t[-1] - sc.truth.t[0])
+    print(f"cabin scenario: {dur:.0f} s, IMU {args.rate:g} Hz, 6 antennas at 20 Hz")
+    for every in (1, 4):
+        nav = CabinNavigator(dataclasses.replace(sc.cfg, output_every=every))
+        total, ti, tg, ni, ng = replay(sc, nav)
+        print(
+            f"  replay (estimate every {every} IMU step{'s' if every > 1 else ''}): "
+            f"{dur / total:6.1f}x real time  "
+            f"[IMU {ti / ni * 1e6:5.1f} us/sample (incl. covariance and epochs due), "
+            f"GNSS {tg / ng * 1e6:5.1f} us/fix (incl. batched updates)]"
+        )
+    f = nav.filt
+    assert f is not None
+    s = ImuSample(t=f.t, dt=1 / args.rate, dtheta=(1e-6, -2e-6, 3e-7), dvel=(0.0, 0.0, 0.049))
+    sd = f.sd
+    print(
+        f"  strapdown step          {per_call(lambda: sd.step(s.dtheta, s.dvel, s.dt), 20000):6.1f} us"
+    )
+
+    def prop() -> None:
+        f.propagate(dataclasses.replace(s, t=f.t + s.dt))
+
+    print(f"  InsFilter.propagate     {per_call(prop, 20000):6.1f} us (amortised covariance)")
+
+    def flush() -> None:
+        f._acc_dt = 0.05
+        f.flush()
+
+    print(f"  covariance propagation  {per_call(flush, 2000):6.1f} us (15x15, one interval)")
+    st = f.state()
+    fixes = {n: (st.lat, st.lon, st.h, np.array([0.006, 0.006, 0.0085])) for n in sc.cfg.antennas_c}
+    levers = nav._levers_i
+    gate = dataclasses.replace(f.cfg, gate_probability=1.0 - 1e-15)
+    f.cfg = gate
+    P = f.P.copy()
+
+    def upd() -> None:
+        f.P = P.copy()
+        f.history._c.clear()  # the bench repeats one epoch: keep the correction list short
+        f.update(f.t - 0.1, AntennaPositions(fixes, levers))
+
+    print(
+        f"  update, 6 antennas      {per_call(upd, 2000):6.1f} us (18 rows, per-antenna gates,"
+        " 100 ms late)"
+    )
+    print(f"  navigator output        {per_call(nav._output, 20000):6.1f} us (NavEstimate in F)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
