@@ -76,9 +76,8 @@ def main() -> int:
     assert f is not None
     s = ImuSample(t=f.t, dt=1 / args.rate, dtheta=(1e-6, -2e-6, 3e-7), dvel=(0.0, 0.0, 0.049))
     sd = f.sd
-    print(
-        f"  strapdown step          {per_call(lambda: sd.step(s.dtheta, s.dvel, s.dt), 20000):6.1f} us"
-    )
+    us = per_call(lambda: sd.step(s.dtheta, s.dvel, s.dt), 20000)
+    print(f"  strapdown step          {us:6.1f} us")
 
     def prop() -> None:
         f.propagate(dataclasses.replace(s, t=f.t + s.dt))

@@ -38,7 +38,7 @@ def test_align_capture_of_kvh_frames(tmp_path: Path, capsys: pytest.CaptureFixtu
     cfg = default_config()
     imu = next(s for s in cfg.sensors if s.name == "imu_cabin")
     rate = imu.rate_hz
-    lat, lon, h = earth.ecef_to_geodetic(np.array(cfg.site.origin_ecef_m))
+    lat, _, h = earth.ecef_to_geodetic(np.array(cfg.site.origin_ecef_m))
     C = mat_from_ypr(math.radians(40.0), math.radians(1.5), math.radians(-0.7))
     w_b = C.T @ earth.earth_rate_n(lat)
     f_b = C.T @ np.array([0.0, 0.0, earth.gravity(lat, h)])
