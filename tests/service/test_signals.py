@@ -123,3 +123,43 @@ def test_bad_config_is_refused_with_field_names(tmp_path: Path) -> None:
     )
     assert r.returncode == 2
     assert "rest.port" in r.stderr and "output.mode" in r.stderr
+
+
+def test_kill_9_leaves_a_replayable_capture(tmp_path: Path) -> None:
+    from service.replay import replay_capture
+
+    cfg = service_config(tmp_path, sensors=True)
+    raw = cfg.model_dump(mode="python")
+    for s in raw["sensors"]:
+        s["enabled"] = s["name"] in ("imu_cabin", "gnss1")
+    raw["capture"]["flush_interval_s"] = 10.0  # nothing fsync'ed by the timer: page cache only
+    cfg = FeedNavConfig.model_validate(raw)
+    path = tmp_path / "feednav.toml"
+    save_config(cfg, path)
+    ports = {s.name: int(s.transport.rsplit(":", 1)[1]) for s in cfg.sensors if s.enabled}
+    proc, url = start_run(path)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        for i in range(200):
+            tx.sendto(
+                encode_frame((0.0, 0.0, 0.0), (0.0, 0.0, 0.049), i),
+                ("127.0.0.1", ports["imu_cabin"]),
+            )
+            time.sleep(0.005)
+        time.sleep(0.3)
+        h = httpx.get(f"{url}/health", timeout=5).json()
+        proc.send_signal(signal.SIGKILL)
+        proc.communicate(timeout=10)
+    finally:
+        tx.close()
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    frames = {s["name"]: s["frames"] for s in h["sensors"]}
+    caps = list((tmp_path / "captures").glob("*.jsonl"))
+    assert len(caps) == 1
+    r = CaptureReader.open(caps[0])
+    recs = [x for x in r.records() if x.stream == "imu_cabin"]
+    assert len(recs) >= frames["imu_cabin"] == 200
+    res = replay_capture(caps[0], tmp_path / "replay")
+    assert res.records == len(recs) and res.samples == 200
