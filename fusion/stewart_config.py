@@ -95,6 +95,7 @@ class StewartNavigatorConfig:
     no_weather_ppm_sigma: float = 30.0
     chain_rate_ts_hz: float = 1.0
     chain_rate_kinematic_hz: float = 10.0
+    ts_settle_count: int = 12
     chain_att_floor_deg: float = 0.01
     chain_att_floor_ts_deg: float = 0.05
     chain_pos_floor_m: float = 0.5e-3
@@ -104,9 +105,12 @@ class StewartNavigatorConfig:
     cabin_error_tau_s: float = 60.0
     lockout_count: int = 12
     reopen_sigma_m: float = 0.02
+    reopen_sigma_vel_mps: float = 0.02
+    reopen_sigma_att_deg: float = 0.2
     blend_tau_s: float = 1.0
     blend_window_s: float = 10.0
-    init_sigma_vel_mps: float = 0.05
+    init_sigma_vel_mps: float = 0.01
+    init_vel_baseline_s: float = 0.3
     ts_init_window_s: float = 3.0
     ts_init_sigma_att_deg: float = 1.0
     ts_init_sigma_pos_m: float = 0.03

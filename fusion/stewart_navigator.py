@@ -65,6 +65,7 @@ from fusion.types import (
 Array = NDArray[np.float64]
 __all__ = ["StationConfig", "StewartNavigator", "StewartNavigatorConfig"]
 
+_BLOCK_DOF = {"angles": 2, "range": 1, "pos": 3, "att": 3}
 GOOD_RC = 0
 REDUCED_RC = (1283, 1284)
 
@@ -133,6 +134,9 @@ class StewartNavigator:
         self.resets = 0
         self.imu_gaps = 0
         self.reopenings = 0
+        self._init_chain: tuple[float, Array] | None = None
+        self._ts_accepted = 0
+        self._nis_src: dict[str, deque[float]] = {}
         self._init_fixes: dict[str, deque[tuple[float, Array]]] = {}
         self._var_corr: Array | None = None
         self._ts_rejected_row = 0
@@ -222,6 +226,7 @@ class StewartNavigator:
             return
         accepted, rejected = res
         if accepted:
+            self._ts_accepted += 1
             c.used += 1
             c.last_t = o.t
             self._t_ts_used = o.t if self._t_ts_used is None else max(self._t_ts_used, o.t)
@@ -292,6 +297,7 @@ class StewartNavigator:
                 "chain_calibration_mm": ",".join(f"{1e3 * v:.2f}" for v in self.chain.calib),
                 "stations_used": ",".join(self._stations_used()),
                 "reopenings": str(self.reopenings),
+                **{f"nis.{k}": f"{float(np.mean(v)):.2f}" for k, v in self._nis_src.items() if v},
                 "imu_gaps": str(self.imu_gaps),
             },
         )
@@ -312,8 +318,12 @@ class StewartNavigator:
         if out.too_old:
             return None
         for name, v in out.nis.items():
+            src, _, part = name.partition(".")
+            dof = _BLOCK_DOF.get(part, 1)
             if name in out.accepted:
-                self._nis.append(v)
+                self._nis.append(v / dof)
+            # per source, accepted or not: a wrong station coordinate or atmosphere shows here
+            self._nis_src.setdefault(src, deque(maxlen=100)).append(min(v / dof, 1e6))
         if out.applied and self._t_imu is not None and self._t_imu < self._blend_until:
             after = self._nominal_body()
             self._blending = True
@@ -387,13 +397,22 @@ class StewartNavigator:
         if got is None or cab is None:
             self._init_from_ts(s)
             return
-        cp, _ = got
-        vel_F = np.asarray(cab.vel_F, dtype=float)
+        cp, ta = got
+        # the velocity from two chain poses a few tenths of a second apart (the cabin's slow
+        # error cancels); the cabin's own velocity misses the Stewart's motion in the cabin
+        first = self._init_chain
+        if first is None or ta - first[0] > 1.0 or ta < first[0]:
+            self._init_chain = (ta, cp.pos_F)
+            return
+        if ta - first[0] < self.cfg.init_vel_baseline_s:
+            return
+        vel_F = (cp.pos_F - first[1]) / (ta - first[0])
         sa = np.degrees(np.sqrt(np.diag(cp.cov)[3:6])) + 0.01
         sig_pos = float(np.sqrt(np.max(np.diag(cp.cov)[0:3] + self.chain.cab_pos_var)))
         self._start(
             s, cp.pos_F, cp.mat_Fs, vel_F, float(np.max(sa)), sig_pos, self.cfg.init_sigma_vel_mps
         )
+        self._init_chain = None
 
     def _start(
         self,
@@ -417,6 +436,7 @@ class StewartNavigator:
         )
         self._t_init = s.t
         self._init_fixes.clear()
+        self._ts_accepted = 0
         self._set_mode(Mode.ALIGNING, s.t)
 
     def _chain_step(self) -> None:
@@ -425,6 +445,9 @@ class StewartNavigator:
             return
         ts_ok = self._t_ts_used is not None and t - self._t_ts_used < self.cfg.ts_timeout_s
         rate = self.cfg.chain_rate_ts_hz if ts_ok else self.cfg.chain_rate_kinematic_hz
+        # until the total stations have settled the young filter the chain holds its position
+        # too (1 Hz, its slow error in R): a first blunder of one station must not drag it
+        ts_ok = ts_ok and self._ts_accepted >= self.cfg.ts_settle_count
         if t < self._t_chain_last + 1.0 / rate:
             return
         self._t_chain_last = t
@@ -471,8 +494,9 @@ class StewartNavigator:
         pos_imu = np.array(self.frame.geodetic_to_F_t(st.lat, st.lon, st.h))
         return np.asarray(pos_imu + mat_Fn @ (st.mat_nb @ self._origin_b), dtype=float)
 
-    def _floor_position(self, var_m2: Array) -> None:
-        """Raise the position variances (E, N, U in m^2) of the filter to at least ``var_m2``."""
+    def _floor_position(self, var_m2: Array, var_vel: float = 0.0, var_att: float = 0.0) -> None:
+        """Raise the position variances (E, N, U in m^2) of the filter to at least ``var_m2``
+        (and the velocity variances to ``var_vel``)."""
         f = self.filter
         assert f is not None
         sd = f.sd
@@ -480,12 +504,12 @@ class StewartNavigator:
         scale = np.array([(rm + sd.h) ** 2, ((rn + sd.h) * math.cos(sd.lat)) ** 2, 1.0])
         # states 6, 7, 8 are dL, dlambda, dh; var_m2 is E, N, U
         want = np.array([var_m2[1], var_m2[0], var_m2[2]]) / scale
-        d = np.diag(f.P)[6:9]
-        add = np.maximum(want - d, 0.0)
+        add = np.zeros(15)
+        add[6:9] = np.maximum(want - np.diag(f.P)[6:9], 0.0)
+        add[3:6] = np.maximum(var_vel - np.diag(f.P)[3:6], 0.0)
+        add[0:3] = np.maximum(var_att - np.diag(f.P)[0:3], 0.0)
         if np.any(add > 0.0):
-            P = f.P.copy()
-            P[6:9, 6:9] += np.diag(add)
-            f.P = P
+            f.P = f.P + np.diag(add)
 
     def _open_position(self, reason: str) -> None:
         """The filter has locked itself out (every aiding rejected): widen it and say so."""
@@ -494,7 +518,11 @@ class StewartNavigator:
         self.reopenings += 1
         self.last_reset_reason = reason
         s = self.cfg.reopen_sigma_m
-        self._floor_position(np.array([s * s, s * s, s * s]))
+        self._floor_position(
+            np.array([s * s, s * s, s * s]),
+            self.cfg.reopen_sigma_vel_mps**2,
+            math.radians(self.cfg.reopen_sigma_att_deg) ** 2,
+        )
         if self._t_imu is not None:
             self._start_blend(self._t_imu)
 

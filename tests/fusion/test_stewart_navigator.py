@@ -157,3 +157,34 @@ def test_starts_on_the_total_stations_alone_without_a_cabin_pose() -> None:
     assert np.all(rms(r.err_pos[sel]) < 1.5e-3)
     assert np.all(rms(r.err_att_deg[sel]) < 0.03)
     assert "chain" not in r.estimates[-1].sources
+
+
+def test_wrong_station_coordinate_and_uncorrected_ppm_show_in_the_residuals() -> None:
+    base = StewartNavigatorConfig()
+    # the test truth's piers (stewart_truth.PIERS) with a 15 mm error on ts2's
+    from tests.fusion.stewart_truth import stations as truth_stations
+
+    exact = tuple(
+        dataclasses.replace(c, pos_F=tuple(float(x) for x in t.pos_F))  # type: ignore[arg-type]
+        for c, t in zip(base.stations, truth_stations(), strict=True)
+    )
+    moved = tuple(
+        dataclasses.replace(e, pos_F=(e.pos_F[0] + 0.015, e.pos_F[1], e.pos_F[2]))
+        if e.name == "ts2"
+        else e
+        for e in exact
+    )
+    good = run(40.0, cfg=dataclasses.replace(base, stations=exact)).nav.status()
+    bad = run(40.0, cfg=dataclasses.replace(base, stations=moved)).nav.status()
+    raw = run(
+        40.0,
+        cfg=dataclasses.replace(base, stations=exact, no_weather_ppm_sigma=0.0),
+        weather=False,
+    ).nav.status()
+    nis = lambda st, k: float(st.detail[f"nis.{k}"])  # noqa: E731
+    assert all(nis(good, f"ts{i}") < 3.0 for i in range(1, 7))
+    assert nis(bad, "ts2") > 20.0 and bad.counters["ts2"].rejected_gate > 5
+    assert bad.counters["ts2"].used == 0 and bad.mode == Mode.TS_INS
+    assert max(nis(bad, f"ts{i}") for i in (1, 3, 4, 5, 6)) < nis(bad, "ts2") / 5
+    # 38 ppm left in every distance (6-12 mm): every station's residuals say so
+    assert all(nis(raw, f"ts{i}") > 5.0 for i in range(1, 7))
