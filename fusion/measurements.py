@@ -11,6 +11,7 @@ the filter gates every block on its own chi-square and applies the accepted ones
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -102,7 +103,7 @@ class AntennaPositions:
     arm from the IMU to the antenna phase centre in b, m.
     """
 
-    fixes: dict[str, tuple[float, float, float, Array]]
+    fixes: Mapping[str, tuple[float, float, float, Array | tuple[float, float, float]]]
     levers_b: dict[str, Array]
     name: str = "gnss"
 

@@ -101,7 +101,7 @@ class CabinNavigatorConfig:
     body: str = "cabin"
 
 
-_Fix = tuple[float, float, float, Array, "tuple[float, float] | None"]
+_Fix = tuple[float, float, float, tuple[float, float, float], "tuple[float, float] | None"]
 
 
 class CabinNavigator:
@@ -172,7 +172,8 @@ class CabinNavigator:
         """Propagate with one IMU sample; returns the estimate at ``s.t`` (None while aligning
         has no attitude yet, or between decimated outputs)."""
         c = self.counters["imu"]
-        if not s.valid or not all(math.isfinite(x) for x in (*s.dtheta, *s.dvel, s.t, s.dt)):
+        a, v = s.dtheta, s.dvel
+        if not s.valid or not math.isfinite(a[0] + a[1] + a[2] + v[0] + v[1] + v[2] + s.t + s.dt):
             c.rejected_gate += 1
             return None
         if self._t_imu is not None and s.t <= self._t_imu:
@@ -312,8 +313,7 @@ class CabinNavigator:
             c = self.counters.setdefault(f.antenna, SourceCounters())
             c.refused_quality += 1
             return
-        vals = (f.t, f.lat_deg, f.lon_deg, f.h_m)
-        if not all(math.isfinite(v) for v in vals) or abs(f.lat_deg) > 90:
+        if not math.isfinite(f.t + f.lat_deg + f.lon_deg + f.h_m) or abs(f.lat_deg) > 90:
             c.refused_quality += 1
             return
         sig = self._sigma_for(f)
@@ -331,27 +331,31 @@ class CabinNavigator:
             return
         key = round(f.t, 3)
         vel = f.vel_en_mps if cfg.use_gnss_velocity else None
-        if vel is not None and not all(math.isfinite(v) for v in vel):
+        if vel is not None and not math.isfinite(vel[0] + vel[1]):
             vel = None
         ep = self._pending.setdefault(key, {})
         ep[f.antenna] = (math.radians(f.lat_deg), math.radians(f.lon_deg), f.h_m, sig, vel)
-        self._last_fix_t[f.antenna] = max(self._last_fix_t.get(f.antenna, -math.inf), f.t)
+        if f.t > self._last_fix_t.get(f.antenna, -math.inf):
+            self._last_fix_t[f.antenna] = f.t
         self._schedule()
         if t_now is not None and t_now >= self._next_check:
             self._process_pending(t_now)
 
-    def _sigma_for(self, f: GnssFix) -> Array | None:
+    def _sigma_for(self, f: GnssFix) -> tuple[float, float, float] | None:
         cfg = self.cfg
         q = f.quality
-        if f.sigma_enu_m is not None and all(math.isfinite(v) and v > 0 for v in f.sigma_enu_m):
-            sig: Array = np.maximum(np.asarray(f.sigma_enu_m, dtype=float), cfg.min_sigma_m)
+        se = f.sigma_enu_m
+        if se is not None and math.isfinite(se[0] + se[1] + se[2]) and min(se) > 0:
+            lo = cfg.min_sigma_m
+            sig = (max(se[0], lo), max(se[1], lo), max(se[2], lo))
         else:
-            sig = np.asarray(cfg.default_sigma_enu_m, dtype=float)
+            sig = cfg.default_sigma_enu_m
         if q == 5:
             if cfg.float_policy == "refuse":
                 return None
             if cfg.float_policy == "downweight":
-                sig = np.maximum(sig, cfg.float_sigma_m)
+                fs = cfg.float_sigma_m
+                sig = (max(sig[0], fs), max(sig[1], fs), max(sig[2], fs))
             return sig
         if q == 4:
             return sig if cfg.min_quality <= 4 else None
@@ -361,7 +365,11 @@ class CabinNavigator:
 
     def _n_active(self, t: float) -> int:
         lim = t - self.cfg.gnss_timeout_s
-        return sum(1 for v in self._last_fix_t.values() if v >= lim)
+        n = 0
+        for v in self._last_fix_t.values():
+            if v >= lim:
+                n += 1
+        return n
 
     def _schedule(self) -> None:
         nxt = math.inf
