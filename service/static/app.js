@@ -249,7 +249,8 @@ function zenohValue(v) {
   if (Array.isArray(v)) return v.length ? `${v.length}: ${v.map((x) => (typeof x === "object" ? JSON.stringify(x) : String(x))).join(", ")}` : "none";
   if (typeof v === "object") {
     const e = Object.entries(v);
-    return e.length ? e.map(([k, x]) => `${k} ${typeof x === "object" ? JSON.stringify(x) : x}`).join(", ") : "none";
+    const one = (x) => (x === true ? "yes" : x === false ? "no" : typeof x === "object" ? JSON.stringify(x) : x);
+    return e.length ? e.map(([k, x]) => `${k} ${one(x)}`).join(", ") : "none";
   }
   return String(v);
 }
