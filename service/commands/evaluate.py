@@ -64,7 +64,10 @@ def _monte_carlo(args: argparse.Namespace) -> int:
         print(f"seed {seed}: done ({run})", file=sys.stderr)
     summary = monte_carlo_summary(reports)
     (root / "report_mc.json").write_text(json.dumps(summary, indent=1) + "\n")
-    (root / "report_mc.md").write_text(monte_carlo_markdown(summary, args.scenario, seeds))
+    from simulator.scenario import Scenario
+
+    name = Scenario.load(args.scenario).name
+    (root / "report_mc.md").write_text(monte_carlo_markdown(summary, name, seeds))
     print((root / "report_mc.md").read_text())
     return 0
 
