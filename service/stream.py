@@ -12,8 +12,9 @@ The snapshot is ``{"t": UTC s, "poses": {"cabin": Pose json | None, "stewart": .
 ``history``, when given, is ``{"cabin": [Pose json, ...], "stewart": [...]}`` (oldest first,
 a few minutes at most); the page uses it to fill its plots when it (re)connects.
 
-Events: ``event: config`` (the configuration), then unnamed events with ``id: <tick>`` whose
-data is the snapshot without its config, and ``event: bye`` when the server closes the stream.
+Events: ``event: config`` (the configuration; again whenever it changes), ``event: history``
+(once, when the stream starts), then unnamed events with ``id: <tick>`` whose data is the
+snapshot without config and history, and ``event: bye`` when the server closes the stream.
 """
 
 from __future__ import annotations
@@ -100,7 +101,11 @@ def to_json(value: Any) -> str:
 
 
 class _Encoder:
-    """The newest snapshot, encoded once per tick and shared by all streams."""
+    """The newest snapshot, encoded once per tick and shared by all streams.
+
+    The configuration and the history are split off: they are large and change rarely (or
+    matter only to a page that just connected), so they are encoded only when asked for.
+    """
 
     def __init__(self, snapshot: Snapshot, period_s: float) -> None:
         self._snapshot = snapshot
@@ -108,27 +113,43 @@ class _Encoder:
         self._t0 = time.monotonic()
         self._tick = -1
         self._data: str | None = None
-        self._config: str | None = None
+        self._config_raw: Any = None
+        self._config: tuple[int, str | None] = (-1, None)
+        self._history_raw: Any = None
+        self._history: tuple[int, str | None] = (-1, None)
         self.failures = 0
 
-    def current(self) -> tuple[int, str | None, str | None]:
-        """Return (tick, snapshot JSON without config, config JSON) for the current tick."""
+    def current(self) -> tuple[int, str | None]:
+        """Return (tick, snapshot JSON without config and history) for the current tick."""
         tick = int((time.monotonic() - self._t0) / self._period_s)
         if tick != self._tick:
             self._tick = tick
             try:
                 snap = dict(self._snapshot())
-                config = snap.pop("config", None)
+                self._config_raw = snap.pop("config", None)
+                self._history_raw = snap.pop("history", None)
                 snap["seq"] = tick
                 self._data = to_json(snap)
-                if config is not None:
-                    self._config = to_json(redact(config))
             except Exception:
                 self.failures += 1
                 if self.failures == 1 or self.failures % 100 == 0:
                     log.exception("snapshot for the stream failed (%d times)", self.failures)
                 self._data = None
-        return tick, self._data, self._config
+        return tick, self._data
+
+    def config(self) -> str | None:
+        """The redacted configuration of the current tick, as JSON (None: not given)."""
+        if self._config[0] != self._tick:
+            raw = self._config_raw
+            self._config = (self._tick, None if raw is None else to_json(redact(raw)))
+        return self._config[1]
+
+    def history(self) -> str | None:
+        """The history of the current tick, as JSON (None: not given)."""
+        if self._history[0] != self._tick:
+            raw = self._history_raw
+            self._history = (self._tick, None if raw is None else to_json(raw))
+        return self._history[1]
 
     def next_tick_at(self, tick: int) -> float:
         """Monotonic time just after tick ``tick + 1`` starts."""
@@ -237,10 +258,15 @@ class StreamRouter(APIRouter):
         last_tick = -1
         wake = self._event()
         while not self._closed:
-            tick, data, config = self._encoder.current()
+            tick, data = self._encoder.current()
+            config = self._encoder.config()
             if config is not None and config != sent_config:
                 sent_config = config
                 yield f"event: config\ndata: {config}\n\n"
+            if last_tick < 0 and data is not None:
+                history = self._encoder.history()
+                if history is not None:
+                    yield f"event: history\ndata: {history}\n\n"
             if data is not None and tick != last_tick:
                 last_tick = tick
                 self.events_sent += 1

@@ -83,6 +83,9 @@ function connect() {
     try { state.config = JSON.parse(ev.data); } catch (e) { return; }
     renderConfig(state.config);
   });
+  es.addEventListener("history", (ev) => {
+    try { seedHistory(JSON.parse(ev.data)); } catch (e) { /* ignore a bad history */ }
+  });
   es.addEventListener("bye", () => { setConnected(false, "SERVICE STOPPING"); });
   es.onerror = () => {
     setConnected(false);

@@ -277,10 +277,24 @@ def test_non_finite_numbers_reach_the_browser_as_null(
     live: tuple[LiveServer, StreamRouter], plant: FakePlant
 ):
     server, _ = live
-    plant.extra["history"] = {"cabin": [{"sigma": math.nan, "v": [math.inf, 1.0]}]}
+    plant.extra["fusion"] = {"sigma": math.nan, "v": [math.inf, 1.0]}
     events = read_events(server.url, 2)
     snap = json.loads(events[1]["data"])
-    assert snap["history"]["cabin"][0] == {"sigma": None, "v": [None, 1.0]}
+    assert snap["fusion"] == {"sigma": None, "v": [None, 1.0]}
+
+
+def test_history_is_sent_once_when_the_stream_starts(
+    live: tuple[LiveServer, StreamRouter], plant: FakePlant
+):
+    server, _ = live
+    now = time.time()
+    plant.extra["history"] = {"cabin": [plant.pose("cabin", now - 1.0), plant.pose("cabin", now)]}
+    events = read_events(server.url, 5)
+    kinds = [e.get("event", "message") for e in events]
+    assert kinds == ["config", "history", "message", "message", "message"]
+    history = json.loads(events[1]["data"])
+    assert [p["t"] for p in history["cabin"]] == [now - 1.0, now]
+    assert all("history" not in json.loads(e["data"]) for e in events[2:])
 
 
 def test_a_failing_snapshot_skips_ticks_but_keeps_the_stream(plant: FakePlant):
