@@ -478,12 +478,16 @@ class CabinNavigator:
                 n = len(pts)
                 d = pts - pts.mean(0)
                 sx, sy = float(np.sum(d[:, 0] ** 2)), float(np.sum(d[:, 1] ** 2))
-                big = 1e9
+                # an angle the antennas in use do not span is not measured by them: it gets
+                # no floor from their correlated error (its sigma is the filter's own); an
+                # "unobservable" floor here turned a coasting cabin invalid whenever the
+                # antennas timed out one by one and the last one alone set the floors
+                none = 0.0
                 att = np.array(
                     [
-                        sig[0] / math.sqrt(sx + sy) if sx + sy > 1e-6 else big,
-                        sig[2] / math.sqrt(sy) if sy > 1e-6 else big,
-                        sig[2] / math.sqrt(sx) if sx > 1e-6 else big,
+                        sig[0] / math.sqrt(sx + sy) if sx + sy > 1e-6 else none,
+                        sig[2] / math.sqrt(sy) if sy > 1e-6 else none,
+                        sig[2] / math.sqrt(sx) if sx > 1e-6 else none,
                     ]
                 )
                 self._floor = (sig / math.sqrt(n), np.minimum(att, math.pi))
