@@ -1,21 +1,23 @@
 """The Stewart manipulator's navigator: TS/SINS with the kinematic chain as yaw and fallback.
 
 Inputs, each at its own time: the Stewart SINS (``feed_imu``), every total station's Hz, V and
-slope distance on its prism (``feed_ts``, one measurement per observation through the prism's
-lever arm, distances corrected for the atmosphere of the latest ``feed_weather``), the A-B
-encoder angles and leg lengths (``feed_actuators``) and the cabin's pose (``feed_cabin``).
-The chain cabin o A-B o Stewart forward kinematics gives a pose with its propagated
-covariance; it starts the filter (the Stewart rides on a swaying cabin, where a gyrocompass
-cannot settle) and is a measurement of the attitude (the paper's yaw extrapolation) and,
-without total stations, of the position.
+slope distance on its prism (``feed_ts``: one measurement per observation, at its own time,
+through the prism's lever arm, the distance corrected for the atmosphere of the latest
+``feed_weather``), the A-B encoder angles and leg lengths (``feed_actuators``) and the cabin's
+pose (``feed_cabin``). The chain cabin o A-B o Stewart forward kinematics (``stewart_chain``)
+starts the filter (on a swaying cabin a gyrocompass cannot settle; without a cabin pose the
+three prisms' polar fixes start it), is an attitude measurement while the total stations aid
+(the paper's yaw extrapolation) and carries the position without them.
 
-Modes: ``aligning`` (until ``fine_align_s`` after the start), ``ts_ins`` (a total station was
-used within ``ts_timeout_s``), ``kinematic`` (TS lost, the chain carries the pose), ``ins_only``
-(nothing aiding, for at most ``ins_only_limit_s`` and within the sigma limits), ``invalid``.
-While total stations are used the chain's position is calibrated against the filter (slowly,
-``calibration_tau_s``) so that the kinematic mode carries on without a step; after a change
-of mode the corrections of the filter reach the published pose smoothly (``blend_tau_s``),
-so that no switch makes it jump.
+Modes: ``aligning`` (until converged, at most ``fine_align_s``), ``ts_ins`` (a total station
+used within ``ts_timeout_s``), ``kinematic`` (TS lost: rain, fog, strong sun; the chain
+carries the pose), ``ins_only`` (nothing aiding, at most ``ins_only_limit_s`` and within the
+sigma limits), ``invalid`` (no IMU for ``imu_timeout_s``, or beyond those limits).
+While total stations aid, the chain's position is calibrated against the filter so that the
+kinematic mode carries on without a step; for ``blend_window_s`` after any change of aiding
+the filter's corrections reach the published pose smoothly (``blend_tau_s``), so that no
+switch makes it jump. A filter that rejects every aiding ``lockout_count`` times in a row
+widens its covariance (counted as ``reopenings``) instead of coasting away.
 """
 
 from __future__ import annotations
@@ -451,8 +453,8 @@ class StewartNavigator:
         if t < self._t_chain_last + 1.0 / rate:
             return
         self._t_chain_last = t
-        if not ts_ok and self._chain_att_only:
-            self._start_blend(t)  # the chain takes over the position
+        if ts_ok != self._chain_att_only:
+            self._start_blend(t)  # the chain takes the position over, or hands it back
         self._chain_att_only = ts_ok
         c = self.counters["chain"]
         refused = self.chain.refused
