@@ -31,7 +31,13 @@ from service.capture import CaptureWriter, capture_name
 from service.decoders import ZENOH_ACTUATORS_STREAM, DecoderBank
 from service.fusion_task import FusionTask
 from service.links import SensorLinks
-from service.messages import is_valid_mode, navigator_health, pose_bytes, pose_from_estimate
+from service.messages import (
+    is_valid_mode,
+    navigator_health,
+    pose_json,
+    pose_model,
+    pose_payload,
+)
 from service.metrics import Metrics
 from service.pipeline import Pipeline, PoseDecimator
 from service.settings import (
@@ -109,7 +115,7 @@ class Service:
         self.capture: CaptureWriter | None = None
         self.server: _Server | None = None
         self.http_port: int | None = None
-        self.last_pose: dict[str, Pose] = {}
+        self.last_pose: dict[str, dict[str, Any]] = {}
         self.meters: dict[str, RateMeter] = {}
         self.started_at = time.time()
         self._ready = False
@@ -138,7 +144,8 @@ class Service:
         return self._ready and not self._stopping
 
     def pose(self, body: str) -> Pose | None:
-        return self.last_pose.get(body)
+        d = self.last_pose.get(body)
+        return pose_model(d) if d is not None else None
 
     def _histograms(self) -> dict[str, tuple[str, dict[str, str], Histogram]]:
         out: dict[str, tuple[str, dict[str, str], Histogram]] = {
@@ -162,10 +169,7 @@ class Service:
     def snapshot(self) -> dict[str, Any]:
         return {
             "t": time.time(),
-            "poses": {
-                b: (p.model_dump(mode="json") if (p := self.last_pose.get(b)) else None)
-                for b in ("cabin", "stewart")
-            },
+            "poses": {b: self.last_pose.get(b) for b in ("cabin", "stewart")},
             "health": self.health().model_dump(mode="json"),
             "config": redacted(self._cfg),
         }
@@ -233,9 +237,9 @@ class Service:
     def _on_estimate(self, e: NavEstimate, seq: int | None) -> None:
         if seq is None:
             return
-        p = pose_from_estimate(e, seq)
+        p = pose_payload(e, seq)
         self.last_pose[e.body] = p
-        self.bus.publish_pose(e.body, pose_bytes(p))
+        self.bus.publish_pose(e.body, pose_json(p))
         age = self.pose_age.get(e.body)
         if age is not None:
             # host time at publication less the pose's time: IMU smoothing + queue + fusion
@@ -255,9 +259,9 @@ class Service:
                 last = self.last_pose.get(body)
                 if now - wall <= self.watchdog_s or last is None:
                     continue
-                p = last.model_copy(update={"mode": Mode.INVALID.value})
+                p = {**last, "mode": Mode.INVALID.value}
                 self.last_pose[body] = p
-                self.bus.publish_pose(body, pose_bytes(p))
+                self.bus.publish_pose(body, pose_json(p))
                 self.watchdog_publications += 1
 
     async def _health_loop(self) -> None:
@@ -377,7 +381,12 @@ class Service:
         parts = [f"sensors {up}/{len(h.sensors)} ok"]
         for n in h.navigators:
             p = self.last_pose.get(n.body)
-            pos = f" ({p.position.x:.3f},{p.position.y:.3f},{p.position.z:.3f})" if p else ""
+            pos = ""
+            if p is not None:
+                x, y, z = (
+                    float("nan") if p["position"][k] is None else p["position"][k] for k in "xyz"
+                )
+                pos = f" ({x:.3f},{y:.3f},{z:.3f})"
             parts.append(f"{n.body} {n.mode}{pos}")
         pub = self.bus.published
         parts.append("published " + "/".join(str(pub.get(b, 0)) for b in ("cabin", "stewart")))

@@ -13,52 +13,63 @@ from fusion.types import Mode, NavEstimate, NavStatus
 NOT_VALID_MODES = frozenset({Mode.INVALID.value, Mode.ALIGNING.value})
 
 
-def _f(x: float) -> float:
-    return float(x) if math.isfinite(x) else float("nan")
+def _f(x: float) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None  # null: every JSON parser accepts it
 
 
-def pose_from_estimate(e: NavEstimate, seq: int, mode: str | None = None) -> Pose:
-    """The Pose message of an estimate; ``mode`` overrides the estimate's (watchdog)."""
+def pose_payload(e: NavEstimate, seq: int, mode: str | None = None) -> dict[str, Any]:
+    """The Pose message of an estimate as plain JSON data; ``mode`` overrides the estimate's."""
     px, py, pz = e.pos_F
     vx, vy, vz = e.vel_F
     qw, qx, qy, qz = e.quat_Fb
     yaw, pitch, roll = e.ypr_deg
     sx, sy, sz = e.sigma_pos_m
     sya, sp, sr = e.sigma_att_deg
-    m = mode if mode is not None else Mode(e.mode).value
+    return {
+        "body": e.body,
+        "seq": seq,
+        "t": float(e.t),
+        "position": {"x": _f(px), "y": _f(py), "z": _f(pz)},
+        "velocity": {"x": _f(vx), "y": _f(vy), "z": _f(vz)},
+        "attitude": {"yaw": _f(yaw), "pitch": _f(pitch), "roll": _f(roll)},
+        "quaternion": {"w": _f(qw), "x": _f(qx), "y": _f(qy), "z": _f(qz)},
+        "sigma_position": {"x": _f(sx), "y": _f(sy), "z": _f(sz)},
+        "sigma_attitude": {"yaw": _f(sya), "pitch": _f(sp), "roll": _f(sr)},
+        "mode": mode if mode is not None else Mode(e.mode).value,
+        "sources": list(e.sources),
+        "aiding_age": None if e.aiding_age_s is None else float(e.aiding_age_s),
+    }
+
+
+def pose_json(d: dict[str, Any]) -> bytes:
+    return json.dumps(d, separators=(",", ":")).encode()
+
+
+def pose_model(d: dict[str, Any]) -> Pose:
+    """The Pose model of a payload (no validation: the payload came from an estimate)."""
     return Pose.model_construct(
-        body=e.body,  # type: ignore[arg-type]
-        seq=seq,
-        t=float(e.t),
-        position=Vector3.model_construct(x=_f(px), y=_f(py), z=_f(pz)),
-        velocity=Vector3.model_construct(x=_f(vx), y=_f(vy), z=_f(vz)),
-        attitude=Attitude.model_construct(yaw=_f(yaw), pitch=_f(pitch), roll=_f(roll)),
-        quaternion=Quaternion.model_construct(w=_f(qw), x=_f(qx), y=_f(qy), z=_f(qz)),
-        sigma_position=Vector3.model_construct(x=_f(sx), y=_f(sy), z=_f(sz)),
-        sigma_attitude=Attitude.model_construct(yaw=_f(sya), pitch=_f(sp), roll=_f(sr)),
-        mode=m,  # type: ignore[arg-type]
-        sources=list(e.sources),
-        aiding_age=None if e.aiding_age_s is None else float(e.aiding_age_s),
+        body=d["body"],
+        seq=d["seq"],
+        t=d["t"],
+        position=Vector3.model_construct(**d["position"]),
+        velocity=Vector3.model_construct(**d["velocity"]),
+        attitude=Attitude.model_construct(**d["attitude"]),
+        quaternion=Quaternion.model_construct(**d["quaternion"]),
+        sigma_position=Vector3.model_construct(**d["sigma_position"]),
+        sigma_attitude=Attitude.model_construct(**d["sigma_attitude"]),
+        mode=d["mode"],
+        sources=list(d["sources"]),
+        aiding_age=d["aiding_age"],
     )
+
+
+def pose_from_estimate(e: NavEstimate, seq: int, mode: str | None = None) -> Pose:
+    return pose_model(pose_payload(e, seq, mode))
 
 
 def pose_dict(p: Pose) -> dict[str, Any]:
     return p.model_dump(mode="json")
-
-
-def pose_bytes(p: Pose) -> bytes:
-    """Compact JSON; a NaN (never expected) becomes null so every parser accepts it."""
-    return json.dumps(_nan_to_none(pose_dict(p)), separators=(",", ":")).encode()
-
-
-def _nan_to_none(d: Any) -> Any:
-    if isinstance(d, float):
-        return d if math.isfinite(d) else None
-    if isinstance(d, dict):
-        return {k: _nan_to_none(v) for k, v in d.items()}
-    if isinstance(d, list):
-        return [_nan_to_none(v) for v in d]
-    return d
 
 
 def is_valid_mode(mode: str) -> bool:

@@ -19,7 +19,7 @@ from api_schema.config import FeedNavConfig
 from fusion.types import NavEstimate
 from service.capture import CaptureReader
 from service.decoders import DecoderBank
-from service.messages import pose_bytes, pose_from_estimate
+from service.messages import pose_json, pose_payload
 from service.pipeline import Pipeline, PoseDecimator
 from service.settings import validate_config
 
@@ -110,7 +110,7 @@ def replay_capture(
                         seq = decimator.take(e)
                         if seq is not None:
                             res.published[e.body] = res.published.get(e.body, 0) + 1
-                            pub.write(pose_bytes(pose_from_estimate(e, seq)) + b"\n")
+                            pub.write(pose_json(pose_payload(e, seq)) + b"\n")
                 if progress is not None and done - last_progress > total / 200:
                     last_progress = done
                     progress(min(done, total), total)
