@@ -428,6 +428,17 @@ def test_demo_end_to_end(browser: Any, tmp_path: Path):
         assert page.locator('tr[data-sensor="imu_cabin"].row-bad').count() == 0
         page.screenshot(path=str(tmp_path / "operator-page-gnss-lost.png"), full_page=True)
         assert errors == []
+        # the engineer on call sees the same from the terminal
+        status = subprocess.run(
+            [*feednav, "status", "--url", url],
+            capture_output=True,
+            text=True,
+            timeout=30,
+            cwd=REPO,
+        )
+        assert status.returncode == 0, status.stdout + status.stderr
+        assert "cabin    ins_only" in status.stdout
+        assert "gnss1, gnss2 and 4 more" in status.stdout
     finally:
         if page is not None:
             page.close()
