@@ -35,6 +35,7 @@ def run(
     ts_filter=None,  # type: ignore[no-untyped-def]
     out_every: int = 4,
     cabin: bool = True,
+    chain_gap: tuple[float, float] | None = None,
 ) -> RunResult:
     tr = truth or Truth()
     nav = StewartNavigator(cfg or StewartNavigatorConfig())
@@ -60,6 +61,8 @@ def run(
             events.append((w.t, k, "wx", w))
             k += 1
     for a in tr.actuators(t_end):
+        if chain_gap is not None and chain_gap[0] <= a.t - T0 < chain_gap[1]:
+            continue
         events.append((a.t + 0.002, k, "act", a))
         k += 1
     for e in tr.cabin_estimates(t_end) if cabin else []:

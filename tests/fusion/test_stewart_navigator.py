@@ -188,3 +188,16 @@ def test_wrong_station_coordinate_and_uncorrected_ppm_show_in_the_residuals() ->
     assert max(nis(bad, f"ts{i}") for i in (1, 3, 4, 5, 6)) < nis(bad, "ts2") / 5
     # 38 ppm left in every distance (6-12 mm): every station's residuals say so
     assert all(nis(raw, f"ts{i}") > 5.0 for i in range(1, 7))
+
+
+def test_ins_only_then_invalid_when_every_aiding_is_lost() -> None:
+    cfg = StewartNavigatorConfig(ins_only_limit_s=8.0)
+    r = run(60.0, cfg=cfg, ts_gap=(35.0, 100.0), chain_gap=(45.0, 100.0))
+    m = np.array(r.modes)
+    assert np.all(m[(r.t > 42.0) & (r.t < 45.0)] == Mode.KINEMATIC)
+    assert np.all(m[(r.t > 48.0) & (r.t < 52.0)] == Mode.INS_ONLY)
+    assert np.all(m[r.t > 55.0] == Mode.INVALID)
+    # coasting on the SINS alone for a few seconds stays within a few millimetres
+    sel = (m == Mode.INS_ONLY) & (r.t < 50.0)
+    assert np.all(np.abs(r.err_pos[sel]) < 5e-3)
+    assert r.estimates[-1].sources == ()
