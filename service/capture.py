@@ -181,3 +181,19 @@ class CaptureReader:
 
     def size(self) -> int:
         return self.path.stat().st_size
+
+    def last_time(self) -> float | None:
+        """The time of the last complete record (read from the file's tail)."""
+        with self.path.open("rb") as f:
+            f.seek(0, os.SEEK_END)
+            end = f.tell()
+            f.seek(max(0, end - 65536))
+            tail = f.read()
+        for line in reversed(tail.split(b"\n")[1:-1] if end > 65536 else tail.split(b"\n")[:-1]):
+            try:
+                rec = json.loads(line)
+                if isinstance(rec, dict) and "stream" in rec:
+                    return float(rec["t"])
+            except (ValueError, KeyError, TypeError):
+                continue
+        return None

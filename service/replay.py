@@ -86,8 +86,8 @@ def replay_capture(
         res.files[body] = str(p)
     pub_path = out / "published.jsonl"
     res.files["published"] = str(pub_path)
-    total = float(reader.size())
-    done = 0.0
+    t_end = reader.last_time()
+    total = 0.0
     t_first: float | None = None
     t_last = 0.0
     wall0 = time.perf_counter()
@@ -96,9 +96,9 @@ def replay_capture(
         with pub_path.open("wb") as pub:
             for rec in reader.records():
                 res.records += 1
-                done += len(rec.data) * 1.37 + 60.0  # about the line's size
                 if t_first is None:
                     t_first = rec.t
+                    total = max(0.0, (t_end or rec.t) - rec.t)
                 t_last = rec.t
                 for s in bank.feed(rec.stream, rec.dir, rec.data, rec.t):
                     res.samples += 1
@@ -111,9 +111,11 @@ def replay_capture(
                         if seq is not None:
                             res.published[e.body] = res.published.get(e.body, 0) + 1
                             pub.write(pose_json(pose_payload(e, seq)) + b"\n")
-                if progress is not None and done - last_progress > total / 200:
-                    last_progress = done
-                    progress(min(done, total), total)
+                if progress is not None and t_first is not None:
+                    done = rec.t - t_first
+                    if done - last_progress > total / 200:
+                        last_progress = done
+                        progress(min(max(done, 0.0), total), total)
     finally:
         for fh in files.values():
             fh.close()

@@ -29,7 +29,7 @@ def main(args: argparse.Namespace) -> int:
     if not args.quiet:
         from service.progress import Progress
 
-        progress = Progress("replay", unit="B")
+        progress = Progress("replay", unit="s")
     try:
         res = replay_capture(args.capture, args.out, cfg=cfg, progress=progress)
     except (OSError, ValueError) as err:

@@ -91,3 +91,16 @@ def test_sigkill_leaves_every_complete_record(tmp_path: Path) -> None:
     assert set(r.skipped) <= {"torn_last_line"}
     for i, rec in enumerate(recs):
         assert rec.data == i.to_bytes(4, "big") * 9
+
+
+def test_last_time_reads_the_tail(tmp_path: Path) -> None:
+    p = tmp_path / "c.jsonl"
+    w = CaptureWriter(p, {"pad": "x" * 70000}, fsync=False)
+    assert CaptureReader.open(p).last_time() is None
+    for i in range(3000):
+        w.write(10.0 + i, "s", "rx", b"abc" * 10)
+    w.close()
+    assert CaptureReader.open(p).last_time() == 3009.0
+    with p.open("ab") as f:
+        f.write(b'{"t": 99999.0, "stream": "s", "dir": "rx", "da')
+    assert CaptureReader.open(p).last_time() == 3009.0
