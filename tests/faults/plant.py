@@ -230,10 +230,12 @@ class Plant:
 
     def nmea_epoch(self, name: str, t_tag: float) -> list[bytes]:
         p = self.antenna_F[name] + np.asarray(self.gnss_offset.get(name, (0.0, 0.0, 0.0)))
+        q = self.gnss_quality.get(name, 4)
         if self.noise:
             p = p + self.rng.normal(0.0, [0.003, 0.003, 0.005])
+            if q != 4:  # RTK float: decimetre noise
+                p = p + self.rng.normal(0.0, [0.03, 0.03, 0.05])
         lat, lon, h = self.frame.F_to_geodetic(p)
-        q = self.gnss_quality.get(name, 4)
         sig = (0.006, 0.006, 0.0085) if q == 4 else (0.15, 0.15, 0.25)
         lat_d, lon_d = math.degrees(lat), math.degrees(lon)
         return [
@@ -418,8 +420,8 @@ class Plant:
                     b.count("dropped_connection")
                     writer.close()
                     return
-        except (ConnectionError, OSError):
-            return
+        except (ConnectionError, OSError, asyncio.CancelledError):
+            return  # (a cancelled client must not re-raise into the server's callback)
         finally:
             self._ts_writers.get(s.name, set()).discard(writer)
             writer.close()
