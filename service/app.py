@@ -114,6 +114,8 @@ class Service:
         )
         self.capture: CaptureWriter | None = None
         self.server: _Server | None = None
+        self._http_task: asyncio.Task[None] | None = None
+        self._http_sock: socket.socket | None = None
         self.http_port: int | None = None
         self.last_pose: dict[str, dict[str, Any]] = {}
         self.meters: dict[str, RateMeter] = {}
@@ -400,31 +402,42 @@ class Service:
         host = self._cfg.rest.host
         return f"http://{host}:{self.http_port or self._cfg.rest.port}"
 
+    def _bind_http(self) -> socket.socket:
+        """Bind the REST socket here, so a taken port is a clear error, not uvicorn's exit."""
+        rest = self._cfg.rest
+        infos = socket.getaddrinfo(rest.host, rest.port, type=socket.SOCK_STREAM)
+        family, _, _, _, addr = infos[0]
+        sock = socket.socket(family, socket.SOCK_STREAM)
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            sock.bind(addr)
+            sock.listen(128)
+        except OSError as err:
+            sock.close()
+            raise RuntimeError(f"REST cannot listen on {rest.host}:{rest.port}: {err}") from None
+        sock.setblocking(False)
+        return sock
+
     async def _start_http(self) -> None:
         app = make_app(self)
         rest = self._cfg.rest
+        sock = self._bind_http()
+        self.http_port = int(sock.getsockname()[1])
         conf = uvicorn.Config(
             wrap(app, rest.max_body_bytes),
-            host=rest.host,
-            port=rest.port,
             log_level="warning",
             lifespan="off",
             access_log=False,
             timeout_graceful_shutdown=2,
         )
         self.server = _Server(conf)
-        task = asyncio.create_task(self.server.serve(), name="uvicorn")
+        task = asyncio.create_task(self.server.serve(sockets=[sock]), name="uvicorn")
         self._http_task = task
+        self._http_sock = sock
         while not self.server.started:
             if task.done():
-                exc = task.exception()
-                raise RuntimeError(f"HTTP server did not start on {rest.host}:{rest.port}: {exc!r}")
+                raise RuntimeError(f"HTTP server did not start: {task.exception()!r}")
             await asyncio.sleep(0.01)
-        for srv in self.server.servers:
-            for sock in srv.sockets:
-                if sock.family in (socket.AF_INET, socket.AF_INET6):
-                    self.http_port = int(sock.getsockname()[1])
-                    break
 
     async def start(self, stop: asyncio.Event) -> bool:
         """Bring everything up; False if ``stop`` came first."""
@@ -437,7 +450,12 @@ class Service:
             self._tasks.append(asyncio.create_task(self._capture_sync_loop(self.capture)))
         self._tasks.append(asyncio.create_task(self.fusion.run(), name="fusion"))
         await self._start_http()
-        if not await self.bus.open(stop):
+        try:
+            opened = await self.bus.open(stop)
+        except Exception as err:
+            endpoints = ", ".join(cfg.output.listen) or "(no listen endpoint)"
+            raise RuntimeError(f"Zenoh session did not open ({endpoints}): {err}") from None
+        if not opened:
             return False
         self._tasks.append(asyncio.create_task(self._watchdog(), name="watchdog"))
         self._tasks.append(asyncio.create_task(self._health_loop(), name="health"))
@@ -460,10 +478,12 @@ class Service:
                 await t
         self._tasks.clear()
         await self.bus.close()
-        if self.server is not None:
+        if self.server is not None and self._http_task is not None:
             self.server.should_exit = True
             with contextlib.suppress(asyncio.CancelledError, Exception, SystemExit):
                 await asyncio.wait_for(self._http_task, 3.0)
+        if self._http_sock is not None:
+            self._http_sock.close()
         if self.capture is not None:
             await asyncio.to_thread(self.capture.close)
 

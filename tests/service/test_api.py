@@ -163,3 +163,20 @@ async def test_writes_refused_without_configured_key(tmp_path: Path) -> None:
             assert "no API key" in r.json()["detail"]
     finally:
         await s.shutdown()
+
+
+async def test_taken_port_is_a_clear_error(tmp_path: Path) -> None:
+    import socket
+
+    blocker = socket.socket()
+    blocker.bind(("127.0.0.1", 0))
+    blocker.listen(1)
+    port = blocker.getsockname()[1]
+    s = Service(service_config(tmp_path, rest={"port": port}), api_key=None)
+    try:
+        with pytest.raises(RuntimeError, match=f"REST cannot listen on 127.0.0.1:{port}"):
+            await s.start(asyncio.Event())
+    finally:
+        await s.shutdown()
+        blocker.close()
+    assert s.capture is not None and s.capture.closed
