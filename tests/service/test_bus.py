@@ -175,3 +175,40 @@ async def test_readme_controller_example_receives_poses(tmp_path: Path) -> None:
     lines = [ln for ln in out.decode().splitlines() if ln.startswith("cabin ")]
     assert len(lines) > 20, out.decode()
     assert "ts_ins" in lines[-1] and "'z': 160.5" in lines[-1]
+
+
+def _router(port: int) -> zenoh.Session:
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"router"')
+    conf.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    return zenoh.open(conf)
+
+
+async def test_client_comes_back_after_its_router_restarts(tmp_path: Path) -> None:
+    port = free_port()
+    router = await asyncio.to_thread(_router, port)
+    cfg = service_config(
+        tmp_path, output={"mode": "client", "listen": [], "connect": [f"tcp/127.0.0.1:{port}"]}
+    )
+    svc = Service(cfg, api_key=None)
+    assert await svc.start(asyncio.Event())
+    try:
+        await asyncio.to_thread(router.close)
+        await wait_for(lambda: svc.bus.info().get("routers") == 0)
+        router = await asyncio.to_thread(_router, port)
+        got: queue.Queue[bytes] = queue.Queue()
+        sub = router.declare_subscriber(
+            svc.keys.cabin_pose, lambda s: got.put(s.payload.to_bytes())
+        )
+        await wait_for(lambda: svc.bus.info().get("routers") == 1, timeout=20)
+        i = 0
+        while got.qsize() < 3 and i < 500:
+            svc._on_estimate(estimate("cabin", 10.0 + 0.02 * i), i)
+            i += 1
+            await asyncio.sleep(0.02)
+        assert got.qsize() >= 3
+        sub.undeclare()
+    finally:
+        await svc.shutdown()
+        await asyncio.to_thread(router.close)
