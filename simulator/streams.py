@@ -132,6 +132,8 @@ def gnss_chunk(
     talker = str(p["talker"])
     gap = float(p["sentence_gap_s"])
     mask = sensors.in_intervals(t, silent or [])
+    if errors and float(p.get("drop_prob", 0.0)) > 0:
+        mask |= rng_for(seed, s.name, k0, "drop").uniform(0.0, 1.0, t.size) < float(p["drop_prob"])
     lat_d, lon_d = np.degrees(lat), np.degrees(lon)
     for i in range(t.size):
         if mask[i]:

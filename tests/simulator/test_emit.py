@@ -77,5 +77,6 @@ def test_capture_is_a_design_7_capture_the_adapters_read(short_path: str, tmp_pa
         elif r["stream"] == "ts1":
             obs += ts1.feed(data, r["t"], r["dir"])
     assert n_imu == 200 * 70 and imu.stats.dropped == {}
-    assert n_gnss == 20 * 70  # GGA + GST + RMC per epoch
+    # GGA + GST + RMC per epoch at 20 Hz, an epoch lost now and then (drop_prob 0.0005)
+    assert 20 * 70 - 5 <= n_gnss <= 20 * 70 and gnss.stats.dropped == {}
     assert len(obs) >= 25 and ts1.stats.dropped.get("late", 0) <= 1

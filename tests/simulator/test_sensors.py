@@ -45,7 +45,7 @@ def _decode_gnss(
 
 
 def test_gnss_error_is_6_mm_horizontal_8_5_mm_vertical_half_white(truth: FeedSupportTruth) -> None:
-    p = dict(truth.scn.data["gnss"], float_rate_per_h=0.0)
+    p = dict(truth.scn.data["gnss"], float_rate_per_h=0.0, drop_prob=0.0)
     errs = []
     for k in range(4):
         fixes, err = _decode_gnss(truth, p, f"gnss{k + 1}", 11, truth.t_begin, truth.t_end)
@@ -90,7 +90,7 @@ def test_gnss_model_half_white_half_60s_gauss_markov() -> None:
 
 
 def test_gnss_latency_and_true_utc(truth: FeedSupportTruth) -> None:
-    p = dict(truth.scn.data["gnss"], float_rate_per_h=0.0)
+    p = dict(truth.scn.data["gnss"], float_rate_per_h=0.0, drop_prob=0.0)
     fixes, _ = _decode_gnss(truth, p, "gnss1", 2, truth.t_begin, truth.t_begin + 20.0)
     assert len(fixes) == 400  # 20 Hz
     lat = np.array([f.t_rx - f.t for f in fixes])
@@ -112,10 +112,17 @@ def test_gnss_float_episodes_are_quality_5_with_honest_gst(truth: FeedSupportTru
     assert 0.3 < np.sqrt(np.mean(z**2)) < 2.0
 
 
+def test_gnss_dropouts(truth: FeedSupportTruth) -> None:
+    p = dict(truth.scn.data["gnss"], float_rate_per_h=0.0, drop_prob=0.02)
+    fixes, _ = _decode_gnss(truth, p, "gnss3", 7, truth.t_begin, truth.t_begin + 100.0)
+    assert 2000 * 0.96 < len(fixes) < 2000 * 0.995
+
+
 def test_gnss_silence_intervals(truth: FeedSupportTruth) -> None:
     s = GnssSensor(name="g", transport="udp://127.0.0.1:9", antenna_c_m=(6.5, 0, 1.2))
     ta = truth.scn.t_start
-    ch = gnss_chunk(truth, s, truth.scn.data["gnss"], 0, ta, ta + 20, silent=[(ta + 5, ta + 15)])
+    p = dict(truth.scn.data["gnss"], drop_prob=0.0)
+    ch = gnss_chunk(truth, s, p, 0, ta, ta + 20, silent=[(ta + 5, ta + 15)])
     assert len(ch.t) == 3 * 20 * 10
     assert not any(ta + 5.05 < t < ta + 15.0 for t in ch.t)
 
