@@ -113,7 +113,9 @@ def test_config_write_survives_kill_9_at_any_instant(tmp_path: Path) -> None:
         stop = threading.Event()
         errors: list[str] = []
 
-        def writer(svc: ServiceProcess = svc, stop: threading.Event = stop) -> None:
+        def writer(
+            svc: ServiceProcess = svc, stop: threading.Event = stop, errors: list[str] = errors
+        ) -> None:
             with httpx.Client(base_url=svc.url, timeout=2.0) as c:
                 cur = c.get("/config").json()
                 i = 0
