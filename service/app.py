@@ -1,8 +1,9 @@
 """Composition and lifecycle of the running service.
 
-Start: capture file, fusion task, Zenoh session, HTTP server, sensor links; then ready
-(liveliness token). Stop (SIGINT/SIGTERM, owned here, not by uvicorn): not ready, sensor
-links, fusion, Zenoh (undeclare, close), HTTP server, capture flushed and closed.
+Start: capture file, fusion task, HTTP server, sensor links, Zenoh session (a client waits
+for its router while the navigators already align); then ready (liveliness token).
+Stop (SIGINT/SIGTERM, owned here, not by uvicorn): not ready, sensor links, fusion, Zenoh
+(undeclare, close), HTTP server, capture flushed and closed.
 """
 
 from __future__ import annotations
@@ -450,6 +451,9 @@ class Service:
             self._tasks.append(asyncio.create_task(self._capture_sync_loop(self.capture)))
         self._tasks.append(asyncio.create_task(self.fusion.run(), name="fusion"))
         await self._start_http()
+        # sensors first: the navigators align while a client still waits for its router
+        await self.links.start()
+        self._tasks.append(asyncio.create_task(self._watchdog(), name="watchdog"))
         try:
             opened = await self.bus.open(stop)
         except Exception as err:
@@ -457,9 +461,7 @@ class Service:
             raise RuntimeError(f"Zenoh session did not open ({endpoints}): {err}") from None
         if not opened:
             return False
-        self._tasks.append(asyncio.create_task(self._watchdog(), name="watchdog"))
         self._tasks.append(asyncio.create_task(self._health_loop(), name="health"))
-        await self.links.start()
         self._ready = True
         await self.bus.set_ready(True, self.instance)
         return True
