@@ -166,7 +166,11 @@ def main(args: argparse.Namespace) -> int:
             print(f"  {p}", file=sys.stderr)
         return 2
     if cfg != load_config(path):
-        save_config(cfg, path, comments=True)  # the simulator reads the same file
+        # the simulator reads the effective configuration; a user's --config stays untouched
+        work = Path(args.workdir)
+        work.mkdir(parents=True, exist_ok=True)
+        path = work / "feednav-demo.toml"
+        save_config(cfg, path, comments=True)
     svc = Service(cfg, config_path=path, api_key=resolve_api_key(cfg))
     sim = None if args.no_simulator else start_simulator(args, path)
     try:
