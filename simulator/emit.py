@@ -52,6 +52,8 @@ _IMU_SPEC_KEYS = (
     "accel_bias_instability_ug",
     "accel_bias_corr_time_s",
     "accel_scale_ppm",
+    "gyro_range_deg_s",
+    "accel_range_g",
 )
 
 

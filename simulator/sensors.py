@@ -98,6 +98,10 @@ def imu_model(
         g, a = dth.copy(), dv.copy()
         keep = np.ones(n, dtype=bool)
         jitter = np.zeros(n)
+    # saturation at the measurement range (Table 1: +-400 deg/s, +-50 g)
+    g_max = math.radians(float(p.get("gyro_range_deg_s", 400.0))) * dt
+    a_max = float(p.get("accel_range_g", 50.0)) * 9.80665 * dt
+    g, a = np.clip(g, -g_max, g_max), np.clip(a, -a_max, a_max)
     t_rx = np.maximum.accumulate(t_end + float(p["rx_delay_s"]) + jitter)
     return ImuOutput(g, a, keep, t_rx, bg, ba)
 

@@ -236,3 +236,32 @@ def test_encoder_noise_is_0_4_arcsec_and_1_mm() -> None:
     assert np.std(legs) * 1e3 == pytest.approx(1.0, rel=0.03)
     ab0, legs0 = sensors.encoder_noise(np.random.default_rng(0), 10, p, errors=False)
     assert not ab0.any() and not legs0.any()
+
+
+def test_imu_saturates_at_its_range() -> None:
+    p = {
+        "rate_hz": 200.0,
+        "gyro_arw_deg_rt_h": 0.001,
+        "gyro_bias_repeatability_deg_h": 0.0,
+        "gyro_bias_instability_deg_h": 0.01,
+        "gyro_bias_corr_time_s": 3600.0,
+        "gyro_scale_ppm": 0.0,
+        "accel_vrw_ug_rt_hz": 10.0,
+        "accel_bias_ug": 0.0,
+        "accel_bias_instability_ug": 100.0,
+        "accel_bias_corr_time_s": 3600.0,
+        "accel_scale_ppm": 0.0,
+        "misalignment_arcsec": 0.0,
+        "gyro_quantum_rad": 0.0,
+        "accel_quantum_mps": 0.0,
+        "rx_delay_s": 0.0,
+        "rx_jitter_s": 0.0,
+        "drop_prob": 0.0,
+        "gyro_range_deg_s": 400.0,
+        "accel_range_g": 50.0,
+    }
+    dth = np.array([[math.radians(500.0) * 0.005, 0.0, 0.0]])
+    dv = np.array([[0.0, 60 * 9.80665 * 0.005, 0.0]])
+    out = sensors.imu_model(np.random.default_rng(0), np.array([0.005]), dth, dv, p)
+    assert out.dtheta[0, 0] == pytest.approx(math.radians(400.0) * 0.005)
+    assert out.dvel[0, 1] == pytest.approx(50 * 9.80665 * 0.005)
