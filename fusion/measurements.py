@@ -106,6 +106,7 @@ class AntennaPositions:
     fixes: Mapping[str, tuple[float, float, float, Array | tuple[float, float, float]]]
     levers_b: dict[str, Array]
     name: str = "gnss"
+    velocity: GnssVelocity | None = None  # appended as two more rows (one block)
 
     def evaluate(self, state: NominalState) -> Measurement | None:
         names = [n for n in self.fixes if n in self.levers_b]
@@ -137,6 +138,13 @@ class AntennaPositions:
         Hv[:, :, 6:9] = state.mat_pos_m()
         r = np.square(np.array([self.fixes[n][3] for n in names])).ravel()
         blocks = tuple((n, 3 * i, 3 * i + 3) for i, n in enumerate(names))
+        v = self.velocity
+        if v is not None:
+            zv, Hv_ = v.rows(state)
+            z = np.concatenate([z, zv])
+            H = np.vstack([H, Hv_])
+            r = np.concatenate([r, [v.sigma**2, v.sigma**2]])
+            blocks = (*blocks, (v.name, 3 * k, 3 * k + 2))
         return Measurement(z=z, H=H, R=np.diag(r), blocks=blocks)
 
 
@@ -150,16 +158,32 @@ class GnssVelocity:
     name: str = "gnss_vel"
 
     def evaluate(self, state: NominalState) -> Measurement | None:
-        C = state.mat_nb
-        w_ie = earth.earth_rate_n(state.lat)
-        w_nb_b = state.omega_ib_b - C.T @ w_ie
-        v_arm = C @ np.cross(w_nb_b, self.lever_b)
-        pred = state.vel_n + v_arm
-        z = pred[:2] - np.asarray(self.vel_en)
-        H = np.zeros((2, N_STATES))
-        H[:, DV] = np.eye(3)[:2]
-        H[:, PHI] = skew(v_arm)[:2]
+        z, H = self.rows(state)
         return Measurement(z=z, H=H, R=np.eye(2) * self.sigma**2, blocks=((self.name, 0, 2),))
+
+    def rows(self, state: NominalState) -> tuple[Array, Array]:
+        """Residual (2,) and H (2, 15): V_EN + C (omega_nb x lever) - measured."""
+        C = state.mat_nb
+        w_ie = earth.OMEGA_IE
+        cl, sl = math.cos(state.lat), math.sin(state.lat)
+        # omega_nb^b = omega_ib^b - C^T omega_ie^n (transport rate neglected at cabin speeds)
+        wb = state.omega_ib_b - C[1, :] * (w_ie * cl) - C[2, :] * (w_ie * sl)
+        lx, ly, lz = (float(v) for v in self.lever_b)
+        wx, wy, wz = (float(v) for v in wb)
+        arm = C @ np.array([wy * lz - wz * ly, wz * lx - wx * lz, wx * ly - wy * lx])
+        ax, ay, az = (float(v) for v in arm)
+        z = np.array(
+            [
+                float(state.vel_n[0]) + ax - self.vel_en[0],
+                float(state.vel_n[1]) + ay - self.vel_en[1],
+            ]
+        )
+        H = np.zeros((2, N_STATES))
+        H[0, 3] = H[1, 4] = 1.0
+        # skew(arm) rows E, N
+        H[0, 1], H[0, 2] = -az, ay
+        H[1, 0], H[1, 2] = az, -ax
+        return z, H
 
 
 @dataclass

@@ -405,14 +405,21 @@ class CabinNavigator:
                 self._last_accept_t = t
             return
         fixes = {n: (v[0], v[1], v[2], v[3]) for n, v in ep.items()}
-        models: list[MeasurementModel] = [AntennaPositions(fixes, self._levers_i)]
-        vels = [(n, v[4]) for n, v in ep.items() if v[4] is not None]
-        if vels:
-            ve = float(np.mean([v[0] for _, v in vels if v is not None]))
-            vn = float(np.mean([v[1] for _, v in vels if v is not None]))
-            lever = np.mean([self._levers_i[n] for n, _ in vels], axis=0)
-            models.append(GnssVelocity((ve, vn), lever, cfg.gnss_velocity_sigma_mps))
-        r = f.update(t, models[0] if len(models) == 1 else Stacked(models))
+        vel = None
+        ve = vn = 0.0
+        lever = None
+        k = 0
+        for n, fx in ep.items():
+            w = fx[4]
+            if w is not None and n in self._levers_i:
+                ve += w[0]
+                vn += w[1]
+                lever = self._levers_i[n] if lever is None else lever + self._levers_i[n]
+                k += 1
+        if k and lever is not None:
+            # one velocity for the epoch: the mean over the antennas, at their mean lever arm
+            vel = GnssVelocity((ve / k, vn / k), lever / k, cfg.gnss_velocity_sigma_mps)
+        r = f.update(t, AntennaPositions(fixes, self._levers_i, velocity=vel))
         if r.too_old:
             for n in ep:
                 self.counters[n].too_old += 1
@@ -444,11 +451,11 @@ class CabinNavigator:
         f = self.filt
         assert f is not None
         reason = None
-        if not (np.all(np.isfinite(f.P)) and math.isfinite(f.lat) and math.isfinite(f.h)):
+        if not math.isfinite(float(f.P.sum()) + f.lat + f.h):
             reason = "non-finite state"
         elif self._reject_since is not None and t - self._reject_since >= self.cfg.reject_streak_s:
             reason = "all antennas rejected"
-        elif len(self._nis) == self._nis.maxlen and float(np.mean(self._nis)) > (
+        elif len(self._nis) == self._nis.maxlen and sum(self._nis) / len(self._nis) > (
             self.cfg.divergence_nis
         ):
             reason = "innovations inconsistent (NIS)"

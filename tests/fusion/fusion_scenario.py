@@ -57,6 +57,7 @@ def make(
     spec: ImuErrorSpec | None = None,
     correlated: bool = True,
     fine_align_s: float = 20.0,
+    gnss_velocity: bool = False,
 ) -> Scenario:
     rng = np.random.default_rng(seed)
     spec = spec or ImuErrorSpec()
@@ -94,6 +95,8 @@ def make(
     sig = np.array([0.006, 0.006, 0.0085])
     for name, pc in ants.items():
         pts = tr.point_F(tg - t0, np.array(pc))
+        a, b = tr.point_F(tg - t0 + 1e-3, np.array(pc)), tr.point_F(tg - t0 - 1e-3, np.array(pc))
+        vel = (a - b) / 2e-3 + rng.normal(0, 0.02, pts.shape)
         if correlated:
             wn = rng.normal(0, 1, (len(tg), 3)) * sig / math.sqrt(2)
             gm = np.stack(
@@ -132,6 +135,7 @@ def make(
                         h_m=h,
                         quality=q,
                         sigma_enu_m=s_enu,
+                        vel_en_mps=(float(vel[j, 0]), float(vel[j, 1])) if gnss_velocity else None,
                         t_rx=float(t + lat_rng[j]),
                     ),
                 )
@@ -145,7 +149,7 @@ def make(
         antennas_c=ants,
         antenna_groups={n: ("beidou" if i % 2 == 0 else "leica") for i, n in enumerate(ants)},
         origin_ecef=tuple(float(x) for x in tr.frame.origin_ecef),  # type: ignore[arg-type]
-        use_gnss_velocity=False,
+        use_gnss_velocity=gnss_velocity,
         fine_align_s=fine_align_s,
     )
     return Scenario(tr, events, cfg)

@@ -40,7 +40,7 @@ def _rms(x: np.ndarray) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def nominal():
-    sc = fs.make(140.0, seed=1, rate_hz=100.0)
+    sc = fs.make(140.0, seed=1, rate_hz=100.0, gnss_velocity=True)
     return sc, *_run(sc)
 
 
@@ -57,6 +57,7 @@ def test_six_antennas_meet_the_accuracy_target(nominal) -> None:
     assert st.resets == 0 and st.mode == Mode.GNSS_INS
     assert len(out[-1].sources) == 6
     assert all(st.counters[n].used > 2500 for n in sc.cfg.antennas_c)
+    assert nav.filt is not None and nav.filt.gate_rejections.get("gnss_vel", 0) < 10
     # stated sigmas are not wildly optimistic on time-correlated antenna errors (the white-
     # noise consistency is checked by NEES below); one 140 s realisation of 60 s
     # Gauss-Markov errors is a handful of independent samples, hence the loose bound
@@ -88,7 +89,10 @@ def test_one_receiver_group_lost() -> None:
     after = rel > 62.0
     assert all(out[i].mode == Mode.GNSS_INS for i in np.flatnonzero(after))
     assert out[-1].sources == ("gnss1", "gnss3", "gnss5")
-    assert np.all(_rms(dp[after]) < 0.005) and np.all(_rms(da[after]) < 0.03)
+    # the requirement (DESIGN §1: 15 mm, 0.1 deg); three antennas see the time-correlated
+    # antenna errors in the tilt with half the lever of six (about 0.04 deg 1-sigma)
+    assert np.all(_rms(dp[after]) < 0.015) and np.all(_rms(da[after]) < 0.1)
+    assert np.all(_rms(dp[after]) < 0.008) and np.all(_rms(da[after]) < 0.06)
     st = nav.status()
     assert st.detail["group_leica"] == "lost"
     assert st.detail["antennas_lost"] == "gnss2,gnss4,gnss6"
