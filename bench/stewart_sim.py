@@ -12,7 +12,9 @@ navigator's accuracy is an input here). Prints RMS per phase against the truth.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import heapq
+import json
 import math
 import time
 from typing import Any
@@ -38,6 +40,32 @@ from simulator.inertial import EarthF, imu_increments
 from simulator.scenario import Scenario
 
 
+def published_cabin(path: str) -> list[NavEstimate]:
+    """The cabin poses a replay published (``published.jsonl``), as NavEstimates."""
+    out = []
+    with open(path) as f:
+        for line in f:
+            d = json.loads(line)
+            if d.get("body") != "cabin":
+                continue
+            p, v, q, a = d["position"], d["velocity"], d["quaternion"], d["attitude"]
+            sp, sa = d["sigma_position"], d["sigma_attitude"]
+            out.append(
+                NavEstimate(
+                    t=d["t"],
+                    body="cabin",
+                    pos_F=(p["x"], p["y"], p["z"]),
+                    vel_F=(v["x"], v["y"], v["z"]),
+                    quat_Fb=(q["w"], q["x"], q["y"], q["z"]),
+                    ypr_deg=(a["yaw"], a["pitch"], a["roll"]),
+                    sigma_pos_m=(sp["x"], sp["y"], sp["z"]),
+                    sigma_att_deg=(sa["yaw"], sa["pitch"], sa["roll"]),
+                    mode=Mode(d["mode"]),
+                )
+            )
+    return out
+
+
 def events(
     truth: FeedSupportTruth,
     cfg: Any,
@@ -45,6 +73,7 @@ def events(
     cab_pos_m: float,
     cab_att_deg: float,
     cab_tau_s: float,
+    cabin: list[NavEstimate] | None = None,
 ) -> list[tuple[float, int, object]]:
     scn = truth.scn
     d = scn.data
@@ -143,6 +172,11 @@ def events(
             )
         )  # type: ignore[arg-type]
         k += 1
+    if cabin is not None:
+        for e in cabin:
+            ev.append((e.t + 0.001, k, e))
+            k += 1
+        return ev
     # the cabin navigator's output: truth + slow Gauss-Markov (3/4 of the variance) + white
     tc = ta + np.arange(0, int((tb - ta) * 50.0)) / 50.0
     pos, ypr = truth.cabin.pose(tc)
@@ -184,6 +218,13 @@ def main() -> int:
     ap.add_argument("--cabin-pos-mm", type=float, default=5.0)
     ap.add_argument("--cabin-att-deg", type=float, default=0.02)
     ap.add_argument("--cabin-tau-s", type=float, default=60.0)
+    ap.add_argument("--cabin-published", help="cabin poses from a replay's published.jsonl")
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        help="StewartNavigatorConfig field=value (float), e.g. cabin_error_tau_s=300",
+    )
     args = ap.parse_args()
     from fusion.stewart_navigator import StewartNavigator
 
@@ -191,12 +232,14 @@ def main() -> int:
     cfg = scenario_config(scn)
     truth = FeedSupportTruth(scn, cfg, args.seed)
     t0 = time.perf_counter()
+    cab = published_cabin(args.cabin_published) if args.cabin_published else None
     ev = events(
-        truth, cfg, args.seed, args.cabin_pos_mm * 1e-3, args.cabin_att_deg, args.cabin_tau_s
+        truth, cfg, args.seed, args.cabin_pos_mm * 1e-3, args.cabin_att_deg, args.cabin_tau_s, cab
     )
     heapq.heapify(ev)
     t1 = time.perf_counter()
-    nav = StewartNavigator(stewart_config(cfg))
+    over = {k: float(v) for k, v in (kv.split("=", 1) for kv in args.set)}
+    nav = StewartNavigator(dataclasses.replace(stewart_config(cfg), **over))  # type: ignore[arg-type]
     out: list[NavEstimate] = []
     n = 0
     while ev:
@@ -232,6 +275,8 @@ def main() -> int:
     print(
         f"cabin error model: {args.cabin_pos_mm} mm, {args.cabin_att_deg} deg per axis, "
         f"tau {args.cabin_tau_s} s"
+        if cab is None
+        else f"cabin poses from {args.cabin_published}; overrides {over}"
     )
     for ph in scn.phases():
         sel = (t >= ph.start) & (t < ph.end)
