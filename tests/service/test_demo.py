@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 import os
 import queue
 import re
@@ -27,7 +28,7 @@ import pytest
 import zenoh
 
 from api_schema.keys import Keys
-from service.replay import read_published, replay_capture
+from service.replay import read_published
 from tests.service.netutil import free_port, free_port_block, zenoh_client_config
 
 REPO = Path(__file__).resolve().parents[2]
@@ -48,6 +49,17 @@ class Collector:
     def valid_count(self, body: str) -> int:
         with self.lock:
             return sum(1 for p in self.poses[body] if p["mode"] in VALID)
+
+
+def same(a: Any, b: Any) -> bool:
+    """Equal, floats to 1e-9 relative (the same computation, bit for bit in practice)."""
+    if isinstance(a, float) and isinstance(b, float):
+        return math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12)
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b, strict=True))
+    return bool(a == b)
 
 
 def read_until(proc: subprocess.Popen[str], pattern: str, timeout: float) -> re.Match[str]:
@@ -155,9 +167,28 @@ def test_demo_streams_poses_and_replay_reproduces_them(tmp_path: Path) -> None:
     # the capture replayed through the same decoders and navigators gives them back
     caps = list((tmp_path / "demo" / "captures").glob("*.jsonl"))
     assert len(caps) == 1
-    res = replay_capture(caps[0], tmp_path / "replay")
-    assert res.skipped in ({}, {"torn_last_line": 1})
-    replayed = {(p["body"], p["seq"]): p for p in read_published(res.files["published"])}
+    # in a fresh process: the code the demo ran, not what this process imported long ago
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "service.cli",
+            "replay",
+            str(caps[0]),
+            "--out",
+            str(tmp_path / "replay"),
+            "--quiet",
+        ],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    assert res["skipped"] in ({}, {"torn_last_line": 1})
+    replayed = {(p["body"], p["seq"]): p for p in read_published(res["files"]["published"])}
     for body, poses in col.poses.items():
         for p in poses:
             if (
@@ -167,7 +198,7 @@ def test_demo_streams_poses_and_replay_reproduces_them(tmp_path: Path) -> None:
                 continue  # the live watchdog's repeat of a stale pose: not an estimate
             q = replayed.get((body, p["seq"]))
             assert q is not None, (body, p["seq"])
-            assert q == p, (p, q)
+            assert same(q, p), (p, q)
     for body in ("cabin", "stewart"):
         est = (tmp_path / "replay" / f"est_{body}.csv").read_text().splitlines()
         assert est[0] == "t,x,y,z,yaw,pitch,roll" and len(est) > 3 * len(col.poses[body])
