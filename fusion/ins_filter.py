@@ -153,6 +153,8 @@ class InsFilter:
         self._Qc = noise_matrix(cfg.spec)
         self.history = NominalHistory(cfg.history_s)
         self._keep_history = cfg.history_s > 0.0
+        self._max_dt = cfg.max_dt_s
+        self._cov_int = cfg.cov_interval_s
         self.recorder: RtsRecorder | None = None
         self.gate_rejections: dict[str, int] = defaultdict(int)
         self.skipped_samples = 0
@@ -183,7 +185,8 @@ class InsFilter:
         self._acc_dt = 0.0
         self._acc_f = [0.0, 0.0, 0.0]
         self._acc_w = [0.0, 0.0, 0.0]
-        self._w_b = (0.0, 0.0, 0.0)
+        self._last_dth: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self._last_dt = 1.0
         self.F_last: Array = np.zeros((N_STATES, N_STATES))
         self.p_version = getattr(self, "p_version", 0) + 1
         self.history.clear()
@@ -220,12 +223,13 @@ class InsFilter:
 
     @property
     def omega_ib_b(self) -> Array:
-        return np.array(self._w_b)
+        return np.array(self.omega_ib_t)
 
     @property
     def omega_ib_t(self) -> tuple[float, float, float]:
         """The latest bias-corrected angular rate in b, rad/s, as a tuple."""
-        return self._w_b
+        d, dt = self._last_dth, self._last_dt
+        return (d[0] / dt, d[1] / dt, d[2] / dt)
 
     def state(self) -> NominalState:
         """The nominal state now."""
@@ -241,7 +245,7 @@ class InsFilter:
             mat_nb=mat_from_quat(q),
             gyro_bias=self.gyro_bias.copy(),
             accel_bias=self.accel_bias.copy(),
-            omega_ib_b=np.array(self._w_b),
+            omega_ib_b=np.array(self.omega_ib_t),
         )
 
     def state_at(self, t: float) -> NominalState | None:
@@ -282,30 +286,32 @@ class InsFilter:
             mat_nb=mat_from_quat(q),
             gyro_bias=self.gyro_bias.copy(),
             accel_bias=self.accel_bias.copy(),
-            omega_ib_b=np.array(self._w_b),
+            omega_ib_b=np.array(self.omega_ib_t),
         )
 
     # -- propagation --------------------------------------------------------------------
     def propagate(self, s: ImuSample) -> None:
         dt = s.dt
-        if not s.valid or not (0.0 < dt <= self.cfg.max_dt_s):
+        if not s.valid or not (0.0 < dt <= self._max_dt):
             self.skipped_samples += 1
             return
         bg, ba = self._bg, self._ba
         a, v = s.dtheta, s.dvel
         dth = (a[0] - bg[0] * dt, a[1] - bg[1] * dt, a[2] - bg[2] * dt)
-        dv = (v[0] - ba[0] * dt, v[1] - ba[1] * dt, v[2] - ba[2] * dt)
-        f = self.sd.step(dth, dv, dt)
-        self.sd.t = s.t
+        sd = self.sd
+        f = sd.step(dth, (v[0] - ba[0] * dt, v[1] - ba[1] * dt, v[2] - ba[2] * dt), dt)
+        sd.t = t = s.t
         acc = self._acc_f
         acc[0] += f[0]
         acc[1] += f[1]
         acc[2] += f[2]
         self._acc_dt += dt
-        self._w_b = (dth[0] / dt, dth[1] / dt, dth[2] / dt)
+        self._last_dth = dth
+        self._last_dt = dt
         if self._keep_history:
-            self._push_history()
-        if self._acc_dt >= self.cfg.cov_interval_s:
+            q = sd.q
+            self.history.push((t, sd.lat, sd.lon, sd.h, sd.ve, sd.vn, sd.vu, q[0], q[1], q[2], q[3]))
+        if self._acc_dt >= self._cov_int:
             self.flush()
 
     def _push_history(self) -> None:

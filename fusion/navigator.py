@@ -95,7 +95,7 @@ class CabinNavigatorConfig:
     # part, averaged over the antennas in use, leaves in position and attitude
     gnss_correlated_sigma_m: tuple[float, float, float] = (0.0042, 0.0042, 0.006)
     reject_streak_s: float = 3.0
-    cov_interval_s: float = 0.1
+    cov_interval_s: float = 0.25  # covariance propagated at each GNSS update, else this often
     output_every: int = 1
     smoother: bool = False  # record for smoothed() (replays; memory grows with the run)
     body: str = "cabin"
