@@ -310,7 +310,9 @@ class InsFilter:
         self._last_dt = dt
         if self._keep_history:
             q = sd.q
-            self.history.push((t, sd.lat, sd.lon, sd.h, sd.ve, sd.vn, sd.vu, q[0], q[1], q[2], q[3]))
+            self.history.push(
+                (t, sd.lat, sd.lon, sd.h, sd.ve, sd.vn, sd.vu, q[0], q[1], q[2], q[3])
+            )
         if self._acc_dt >= self._cov_int:
             self.flush()
 
