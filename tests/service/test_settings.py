@@ -143,3 +143,37 @@ def test_readme_reference_table_is_current() -> None:
     text = (REPO / "README.md").read_text()
     a, b = "<!-- config-reference:start -->\n", "<!-- config-reference:end -->"
     assert text[text.index(a) + len(a) : text.index(b)] == config_reference_markdown()
+
+
+SAVER = """
+import sys
+from api_schema.defaults import default_config
+from service.settings import save_config, validate_config
+raw = default_config().model_dump(mode="python")
+i = 0
+while True:
+    raw["rest"]["port"] = 8000 + i % 2
+    save_config(validate_config(raw), sys.argv[1])
+    i += 1
+    if i == 20:
+        print("ready", flush=True)
+"""
+
+
+def test_kill_9_while_saving_leaves_a_whole_config(tmp_path: Path) -> None:
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    p = tmp_path / "c.toml"
+    for delay in (0.05, 0.13, 0.31):
+        proc = subprocess.Popen(
+            [sys.executable, "-c", SAVER, str(p)], cwd=REPO, stdout=subprocess.PIPE
+        )
+        assert proc.stdout is not None and proc.stdout.readline().strip() == b"ready"
+        time.sleep(delay)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+        proc.stdout.close()
+        assert load_config(p, environ={}).rest.port in (8000, 8001)
