@@ -100,6 +100,7 @@ class Service:
         pipeline: Pipeline | None = None,
     ) -> None:
         self._cfg = cfg
+        self.running = cfg  # what this process runs; PUT /config may change _cfg for later
         self.config_path = Path(config_path) if config_path is not None else None
         self._api_key = api_key
         self.instance = cfg.output.instance
@@ -186,8 +187,13 @@ class Service:
             persisted = str(self.config_path)
         live = [s for s in sections if s in LIVE_SECTIONS]
         if live:
-            # navigators restart from alignment with the new tuning; decoders stay
-            self.pipeline = Pipeline.from_config(new)
+            # navigators restart from alignment with the new tuning and geometry; the
+            # sensors (and their decoders) stay those this process started with
+            raw = self.running.model_dump(mode="python")
+            for section in live:
+                raw[section] = getattr(new, section).model_dump(mode="python")
+            self.running = FeedNavConfig.model_validate(raw)
+            self.pipeline = Pipeline.from_config(self.running)
             self.fusion.pipeline = self.pipeline
         self._cfg = new
         self.config_generation += 1
@@ -251,7 +257,7 @@ class Service:
     async def _watchdog(self) -> None:
         """A body without a new estimate for ``watchdog_s`` has its last pose repeated at the
         pose rate with mode ``invalid`` (same seq and t: nothing new is claimed)."""
-        period = 1.0 / self._cfg.output.pose_rate_hz
+        period = 1.0 / self.running.output.pose_rate_hz
         while True:
             t0 = time.perf_counter()
             await asyncio.sleep(period)
@@ -268,7 +274,7 @@ class Service:
                 self.watchdog_publications += 1
 
     async def _health_loop(self) -> None:
-        period = 1.0 / self._cfg.output.health_rate_hz
+        period = 1.0 / self.running.output.health_rate_hz
         while True:
             await asyncio.sleep(period)
             h = self.health()
@@ -344,7 +350,7 @@ class Service:
             if st is not None:
                 statuses[body] = st
                 navs.append(navigator_health(st))
-        sensors = [self._sensor_health(s, statuses, now) for s in self._cfg.sensors if s.enabled]
+        sensors = [self._sensor_health(s, statuses, now) for s in self.running.sensors if s.enabled]
         problems = list(self.problems)
         problems += [f"{s.name}: {s.problem}" for s in sensors if s.problem]
         for n in navs:
@@ -400,12 +406,12 @@ class Service:
 
     @property
     def rest_url(self) -> str:
-        host = self._cfg.rest.host
-        return f"http://{host}:{self.http_port or self._cfg.rest.port}"
+        host = self.running.rest.host
+        return f"http://{host}:{self.http_port or self.running.rest.port}"
 
     def _bind_http(self) -> socket.socket:
         """Bind the REST socket here, so a taken port is a clear error, not uvicorn's exit."""
-        rest = self._cfg.rest
+        rest = self.running.rest
         infos = socket.getaddrinfo(rest.host, rest.port, type=socket.SOCK_STREAM)
         family, _, _, _, addr = infos[0]
         sock = socket.socket(family, socket.SOCK_STREAM)
@@ -421,7 +427,7 @@ class Service:
 
     async def _start_http(self) -> None:
         app = make_app(self)
-        rest = self._cfg.rest
+        rest = self.running.rest
         sock = self._bind_http()
         self.http_port = int(sock.getsockname()[1])
         conf = uvicorn.Config(
@@ -442,7 +448,7 @@ class Service:
 
     async def start(self, stop: asyncio.Event) -> bool:
         """Bring everything up; False if ``stop`` came first."""
-        cfg = self._cfg
+        cfg = self.running
         if cfg.capture.enabled:
             path = Path(cfg.capture.directory) / capture_name(self.instance)
             self.capture = CaptureWriter(

@@ -114,8 +114,11 @@ async def test_config_auth_and_validation(svc: Service) -> None:
         # nothing changed by the refused requests
         assert (await c.get("/config")).json() == cur
         assert svc.config_path.read_bytes() == before_file
+        old_pipeline = svc.pipeline
         r = await c.put("/config", json=good, headers={"X-API-Key": KEY})
         assert r.status_code == 200, r.text
+        assert svc.pipeline is not old_pipeline and svc.fusion.pipeline is svc.pipeline
+        assert svc.running.filter.gate_probability == 0.999
         res = r.json()
         assert res["changed"] == ["filter"] and res["applied"] == ["filter"]
         assert res["restart_required"] == []
@@ -127,6 +130,7 @@ async def test_config_auth_and_validation(svc: Service) -> None:
         slower["output"]["pose_rate_hz"] = 20.0
         r = await c.put("/config", json=slower, headers=auth)
         assert r.status_code == 200 and r.json()["restart_required"] == ["output"]
+        assert svc.running.output.pose_rate_hz == 50.0 and svc.config.output.pose_rate_hz == 20.0
     assert [p.name for p in svc.config_path.parent.glob(".feednav.toml.*")] == []
 
 
