@@ -72,6 +72,8 @@ async def test_probes_health_metrics_docs(svc: Service) -> None:
         paths = (await c.get("/openapi.json")).json()["paths"]
         assert {"/health", "/pose/{body}", "/config", "/metrics"} <= set(paths)
         assert (await c.get("/pose/nothing")).status_code == 422
+        page = await c.get("/")  # the operator view's router, mounted on the same app
+        assert page.status_code == 200 and "text/html" in page.headers["content-type"]
 
 
 async def test_pose_503_until_valid(svc: Service) -> None:
