@@ -97,6 +97,7 @@ class CabinNavigatorConfig:
     reject_streak_s: float = 3.0
     cov_interval_s: float = 0.25  # covariance propagated at each GNSS update, else this often
     output_every: int = 1
+    max_gap_s: float = 0.05  # IMU gaps up to this are bridged with the next sample's rates
     smoother: bool = False  # record for smoothed() (replays; memory grows with the run)
     body: str = "cabin"
 
@@ -183,6 +184,17 @@ class CabinNavigator:
         c.last_t = s.t
         if s.gap:
             self._imu_gaps += s.gap
+            k = 1 + s.gap
+            if k * s.dt <= self.cfg.max_gap_s:
+                # frames lost before this one: assume the rates held over the gap rather
+                # than lose the motion (time would advance without the travel)
+                a, v = s.dtheta, s.dvel
+                s = dataclasses.replace(
+                    s,
+                    dt=k * s.dt,
+                    dtheta=(a[0] * k, a[1] * k, a[2] * k),
+                    dvel=(v[0] * k, v[1] * k, v[2] * k),
+                )
         self._t_imu = s.t
         self._recent.append(s)
         f = self.filt

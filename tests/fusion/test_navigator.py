@@ -191,3 +191,28 @@ def test_latency_and_timeouts(nominal) -> None:
     assert est is not None and est.mode == Mode.INVALID
     assert nav.status(now=last.t + 1.0).mode == Mode.INVALID
     assert nav.estimate(now=last.t + 0.01).mode == Mode.GNSS_INS  # type: ignore[union-attr]
+
+
+def test_imu_frame_gaps_are_bridged() -> None:
+    """2 % of the frames lost after 40 s: bridged, the solution matches the gap-free one."""
+    sc = fs.make(70.0, seed=8, rate_hz=100.0)
+    rng = np.random.default_rng(0)
+    events = []
+    pending_gap = 0
+    for ta, ev in sc.events:
+        if isinstance(ev, ImuSample) and ev.t - sc.truth.t[0] > 40.0 and rng.random() < 0.02:
+            pending_gap += 1  # frame lost on the wire
+            continue
+        if isinstance(ev, ImuSample) and pending_gap:
+            ev = dataclasses.replace(ev, gap=pending_gap)
+            pending_gap = 0
+        events.append((ta, ev))
+    nav, out = _run(dataclasses.replace(sc, events=events))
+    _, ref = _run(sc)
+    _, dp, da = fs.errors(sc.truth, out)
+    _, dp0, da0 = fs.errors(sc.truth, ref)
+    tail = np.array([e.t - sc.truth.t[0] > 45.0 for e in out])
+    tail0 = np.array([e.t - sc.truth.t[0] > 45.0 for e in ref])
+    assert int(nav.status().detail["imu_gaps"]) > 30
+    assert np.all(_rms(dp[tail]) < 1.1 * _rms(dp0[tail0]) + 3e-4)
+    assert np.all(_rms(da[tail]) < 1.1 * _rms(da0[tail0]) + 2e-3)
