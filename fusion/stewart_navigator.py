@@ -135,6 +135,7 @@ class StewartNavigator:
         self._sig_key: tuple[object, Vec3 | None, Vec3 | None] = (None, None, None)
         self.resets = 0
         self.imu_gaps = 0
+        self.imu_refused = 0
         self.reopenings = 0
         self._init_chain: tuple[float, Array] | None = None
         self._ts_accepted = 0
@@ -148,11 +149,13 @@ class StewartNavigator:
     # ---------------------------------------------------------------------------- inputs
     def feed_imu(self, s: ImuSample) -> NavEstimate | None:
         if not s.valid or not all(math.isfinite(v) for v in (*s.dtheta, *s.dvel, s.t, s.dt)):
-            return self._last
+            self.imu_refused += 1
+            return None
         if self._t_imu is not None and s.t <= self._t_imu:
-            return self._last
+            self.imu_refused += 1
+            return None
         if self._t_imu is not None and s.t - self._t_imu > max(1.0, 20 * self.cfg.imu_timeout_s):
-            self._reset("IMU gap of %.1f s" % (s.t - self._t_imu))
+            self._reset(f"IMU gap of {s.t - self._t_imu:.1f} s")
         self._t_imu = s.t
         if self.filter is None or self._t_init is None:
             self._try_init(s)
@@ -198,7 +201,7 @@ class StewartNavigator:
         if o.t > self._t_imu + 0.05:
             c.refused_quality += 1  # from the future: a clock problem
             return
-        if self._mode != Mode.TS_INS:
+        if self._mode not in (Mode.TS_INS, Mode.ALIGNING):
             self._start_blend(self._t_imu)  # total stations (re)take the position over
             if self._var_corr is not None:  # widen to what the chain really knew
                 self._floor_position(self._var_corr)
@@ -301,6 +304,7 @@ class StewartNavigator:
                 "reopenings": str(self.reopenings),
                 **{f"nis.{k}": f"{float(np.mean(v)):.2f}" for k, v in self._nis_src.items() if v},
                 "imu_gaps": str(self.imu_gaps),
+                "imu_refused": str(self.imu_refused),
             },
         )
 
@@ -411,8 +415,9 @@ class StewartNavigator:
         vel_F = (cp.pos_F - first[1]) / (ta - first[0])
         sa = np.degrees(np.sqrt(np.diag(cp.cov)[3:6])) + 0.01
         sig_pos = float(np.sqrt(np.max(np.diag(cp.cov)[0:3] + self.chain.cab_pos_var)))
+        pos_now = cp.pos_F + vel_F * (s.t - ta)  # the encoders are a little older than s.t
         self._start(
-            s, cp.pos_F, cp.mat_Fs, vel_F, float(np.max(sa)), sig_pos, self.cfg.init_sigma_vel_mps
+            s, pos_now, cp.mat_Fs, vel_F, float(np.max(sa)), sig_pos, self.cfg.init_sigma_vel_mps
         )
         self._init_chain = None
 
@@ -456,6 +461,8 @@ class StewartNavigator:
         if ts_ok != self._chain_att_only:
             self._start_blend(t)  # the chain takes the position over, or hands it back
         self._chain_att_only = ts_ok
+        if ts_ok:
+            self._var_corr = None
         c = self.counters["chain"]
         refused = self.chain.refused
         m = self.chain.measurement(t, ts_ok, self._filter_pos_at)
