@@ -128,3 +128,16 @@ def test_chain_legs_for_pose_round_trip_and_covariance_by_monte_carlo() -> None:
     corr_pred = cp.cov / np.outer(sd_pred, sd_pred)
     corr_mc = mc_cov / np.outer(sd_mc, sd_mc)
     np.testing.assert_allclose(corr_mc, corr_pred, atol=0.08)
+
+
+def test_near_singular_guard_refuses_and_reports_the_condition() -> None:
+    legs = inverse_kinematics(SP, np.array(SP.home_s_in_base), np.eye(3))
+    fk = forward_kinematics(SP, legs)
+    assert fk.ok and 1.0 < fk.condition < SP.max_condition
+    strict = StewartParams(max_condition=fk.condition * 0.5)
+    bad = forward_kinematics(strict, legs)
+    assert not bad.ok and "singular" in bad.reason
+    # a flat platform in the base plane is singular for vertical motion: refused
+    flat = inverse_kinematics(SP, np.array([0.0, 0.0, -1e-4]), np.eye(3))
+    wide = StewartParams(leg_min_m=0.1)
+    assert not forward_kinematics(wide, flat, np.array([0.0, 0.0, -1e-4]), np.eye(3)).ok
