@@ -109,6 +109,7 @@ class StewartNavigatorConfig:
     reopen_sigma_att_deg: float = 0.2
     blend_tau_s: float = 1.0
     blend_window_s: float = 10.0
+    output_every: int = 1  # an estimate every n-th IMU sample (the pose stream is 50 Hz)
     init_sigma_vel_mps: float = 0.01
     init_vel_baseline_s: float = 0.3
     ts_init_window_s: float = 3.0

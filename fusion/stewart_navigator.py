@@ -136,6 +136,7 @@ class StewartNavigator:
         self.resets = 0
         self.imu_gaps = 0
         self.imu_refused = 0
+        self._k_out = 0
         self.reopenings = 0
         self._init_chain: tuple[float, Array] | None = None
         self._ts_accepted = 0
@@ -174,6 +175,9 @@ class StewartNavigator:
         self._decay_blend(s.dt)
         self._chain_step()
         self._update_mode()
+        self._k_out += 1
+        if self._k_out % self.cfg.output_every:
+            return None
         self._last = self._publish()
         return self._last
 
