@@ -1,10 +1,10 @@
 """Cost of the navigation core: per IMU step, per update, and cabin replay speed.
 
-Run: .venv/bin/python bench/bench_fusion.py [--duration 120] [--rate 200]
+Run: .venv/bin/python bench/bench_fusion.py [--duration 120] [--rate 200] [--repeat 3]
 
-CPU time of this process (time.process_time), so the figures hold on a busy machine: one
-core. The scenario is the tests' compact truth (tests/fusion/fusion_scenario.py): a cabin
-swaying on its cables, the seed paper's Table 1 IMU, six antennas at 6.5 m radius with
+CPU time of this process (time.process_time), best of ``--repeat`` runs, so the figures
+hold on a busy machine: one core. The scenario is the tests' compact truth
+(tests/fusion/fusion_scenario.py): a cabin swaying on its cables, the seed paper's Table 1 IMU, six antennas at 6.5 m radius with
 6 / 8.5 mm noise (half white, half 60 s Gauss-Markov) and 10-300 ms receiver latency.
 """
 
@@ -29,12 +29,15 @@ from tests.fusion import fusion_scenario as fs
 cpu = time.process_time
 
 
-def per_call(fn: Callable[[], object], n: int) -> float:
+def per_call(fn: Callable[[], object], n: int, repeat: int = 3) -> float:
     fn()
-    t0 = cpu()
-    for _ in range(n):
-        fn()
-    return (cpu() - t0) / n * 1e6
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = cpu()
+        for _ in range(n):
+            fn()
+        best = min(best, (cpu() - t0) / n * 1e6)
+    return best
 
 
 def replay(sc: fs.Scenario, nav: CabinNavigator) -> tuple[float, float, float, int, int]:
@@ -59,13 +62,18 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--duration", type=float, default=120.0)
     ap.add_argument("--rate", type=float, default=200.0)
+    ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
     sc = fs.make(args.duration, seed=1, rate_hz=args.rate)
     dur = float(sc.truth.t[-1] - sc.truth.t[0])
     print(f"cabin scenario: {dur:.0f} s, IMU {args.rate:g} Hz, 6 antennas at 20 Hz")
     for every in (1, 4):
-        nav = CabinNavigator(dataclasses.replace(sc.cfg, output_every=every))
-        total, ti, tg, ni, ng = replay(sc, nav)
+        # best of --repeat runs: the machine is shared, the minimum is the code's own cost
+        runs = []
+        for _ in range(args.repeat):
+            nav = CabinNavigator(dataclasses.replace(sc.cfg, output_every=every))
+            runs.append(replay(sc, nav))
+        total, ti, tg, ni, ng = min(runs)
         print(
             f"  replay (estimate every {every} IMU step{'s' if every > 1 else ''}): "
             f"{dur / total:6.1f}x real time  "
