@@ -5,7 +5,8 @@ Run: .venv/bin/python bench/bench_fusion.py [--duration 120] [--rate 200] [--rep
 CPU time of this process (time.process_time), best of ``--repeat`` runs, so the figures
 hold on a busy machine: one core. The scenario is the tests' compact truth
 (tests/fusion/fusion_scenario.py): a cabin swaying on its cables, the seed paper's
-Table 1 IMU, six antennas at 6.5 m radius with 6 / 8.5 mm noise (half white, half 60 s Gauss-Markov) and 10-300 ms receiver latency.
+Table 1 IMU, six antennas at 6.5 m radius with 6 / 8.5 mm noise (half white, half 60 s
+Gauss-Markov) and 10-300 ms receiver latency.
 """
 
 from __future__ import annotations
