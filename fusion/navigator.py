@@ -269,17 +269,20 @@ class CabinNavigator:
         names = [n for n in fixes if n in self._levers_i]
         if len(names) < 3:
             return False
+        # weights from the fixes' own sigmas: an RTK float antenna barely counts
+        w = np.array([1.0 / max(fixes[n][3][0] * fixes[n][3][1], 1e-12) for n in names])
+        w = w / w.sum()
         ecef = np.array([earth.geodetic_to_ecef(*fixes[n][:3]) for n in names])
-        cen = ecef.mean(0)
+        cen = w @ ecef
         clat, clon, _ = earth.ecef_to_geodetic(cen)
         men = earth.mat_en(clat, clon)
         vec_n = (ecef - cen) @ men
         lev = np.array([self._levers_i[n] for n in names])
-        lc = lev.mean(0)
+        lc = w @ lev
         vec_b = lev - lc
         if np.linalg.matrix_rank(vec_b, tol=0.1) < 2:
             return False
-        C = attitude_from_baselines(list(vec_n), list(vec_b))
+        C = attitude_from_baselines(list(vec_n), list(vec_b), list(w))
         p_imu = cen - men @ (C @ lc)
         lat, lon, h = earth.ecef_to_geodetic(p_imu)
         vels = [fixes[n][4] for n in names if fixes[n][4] is not None]

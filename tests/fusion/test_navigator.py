@@ -216,3 +216,12 @@ def test_imu_frame_gaps_are_bridged() -> None:
     assert int(nav.status().detail["imu_gaps"]) > 30
     assert np.all(_rms(dp[tail]) < 1.1 * _rms(dp0[tail0]) + 3e-4)
     assert np.all(_rms(da[tail]) < 1.1 * _rms(da0[tail0]) + 2e-3)
+
+
+def test_alignment_with_a_float_antenna_weights_it_down() -> None:
+    sc = fs.make(45.0, seed=9, rate_hz=100.0, float_episode=("gnss2", 0.0, 45.0))
+    nav, out = _run(sc)
+    _, dp, da = fs.errors(sc.truth, out)
+    tail = np.array([e.t - sc.truth.t[0] > 30.0 for e in out])
+    assert nav.status().resets == 0
+    assert np.all(_rms(dp[tail]) < 0.008) and np.all(_rms(da[tail]) < 0.05)
