@@ -1,0 +1,163 @@
+"""Replay speed of the simulated paper scenario, as a multiple of real time on one core.
+
+Run: .venv/bin/python bench/bench_replay.py [--scenario paper] [--seed 0] [--work DIR]
+
+1. ``simulator.emit.simulate`` writes the scenario's capture (two IMUs at 200 Hz, six GNSS
+   at 20 Hz, six total stations, weather, encoders; the alignment prelude included), unless
+   ``--work`` already holds one.
+2. ``service.replay.replay_capture`` (the live path's decoders, navigators and pose
+   decimator) runs over it in a child process pinned to one CPU (``sched_setaffinity``,
+   BLAS threads 1), three times: the whole layout, the cabin alone (its IMU and antennas),
+   the Stewart platform alone (its IMU, total stations, weather, encoders; without the
+   cabin's estimates its chain has no cabin pose), and a baseline in the same run: reading
+   and decoding every record with no navigator ("decode"). Speed = capture span / wall
+   time, and span / CPU time of the child (the figure that holds on a busy machine).
+
+The last line is a JSON object with every figure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+CABIN = ("imu_cabin", "gnss")
+STEWART = ("imu_stewart", "ts", "weather", "actuators")
+
+
+def _variant_config(header_cfg: dict[str, Any], variant: str) -> Any:
+    from service.settings import validate_config
+
+    raw = json.loads(json.dumps(header_cfg))
+    keep = {"all": None, "cabin": CABIN, "stewart": STEWART}[variant]
+    if keep is not None:
+        for s in raw["sensors"]:
+            s["enabled"] = s["name"].startswith(keep)
+    return validate_config(raw, f"bench variant {variant}")
+
+
+def child(capture: str, variant: str, cpu: int) -> dict[str, Any]:
+    """Replay ``capture`` on one CPU; return the figures."""
+    os.sched_setaffinity(0, {cpu})
+    from service.capture import CaptureReader
+    from service.replay import replay_capture
+
+    if variant == "decode":
+        return decode_only(capture, cpu)
+    cfg = _variant_config(CaptureReader.open(capture).config, variant)
+    with tempfile.TemporaryDirectory() as out:
+        c0 = time.process_time()
+        w0 = time.perf_counter()
+        res = replay_capture(capture, out, cfg=cfg)
+        wall = time.perf_counter() - w0
+        cpu_s = time.process_time() - c0
+    return {
+        "variant": variant,
+        "cpu": cpu,
+        "span_s": res.span_s,
+        "wall_s": wall,
+        "cpu_s": cpu_s,
+        "x_real_time_wall": res.span_s / wall,
+        "x_real_time_cpu": res.span_s / cpu_s,
+        "records": res.records,
+        "samples": res.samples,
+        "estimates": res.estimates,
+        "published": res.published,
+        "navigator_errors": res.navigator_errors,
+    }
+
+
+def decode_only(capture: str, cpu: int) -> dict[str, Any]:
+    """The baseline: read the capture and decode every record, no navigators."""
+    from service.capture import CaptureReader
+    from service.decoders import DecoderBank
+    from service.settings import validate_config
+
+    reader = CaptureReader.open(capture)
+    bank = DecoderBank(validate_config(reader.config, "capture header"))
+    c0 = time.process_time()
+    w0 = time.perf_counter()
+    n = samples = 0
+    t_first = t_last = None
+    for rec in reader.records():
+        n += 1
+        if t_first is None:
+            t_first = rec.t
+        t_last = rec.t
+        samples += len(bank.feed(rec.stream, rec.dir, rec.data, rec.t))
+    wall = time.perf_counter() - w0
+    cpu_s = time.process_time() - c0
+    span = (t_last or 0.0) - (t_first or 0.0)
+    return {
+        "variant": "decode", "cpu": cpu, "span_s": span, "wall_s": wall, "cpu_s": cpu_s,
+        "x_real_time_wall": span / wall, "x_real_time_cpu": span / cpu_s, "records": n,
+        "samples": samples, "estimates": {}, "published": {}, "navigator_errors": {},
+    }
+
+
+def run_child(capture: Path, variant: str, cpu: int) -> dict[str, Any]:
+    env = dict(os.environ)
+    for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        env[k] = "1"
+    r = subprocess.run(
+        [sys.executable, __file__, "--child", variant, "--capture", str(capture),
+         "--cpu", str(cpu)],
+        cwd=ROOT, env=env, capture_output=True, text=True, timeout=3600, check=True,
+    )
+    return dict(json.loads(r.stdout.strip().splitlines()[-1]))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="paper")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--work", help="directory with (or for) capture.jsonl")
+    ap.add_argument("--cpu", type=int, default=None, help="CPU to pin the replay to")
+    ap.add_argument("--variants", default="all,cabin,stewart,decode")
+    ap.add_argument("--child", help=argparse.SUPPRESS)
+    ap.add_argument("--capture", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    cpu = args.cpu if args.cpu is not None else max(os.sched_getaffinity(0))
+    if args.child:
+        print(json.dumps(child(args.capture, args.child, cpu)))
+        return 0
+    work = Path(args.work or tempfile.mkdtemp(prefix="bench-replay-"))
+    capture = work / "capture.jsonl"
+    sim_s = None
+    if not capture.exists():
+        from simulator.emit import simulate
+
+        w0 = time.perf_counter()
+        simulate(args.scenario, work, seed=args.seed)
+        sim_s = time.perf_counter() - w0
+    size_mb = capture.stat().st_size / 1e6
+    print(f"capture {capture} ({size_mb:.0f} MB)" + (f", simulated in {sim_s:.0f} s" if sim_s else ""))
+    rows = []
+    for v in args.variants.split(","):
+        r = run_child(capture, v, cpu)
+        rows.append(r)
+        print(
+            f"replay {v:8s}: {r['span_s']:.0f} s of capture in {r['wall_s']:.1f} s wall "
+            f"({r['x_real_time_wall']:.0f}x real time), {r['cpu_s']:.1f} s CPU "
+            f"({r['x_real_time_cpu']:.0f}x); {r['records']} records, {r['samples']} samples, "
+            f"estimates {r['estimates']}",
+            flush=True,
+        )
+    load = os.getloadavg()
+    print(json.dumps({"bench": "replay", "scenario": args.scenario, "capture_mb": size_mb,
+                      "cpu_pinned": cpu, "loadavg": load, "results": rows}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
