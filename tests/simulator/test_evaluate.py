@@ -115,3 +115,10 @@ def test_plan_reference_adds_the_stewart_control_error(run: Path) -> None:
     assert b > a and b == pytest.approx(np.hypot(a, 1.5), rel=0.4)
     with pytest.raises(ValueError):
         evaluate(run, figures=False, reference="nonsense")
+
+
+def test_simulate_cli_list_and_errors(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    assert feednav(["simulate", "--list"]) == 0
+    assert "paper" in capsys.readouterr().out.split()
+    assert feednav(["simulate", "--scenario", "paper"]) == 2  # no --out
+    assert feednav(["simulate", "--scenario", "nope", "--out", str(tmp_path), "--quiet"]) == 1
