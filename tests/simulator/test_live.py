@@ -29,13 +29,18 @@ mode = "fast"
 
 def _bind_all(cfg: FeedNavConfig) -> dict[str, socket.socket]:
     socks: dict[str, socket.socket] = {}
-    for s in cfg.sensors:
-        if s.transport.startswith("udp://"):
-            host, port = s.transport[6:].split(":")
-            so = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            so.bind((host, int(port)))
-            so.setblocking(False)
-            socks[s.name] = so
+    try:
+        for s in cfg.sensors:
+            if s.transport.startswith("udp://"):
+                host, port = s.transport[6:].split(":")
+                so = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks[s.name] = so
+                so.bind((host, int(port)))
+                so.setblocking(False)
+    except OSError:
+        for so in socks.values():
+            so.close()
+        raise
     return socks
 
 
@@ -44,9 +49,11 @@ def _free_layout(scn: Scenario) -> tuple[FeedNavConfig, dict[str, socket.socket]
         base = random.randrange(20000, 60000, 100)
         cfg = scenario_config(scn, default_config(base_port=base))
         try:
+            for s in cfg.sensors:  # the instrument servers' ports must be free too
+                if s.transport.startswith("tcp://"):
+                    with socket.socket() as probe:
+                        probe.bind(("127.0.0.1", int(s.transport.rsplit(":", 1)[1])))
             socks = _bind_all(cfg)
-            with socket.socket() as probe:
-                probe.bind(("127.0.0.1", base + 21))
             return cfg, socks
         except OSError:
             continue
