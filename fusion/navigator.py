@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 from fusion import earth
 from fusion.alignment import attitude_from_baselines, coarse_align_inertial, sigma_ypr
 from fusion.error_model import ImuErrorSpec, initial_covariance
+from fusion.gnss_epochs import EpochQueue, Fix, GnssPolicy
 from fusion.ins_filter import InsFilter, InsFilterConfig
 from fusion.measurements import (
     AntennaPositions,
@@ -102,7 +103,7 @@ class CabinNavigatorConfig:
     body: str = "cabin"
 
 
-_Fix = tuple[float, float, float, tuple[float, float, float], "tuple[float, float] | None"]
+_Fix = Fix
 
 
 class CabinNavigator:
@@ -129,9 +130,18 @@ class CabinNavigator:
         self.filt: InsFilter | None = None
         self.counters: dict[str, SourceCounters] = {n: SourceCounters() for n in cfg.antennas_c}
         self.counters["imu"] = SourceCounters()
-        self._pending: dict[float, dict[str, _Fix]] = {}
-        self._next_check = math.inf
-        self._last_fix_t: dict[str, float] = {}
+        self._epochs = EpochQueue(
+            GnssPolicy(
+                float_policy=cfg.float_policy,
+                float_sigma_m=cfg.float_sigma_m,
+                min_quality=cfg.min_quality,
+                min_sigma_m=cfg.min_sigma_m,
+                default_sigma_enu_m=cfg.default_sigma_enu_m,
+                use_velocity=cfg.use_gnss_velocity,
+                latency_horizon_s=cfg.latency_horizon_s,
+                gnss_timeout_s=cfg.gnss_timeout_s,
+            )
+        )
         self._last_used_t: dict[str, float] = {}
         self._align_buf: list[ImuSample] = []
         self._recent: deque[ImuSample] = deque(
@@ -205,7 +215,7 @@ class CabinNavigator:
         if s.t >= self._next_still and self._still is not None:
             self._next_still = s.t + self.cfg.align_update_interval_s
             f.update(s.t, self._still)
-        if s.t >= self._next_check:
+        if s.t >= self._epochs.next_check:
             self._process_pending(s.t)
         self._k += 1
         if self._k % self.cfg.output_every:
@@ -217,7 +227,7 @@ class CabinNavigator:
             self._align_t0 = s.t - s.dt
             self._set_mode(Mode.ALIGNING, s.t)
         self._align_buf.append(s)
-        if s.t >= self._next_check:
+        if s.t >= self._epochs.next_check:
             self._process_pending(s.t)
         if self.filt is None and s.t - self._align_t0 >= self.cfg.coarse_align_s:
             self._coarse_align_inertial(s.t)
@@ -231,13 +241,10 @@ class CabinNavigator:
         dt = float(np.median([b.dt for b in buf]))
         o = self.frame
         lat, lon, h = o.lat0, o.lon0, o.h0
-        if self._last_fix_t:
+        near = self._epochs.latest_position()
+        if near is not None:
             # any recent antenna position is better than the frame origin
-            for ep in sorted(self._pending, reverse=True):
-                for v in self._pending[ep].values():
-                    lat, lon, h = v[0], v[1], v[2]
-                    break
-                break
+            lat, lon, h = near
         C0 = coarse_align_inertial(th, dv, dt, lat, h)
         # carry the start attitude to now with the gyros (the base sways)
         Cb0b = np.eye(3)
@@ -322,89 +329,25 @@ class CabinNavigator:
     # -- GNSS --------------------------------------------------------------------------
     def feed_gnss(self, f: GnssFix) -> None:
         """Queue one antenna's epoch; it is applied at its own UTC time."""
-        cfg = self.cfg
         c = self.counters.get(f.antenna)
         if c is None or f.antenna not in self._levers_i:
             c = self.counters.setdefault(f.antenna, SourceCounters())
             c.refused_quality += 1
             return
-        if not math.isfinite(f.t + f.lat_deg + f.lon_deg + f.h_m) or abs(f.lat_deg) > 90:
-            c.refused_quality += 1
-            return
-        sig = self._sigma_for(f)
-        if sig is None:
-            c.refused_quality += 1
-            return
-        if f.t_rx > 0.0 and f.t > f.t_rx + cfg.latency_horizon_s:
-            # tagged after it was received: the receiver's clock and the host's disagree (a
-            # host clock step); applied at its tag it would be applied at the wrong time
-            c.refused_quality += 1
-            return
         t_now = self._t_imu
-        if t_now is not None and f.t < t_now - cfg.latency_horizon_s:
+        why = self._epochs.add(f, t_now)
+        if why == "too_old":
             c.too_old += 1
             return
-        key = round(f.t, 3)
-        vel = f.vel_en_mps if cfg.use_gnss_velocity else None
-        if vel is not None and not math.isfinite(vel[0] + vel[1]):
-            vel = None
-        ep = self._pending.setdefault(key, {})
-        ep[f.antenna] = (math.radians(f.lat_deg), math.radians(f.lon_deg), f.h_m, sig, vel)
-        if f.t > self._last_fix_t.get(f.antenna, -math.inf):
-            self._last_fix_t[f.antenna] = f.t
-        self._schedule()
-        if t_now is not None and t_now >= self._next_check:
+        if why is not None:
+            c.refused_quality += 1
+            return
+        if t_now is not None and t_now >= self._epochs.next_check:
             self._process_pending(t_now)
 
-    def _sigma_for(self, f: GnssFix) -> tuple[float, float, float] | None:
-        cfg = self.cfg
-        q = f.quality
-        se = f.sigma_enu_m
-        if se is not None and math.isfinite(se[0] + se[1] + se[2]) and min(se) > 0:
-            lo = cfg.min_sigma_m
-            sig = (max(se[0], lo), max(se[1], lo), max(se[2], lo))
-        else:
-            sig = cfg.default_sigma_enu_m
-        if q == 5:
-            if cfg.float_policy == "refuse":
-                return None
-            if cfg.float_policy == "downweight":
-                fs = cfg.float_sigma_m
-                sig = (max(sig[0], fs), max(sig[1], fs), max(sig[2], fs))
-            return sig
-        if q == 4:
-            return sig if cfg.min_quality <= 4 else None
-        if q <= 0 or q < cfg.min_quality or q > 5:
-            return None
-        return sig
-
-    def _n_active(self, t: float) -> int:
-        lim = t - self.cfg.gnss_timeout_s
-        n = 0
-        for v in self._last_fix_t.values():
-            if v >= lim:
-                n += 1
-        return n
-
-    def _schedule(self) -> None:
-        nxt = math.inf
-        if self._pending:
-            h = self.cfg.latency_horizon_s
-            n_act = self._n_active(max(self._pending))
-            for t, ep in self._pending.items():
-                due = t if len(ep) >= n_act else t + h
-                nxt = min(nxt, due)
-        self._next_check = nxt
-
     def _process_pending(self, t_now: float) -> None:
-        h = self.cfg.latency_horizon_s
-        for t in sorted(self._pending):
-            ep = self._pending[t]
-            complete = len(ep) >= self._n_active(t)
-            if t_now >= (t if complete else t + h):
-                del self._pending[t]
-                self._apply_epoch(t, ep, t_now)
-        self._schedule()
+        for t, ep in self._epochs.due(t_now):
+            self._apply_epoch(t, ep, t_now)
 
     def _apply_epoch(self, t: float, ep: dict[str, _Fix], now: float) -> None:
         cfg = self.cfg
