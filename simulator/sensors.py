@@ -186,7 +186,7 @@ def encoder_noise(
     return np.asarray(ab, dtype=float), np.asarray(legs, dtype=float)
 
 
-def in_intervals(t: Array, intervals: list[tuple[float, float]]) -> Array:
+def in_intervals(t: Array, intervals: list[tuple[float, float]]) -> NDArray[np.bool_]:
     """Boolean mask of times inside any [start, end) interval."""
     t = np.asarray(t, dtype=float)
     m = np.zeros(t.shape, dtype=bool)
