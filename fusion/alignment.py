@@ -12,7 +12,7 @@ gyro bias, sigma_yaw ~ eps_E / (omega_ie cos L) (``ImuErrorSpec.gyrocompass_yaw_
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -138,6 +138,41 @@ def coarse_align_inertial(
         vn.append(par * t + perp * (math.sin(w * t) / w) + cr * ((1.0 - math.cos(w * t)) / w))
     weights = [1.0 / max(float(np.linalg.norm(x)), 1e-9) ** 2 for x in vn]
     return attitude_from_baselines(vn, vb, weights)
+
+
+def pose_from_antennas(
+    fixes: Mapping[str, tuple[float, float, float, tuple[float, float, float], object]],
+    levers_b: Mapping[str, Array],
+) -> tuple[Array, float, float, float, tuple[float, float, float] | None] | None:
+    """C_b^n and the sensor's geodetic position from three or more antennas of one epoch.
+
+    ``fixes``: name -> (lat, lon, h, sigma ENU, velocity EN or None); ``levers_b``: antenna
+    lever arms in b. Wahba's problem on the baselines from the (sigma-weighted) centroid, so a
+    float antenna barely counts. Returns (C_nb, lat, lon, h, mean horizontal velocity as
+    (ve, vn, 0) or None), or None when fewer than three antennas or a degenerate geometry.
+    """
+    names = [n for n in fixes if n in levers_b]
+    if len(names) < 3:
+        return None
+    w = np.array([1.0 / max(fixes[n][3][0] * fixes[n][3][1], 1e-12) for n in names])
+    w = w / w.sum()
+    ecef = np.array([earth.geodetic_to_ecef(*fixes[n][:3]) for n in names])
+    cen = w @ ecef
+    clat, clon, _ = earth.ecef_to_geodetic(cen)
+    men = earth.mat_en(clat, clon)
+    vec_n = (ecef - cen) @ men
+    lev = np.array([levers_b[n] for n in names])
+    lc = w @ lev
+    vec_b = lev - lc
+    if np.linalg.matrix_rank(vec_b, tol=0.1) < 2:
+        return None
+    C = attitude_from_baselines(list(vec_n), list(vec_b), list(w))
+    lat, lon, h = earth.ecef_to_geodetic(cen - men @ (C @ lc))
+    vels = [v for n in names if isinstance(v := fixes[n][4], tuple)]
+    vel = None
+    if vels:
+        vel = (sum(v[0] for v in vels) / len(vels), sum(v[1] for v in vels) / len(vels), 0.0)
+    return C, lat, lon, h, vel
 
 
 @dataclass(frozen=True, slots=True)

@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fusion import earth
-from fusion.alignment import attitude_from_baselines, coarse_align_inertial, sigma_ypr
+from fusion.alignment import coarse_align_inertial, pose_from_antennas, sigma_ypr
 from fusion.error_model import ImuErrorSpec, initial_covariance
 from fusion.gnss_epochs import EpochQueue, Fix, GnssPolicy
 from fusion.ins_filter import InsFilter, InsFilterConfig
@@ -273,33 +273,12 @@ class CabinNavigator:
 
     def _init_from_antennas(self, t: float, fixes: dict[str, _Fix], now: float) -> bool:
         """Attitude and position from three or more antennas of one epoch (Wahba / SVD)."""
-        names = [n for n in fixes if n in self._levers_i]
-        if len(names) < 3:
+        got = pose_from_antennas(fixes, self._levers_i)
+        if got is None:
             return False
-        # weights from the fixes' own sigmas: an RTK float antenna barely counts
-        w = np.array([1.0 / max(fixes[n][3][0] * fixes[n][3][1], 1e-12) for n in names])
-        w = w / w.sum()
-        ecef = np.array([earth.geodetic_to_ecef(*fixes[n][:3]) for n in names])
-        cen = w @ ecef
-        clat, clon, _ = earth.ecef_to_geodetic(cen)
-        men = earth.mat_en(clat, clon)
-        vec_n = (ecef - cen) @ men
-        lev = np.array([self._levers_i[n] for n in names])
-        lc = w @ lev
-        vec_b = lev - lc
-        if np.linalg.matrix_rank(vec_b, tol=0.1) < 2:
-            return False
-        C = attitude_from_baselines(list(vec_n), list(vec_b), list(w))
-        p_imu = cen - men @ (C @ lc)
-        lat, lon, h = earth.ecef_to_geodetic(p_imu)
-        vels = [fixes[n][4] for n in names if fixes[n][4] is not None]
-        vel = (0.0, 0.0, 0.0)
-        sv = self.cfg.init_sigma_vel_mps
-        if vels:
-            ve = float(np.mean([v[0] for v in vels if v is not None]))
-            vn = float(np.mean([v[1] for v in vels if v is not None]))
-            vel = (ve, vn, 0.0)
-            sv = min(sv, 0.1)
+        C, lat, lon, h, vel = got
+        sv = self.cfg.init_sigma_vel_mps if vel is None else min(self.cfg.init_sigma_vel_mps, 0.1)
+        vel = vel or (0.0, 0.0, 0.0)
         cfg = self.cfg
         sa = cfg.init_sigma_att_deg * DEG
         P0 = initial_covariance(cfg.imu_spec, (sa, sa, sa), sv, 0.05, lat, h)
