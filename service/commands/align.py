@@ -38,7 +38,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lat", type=float, help="latitude, deg (overrides the file)")
     p.add_argument("--lon", type=float, help="longitude, deg")
     p.add_argument("--h", type=float, help="ellipsoidal height, m")
-    p.add_argument("--coarse", choices=("inertial", "double_vector"), default="inertial")
+    p.add_argument(
+        "--coarse",
+        choices=("inertial", "double_vector"),
+        default="inertial",
+        help="coarse method: gravity in the inertial frame (a swaying base), or the paper's "
+        "double vector on the first --coarse-s (a still base only: on the rocking laser-gyro "
+        "base its yaw is off by up to 24 deg, too far for the linear fine filter)",
+    )
     p.add_argument("--coarse-s", type=float, default=60.0, help="double_vector window, s")
     p.add_argument("--gyro-arw", type=float, default=0.005, help="deg/sqrt(h)")
     p.add_argument("--gyro-bias", type=float, default=0.02, help="turn-on gyro bias 1-sigma, deg/h")
