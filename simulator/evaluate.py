@@ -142,6 +142,7 @@ def evaluate(
         if progress is not None:
             progress(float(i + 1), steps)
     (run / f"report{suffix}.json").write_text(json.dumps(report, indent=1) + "\n")
+    modes = mode_shares(run / "published.jsonl", phases)
     figs: list[str] = []
     if figures:
         from simulator.figures import draw_all
@@ -149,8 +150,33 @@ def evaluate(
         figs = draw_all(run, meta, series)
         if progress is not None:
             progress(steps, steps)
-    (run / f"report{suffix}.md").write_text(markdown(report, meta, figs, reference))
+    (run / f"report{suffix}.md").write_text(markdown(report, meta, figs, reference, modes))
     return report
+
+
+def mode_shares(
+    published: Path, phases: list[dict[str, Any]]
+) -> dict[str, dict[str, dict[str, float]]]:
+    """Share of the published poses in each mode, per body and phase (replay's
+    published.jsonl; empty when there is none)."""
+    counts: dict[str, dict[str, dict[str, int]]] = {}
+    if not published.exists():
+        return {}
+    with published.open("rb") as f:
+        for line in f:
+            try:
+                msg = json.loads(line)
+                t, body, mode = float(msg["t"]), str(msg["body"]), str(msg["mode"])
+            except (ValueError, KeyError, TypeError):
+                continue
+            for ph in phases:
+                if ph["start"] <= t < ph["end"]:
+                    c = counts.setdefault(body, {}).setdefault(ph["name"], {})
+                    c[mode] = c.get(mode, 0) + 1
+    return {
+        b: {ph: {m: n / sum(c.values()) for m, n in sorted(c.items())} for ph, c in v.items()}
+        for b, v in counts.items()
+    }
 
 
 def _fmt(v: float, key: str) -> str:
@@ -174,7 +200,11 @@ def _verdict(body: str, stats: dict[str, Any]) -> str:
 
 
 def markdown(
-    report: dict[str, Any], meta: dict[str, Any], figs: list[str], reference: str = "truth"
+    report: dict[str, Any],
+    meta: dict[str, Any],
+    figs: list[str],
+    reference: str = "truth",
+    modes: dict[str, dict[str, dict[str, float]]] | None = None,
 ) -> str:
     lines = [
         f"# Evaluation: scenario `{meta['name']}` (seed {meta['seed']})",
@@ -211,6 +241,13 @@ def markdown(
                 + " |"
             )
             lines += ["", _verdict(body, stats), ""]
+            share = (modes or {}).get(body, {}).get(phase)
+            if share:
+                lines += [
+                    "Published modes: "
+                    + ", ".join(f"{m} {100 * v:.1f} %" for m, v in share.items()),
+                    "",
+                ]
     if figs:
         lines += ["## Figures", ""] + [f"![{Path(f).stem}]({Path(f).name})" for f in figs] + [""]
     return "\n".join(lines)

@@ -122,3 +122,23 @@ def test_simulate_cli_list_and_errors(capsys: pytest.CaptureFixture[str], tmp_pa
     assert "paper" in capsys.readouterr().out.split()
     assert feednav(["simulate", "--scenario", "paper"]) == 2  # no --out
     assert feednav(["simulate", "--scenario", "nope", "--out", str(tmp_path), "--quiet"]) == 1
+
+
+def test_report_gives_the_published_modes(run: Path) -> None:
+    from simulator.evaluate import evaluate
+
+    meta = json.loads((run / "scenario.json").read_text())
+    track = next(p for p in meta["phases"] if p["name"] == "tracking")
+    t = np.linspace(track["start"], track["end"] - 1e-3, 8)
+    modes = ["ts_ins"] * 6 + ["kinematic"] * 2
+    lines = [
+        json.dumps({"body": "stewart", "t": float(x), "mode": m})
+        for x, m in zip(t, modes, strict=True)
+    ]
+    (run / "published.jsonl").write_text("\n".join([*lines, "not json"]) + "\n")
+    try:
+        evaluate(run, figures=False)
+        md = (run / "report.md").read_text()
+        assert "Published modes: kinematic 25.0 %, ts_ins 75.0 %" in md
+    finally:
+        (run / "published.jsonl").unlink()
