@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 import urllib.error
 import urllib.request
@@ -76,12 +77,18 @@ def describe(h: Health, ready: bool) -> list[str]:
         )
     bad = [s for s in h.sensors if not s.ok or not s.connected]
     line = f"  sensors  {len(h.sensors) - len(bad)}/{len(h.sensors)} healthy"
-    by_problem: dict[str, list[str]] = {}
+    by_problem: dict[str, list[tuple[str, str]]] = {}
     for s in bad:
         why = s.problem or ("disconnected" if not s.connected else "unhealthy")
-        by_problem.setdefault(why, []).append(s.name)
+        # "silent for 1.2 s" and "silent for 1.3 s" are the same trouble: group them
+        by_problem.setdefault(_AGE.sub("", why).strip() or why, []).append((s.name, why))
     if by_problem:
-        line += "; " + "; ".join(f"{_names(names)} {why}" for why, names in by_problem.items())
+        groups = []
+        for key, members in by_problem.items():
+            reasons = {why for _, why in members}
+            shown = reasons.pop() if len(reasons) == 1 else key
+            groups.append(f"{_names([name for name, _ in members])} {shown}")
+        line += "; " + "; ".join(groups)
     lines.append(line)
     z = h.zenoh
     if z:
@@ -99,6 +106,9 @@ def describe(h: Health, ready: bool) -> list[str]:
     if len(extra) > MAX_PROBLEMS:
         lines.append(f"  problem  ... and {len(extra) - MAX_PROBLEMS} more (see GET /health)")
     return lines
+
+
+_AGE = re.compile(r"\s*(?:for\s+)?[-+]?\d+(?:\.\d+)?\s*s\b")
 
 
 def _names(names: list[str]) -> str:
