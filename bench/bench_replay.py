@@ -99,9 +99,18 @@ def decode_only(capture: str, cpu: int) -> dict[str, Any]:
     cpu_s = time.process_time() - c0
     span = (t_last or 0.0) - (t_first or 0.0)
     return {
-        "variant": "decode", "cpu": cpu, "span_s": span, "wall_s": wall, "cpu_s": cpu_s,
-        "x_real_time_wall": span / wall, "x_real_time_cpu": span / cpu_s, "records": n,
-        "samples": samples, "estimates": {}, "published": {}, "navigator_errors": {},
+        "variant": "decode",
+        "cpu": cpu,
+        "span_s": span,
+        "wall_s": wall,
+        "cpu_s": cpu_s,
+        "x_real_time_wall": span / wall,
+        "x_real_time_cpu": span / cpu_s,
+        "records": n,
+        "samples": samples,
+        "estimates": {},
+        "published": {},
+        "navigator_errors": {},
     }
 
 
@@ -110,9 +119,22 @@ def run_child(capture: Path, variant: str, cpu: int) -> dict[str, Any]:
     for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         env[k] = "1"
     r = subprocess.run(
-        [sys.executable, __file__, "--child", variant, "--capture", str(capture),
-         "--cpu", str(cpu)],
-        cwd=ROOT, env=env, capture_output=True, text=True, timeout=3600, check=True,
+        [
+            sys.executable,
+            __file__,
+            "--child",
+            variant,
+            "--capture",
+            str(capture),
+            "--cpu",
+            str(cpu),
+        ],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=3600,
+        check=True,
     )
     return dict(json.loads(r.stdout.strip().splitlines()[-1]))
 
@@ -141,7 +163,8 @@ def main() -> int:
         simulate(args.scenario, work, seed=args.seed)
         sim_s = time.perf_counter() - w0
     size_mb = capture.stat().st_size / 1e6
-    print(f"capture {capture} ({size_mb:.0f} MB)" + (f", simulated in {sim_s:.0f} s" if sim_s else ""))
+    took = f", simulated in {sim_s:.0f} s" if sim_s else ""
+    print(f"capture {capture} ({size_mb:.0f} MB){took}")
     rows = []
     for v in args.variants.split(","):
         r = run_child(capture, v, cpu)
@@ -154,8 +177,18 @@ def main() -> int:
             flush=True,
         )
     load = os.getloadavg()
-    print(json.dumps({"bench": "replay", "scenario": args.scenario, "capture_mb": size_mb,
-                      "cpu_pinned": cpu, "loadavg": load, "results": rows}))
+    print(
+        json.dumps(
+            {
+                "bench": "replay",
+                "scenario": args.scenario,
+                "capture_mb": size_mb,
+                "cpu_pinned": cpu,
+                "loadavg": load,
+                "results": rows,
+            }
+        )
+    )
     return 0
 
 

@@ -177,6 +177,9 @@ class Plant:
         self.bad: dict[str, int] = {}
         self.behaviour: dict[str, StationBehaviour] = {}
         self.serial_writers: dict[str, Callable[[bytes], None]] = {}
+        self.on_sent: Callable[[str, bytes, float], None] | None = None  # (name, data, time)
+        # (scheduled time, send time) of every IMU frame, when a bench asks for it
+        self.imu_log: dict[str, list[tuple[float, float]]] | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
         self._stop: asyncio.Event | None = None
@@ -279,6 +282,8 @@ class Plant:
         if target is not None:
             with contextlib.suppress(OSError):
                 self._sock.sendto(data, target)
+            if self.on_sent is not None:
+                self.on_sent(name, data, time.time())
 
     def call(self, fn: Callable[[], Any]) -> None:
         """Run ``fn`` on the plant's loop thread (thread-safe)."""
@@ -320,9 +325,13 @@ class Plant:
         target = self._targets.get(s.name)
         seq = [0]
 
-        def tick(_: int, __: float) -> None:
-            self.send(s.name, self.imu_frame(s.name, seq[0]), target)
+        def tick(_: int, due: float) -> None:
+            frame = self.imu_frame(s.name, seq[0])
+            t_send = time.time()  # (before the send: a frame cannot leave earlier)
+            self.send(s.name, frame, target)
             seq[0] += 1
+            if self.imu_log is not None:
+                self.imu_log.setdefault(s.name, []).append((due, t_send))
 
         return self._periodic(s.rate_hz, s.name, tick)
 

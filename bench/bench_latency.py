@@ -1,0 +1,180 @@
+"""Live latency: from an IMU datagram's send to its pose's Zenoh publication, at a subscriber.
+
+Run: .venv/bin/python bench/bench_latency.py [--seconds 30] [--rates 200,1000]
+
+Three processes on one host (one clock): ``feednav run`` (the service), this process (the
+static plant of tests/faults/plant.py streaming every sensor of the reference layout at its
+rate over loopback UDP/TCP, recording the send time of every IMU frame), and a Zenoh
+subscriber in a child process of its own that records the receive time of every pose.
+
+Each published pose carries ``t``, its IMU sample's time: the frame counter at the nominal
+rate anchored to receive times, a smooth clock. A pose's latency is its age at the
+subscriber (receive time - ``t``) plus the median offset of those frame times against the
+plant's send times (``t`` - send time of the nearest frame: the mean receive delay the
+anchor follows). Its uncertainty is the plant's own send jitter on a loaded machine
+(``anchor_spread_p99_ms``: how far single frames left the smooth schedule). p50,
+p99 and max per body, once with the IMUs at 200 Hz, then (a new service) at 1000 Hz, after
+alignment, for ``--seconds`` each. The load average is printed with the figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def subscriber(endpoint: str, out: str, seconds: float) -> int:
+    """Child process: record (rx time, body, t, seq, mode) of every pose."""
+    import zenoh
+
+    from tests.service.netutil import zenoh_client_config
+
+    rows: list[tuple[float, str, float, int, str]] = []
+
+    def cb(sample: Any) -> None:
+        rx = time.time()
+        d = json.loads(bytes(sample.payload.to_bytes()))
+        rows.append((rx, d["body"], d["t"], d["seq"], d["mode"]))
+
+    s = zenoh.open(zenoh_client_config(endpoint))
+    sub = s.declare_subscriber("fast/feed/*/pose", cb)
+    print("ready", flush=True)
+    time.sleep(seconds)
+    sub.undeclare()
+    s.close()
+    Path(out).write_text(json.dumps(rows))
+    return 0
+
+
+def measure(rate: float, seconds: float, work: Path) -> dict[str, Any]:
+    from tests.faults.harness import ServiceProcess, fault_config, wait_for
+    from tests.faults.plant import Plant
+
+    def sensors(ss: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        for s in ss:
+            if s["kind"] == "imu":
+                s["rate_hz"] = rate
+        return ss
+
+    work.mkdir(parents=True, exist_ok=True)
+    cfg = fault_config(work, sensors=sensors, capture={"enabled": False})
+    out = work / "poses.json"
+    with ServiceProcess(cfg, work) as svc:
+        plant = Plant(cfg, seed=5)
+        plant.imu_log = {}
+        with plant:
+            wait_for(
+                lambda: svc.mode("cabin") == "gnss_ins" and svc.mode("stewart") == "ts_ins",
+                60.0,
+                0.25,
+                "aligned",
+            )
+            sub = subprocess.Popen(
+                [
+                    sys.executable,
+                    __file__,
+                    "--subscribe",
+                    cfg.output.listen[0],
+                    "--out",
+                    str(out),
+                    "--seconds",
+                    str(seconds),
+                ],
+                cwd=ROOT,
+                stdout=subprocess.PIPE,
+                text=True,
+            )
+            assert sub.stdout is not None
+            sub.stdout.readline()
+            sub.wait(seconds + 30)
+            h = svc.health()
+    rows = json.loads(out.read_text())
+    body_imu = {"cabin": "imu_cabin", "stewart": "imu_stewart"}
+    res: dict[str, Any] = {"imu_rate_hz": rate, "seconds": seconds}
+    for body, imu in body_imu.items():
+        log = np.asarray(plant.imu_log[imu])
+        due, tx = log[:, 0], log[:, 1]
+        ps = [r for r in rows if r[1] == body and r[4] != "invalid"]
+        t = np.array([r[2] for r in ps])
+        rx = np.array([r[0] for r in ps])
+        # the pose's age at the subscriber (rx - t) plus the median offset of the service's
+        # frame times against the plant's send times (t - send of the nearest frame): the
+        # delay from a frame's send to its pose's arrival, up to the plant's own send jitter
+        i = np.clip(np.searchsorted(tx, t), 1, len(tx) - 1)
+        k = np.where(np.abs(tx[i] - t) < np.abs(tx[i - 1] - t), i, i - 1)
+        anchor = t - tx[k]
+        off = float(np.median(anchor))
+        resid = anchor - off
+        age = rx - t
+        lat = (age + off) * 1e3
+        res[body] = {
+            "poses": len(lat),
+            "p50_ms": float(np.percentile(lat, 50)),
+            "p99_ms": float(np.percentile(lat, 99)),
+            "max_ms": float(lat.max()),
+            "clock_offset_ms": off * 1e3,
+            "age_p50_ms": float(np.percentile(age, 50) * 1e3),
+            "age_p99_ms": float(np.percentile(age, 99) * 1e3),
+            "anchor_spread_p99_ms": float(np.percentile(np.abs(resid), 99) * 1e3),
+            "send_jitter_p99_ms": float(np.percentile(np.abs(tx - due), 99) * 1e3),
+        }
+    res["service"] = {
+        "longest_step_ms": h["fusion"]["longest_step_s"] * 1e3,
+        "fusion_dropped": h["fusion"]["dropped"],
+        "loop_lag": h["fusion"].get("loop_lag"),
+        "imu_over_rate": {
+            s["name"]: s["bad_frames"].get("over_rate", 0)
+            for s in h["sensors"]
+            if s["kind"] == "imu"
+        },
+    }
+    res["loadavg"] = os.getloadavg()
+    return res
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=30.0)
+    ap.add_argument("--rates", default="200,1000")
+    ap.add_argument("--subscribe", help=argparse.SUPPRESS)
+    ap.add_argument("--out", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.subscribe:
+        return subscriber(args.subscribe, args.out, args.seconds)
+    results = []
+    with tempfile.TemporaryDirectory(prefix="bench-latency-") as tmp:
+        for rate in (float(r) for r in args.rates.split(",")):
+            r = measure(rate, args.seconds, Path(tmp) / f"r{rate:g}")
+            results.append(r)
+            for body in ("cabin", "stewart"):
+                b = r[body]
+                print(
+                    f"IMU {rate:g} Hz, {body:8s}: p50 {b['p50_ms']:.2f} ms, "
+                    f"p99 {b['p99_ms']:.2f} ms,"
+                    f" max {b['max_ms']:.1f} ms over {b['poses']} poses "
+                    f"(anchor spread p99 {b['anchor_spread_p99_ms']:.2f} ms)",
+                    flush=True,
+                )
+            print(
+                f"  service: longest fusion step {r['service']['longest_step_ms']:.1f} ms, "
+                f"load average {r['loadavg'][0]:.1f}",
+                flush=True,
+            )
+    print(json.dumps({"bench": "latency", "results": results}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
