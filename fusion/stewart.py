@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from fusion.rotation import rot_x, rot_y
+
 Array = NDArray[np.float64]
 
 
@@ -35,16 +37,6 @@ def _rot_exp(phi: Array) -> Array:
     if a < 1e-8:
         return np.eye(3) + k + 0.5 * k @ k
     return np.eye(3) + math.sin(a) / a * k + (1.0 - math.cos(a)) / (a * a) * k @ k
-
-
-def rot_x(a: float) -> Array:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def rot_y(a: float) -> Array:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
 
 def inclination_rad(mat: Array) -> float:
