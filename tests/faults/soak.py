@@ -126,7 +126,15 @@ class LiveSimulator:
 
 def soak_config(workdir: Path) -> FeedNavConfig:
     """The reference layout (demo's) on a free port block, short alignment, capture here."""
-    return fault_config(workdir)
+    def sensors(ss: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        for sensor in ss:
+            if sensor["kind"] == "total_station":
+                # as `feednav demo` writes it: the simulated instruments answer once per
+                # measuring cycle (2.4 s, the paper's), so the driver waits longer
+                sensor["reply_timeout_s"] = max(sensor["reply_timeout_s"], 4.0)
+        return ss
+
+    return fault_config(workdir, sensors=sensors)
 
 
 def run_soak(
