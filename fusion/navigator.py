@@ -42,6 +42,7 @@ from fusion.measurements import (
     Stacked,
     ZeroVelocity,
 )
+from fusion.output_grid import OutputGrid
 from fusion.rotation import (
     QuatT,
     mat_from_quat,
@@ -98,12 +99,33 @@ class CabinNavigatorConfig:
     reject_streak_s: float = 3.0
     cov_interval_s: float = 0.25  # covariance propagated at each GNSS update, else this often
     output_every: int = 1
+    # estimates only on the publication grid (fusion.output_grid; the service's pose rate)
+    output_rate_hz: float | None = None
     max_gap_s: float = 0.05  # IMU gaps up to this are bridged with the next sample's rates
     smoother: bool = False  # record for smoothed() (replays; memory grows with the run)
     body: str = "cabin"
 
 
 _Fix = Fix
+# (t, mode, lat, lon, h, ve, vn, vu, q_ni, omega_ib_i, q_Fn, sigma_pos, sigma_att, sources,
+#  last accepted antenna time): an estimate time's state, see CabinNavigator._tick
+CabinState = tuple[
+    float,
+    Mode,
+    float,
+    float,
+    float,
+    float,
+    float,
+    float,
+    QuatT,
+    tuple[float, float, float],
+    QuatT,
+    tuple[float, float, float],
+    tuple[float, float, float],
+    tuple[str, ...],
+    float | None,
+]
 
 
 class CabinNavigator:
@@ -169,6 +191,9 @@ class CabinNavigator:
         self._sig_pos: tuple[float, float, float] = (math.inf,) * 3
         self._sig_att_deg: tuple[float, float, float] = (math.inf,) * 3
         self._last: NavEstimate | None = None
+        self._grid = OutputGrid(cfg.output_rate_hz)
+        # the state of the latest IMU sample that had an estimate (built or not): see _tick
+        self.last_state: CabinState | None = None
         self._imu_gaps = 0
         self._segments: list[tuple[InsFilter, RtsRecorder]] = []
         self._src: tuple[str, ...] = ()
@@ -182,6 +207,7 @@ class CabinNavigator:
     def feed_imu(self, s: ImuSample) -> NavEstimate | None:
         """Propagate with one IMU sample; returns the estimate at ``s.t`` (None while aligning
         has no attitude yet, or between decimated outputs)."""
+        self.last_state = None
         c = self.counters["imu"]
         a, v = s.dtheta, s.dvel
         if not s.valid or not math.isfinite(a[0] + a[1] + a[2] + v[0] + v[1] + v[2] + s.t + s.dt):
@@ -220,7 +246,13 @@ class CabinNavigator:
         self._k += 1
         if self._k % self.cfg.output_every:
             return None
-        return self._output()
+        snap = self._tick()
+        self.last_state = snap
+        if not self._grid.take(snap[0]):
+            return None
+        est = self.build_estimate(snap)
+        self._last = est
+        return est
 
     def _align_step(self, s: ImuSample) -> None:
         if self._align_t0 is None:
@@ -484,7 +516,9 @@ class CabinNavigator:
         self._src_version = self._used_version
         return self._src
 
-    def _output(self) -> NavEstimate:
+    def _tick(self) -> CabinState:
+        """What every estimate time updates (sigmas every 0.1 s, mode, sources) and the state
+        an estimate of it is built from (``build_estimate``); idempotent at one time."""
         f = self.filt
         assert f is not None
         sd = f.sd
@@ -498,7 +532,33 @@ class CabinNavigator:
         if abs(lat - self._Fn_latlon[0]) > 1e-7 or abs(lon - self._Fn_latlon[1]) > 1e-7:
             self._q_Fn = tuple(float(x) for x in quat_from_mat(self.frame.mat_Fn(lat, lon)))  # type: ignore[assignment]
             self._Fn_latlon = (lat, lon)
-        q_Fi = quat_mult_t(self._q_Fn, sd.q)
+        return (
+            t,
+            mode,
+            lat,
+            lon,
+            sd.h,
+            sd.ve,
+            sd.vn,
+            sd.vu,
+            sd.q,
+            f.omega_ib_t,
+            self._q_Fn,
+            self._sig_pos,
+            self._sig_att_deg,
+            self._sources(t),
+            self._last_accept_t,
+        )
+
+    def _output(self) -> NavEstimate:
+        est = self.build_estimate(self._tick())
+        self._last = est
+        return est
+
+    def build_estimate(self, snap: CabinState) -> NavEstimate:
+        """The estimate of a state ``_tick`` returned (pure: any time later, same result)."""
+        t, mode, lat, lon, h, ve, vn, vu, q_ni, omega, q_Fn, sig_pos, sig_att, src, last = snap
+        q_Fi = quat_mult_t(q_Fn, q_ni)
         q_Fc = quat_mult_t(q_Fi, self._q_ic)
         w, x, y, z = q_Fi
         c00 = 1.0 - 2.0 * (y * y + z * z)
@@ -511,20 +571,19 @@ class CabinNavigator:
         c21 = 2.0 * (y * z + w * x)
         c22 = 1.0 - 2.0 * (x * x + y * y)
         ox, oy, oz = self._origin_i
-        px, py, pz = self.frame.geodetic_to_F_t(lat, sd.lon, sd.h)
+        px, py, pz = self.frame.geodetic_to_F_t(lat, lon, h)
         pos = (
             px + c00 * ox + c01 * oy + c02 * oz,
             py + c10 * ox + c11 * oy + c12 * oz,
             pz + c20 * ox + c21 * oy + c22 * oz,
         )
         # velocity of the cabin point: V^n (rotated to F) + omega x arm
-        ve, vn, vu = sd.ve, sd.vn, sd.vu
-        wx, wy, wz = f.omega_ib_t
+        wx, wy, wz = omega
         ax, ay, az = wy * oz - wz * oy, wz * ox - wx * oz, wx * oy - wy * ox
         rx = c00 * ax + c01 * ay + c02 * az
         ry = c10 * ax + c11 * ay + c12 * az
         rz = c20 * ax + c21 * ay + c22 * az
-        vel = _rotate(self._q_Fn, (ve, vn, vu))
+        vel = _rotate(q_Fn, (ve, vn, vu))
         vel = (vel[0] + rx, vel[1] + ry, vel[2] + rz)
         w, x, y, z = q_Fc
         m21 = 2.0 * (y * z + w * x)
@@ -537,22 +596,19 @@ class CabinNavigator:
         roll = math.atan2(-m20, m22)
         if w < 0.0:
             q_Fc = (-w, -x, -y, -z)
-        last = self._last_accept_t
-        est = NavEstimate(
+        return NavEstimate(
             t=t,
             body=self.cfg.body,
             pos_F=pos,
             vel_F=vel,
             quat_Fb=q_Fc,
             ypr_deg=(yaw / DEG, pitch / DEG, roll / DEG),
-            sigma_pos_m=self._sig_pos,
-            sigma_att_deg=self._sig_att_deg,
+            sigma_pos_m=sig_pos,
+            sigma_att_deg=sig_att,
             mode=mode,
-            sources=self._sources(t),
+            sources=src,
             aiding_age_s=None if last is None else t - last,
         )
-        self._last = est
-        return est
 
     def smoothed(self) -> list[NavEstimate]:
         """RTS-smoothed cabin poses at the covariance epochs since alignment (``smoother``

@@ -18,6 +18,7 @@ import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -31,6 +32,7 @@ from fusion.ts_measurements import ARCSEC
 from fusion.types import ActuatorSample, Mode, NavEstimate
 
 Array = NDArray[np.float64]
+CabinEntry = tuple[float, NavEstimate | None, Any, Callable[[Any], NavEstimate] | None]
 
 
 @dataclass(frozen=True)
@@ -53,7 +55,8 @@ class ChainAiding:
         self.frame = frame
         self._origin_b = origin_b
         self._mat_si = mat_si
-        self.cabin: deque[NavEstimate] = deque(maxlen=64)
+        # cabin estimates (t, estimate or None, state, build): built only when used
+        self.cabin: deque[CabinEntry] = deque(maxlen=64)
         self.act: ActuatorSample | None = None
         self.fk_warm: FkResult | None = None
         self.cab_pos_var = np.zeros(3)
@@ -73,20 +76,41 @@ class ChainAiding:
     def feed_cabin(self, e: NavEstimate) -> None:
         if e.mode in (Mode.INVALID, Mode.ALIGNING):
             return
-        if self.cabin and e.t <= self.cabin[-1].t:
+        if self.cabin and e.t <= self.cabin[-1][0]:
             return
-        self.cabin.append(e)
+        self.cabin.append((e.t, e, None, None))
+
+    def feed_cabin_state(
+        self, t: float, mode: Mode, state: Any, build: Callable[[Any], NavEstimate]
+    ) -> None:
+        """A cabin estimate not built yet: ``build(state)`` makes it if the chain needs it."""
+        if mode in (Mode.INVALID, Mode.ALIGNING):
+            return
+        if self.cabin and t <= self.cabin[-1][0]:
+            return
+        self.cabin.append((t, None, state, build))
+
+    def _cabin_est(self, i: int) -> NavEstimate:
+        t, e, state, build = self.cabin[i]
+        if e is None:
+            assert build is not None
+            e = build(state)
+            self.cabin[i] = (t, e, None, None)
+        return e
+
+    def has_cabin(self) -> bool:
+        return bool(self.cabin)
 
     def latest_cabin(self) -> NavEstimate | None:
-        return self.cabin[-1] if self.cabin else None
+        return self._cabin_est(-1) if self.cabin else None
 
     def _cabin_at(self, t: float) -> NavEstimate | None:
         cab = self.cabin
-        if not cab or t - cab[-1].t > self.cfg.cabin_max_age_s or t < cab[0].t:
+        if not cab or t - cab[-1][0] > self.cfg.cabin_max_age_s or t < cab[0][0]:
             return None
         for i in range(len(cab) - 1, -1, -1):
-            if cab[i].t <= t:
-                return cab[i]
+            if cab[i][0] <= t:
+                return self._cabin_est(i)
         return None
 
     def pose(self, t_need: float | None = None) -> tuple[ChainPose, float] | None:

@@ -110,6 +110,8 @@ class StewartNavigatorConfig:
     blend_tau_s: float = 1.0
     blend_window_s: float = 10.0
     output_every: int = 1  # an estimate every n-th IMU sample (the pose stream is 50 Hz)
+    # estimates only on the publication grid (fusion.output_grid; the service's pose rate)
+    output_rate_hz: float | None = None
     init_sigma_vel_mps: float = 0.01
     init_vel_baseline_s: float = 0.3
     ts_init_window_s: float = 3.0

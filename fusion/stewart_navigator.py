@@ -24,7 +24,9 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -35,6 +37,7 @@ from fusion.earth import radii as earth_radii
 from fusion.error_model import initial_covariance
 from fusion.ins_filter import InsFilter, InsFilterConfig
 from fusion.measurements import MeasurementModel
+from fusion.output_grid import OutputGrid
 from fusion.rotation import (
     mat_from_quat,
     mat_from_rotvec,
@@ -137,6 +140,7 @@ class StewartNavigator:
         self.imu_gaps = 0
         self.imu_refused = 0
         self._k_out = 0
+        self._grid = OutputGrid(cfg.output_rate_hz)
         self.reopenings = 0
         self._init_chain: tuple[float, Array] | None = None
         self._ts_accepted = 0
@@ -175,8 +179,11 @@ class StewartNavigator:
         self._decay_blend(s.dt)
         self._chain_step()
         self._update_mode()
+        self._sources()  # its 50 ms cache moves on every sample, output or not
         self._k_out += 1
-        if self._k_out % self.cfg.output_every:
+        if self._k_out % self.cfg.output_every or not self._grid.take(s.t):
+            sd = self.filter.sd
+            self._refresh_fn(sd.lat, sd.lon)  # as _publish would: the same cache updates
             return None
         self._last = self._publish()
         return self._last
@@ -269,6 +276,13 @@ class StewartNavigator:
         self._note_time(e.t)
         self.chain.feed_cabin(e)
 
+    def feed_cabin_state(
+        self, t: float, mode: Mode, state: Any, build: Callable[[Any], NavEstimate]
+    ) -> None:
+        """``feed_cabin(build(state))`` of a cabin estimate at ``t``, built only if used."""
+        self._note_time(t)
+        self.chain.feed_cabin_state(t, mode, state, build)
+
     # ---------------------------------------------------------------------------- outputs
     def estimate(self) -> NavEstimate | None:
         self._check_imu_silence()
@@ -345,15 +359,19 @@ class StewartNavigator:
         """(pos_F, mat_Fs, vel_F) of the body origin from the filter's nominal state."""
         assert self.filter is not None
         sd = self.filter.sd
-        key = (round(sd.lat, 8), round(sd.lon, 8))  # n turns against F by 1e-8 rad per 6 cm
-        if key != self._fn_key:
-            self._fn_key = key
-            self._mat_Fn = self.frame.mat_Fn(sd.lat, sd.lon)
-        mat_Fn = self._mat_Fn
+        mat_Fn = self._refresh_fn(sd.lat, sd.lon)
         mat_Fb = mat_Fn @ mat_from_quat(sd.q)
         pos_imu = np.array(self.frame.geodetic_to_F_t(sd.lat, sd.lon, sd.h))
         vel_F = mat_Fn @ np.array((sd.ve, sd.vn, sd.vu))
         return pos_imu + mat_Fb @ self._origin_b, mat_Fb @ self._mat_si.T, vel_F
+
+    def _refresh_fn(self, lat: float, lon: float) -> Array:
+        """mat_Fn at the nominal position, cached: n turns against F by 1e-8 rad per 6 cm."""
+        key = (round(lat, 8), round(lon, 8))
+        if key != self._fn_key:
+            self._fn_key = key
+            self._mat_Fn = self.frame.mat_Fn(lat, lon)
+        return self._mat_Fn
 
     def _decay_blend(self, dt: float) -> None:
         if not self._blending:
@@ -403,8 +421,7 @@ class StewartNavigator:
 
     def _try_init(self, s: ImuSample) -> None:
         got = self.chain.pose(s.t)
-        cab = self.chain.latest_cabin()
-        if got is None or cab is None:
+        if got is None or not self.chain.has_cabin():
             self._init_from_ts(s)
             return
         cp, ta = got

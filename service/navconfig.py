@@ -42,7 +42,9 @@ def body_imu(cfg: FeedNavConfig, body: str) -> ImuSensor | None:
     return None
 
 
-def stewart_config(cfg: FeedNavConfig) -> StewartNavigatorConfig:
+def stewart_config(
+    cfg: FeedNavConfig, output_rate_hz: float | None = None
+) -> StewartNavigatorConfig:
     geo = cfg.geometry
     f = cfg.filter
     imu = body_imu(cfg, "stewart")
@@ -96,6 +98,7 @@ def stewart_config(cfg: FeedNavConfig) -> StewartNavigatorConfig:
         max_sigma_position_m=f.max_sigma_position_m,
         max_sigma_attitude_deg=f.max_sigma_attitude_deg,
         fine_align_s=f.fine_align_s,
+        output_rate_hz=output_rate_hz,
         **kw,
     )
 
@@ -104,7 +107,7 @@ def gnss_antennas(cfg: FeedNavConfig) -> dict[str, tuple[float, float, float]]:
     return {s.name: s.antenna_c_m for s in cfg.sensors if isinstance(s, GnssSensor) and s.enabled}
 
 
-def cabin_config(cfg: FeedNavConfig) -> CabinNavigatorConfig:
+def cabin_config(cfg: FeedNavConfig, output_rate_hz: float | None = None) -> CabinNavigatorConfig:
     f = cfg.filter
     imu = body_imu(cfg, "cabin")
     gnss = [s for s in cfg.sensors if isinstance(s, GnssSensor) and s.enabled]
@@ -132,14 +135,20 @@ def cabin_config(cfg: FeedNavConfig) -> CabinNavigatorConfig:
         max_sigma_position_m=f.max_sigma_position_m,
         max_sigma_attitude_deg=f.max_sigma_attitude_deg,
         nees_window=f.nees_window,
+        output_rate_hz=output_rate_hz,
         **kw,
     )
 
 
 def build_navigators(
-    cfg: FeedNavConfig,
+    cfg: FeedNavConfig, every_sample: bool = False
 ) -> tuple[CabinNavigator | None, StewartNavigator | None]:
-    """The cabin and Stewart navigators for ``cfg`` (None for a body without an IMU)."""
-    stewart = StewartNavigator(stewart_config(cfg)) if body_imu(cfg, "stewart") else None
-    cabin = CabinNavigator(cabin_config(cfg)) if body_imu(cfg, "cabin") else None
+    """The cabin and Stewart navigators for ``cfg`` (None for a body without an IMU).
+
+    They build an estimate only on the publication grid (``output.pose_rate_hz``, the
+    estimates ``PoseDecimator`` publishes), or with ``every_sample`` one per IMU sample.
+    """
+    rate = None if every_sample else cfg.output.pose_rate_hz
+    stewart = StewartNavigator(stewart_config(cfg, rate)) if body_imu(cfg, "stewart") else None
+    cabin = CabinNavigator(cabin_config(cfg, rate)) if body_imu(cfg, "cabin") else None
     return cabin, stewart

@@ -14,6 +14,9 @@ from dataclasses import dataclass, field
 from typing import Protocol
 
 from api_schema.config import FeedNavConfig, ImuSensor
+from fusion.navigator import CabinNavigator
+from fusion.output_grid import OutputGrid
+from fusion.stewart_navigator import StewartNavigator
 from fusion.types import (
     ActuatorSample,
     GnssFix,
@@ -75,6 +78,9 @@ class Pipeline:
             s.name: s.body for s in cfg.sensors if isinstance(s, ImuSensor) and s.enabled
         }
         self.stats = PipelineStats()
+        self._lazy: tuple[CabinNavigator, StewartNavigator] | None = None
+        if isinstance(cabin, CabinNavigator) and isinstance(stewart, StewartNavigator):
+            self._lazy = (cabin, stewart)
         # navigators' status() may update their state (mode on silence, cached sigmas): it is
         # asked only here, every ``status_every`` samples, so live and replay stay identical
         self.status_every = status_every
@@ -82,10 +88,12 @@ class Pipeline:
         self._n = 0
 
     @classmethod
-    def from_config(cls, cfg: FeedNavConfig) -> Pipeline:
+    def from_config(cls, cfg: FeedNavConfig, every_sample: bool = False) -> Pipeline:
+        """Navigators that output the estimates published at ``output.pose_rate_hz`` (or,
+        with ``every_sample``, one per IMU sample)."""
         from service.navconfig import build_navigators
 
-        cabin, stewart = build_navigators(cfg)
+        cabin, stewart = build_navigators(cfg, every_sample)
         return cls(cfg, cabin, stewart)
 
     def _error(self, where: str, err: Exception) -> None:
@@ -105,11 +113,20 @@ class Pipeline:
                     e = self.cabin.feed_imu(s)
                     if e is not None:
                         out.append(e)
-                        if self.stewart is not None:
+                    lazy = self._lazy
+                    if lazy is not None:
+                        # every cabin estimate time, built only if the chain uses it
+                        st = lazy[0].last_state
+                        if st is not None:
                             try:
-                                self.stewart.feed_cabin(e)
+                                lazy[1].feed_cabin_state(st[0], st[1], st, lazy[0].build_estimate)
                             except Exception as err:
                                 self._error("stewart.feed_cabin", err)
+                    elif e is not None and self.stewart is not None:
+                        try:
+                            self.stewart.feed_cabin(e)
+                        except Exception as err:
+                            self._error("stewart.feed_cabin", err)
                 elif body == "stewart" and self.stewart is not None:
                     e = self.stewart.feed_imu(s)
                     if e is not None:
@@ -160,27 +177,27 @@ class Pipeline:
 class PoseDecimator:
     """Choose the estimates to publish: ``rate_hz`` per body on a grid of estimate time.
 
-    An estimate is taken when its time reaches the next slot (less 0.1 ms for rounding);
-    the slot then advances by one period, or restarts from the estimate after a gap or a
-    step backwards in time.
+    The rule is ``fusion.output_grid.OutputGrid`` (the navigators apply it too, so that they
+    build only the estimates that are published): an estimate is taken when its time reaches
+    the next slot (less 0.1 ms for rounding); the slot then advances by one period, or
+    restarts from the estimate after a gap or a step backwards in time.
     """
 
-    EPS_S = 1e-4
+    EPS_S = OutputGrid.EPS_S
 
     def __init__(self, rate_hz: float) -> None:
+        self.rate_hz = rate_hz
         self.period = 1.0 / rate_hz
-        self.due: dict[str, float] = {}
+        self.grids: dict[str, OutputGrid] = {}
         self.seq: dict[str, int] = {}
 
     def take(self, e: NavEstimate) -> int | None:
         """The publication's seq if ``e`` is to be published, else None."""
-        due = self.due.get(e.body)
-        if due is not None and e.t < due - self.EPS_S and e.t > due - 2.0 * self.period:
+        g = self.grids.get(e.body)
+        if g is None:
+            g = self.grids[e.body] = OutputGrid(self.rate_hz)
+        if not g.take(e.t):
             return None
-        nxt = (due if due is not None else e.t) + self.period
-        if due is None or not (due - self.EPS_S <= e.t < nxt):
-            nxt = e.t + self.period
-        self.due[e.body] = nxt
         seq = self.seq.get(e.body, 0)
         self.seq[e.body] = seq + 1
         return seq

@@ -1,8 +1,10 @@
 """Replay a capture through the live path's decoders and navigators, as fast as it goes.
 
-Writes ``est_cabin.csv`` and ``est_stewart.csv`` (DESIGN §7: every estimate) and
-``published.jsonl`` (the poses the live run published: the same ``PoseDecimator`` picks
-them on estimate time, so a capture of a live run gives its published poses back).
+Writes ``est_cabin.csv`` and ``est_stewart.csv`` (every estimate the navigators made: the
+published ones, at ``output.pose_rate_hz``; with ``every_sample`` one per IMU sample, four
+times slower to write, same published poses) and ``published.jsonl`` (the poses the live run
+published: the navigators and the same ``PoseDecimator`` pick them on estimate time, so a
+capture of a live run gives its published poses back).
 """
 
 from __future__ import annotations
@@ -63,6 +65,7 @@ def replay_capture(
     out_dir: str | Path,
     cfg: FeedNavConfig | None = None,
     progress: Progress | None = None,
+    every_sample: bool = False,
 ) -> ReplayResult:
     """Run ``capture`` through decoders and navigators; write the trajectories to ``out_dir``."""
     reader = CaptureReader.open(capture)
@@ -71,7 +74,7 @@ def replay_capture(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     bank = DecoderBank(cfg)
-    pipeline = Pipeline.from_config(cfg)
+    pipeline = Pipeline.from_config(cfg, every_sample)
     decimator = PoseDecimator(cfg.output.pose_rate_hz)
     res = ReplayResult()
     files: dict[str, TextIO] = {}

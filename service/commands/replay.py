@@ -15,6 +15,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="directory for est_cabin.csv, est_stewart.csv")
     p.add_argument("--config", help="use this configuration instead of the capture's header")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--every-sample",
+        action="store_true",
+        help="an estimate per IMU sample in the CSVs (slower; default: the published poses)",
+    )
 
 
 def main(args: argparse.Namespace) -> int:
@@ -31,7 +36,9 @@ def main(args: argparse.Namespace) -> int:
 
         progress = Progress("replay", unit="s")
     try:
-        res = replay_capture(args.capture, args.out, cfg=cfg, progress=progress)
+        res = replay_capture(
+            args.capture, args.out, cfg=cfg, progress=progress, every_sample=args.every_sample
+        )
     except (OSError, ValueError) as err:
         print(f"feednav replay: {err}", file=sys.stderr)
         return 1
