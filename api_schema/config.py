@@ -106,7 +106,9 @@ class TotalStationSensor(SensorBase):
         "instrument: FeedNav sends TMC_SetAtmPpm",
     )
     crc: bool = Field(False, description="use GeoCOM's CRC-16 on requests and replies")
-    reply_timeout_s: float = Field(2.0, gt=0)
+    reply_timeout_s: float = Field(
+        4.0, gt=0, description="longer than the measuring cycle (2.4 s in the seed paper)"
+    )
     poll_interval_s: float = Field(0.0, ge=0, description="pause between measurement requests")
     angle_sigma_arcsec: float = Field(0.5, gt=0)
     distance_sigma_mm: float = Field(0.5, gt=0)
