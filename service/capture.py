@@ -12,6 +12,7 @@ import base64
 import binascii
 import json
 import os
+import re
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -47,6 +48,43 @@ def capture_name(instance: str, now: float | None = None) -> str:
 def encode_record(t: float, stream: str, direction: str, data: bytes) -> bytes:
     rec = {"t": t, "stream": stream, "dir": direction, "data": base64.b64encode(data).decode()}
     return (json.dumps(rec, separators=(",", ":")) + "\n").encode()
+
+
+_JSON_NUMBER = re.compile(rb"-?(?:0|[1-9][0-9]*)(?:\.[0-9]+)?(?:[eE][-+]?[0-9]+)?")
+_PLAIN_NAME = re.compile(rb"[A-Za-z0-9_.@:/+-]*")
+
+
+def _fast_record(line: bytes, names: dict[bytes, str]) -> CaptureRecord | None:
+    """A line exactly as ``encode_record`` writes it, read without the JSON parser (the same
+    record ``json.loads`` gives); None for anything else (other layouts, escapes)."""
+    if not line.startswith(b'{"t":') or not line.endswith(b'"}\n'):
+        return None
+    i = line.find(b',"stream":"', 5)
+    if i < 0:
+        return None
+    j = line.find(b'","dir":"', i + 11)
+    if j < 0:
+        return None
+    k = line.find(b'","data":"', j + 9)
+    if k < 0:
+        return None
+    num = line[5:i]
+    if _JSON_NUMBER.fullmatch(num) is None:
+        return None
+    sb, db = line[i + 11 : j], line[j + 9 : k]
+    stream = names.get(sb)
+    if stream is None:
+        if _PLAIN_NAME.fullmatch(sb) is None:
+            return None
+        stream = names[sb] = sb.decode("ascii")
+    direction = names.get(db)
+    if direction is None:
+        if _PLAIN_NAME.fullmatch(db) is None:
+            return None
+        direction = names[db] = db.decode("ascii")
+    # what base64.b64decode(..., validate=True) does
+    data = binascii.a2b_base64(line[k + 10 : -3], strict_mode=True)
+    return CaptureRecord(float(num), stream, direction, data)
 
 
 class CaptureWriter:
@@ -162,6 +200,8 @@ class CaptureReader:
         self.skipped[reason] = self.skipped.get(reason, 0) + 1
 
     def records(self) -> Iterator[CaptureRecord]:
+        names: dict[bytes, str] = {}  # stream and direction names met so far
+        fast = _fast_record
         with self.path.open("rb") as f:
             f.readline()
             for line in f:
@@ -169,11 +209,13 @@ class CaptureReader:
                     self._skip("torn_last_line")
                     break
                 try:
-                    rec = json.loads(line)
-                    data = base64.b64decode(rec["data"], validate=True)
-                    out = CaptureRecord(
-                        float(rec["t"]), str(rec["stream"]), str(rec.get("dir", "rx")), data
-                    )
+                    out = fast(line, names)
+                    if out is None:  # not in the writer's own layout: the JSON parser
+                        rec = json.loads(line)
+                        data = base64.b64decode(rec["data"], validate=True)
+                        out = CaptureRecord(
+                            float(rec["t"]), str(rec["stream"]), str(rec.get("dir", "rx")), data
+                        )
                 except (ValueError, KeyError, TypeError, binascii.Error):
                     self._skip("bad_record")
                     continue

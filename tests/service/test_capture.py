@@ -104,3 +104,41 @@ def test_last_time_reads_the_tail(tmp_path: Path) -> None:
     with p.open("ab") as f:
         f.write(b'{"t": 99999.0, "stream": "s", "dir": "rx", "da')
     assert CaptureReader.open(p).last_time() == 3009.0
+
+
+def test_fast_reader_agrees_with_the_json_parser(tmp_path: Path) -> None:
+    """Lines in the writer's layout skip the JSON parser; any other line goes through it,
+    and every line gives what json.loads + b64decode(validate=True) give."""
+    import base64
+    import binascii
+
+    p = tmp_path / "c.jsonl"
+    w = CaptureWriter(p, {"a": 1}, fsync=False)
+    w.write(1.25, "imu_cabin", "rx", b"\x00\xff\x10")
+    w.write(2.0, "actuators@zenoh", "rx", b"{}")
+    w.close()
+    odd = [
+        b'{"t": 3.5, "stream": "gnss1", "dir": "rx", "data": "QUJD"}\n',  # spaces
+        b'{"stream":"gnss1","t":4,"dir":"tx","data":"QUJD"}\n',  # other order, int time
+        b'{"t":5,"stream":"gn\\u0073s1","dir":"rx","data":"QUJD"}\n',  # escape
+        b'{"t":6,"stream":"gnss1","dir":"rx","data":"QU JD"}\n',  # not base64
+        b'{"t":7,"stream":"gnss1","dir":"rx","data":"QQ==QQ=="}\n',  # data after padding
+        b'{"t":1e400x,"stream":"gnss1","dir":"rx","data":"QUJD"}\n',  # not a number
+        b'{"t":nan,"stream":"gnss1","dir":"rx","data":"QUJD"}\n',
+        b'{"t":8,"stream":"gnss1","dir":"rx","data":"QUJD","t":9}\n',  # repeated key
+        b'{"t":10,"stream":"g\\"x","dir":"rx","data":"QUJD"}\n',
+    ]
+    with p.open("ab") as f:
+        f.writelines(odd)
+    want = []
+    for line in p.read_bytes().splitlines(keepends=True)[1:]:
+        try:
+            rec = json.loads(line)
+            d = base64.b64decode(rec["data"], validate=True)
+            want.append((float(rec["t"]), str(rec["stream"]), str(rec.get("dir", "rx")), d))
+        except (ValueError, KeyError, TypeError, binascii.Error):
+            pass
+    r = CaptureReader.open(p)
+    got = [(x.t, x.stream, x.dir, x.data) for x in r.records()]
+    assert got == want
+    assert len(got) == 2 + 5 and r.skipped == {"bad_record": 4}
