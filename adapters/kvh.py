@@ -62,6 +62,12 @@ def crc32_mpeg2(data: bytes) -> int:
     return int.from_bytes(x.to_bytes(4, "little").translate(_BITREV), "big")
 
 
+def _crc_ok(frame: bytes) -> bool:
+    """``crc32_mpeg2(frame[:32])`` equals the frame's CRC, compared in the reflected domain."""
+    r = frame.translate(_BITREV)
+    return zlib.crc32(r[:32]) ^ 0xFFFFFFFF == int.from_bytes(r[32:36], "little")
+
+
 def encode_frame(
     dtheta: Vec3, dvel: Vec3, seq: int, status: int = STATUS_ALL_VALID, temp_c: int = 25
 ) -> bytes:
@@ -196,6 +202,11 @@ class KvhDecoder:
         """Add ``data`` received at ``t_rx``; return the samples it completed."""
         self.stats.bytes += len(data)
         buf = self._buf
+        if not buf and len(data) == FRAME_LEN and data.startswith(HEADER) and _crc_ok(data):
+            # one whole, good frame (a datagram): what the loop below would do, less copying
+            self._in_junk = False
+            s = self._decode(bytes(data), t_rx)
+            return [] if s is None else [s]
         buf += data
         out: list[ImuSample] = []
         pos = 0
@@ -212,7 +223,7 @@ class KvhDecoder:
                 pos = nxt
                 continue
             frame = bytes(buf[pos : pos + FRAME_LEN])
-            if crc32_mpeg2(frame[:32]) != _CRC.unpack_from(frame, 32)[0]:
+            if not _crc_ok(frame):
                 self.stats.drop("crc")
                 self._in_junk = True  # the rest of the broken frame is not garbage again
                 nxt = buf.find(HEADER, pos + 1)
@@ -249,14 +260,15 @@ class KvhDecoder:
             self.missing += gap
             self.stats.flag("gap")
             self.stats.flag("missing_frames", gap)
-        vals = (gx, gy, gz, ax, ay, az)
-        if not all(math.isfinite(v) for v in vals):
+        if not math.isfinite(gx + gy + gz + ax + ay + az):  # float32s: no overflow
             self.stats.drop("nan")
             return None
-        if max(abs(gx), abs(gy), abs(gz)) > self.max_dtheta:
+        m = self.max_dtheta
+        if abs(gx) > m or abs(gy) > m or abs(gz) > m:
             self.stats.drop("gyro_range")
             return None
-        if max(abs(ax), abs(ay), abs(az)) > self.max_dvel:
+        m = self.max_dvel
+        if abs(ax) > m or abs(ay) > m or abs(az) > m:
             self.stats.drop("accel_range")
             return None
         valid = (status & STATUS_ALL_VALID) == STATUS_ALL_VALID
