@@ -126,6 +126,7 @@ class LiveSimulator:
 
 def soak_config(workdir: Path) -> FeedNavConfig:
     """The reference layout (demo's) on a free port block, short alignment, capture here."""
+
     def sensors(ss: list[dict[str, Any]]) -> list[dict[str, Any]]:
         for sensor in ss:
             if sensor["kind"] == "total_station":

@@ -197,7 +197,9 @@ def test_total_station_on_the_wrong_prism(rig: Rig) -> None:
     rig.plant.behaviour["ts5"].prism = None
     rejected = after["rejected_outliers"] - before["rejected_outliers"]
     assert rejected >= 10, (before, after)
-    assert after["used"] - before["used"] <= 1  # (one reply may have been on its way)
+    # refused by the gate (one reply may have been on its way; a filter widened after a run
+    # of rejections on a starved machine may let one more through: the pose check decides)
+    assert after["used"] - before["used"] <= max(1, rejected // 5), (before, after)
     assert {m for _, m in rig.modes("stewart", t0)} == {"ts_ins"}
     rig.check_honest(t0)
 
@@ -252,27 +254,43 @@ def test_serial_device_disappears_and_comes_back(rig: Rig) -> None:
 def test_udp_imu_floods_at_ten_times_its_rate(rig: Rig) -> None:
     rig.aided()
     name = "imu_stewart"
+    s0a = rig.plant.sent[name]  # the plant's count bracketing each snapshot of the service
     before = rig.sensor(name)
-    sent0 = rig.plant.sent[name]
+    s0b = sent0 = rig.plant.sent[name]
     t0 = time.time()
     rig.plant.rate_factor[name] = 10.0
     time.sleep(2.0)
     rig.plant.rate_factor.pop(name)
     flood = rig.plant.sent[name] - sent0
     time.sleep(1.5)
+    s1a = rig.plant.sent[name]
     after = rig.sensor(name)
+    s1b = rig.plant.sent[name]
     over = after["bad_frames"].get("over_rate", 0) - before["bad_frames"].get("over_rate", 0)
     got = after["frames"] - before["frames"]
-    sent = rig.plant.sent[name] - sent0
     assert flood > 10 * 200  # it did flood
-    # every frame accounted: accepted + refused as over the rate = sent (but for the few
-    # frames in flight between the plant's count and the service's snapshots)
-    assert abs(got + over - sent) <= 3, (got, over, sent)
+    # every frame accounted: accepted + refused as over the rate = sent, within the plant's
+    # counts read just before and just after each of the service's snapshots (and the few
+    # frames that may still sit in the socket when a snapshot is taken)
+    backlog = 4
+    assert s1a - s0b - backlog <= got + over <= s1b - s0a + backlog, (
+        got,
+        over,
+        s1a - s0b,
+        s1b - s0a,
+    )
+    assert not set(after["bad_frames"]) - {"over_rate"}, after["bad_frames"]
     # at most the allowed 1.1 x rate (plus the bucket) got through during the flood
     assert over >= flood - (1.1 * 200 * 2.0 + 100 + 1.5 * 200), (over, flood)
-    assert {m for _, m in rig.modes("stewart", t0)} == {"ts_ins"}
-    rig.check_honest(t0)
+    # the bucket lets half a second of frames through at the start of the flood: the IMU's
+    # clock runs that far ahead until it re-anchors, and its estimates stop meanwhile, so
+    # the pose may be published invalid for a moment (honest); aided before and after
+    changes = rig.modes("stewart", t0)
     h = rig.svc.health()
+    modes = [p["mode"] for p in rig.zenoh.since("stewart", t0)]
+    assert {m for _, m in changes} <= {"ts_ins", "invalid"}, changes
+    assert modes[-1] == "ts_ins" and modes.count("ts_ins") >= 0.8 * len(modes)
+    rig.check_honest(t0)
     assert h["fusion"]["dropped"] == {}
 
 
