@@ -33,8 +33,25 @@ class LineFramer:
         """Add ``data``; return the lines it completed, without terminator."""
         out: list[bytes] = []
         buf = self._buf
-        buf += data
         term = self.terminator
+        if (
+            not buf
+            and not self._discarding
+            and data.endswith(term)
+            and data.find(term) == len(data) - len(term)
+        ):
+            # exactly one whole line (a datagram, a serial read): the loop below, less copying
+            line = bytes(data[: len(data) - len(term)])
+            if line.endswith(b"\r"):
+                line = line[:-1]
+            if len(line) > self.max_len:
+                self.stats.drop("oversize")
+                return out
+            line = self._trim(line)
+            if line:
+                out.append(line)
+            return out
+        buf += data
         pos = 0
         while True:
             idx = buf.find(term, pos)

@@ -153,7 +153,8 @@ class StewartNavigator:
 
     # ---------------------------------------------------------------------------- inputs
     def feed_imu(self, s: ImuSample) -> NavEstimate | None:
-        if not s.valid or not all(math.isfinite(v) for v in (*s.dtheta, *s.dvel, s.t, s.dt)):
+        a, v = s.dtheta, s.dvel
+        if not s.valid or not math.isfinite(a[0] + a[1] + a[2] + v[0] + v[1] + v[2] + s.t + s.dt):
             self.imu_refused += 1
             return None
         if self._t_imu is not None and s.t <= self._t_imu:
@@ -379,9 +380,9 @@ class StewartNavigator:
         k = math.exp(-dt / self.cfg.blend_tau_s)
         self._blend_pos *= k
         self._blend_att *= k
-        if (
-            float(np.max(np.abs(self._blend_pos))) < 1e-7
-            and float(np.max(np.abs(self._blend_att))) < 1e-9
+        bp, ba = self._blend_pos.tolist(), self._blend_att.tolist()
+        if max(abs(bp[0]), abs(bp[1]), abs(bp[2])) < 1e-7 and (
+            max(abs(ba[0]), abs(ba[1]), abs(ba[2])) < 1e-9
         ):
             self._blend_pos[:] = 0.0
             self._blend_att[:] = 0.0
@@ -564,19 +565,20 @@ class StewartNavigator:
         chain_ok = (
             self._t_chain_used is not None and t - self._t_chain_used < self.cfg.chain_timeout_s
         )
-        within = (
-            sigp is not None
-            and siga is not None
-            and max(sigp) < self.cfg.max_sigma_position_m
-            and max(siga) < self.cfg.max_sigma_attitude_deg
-        )
         if self._mode == Mode.ALIGNING and not self._aligned(t, sigp, siga, ts_ok or chain_ok):
             mode = Mode.ALIGNING
         elif ts_ok:
             mode = Mode.TS_INS
         elif chain_ok:
             mode = Mode.KINEMATIC
-        elif within and self._t_aid is not None and t - self._t_aid < self.cfg.ins_only_limit_s:
+        elif (
+            sigp is not None
+            and siga is not None
+            and max(sigp) < self.cfg.max_sigma_position_m
+            and max(siga) < self.cfg.max_sigma_attitude_deg
+            and self._t_aid is not None
+            and t - self._t_aid < self.cfg.ins_only_limit_s
+        ):
             mode = Mode.INS_ONLY
         else:
             mode = Mode.INVALID

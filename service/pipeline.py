@@ -78,6 +78,7 @@ class Pipeline:
             s.name: s.body for s in cfg.sensors if isinstance(s, ImuSensor) and s.enabled
         }
         self.stats = PipelineStats()
+        self._samples = self.stats.samples
         self._lazy: tuple[CabinNavigator, StewartNavigator] | None = None
         if isinstance(cabin, CabinNavigator) and isinstance(stewart, StewartNavigator):
             self._lazy = (cabin, stewart)
@@ -107,7 +108,8 @@ class Pipeline:
         out: list[NavEstimate] = []
         try:
             if isinstance(s, ImuSample):
-                self._count("imu")
+                n = self._samples
+                n["imu"] = n.get("imu", 0) + 1
                 body = self.imu_body.get(s.sensor)
                 if body == "cabin" and self.cabin is not None:
                     e = self.cabin.feed_imu(s)
@@ -134,27 +136,33 @@ class Pipeline:
                 else:
                     self.stats.unrouted += 1
             elif isinstance(s, GnssFix):
-                self._count("gnss")
+                n = self._samples
+                n["gnss"] = n.get("gnss", 0) + 1
                 if self.cabin is not None:
                     self.cabin.feed_gnss(s)
             elif isinstance(s, TsObservation):
-                self._count("ts")
+                n = self._samples
+                n["ts"] = n.get("ts", 0) + 1
                 if self.stewart is not None:
                     self.stewart.feed_ts(s)
             elif isinstance(s, WeatherSample):
-                self._count("weather")
+                n = self._samples
+                n["weather"] = n.get("weather", 0) + 1
                 if self.stewart is not None:
                     self.stewart.feed_weather(s)
             elif isinstance(s, ActuatorSample):
-                self._count("actuators")
+                n = self._samples
+                n["actuators"] = n.get("actuators", 0) + 1
                 if self.stewart is not None:
                     self.stewart.feed_actuators(s)
             else:
                 self.stats.unrouted += 1
         except Exception as err:
             self._error(type(s).__name__, err)
-        for e in out:
-            self.stats.estimates[e.body] = self.stats.estimates.get(e.body, 0) + 1
+        if out:
+            est = self.stats.estimates
+            for e in out:
+                est[e.body] = est.get(e.body, 0) + 1
         self._n += 1
         if self._n % self.status_every == 1:
             self._refresh_status()
