@@ -44,7 +44,6 @@ from fusion.rotation import (
     mat_from_ypr,
     quat_from_mat,
     rotvec_from_mat,
-    ypr_from_mat,
 )
 from fusion.stewart_chain import ChainAiding
 from fusion.stewart_config import StationConfig, StewartNavigatorConfig
@@ -135,6 +134,9 @@ class StewartNavigator:
         self._blending = False
         self._src_cache: tuple[float, tuple[str, ...]] = (-math.inf, ())
         self._mat_Fn = np.eye(3)
+        self._mat_Fn_t = _rows(self._mat_Fn)
+        self._si_T_t = _rows(self._mat_si.T)
+        self._origin_t = _t3(self._origin_b)
         self._sig_key: tuple[object, Vec3 | None, Vec3 | None] = (None, None, None)
         self.resets = 0
         self.imu_gaps = 0
@@ -372,6 +374,7 @@ class StewartNavigator:
         if key != self._fn_key:
             self._fn_key = key
             self._mat_Fn = self.frame.mat_Fn(lat, lon)
+            self._mat_Fn_t = _rows(self._mat_Fn)
         return self._mat_Fn
 
     def _decay_blend(self, dt: float) -> None:
@@ -668,27 +671,132 @@ class StewartNavigator:
         return tuple(src)
 
     def _publish(self) -> NavEstimate:
-        assert self._t_imu is not None
-        pos, mat, vel = self._nominal_body()
-        pos = pos - self._blend_pos
+        """The estimate now: ``_nominal_body`` less the blend, in scalar code (50 Hz)."""
+        assert self._t_imu is not None and self.filter is not None
+        sd = self.filter.sd
+        lat, lon = sd.lat, sd.lon
+        self._refresh_fn(lat, lon)
+        (f00, f01, f02), (f10, f11, f12), (f20, f21, f22) = self._mat_Fn_t
+        w, x, y, z = sd.q
+        k = 2.0 / (w * w + x * x + y * y + z * z)
+        n00, n01, n02 = 1.0 - k * (y * y + z * z), k * (x * y - w * z), k * (x * z + w * y)
+        n10, n11, n12 = k * (x * y + w * z), 1.0 - k * (x * x + z * z), k * (y * z - w * x)
+        n20, n21, n22 = k * (x * z - w * y), k * (y * z + w * x), 1.0 - k * (x * x + y * y)
+        # mat_Fb = mat_Fn mat_nb
+        b00 = f00 * n00 + f01 * n10 + f02 * n20
+        b01 = f00 * n01 + f01 * n11 + f02 * n21
+        b02 = f00 * n02 + f01 * n12 + f02 * n22
+        b10 = f10 * n00 + f11 * n10 + f12 * n20
+        b11 = f10 * n01 + f11 * n11 + f12 * n21
+        b12 = f10 * n02 + f11 * n12 + f12 * n22
+        b20 = f20 * n00 + f21 * n10 + f22 * n20
+        b21 = f20 * n01 + f21 * n11 + f22 * n21
+        b22 = f20 * n02 + f21 * n12 + f22 * n22
+        px, py, pz = self.frame.geodetic_to_F_t(lat, lon, sd.h)
+        ox, oy, oz = self._origin_t
+        bp = self._blend_pos.tolist()
+        pos = (
+            px + (b00 * ox + b01 * oy + b02 * oz) - bp[0],
+            py + (b10 * ox + b11 * oy + b12 * oz) - bp[1],
+            pz + (b20 * ox + b21 * oy + b22 * oz) - bp[2],
+        )
+        ve, vn, vu = sd.ve, sd.vn, sd.vu
+        vel = (
+            f00 * ve + f01 * vn + f02 * vu,
+            f10 * ve + f11 * vn + f12 * vu,
+            f20 * ve + f21 * vn + f22 * vu,
+        )
+        # mat_Fs = mat_Fb mat_si^T
+        (s00, s01, s02), (s10, s11, s12), (s20, s21, s22) = self._si_T_t
+        m00 = b00 * s00 + b01 * s10 + b02 * s20
+        m01 = b00 * s01 + b01 * s11 + b02 * s21
+        m02 = b00 * s02 + b01 * s12 + b02 * s22
+        m10 = b10 * s00 + b11 * s10 + b12 * s20
+        m11 = b10 * s01 + b11 * s11 + b12 * s21
+        m12 = b10 * s02 + b11 * s12 + b12 * s22
+        m20 = b20 * s00 + b21 * s10 + b22 * s20
+        m21 = b20 * s01 + b21 * s11 + b22 * s21
+        m22 = b20 * s02 + b21 * s12 + b22 * s22
         if self._blending:
-            mat = mat_from_rotvec(-self._blend_att) @ mat
-        q = quat_from_mat(mat)
-        ypr = tuple(math.degrees(v) for v in ypr_from_mat(mat))
+            (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = mat_from_rotvec(
+                -self._blend_att
+            ).tolist()
+            m00, m10, m20 = (
+                r00 * m00 + r01 * m10 + r02 * m20,
+                r10 * m00 + r11 * m10 + r12 * m20,
+                r20 * m00 + r21 * m10 + r22 * m20,
+            )
+            m01, m11, m21 = (
+                r00 * m01 + r01 * m11 + r02 * m21,
+                r10 * m01 + r11 * m11 + r12 * m21,
+                r20 * m01 + r21 * m11 + r22 * m21,
+            )
+            m02, m12, m22 = (
+                r00 * m02 + r01 * m12 + r02 * m22,
+                r10 * m02 + r11 * m12 + r12 * m22,
+                r20 * m02 + r21 * m12 + r22 * m22,
+            )
+        q = _quat_of(m00, m01, m02, m10, m11, m12, m20, m21, m22)
+        # 3-1-2 angles as fusion.rotation.ypr_from_mat
+        pitch = math.asin(max(-1.0, min(1.0, m21)))
+        if math.hypot(m01, m11) > 1e-9:
+            yaw = math.atan2(-m01, m11)
+            roll = math.atan2(-m20, m22)
+        else:
+            yaw = math.atan2(m10, m00)
+            roll = 0.0
         sigp, siga = self._sigmas()
         return NavEstimate(
             t=self._t_imu,
             body="stewart",
-            pos_F=_t3(pos),
-            vel_F=_t3(vel),
-            quat_Fb=(float(q[0]), float(q[1]), float(q[2]), float(q[3])),
-            ypr_deg=(ypr[0], ypr[1], ypr[2]),
+            pos_F=pos,
+            vel_F=vel,
+            quat_Fb=q,
+            ypr_deg=(math.degrees(yaw), math.degrees(pitch), math.degrees(roll)),
             sigma_pos_m=sigp or (math.nan,) * 3,
             sigma_att_deg=siga or (math.nan,) * 3,
             mode=self._mode,
             sources=self._sources(),
             aiding_age_s=None if self._t_aid is None else self._t_imu - self._t_aid,
         )
+
+
+def _quat_of(
+    m00: float,
+    m01: float,
+    m02: float,
+    m10: float,
+    m11: float,
+    m12: float,
+    m20: float,
+    m21: float,
+    m22: float,
+) -> tuple[float, float, float, float]:
+    """fusion.rotation.quat_from_mat on scalars: Shepperd, unit, w >= 0."""
+    tr = m00 + m11 + m22
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q = (0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s)
+    elif m00 > m11 and m00 > m22:
+        s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
+        q = ((m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s)
+    elif m11 > m22:
+        s = 2.0 * math.sqrt(1.0 + m11 - m00 - m22)
+        q = ((m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s)
+    else:
+        s = 2.0 * math.sqrt(1.0 + m22 - m00 - m11)
+        q = ((m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s)
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    if q[0] < 0.0:
+        n = -n
+    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+
+
+Rows = tuple[Vec3, Vec3, Vec3]
+
+
+def _rows(m: Array) -> Rows:
+    return (_t3(m[0]), _t3(m[1]), _t3(m[2]))
 
 
 def _t3(v: Array) -> Vec3:
