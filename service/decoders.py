@@ -75,6 +75,9 @@ class DecoderBank:
                 self.decoders[name] = ActuatorDecoder()
                 self.kinds[name] = "actuators"
         self.unknown_streams: dict[str, int] = {}
+        self._geocom = frozenset(
+            n for n, d in self.decoders.items() if isinstance(d, GeoComCaptureDecoder)
+        )
 
     def feed(self, stream: str, direction: str, data: bytes, t: float) -> list[Sample]:
         """Decode one chunk of ``stream`` seen at host time ``t``; never raises."""
@@ -83,8 +86,8 @@ class DecoderBank:
             self.unknown_streams[stream] = self.unknown_streams.get(stream, 0) + 1
             return []
         try:
-            if isinstance(dec, GeoComCaptureDecoder):
-                return list(dec.feed(data, t, direction))
+            if stream in self._geocom:
+                return list(dec.feed(data, t, direction))  # type: ignore[call-arg]
             if direction != "rx":
                 return []
             return list(dec.feed(data, t))

@@ -95,31 +95,39 @@ def replay_capture(
     t_last = 0.0
     wall0 = time.perf_counter()
     last_progress = 0.0
+    decode, fuse, take = bank.feed, pipeline.feed, decimator.take
+    estimates, published = res.estimates, res.published
+    n_records = n_samples = 0
     try:
         with pub_path.open("wb") as pub:
             for rec in reader.records():
-                res.records += 1
+                n_records += 1
+                t = rec.t
                 if t_first is None:
-                    t_first = rec.t
-                    total = max(0.0, (t_end or rec.t) - rec.t)
-                t_last = rec.t
-                for s in bank.feed(rec.stream, rec.dir, rec.data, rec.t):
-                    res.samples += 1
-                    for e in pipeline.feed(s):
-                        res.estimates[e.body] = res.estimates.get(e.body, 0) + 1
-                        wr = writers.get(e.body)
-                        if wr is not None:
-                            wr.writerow(csv_row(e))
-                        seq = decimator.take(e)
-                        if seq is not None:
-                            res.published[e.body] = res.published.get(e.body, 0) + 1
-                            pub.write(pose_json(pose_payload(e, seq)) + b"\n")
-                if progress is not None and t_first is not None:
-                    done = rec.t - t_first
+                    t_first = t
+                    total = max(0.0, (t_end or t) - t)
+                t_last = t
+                samples = decode(rec.stream, rec.dir, rec.data, t)
+                if samples:
+                    n_samples += len(samples)
+                    for s in samples:
+                        for e in fuse(s):
+                            body = e.body
+                            estimates[body] = estimates.get(body, 0) + 1
+                            wr = writers.get(body)
+                            if wr is not None:
+                                wr.writerow(csv_row(e))
+                            seq = take(e)
+                            if seq is not None:
+                                published[body] = published.get(body, 0) + 1
+                                pub.write(pose_json(pose_payload(e, seq)) + b"\n")
+                if progress is not None:
+                    done = t - t_first
                     if done - last_progress > total / 200:
                         last_progress = done
                         progress(min(max(done, 0.0), total), total)
     finally:
+        res.records, res.samples = n_records, n_samples
         for fh in files.values():
             fh.close()
     if progress is not None:
