@@ -18,13 +18,12 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 CAPTURE_VERSION = 1
 
 
-@dataclass(frozen=True, slots=True)
-class CaptureRecord:
+class CaptureRecord(NamedTuple):
     t: float
     stream: str
     dir: str
@@ -50,41 +49,29 @@ def encode_record(t: float, stream: str, direction: str, data: bytes) -> bytes:
     return (json.dumps(rec, separators=(",", ":")) + "\n").encode()
 
 
-_JSON_NUMBER = re.compile(rb"-?(?:0|[1-9][0-9]*)(?:\.[0-9]+)?(?:[eE][-+]?[0-9]+)?")
-_PLAIN_NAME = re.compile(rb"[A-Za-z0-9_.@:/+-]*")
+# a line exactly as encode_record writes it: a JSON number, names without escapes, base64
+_WRITER_LINE = re.compile(
+    rb'\{"t":(-?(?:0|[1-9][0-9]*)(?:\.[0-9]+)?(?:[eE][-+]?[0-9]+)?),'
+    rb'"stream":"([A-Za-z0-9_.@:/+-]*)","dir":"([A-Za-z0-9_.@:/+-]*)",'
+    rb'"data":"([A-Za-z0-9+/=]*)"\}\n'
+)
 
 
 def _fast_record(line: bytes, names: dict[bytes, str]) -> CaptureRecord | None:
     """A line exactly as ``encode_record`` writes it, read without the JSON parser (the same
     record ``json.loads`` gives); None for anything else (other layouts, escapes)."""
-    if not line.startswith(b'{"t":') or not line.endswith(b'"}\n'):
+    m = _WRITER_LINE.fullmatch(line)
+    if m is None:
         return None
-    i = line.find(b',"stream":"', 5)
-    if i < 0:
-        return None
-    j = line.find(b'","dir":"', i + 11)
-    if j < 0:
-        return None
-    k = line.find(b'","data":"', j + 9)
-    if k < 0:
-        return None
-    num = line[5:i]
-    if _JSON_NUMBER.fullmatch(num) is None:
-        return None
-    sb, db = line[i + 11 : j], line[j + 9 : k]
+    num, sb, db, b64 = m.groups()
     stream = names.get(sb)
     if stream is None:
-        if _PLAIN_NAME.fullmatch(sb) is None:
-            return None
         stream = names[sb] = sb.decode("ascii")
     direction = names.get(db)
     if direction is None:
-        if _PLAIN_NAME.fullmatch(db) is None:
-            return None
         direction = names[db] = db.decode("ascii")
     # what base64.b64decode(..., validate=True) does
-    data = binascii.a2b_base64(line[k + 10 : -3], strict_mode=True)
-    return CaptureRecord(float(num), stream, direction, data)
+    return CaptureRecord(float(num), stream, direction, binascii.a2b_base64(b64, strict_mode=True))
 
 
 class CaptureWriter:
