@@ -68,15 +68,21 @@ def main() -> int:
     sc = fs.make(args.duration, seed=1, rate_hz=args.rate)
     dur = float(sc.truth.t[-1] - sc.truth.t[0])
     print(f"cabin scenario: {dur:.0f} s, IMU {args.rate:g} Hz, 6 antennas at 20 Hz")
-    for every in (1, 4):
+    for every, rate in ((1, None), (4, None), (1, 50.0)):
         # best of --repeat runs: the machine is shared, the minimum is the code's own cost
         runs = []
         for _ in range(args.repeat):
-            nav = CabinNavigator(dataclasses.replace(sc.cfg, output_every=every))
+            cfg = dataclasses.replace(sc.cfg, output_every=every, output_rate_hz=rate)
+            nav = CabinNavigator(cfg)
             runs.append(replay(sc, nav))
         total, ti, tg, ni, ng = min(runs)
+        what = (
+            f"estimate every {every} IMU step{'s' if every > 1 else ''}"
+            if rate is None
+            else f"estimates on the {rate:g} Hz pose grid"
+        )
         print(
-            f"  replay (estimate every {every} IMU step{'s' if every > 1 else ''}): "
+            f"  replay ({what}): "
             f"{dur / total:6.1f}x real time  "
             f"[IMU {ti / ni * 1e6:5.1f} us/sample (incl. covariance and epochs due), "
             f"GNSS {tg / ng * 1e6:5.1f} us/fix (incl. batched updates)]"
