@@ -302,7 +302,9 @@ FIELD_NOTES: dict[str, str] = {
     "spec.accel_scale_ppm": "accelerometer scale factor error, ppm",
     "spec.accel_range_g": "accelerometer range (frames beyond it are dropped), g",
     "instrument_delay_s": "instrument delay: observation time = reply time - this, s",
-    "reply_timeout_s": "a reply later than this is dropped (late); longer than the measuring cycle, s",
+    "reply_timeout_s": (
+        "a reply later than this is dropped (late); longer than the measuring cycle, s"
+    ),
     "angle_sigma_arcsec": "angle 1-sigma, arcsec",
     "distance_sigma_mm": "distance 1-sigma, constant part, mm",
     "distance_sigma_ppm": "distance 1-sigma, proportional part, ppm",
