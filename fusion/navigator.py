@@ -1,6 +1,8 @@
 """The cabin navigator: alignment, then GNSS/SINS navigation of the feed cabin (paper §3).
 
-One IMU sample in, one estimate out. The filter is ``fusion.ins_filter.InsFilter`` on the IMU
+One IMU sample in, one estimate out (with ``output_rate_hz`` only those on the publication
+grid of ``fusion.output_grid`` are built; the state of every sample stays in ``last_state``
+for ``build_estimate``). The filter is ``fusion.ins_filter.InsFilter`` on the IMU
 sensor frame i; every GNSS antenna is its own lever-arm position measurement (the antenna
 geometry makes yaw, pitch and roll observable inside the filter: the multi-antenna heading),
 applied at the receiver's UTC epoch, not at arrival. The antennas of one epoch are batched
