@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from json.encoder import encode_basestring_ascii as _str
 from typing import Any
 
 from api_schema.health import NavigatorHealth
@@ -44,6 +45,39 @@ def pose_payload(e: NavEstimate, seq: int, mode: str | None = None) -> dict[str,
 
 def pose_json(d: dict[str, Any]) -> bytes:
     return json.dumps(d, separators=(",", ":")).encode()
+
+
+def _num(x: float) -> str:
+    x = float(x)
+    return repr(x) if math.isfinite(x) else "null"
+
+
+def pose_bytes(e: NavEstimate, seq: int, mode: str | None = None) -> bytes:
+    """``pose_json(pose_payload(e, seq, mode))``, byte for byte, without the dict and the
+    JSON encoder (replay writes one per published pose)."""
+    t = float(e.t)
+    age = e.aiding_age_s
+    if not math.isfinite(t) or (age is not None and not math.isfinite(float(age))):
+        return pose_json(pose_payload(e, seq, mode))  # NaN / Infinity as json writes them
+    px, py, pz = e.pos_F
+    vx, vy, vz = e.vel_F
+    qw, qx, qy, qz = e.quat_Fb
+    yaw, pitch, roll = e.ypr_deg
+    sx, sy, sz = e.sigma_pos_m
+    sya, sp, sr = e.sigma_att_deg
+    m = mode if mode is not None else Mode(e.mode).value
+    n = _num
+    return (
+        f'{{"body":{_str(e.body)},"seq":{int(seq)!r},"t":{t!r},'
+        f'"position":{{"x":{n(px)},"y":{n(py)},"z":{n(pz)}}},'
+        f'"velocity":{{"x":{n(vx)},"y":{n(vy)},"z":{n(vz)}}},'
+        f'"attitude":{{"yaw":{n(yaw)},"pitch":{n(pitch)},"roll":{n(roll)}}},'
+        f'"quaternion":{{"w":{n(qw)},"x":{n(qx)},"y":{n(qy)},"z":{n(qz)}}},'
+        f'"sigma_position":{{"x":{n(sx)},"y":{n(sy)},"z":{n(sz)}}},'
+        f'"sigma_attitude":{{"yaw":{n(sya)},"pitch":{n(sp)},"roll":{n(sr)}}},'
+        f'"mode":{_str(m)},"sources":[{",".join(_str(x) for x in e.sources)}],'
+        f'"aiding_age":{"null" if age is None else repr(float(age))}}}'
+    ).encode()
 
 
 def pose_model(d: dict[str, Any]) -> Pose:

@@ -21,7 +21,7 @@ from api_schema.config import FeedNavConfig
 from fusion.types import NavEstimate
 from service.capture import CaptureReader
 from service.decoders import DecoderBank
-from service.messages import pose_json, pose_payload
+from service.messages import pose_bytes
 from service.pipeline import Pipeline, PoseDecimator
 from service.settings import validate_config
 
@@ -120,7 +120,7 @@ def replay_capture(
                             seq = take(e)
                             if seq is not None:
                                 published[body] = published.get(body, 0) + 1
-                                pub.write(pose_json(pose_payload(e, seq)) + b"\n")
+                                pub.write(pose_bytes(e, seq) + b"\n")
                 if progress is not None:
                     done = t - t_first
                     if done - last_progress > total / 200:
