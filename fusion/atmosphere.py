@@ -47,3 +47,63 @@ def weather_is_plausible(temp_c: float, pressure_hpa: float, humidity_pct: float
         and 500.0 <= pressure_hpa <= 1100.0
         and -2.0 <= humidity_pct <= 110.0
     )
+
+
+def standard_pressure_hpa(height_m: float) -> float:
+    """ICAO standard-atmosphere pressure at a height above sea level (hPa)."""
+    return float(1013.25 * (1.0 - 2.25577e-5 * height_m) ** 5.25588)
+
+
+class WeatherScreen:
+    """Refuses weather readings the air at the site cannot give.
+
+    One wrong barometer biases every total-station distance by the same ppm (27 ppm for
+    100 hPa: 5 mm at 200 m), an error the stations cannot see among themselves. Pressure is
+    refused when it is more than ``band_hpa`` from the standard atmosphere at the site, or
+    when it (or the temperature) jumps from the last accepted reading by more than the air
+    can change in that time; after a long refusal the allowed change grows, so a real drift
+    is accepted again.
+    """
+
+    def __init__(
+        self,
+        expected_pressure_hpa: float,
+        band_hpa: float = 60.0,
+        jump_hpa: float = 3.0,
+        drift_hpa_per_h: float = 10.0,
+        jump_c: float = 5.0,
+        drift_c_per_h: float = 15.0,
+    ) -> None:
+        self.expected_pressure_hpa = expected_pressure_hpa
+        self.band_hpa = band_hpa
+        self.jump_hpa, self.drift_hpa_per_h = jump_hpa, drift_hpa_per_h
+        self.jump_c, self.drift_c_per_h = jump_c, drift_c_per_h
+        self._last: tuple[float, float, float] | None = None  # t, temp, pressure
+        self.last_reason: str | None = None
+
+    def check(
+        self, t: float, temp_c: float, pressure_hpa: float, humidity_pct: float
+    ) -> str | None:
+        """The reason to refuse this reading, or None (and remember it as the last good one)."""
+        reason = self._reason(t, temp_c, pressure_hpa, humidity_pct)
+        self.last_reason = reason
+        if reason is None:
+            self._last = (t, temp_c, pressure_hpa)
+        return reason
+
+    def _reason(self, t: float, temp_c: float, p: float, humidity_pct: float) -> str | None:
+        if not weather_is_plausible(temp_c, p, humidity_pct):
+            return "out of range"
+        if abs(p - self.expected_pressure_hpa) > self.band_hpa:
+            return (
+                f"pressure {p:.1f} hPa is {p - self.expected_pressure_hpa:+.0f} hPa "
+                "from the site's standard atmosphere"
+            )
+        if self._last is not None:
+            t0, temp0, p0 = self._last
+            hours = abs(t - t0) / 3600.0
+            if abs(p - p0) > self.jump_hpa + self.drift_hpa_per_h * hours:
+                return f"pressure jumped {p - p0:+.1f} hPa"
+            if abs(temp_c - temp0) > self.jump_c + self.drift_c_per_h * hours:
+                return f"temperature jumped {temp_c - temp0:+.1f} C"
+        return None

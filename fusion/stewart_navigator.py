@@ -31,8 +31,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from fusion.atmosphere import corrected_distance, ppm_tm30, weather_is_plausible
-from fusion.earth import FastFrame
+from fusion.atmosphere import (
+    WeatherScreen,
+    corrected_distance,
+    ppm_tm30,
+    standard_pressure_hpa,
+)
+from fusion.earth import FastFrame, ecef_to_geodetic
 from fusion.earth import radii as earth_radii
 from fusion.error_model import initial_covariance
 from fusion.ins_filter import InsFilter, InsFilterConfig
@@ -115,6 +120,11 @@ class StewartNavigator:
         self._t_init: float | None = None
         self._ppm: float | None = None
         self._t_weather: float | None = None
+        # the air the lines of sight cross: about the stations' mean height
+        site_h = float(ecef_to_geodetic(np.asarray(cfg.origin_ecef, dtype=float))[2])
+        if cfg.stations:
+            site_h += float(np.mean([st.pos_F[2] for st in cfg.stations]))
+        self._weather_screen = WeatherScreen(standard_pressure_hpa(site_h))
         self.chain = ChainAiding(cfg, self.frame, self._origin_b, self._mat_si)
         self._t_chain_last = -math.inf
         self._chain_att_only = True
@@ -262,7 +272,7 @@ class StewartNavigator:
     def feed_weather(self, w: WeatherSample) -> None:
         self._note_time(w.t)
         c = self.counters["weather"]
-        if not weather_is_plausible(w.temp_c, w.pressure_hpa, w.humidity_pct):
+        if self._weather_screen.check(w.t, w.temp_c, w.pressure_hpa, w.humidity_pct):
             c.refused_quality += 1
             return
         self._ppm = ppm_tm30(w.temp_c, w.pressure_hpa, min(100.0, max(0.0, w.humidity_pct)))
@@ -320,6 +330,7 @@ class StewartNavigator:
             sigma_att_deg=siga,
             detail={
                 "ppm": "none" if self._ppm is None else f"{self._ppm:.1f}",
+                "weather": self._weather_screen.last_reason or "ok",
                 "chain_calibration_mm": ",".join(f"{1e3 * v:.2f}" for v in self.chain.calib),
                 "stations_used": ",".join(self._stations_used()),
                 "reopenings": str(self.reopenings),

@@ -321,12 +321,6 @@ def test_imu_silent_gives_invalid_then_recovers(rig: Rig, name: str, body: str) 
     rig.check_honest(t0)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known bug (fusion.stewart_navigator): a common distance error on every total "
-    "station (here the weather station's pressure 100 hPa low, ~27 ppm) makes the Stewart "
-    "pose wander by 50-200 mm while it is published ts_ins with a 1-3 mm sigma",
-)
 def test_weather_station_reading_wrong_pressure(rig: Rig) -> None:
     rig.aided()
     t0 = time.time()
@@ -336,3 +330,6 @@ def test_weather_station_reading_wrong_pressure(rig: Rig) -> None:
     finally:
         rig.plant.weather = (15.0, 890.0, 60.0)
     rig.check_honest(t0, bodies=("stewart",))
+    # the wrong barometer is refused and counted, not folded into every distance
+    weather = next(s for s in rig.svc.health()["sensors"] if s["name"] == "weather")
+    assert weather["refused_quality"] > 0

@@ -52,3 +52,28 @@ def test_plausibility() -> None:
     assert not weather_is_plausible(math.nan, 890.0, 70.0)
     assert not weather_is_plausible(15.0, 89.0, 70.0)
     assert not weather_is_plausible(15.0, 890.0, 170.0)
+
+
+def test_standard_pressure_at_fast() -> None:
+    from fusion.atmosphere import standard_pressure_hpa
+
+    assert standard_pressure_hpa(0.0) == pytest.approx(1013.25)
+    # FAST's total stations stand about 900 m above sea level
+    assert 895.0 < standard_pressure_hpa(900.0) < 925.0
+
+
+def test_weather_screen_refuses_a_wrong_barometer_and_jumps() -> None:
+    from fusion.atmosphere import WeatherScreen, standard_pressure_hpa
+
+    screen = WeatherScreen(standard_pressure_hpa(900.0))
+    assert screen.check(0.0, 15.0, 890.0, 60.0) is None
+    assert screen.check(1.0, 15.1, 890.2, 60.0) is None
+    reason = screen.check(2.0, 15.0, 790.0, 60.0)  # 100 hPa low: 27 ppm on every distance
+    assert reason is not None and "standard atmosphere" in reason
+    reason = screen.check(3.0, 15.0, 880.0, 60.0)  # plausible level, impossible jump
+    assert reason is not None and "jumped" in reason
+    assert screen.check(4.0, 25.0, 890.2, 60.0) is not None  # temperature jump
+    assert screen.check(5.0, float("nan"), 890.2, 60.0) == "out of range"
+    assert screen.check(6.0, 15.2, 890.3, 60.0) is None
+    # a slow real change after a long refusal is accepted again
+    assert screen.check(6.0 + 3 * 3600.0, 15.0, 905.0, 60.0) is None
