@@ -100,6 +100,9 @@ class TotalStationSensor(SensorBase):
     )
     prism: str = Field(description="name of the prism it tracks (geometry.prisms_s_m)")
     instrument_delay_s: float = Field(0.010, ge=0, le=1.0)
+    time_sigma_s: float = Field(
+        0.002, ge=0, le=1.0, description="1-sigma of the observation time (latency jitter), s"
+    )
     ppm_mode: Literal["service", "instrument"] = Field(
         "service",
         description="service: instrument ppm left at 0, FeedNav corrects; "
@@ -174,9 +177,7 @@ class StewartGeometry(Strict):
     """Six legs from base joints (base frame) to platform joints (s frame)."""
 
     base_joints_m: list[Vec3] = Field(default_factory=lambda: _ring(2.5, _BASE_ANGLES, 0.0))
-    platform_joints_m: list[Vec3] = Field(
-        default_factory=lambda: _ring(1.5, _PLATFORM_ANGLES, 0.0)
-    )
+    platform_joints_m: list[Vec3] = Field(default_factory=lambda: _ring(1.5, _PLATFORM_ANGLES, 0.0))
     home_s_in_base_m: Vec3 = Field(
         (0.0, 0.0, -2.1803), description="platform origin in the base frame at home (legs 2.6 m)"
     )

@@ -61,6 +61,7 @@ class StationConfig:
     angle_sigma_arcsec: float = 0.5
     distance_sigma_mm: float = 0.5
     distance_sigma_ppm: float = 1.0
+    time_sigma_s: float = 0.002
 
 
 @dataclass(frozen=True)

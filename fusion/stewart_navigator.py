@@ -98,6 +98,7 @@ class StewartNavigator:
             )
             for s in cfg.stations
         }
+        self._time_sigma_s = {s.name: s.time_sigma_s for s in cfg.stations}
         y, p, r = (math.radians(v) for v in cfg.imu_rotation_ypr_deg)
         self._mat_si = mat_from_ypr(y, p, r)  # sensor frame i -> body s
         self._lever_s = np.asarray(cfg.imu_lever_s, dtype=float)
@@ -246,6 +247,7 @@ class StewartNavigator:
             ppm_atm=ppm,
             ppm_sigma=ppm_sigma,
             sigma_scale=scale,
+            time_sigma_s=self._time_sigma_s[st.name],
             use_angles=self.cfg.use_ts_angles,
             name=st.name,
         )

@@ -187,7 +187,8 @@ class TsObservationModel:
 
     Blocks ``<station>.angles`` (Hz, V) and ``<station>.range`` (atmosphere-corrected slope
     distance), each gated on its own. ``lever_b`` is the prism from the IMU in the sensor frame.
-    ``ppm_atm`` None (no weather) widens the range noise by ``ppm_sigma`` ppm.
+    ``ppm_atm`` None (no weather) widens the range noise by ``ppm_sigma`` ppm;
+    ``time_sigma_s`` is the uncertainty of the observation's time (reply latency jitter).
     """
 
     frame: FastFrame
@@ -200,6 +201,7 @@ class TsObservationModel:
     ppm_atm: float | None
     ppm_sigma: float = 0.0
     sigma_scale: float = 1.0
+    time_sigma_s: float = 0.0
     use_angles: bool = True
     use_range: bool = True
     name: str = "ts"
@@ -226,6 +228,11 @@ class TsObservationModel:
         h_prism[:, PHI] = mat_Fn @ skew(arm_n)
         h_prism[:, DP] = mat_Fn @ state.mat_pos_m()
         R = r.R * self.sigma_scale**2
+        if self.time_sigma_s > 0.0:
+            # the observation's time is known to time_sigma_s: a moving prism (up to 0.4 m/s
+            # while the source changes) smears it along H_F v, the same error on every row
+            smear = (r.H_F @ (mat_Fn @ state.vel_n)) * self.time_sigma_s
+            R = R + np.outer(smear, smear)
         blocks: list[tuple[str, int, int]] = []
         if self.use_angles:
             blocks.append((self.name + ".angles", 0, 2))

@@ -57,6 +57,7 @@ def stewart_config(
             angle_sigma_arcsec=s.angle_sigma_arcsec,
             distance_sigma_mm=s.distance_sigma_mm,
             distance_sigma_ppm=s.distance_sigma_ppm,
+            time_sigma_s=s.time_sigma_s,
         )
         for s in cfg.sensors
         if isinstance(s, TotalStationSensor) and s.enabled

@@ -308,6 +308,7 @@ FIELD_NOTES: dict[str, str] = {
     "angle_sigma_arcsec": "angle 1-sigma, arcsec",
     "distance_sigma_mm": "distance 1-sigma, constant part, mm",
     "distance_sigma_ppm": "distance 1-sigma, proportional part, ppm",
+    "time_sigma_s": "1-sigma of the observation time (reply latency jitter), s",
     "ab_sigma_arcsec": "A-B encoder 1-sigma, arcsec",
     "leg_sigma_mm": "leg encoder 1-sigma, mm",
 }

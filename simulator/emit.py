@@ -77,6 +77,13 @@ def scenario_config(scn: Scenario, base: FeedNavConfig | None = None) -> FeedNav
             s["latency_s"] = float(d["gnss"]["latency_s"])
         elif kind == "total_station":
             s["instrument_delay_s"] = delay
+            # uniform latency in fast mode: sigma = width / sqrt(12)
+            lo_hi = ts["fast_latency_s"]
+            s["time_sigma_s"] = (
+                (float(lo_hi[1]) - float(lo_hi[0])) / 12**0.5
+                if fast
+                else max(float(ts["delay_jitter_s"]), 0.001)
+            )
             # the driver waits for each reply (reply_timeout_s, default 2 s) and pauses
             # poll_interval_s after it: with a 2.4 s cycle, ask 1 s before the next result
             s["poll_interval_s"] = max(0.0, cycle - 1.0) if not fast else 0.0

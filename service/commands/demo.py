@@ -74,6 +74,9 @@ def demo_config_path(args: argparse.Namespace) -> Path:
             # the simulated instruments answer once per measuring cycle (2.4 s, as the
             # paper's); the driver must wait longer than that for a reply
             sensor["reply_timeout_s"] = max(sensor["reply_timeout_s"], 4.0)
+            # the simulator and the service share this machine's two cores: a reply can
+            # leave tens of ms after its measurement, as a real instrument's latency would
+            sensor["time_sigma_s"] = max(sensor["time_sigma_s"], 0.02)
     from service.settings import validate_config
 
     save_config(validate_config(raw, "demo"), path, comments=True)
