@@ -30,8 +30,13 @@ from adapters.stats import DecoderStats
 from adapters.wxt import WxtDecoder
 
 KINDS = ("nmea", "kvh", "geocom", "wxt", "actuators")
-_PROTOCOL_KIND = {"nmea": "nmea", "kvh": "kvh", "geocom": "geocom", "wxt": "wxt",
-                  "actuator-json": "actuators"}
+_PROTOCOL_KIND = {
+    "nmea": "nmea",
+    "kvh": "kvh",
+    "geocom": "geocom",
+    "wxt": "wxt",
+    "actuator-json": "actuators",
+}
 _REAL_TIME = 1e8  # below this a time is relative (a plain file has no receive times)
 
 Feed = Callable[[bytes, float, str], list[Any]]
@@ -41,12 +46,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("kind", choices=KINDS, help="protocol of the file's bytes")
     p.add_argument("file", help="sensor log, or a capture (JSON Lines with a capture header)")
     p.add_argument("--stream", help="capture only: decode this stream (sensor name) alone")
-    p.add_argument("--rate", type=float, default=None,
-                   help="kvh: nominal rate in Hz (default: the capture's config, else 200)")
-    p.add_argument("--parser", choices=("fast", "pynmeagps"), default="fast",
-                   help="nmea: field reader (both agree with gpsd)")
-    p.add_argument("--instrument-delay", type=float, default=None,
-                   help="geocom: instrument delay in s (default: config, else 0.010)")
+    p.add_argument(
+        "--rate",
+        type=float,
+        default=None,
+        help="kvh: nominal rate in Hz (default: the capture's config, else 200)",
+    )
+    p.add_argument(
+        "--parser",
+        choices=("fast", "pynmeagps"),
+        default="fast",
+        help="nmea: field reader (both agree with gpsd)",
+    )
+    p.add_argument(
+        "--instrument-delay",
+        type=float,
+        default=None,
+        help="geocom: instrument delay in s (default: config, else 0.010)",
+    )
 
 
 def _jsonable(x: Any) -> Any:
