@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import socket
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -181,13 +182,25 @@ class UdpLink(Link):
         return str(addr[0]), int(addr[1])
 
 
-async def open_udp(host: str, port: int, max_queue: int = 10000) -> UdpLink:
+UDP_RCVBUF_BYTES = 4 * 1024 * 1024
+
+
+async def open_udp(
+    host: str, port: int, max_queue: int = 10000, rcvbuf: int = UDP_RCVBUF_BYTES
+) -> UdpLink:
     """Listen for datagrams on host:port."""
     loop = asyncio.get_running_loop()
     link = UdpLink(max_queue)
     transport, _ = await loop.create_datagram_endpoint(
         lambda: _UdpProtocol(link), local_addr=(host, port)
     )
+    # the kernel's default buffer (about 200 small datagrams) overflows unseen, and uncounted,
+    # when a 1000 Hz IMU meets a 100 ms stall of the loop; ask for seconds of headroom (the
+    # kernel caps it at net.core.rmem_max)
+    sock = transport.get_extra_info("socket")
+    if sock is not None:
+        with contextlib.suppress(OSError):
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
     link._transport = transport
     return link
 
