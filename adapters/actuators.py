@@ -97,7 +97,10 @@ class ActuatorDecoder:
         tt = t_rx if self.use_rx_time else t
         self.stats.frames += 1
         self.stats.last_t = tt
-        out.append(ActuatorSample(
-            t=tt, ab_rad=(math.radians(ab[0]), math.radians(ab[1])),
-            legs_m=(legs[0], legs[1], legs[2], legs[3], legs[4], legs[5]),
-        ))
+        out.append(
+            ActuatorSample(
+                t=tt,
+                ab_rad=(math.radians(ab[0]), math.radians(ab[1])),
+                legs_m=(legs[0], legs[1], legs[2], legs[3], legs[4], legs[5]),
+            )
+        )

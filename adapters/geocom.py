@@ -250,8 +250,14 @@ def simple_mea_observation(
     if abs(hz) > 4 * math.pi or abs(v) > 4 * math.pi:
         return "values"
     return TsObservation(
-        t=t_rx - instrument_delay_s, station=station, hz_rad=hz, v_rad=v, slope_m=d,
-        ppm_set=ppm_set, rc=reply.rc, t_rx=t_rx,
+        t=t_rx - instrument_delay_s,
+        station=station,
+        hz_rad=hz,
+        v_rad=v,
+        slope_m=d,
+        ppm_set=ppm_set,
+        rc=reply.rc,
+        t_rx=t_rx,
     )
 
 
@@ -419,8 +425,8 @@ class GeoComDriver:
             self._silent = 0
             lat = t_rx - t_tx
             self.last_latency_s = lat
-            self.mean_latency_s = lat if self.mean_latency_s is None else (
-                0.9 * self.mean_latency_s + 0.1 * lat
+            self.mean_latency_s = (
+                lat if self.mean_latency_s is None else (0.9 * self.mean_latency_s + 0.1 * lat)
             )
             if rep.rc != RC_OK:
                 self.stats.flag(f"rc_{rep.rc}")

@@ -74,9 +74,15 @@ def encode_frame(
     """Return one 36-byte frame; ``seq`` is taken modulo 128."""
     body = _BODY.pack(
         HEADER,
-        float(dtheta[0]), float(dtheta[1]), float(dtheta[2]),
-        float(dvel[0]), float(dvel[1]), float(dvel[2]),
-        status & 0xFF, seq % SEQ_MOD, max(-32768, min(32767, int(temp_c))),
+        float(dtheta[0]),
+        float(dtheta[1]),
+        float(dtheta[2]),
+        float(dvel[0]),
+        float(dvel[1]),
+        float(dvel[2]),
+        status & 0xFF,
+        seq % SEQ_MOD,
+        max(-32768, min(32767, int(temp_c))),
     )
     return body + _CRC.pack(crc32_mpeg2(body))
 
@@ -282,8 +288,14 @@ class KvhDecoder:
         self.stats.frames += 1
         self.stats.last_t = t
         return ImuSample(
-            t=t, dt=self.dt, dtheta=(gx, gy, gz), dvel=(ax, ay, az),
-            seq=seq, valid=valid, gap=gap, sensor=self.sensor,
+            t=t,
+            dt=self.dt,
+            dtheta=(gx, gy, gz),
+            dvel=(ax, ay, az),
+            seq=seq,
+            valid=valid,
+            gap=gap,
+            sensor=self.sensor,
         )
 
     def _admit(self, t_rx: float) -> bool:

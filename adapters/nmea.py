@@ -34,9 +34,23 @@ from adapters.stats import DecoderStats
 from fusion.types import GnssFix
 
 __all__ = [
-    "FAST_TYPES", "KNOTS_TO_MPS", "BadSentenceError", "NmeaDecoder", "NmeaSentenceDecoder",
-    "Sentence", "UtcDater", "check_frame", "checksum", "encode_gga", "encode_gst",
-    "encode_rmc", "encode_vtg", "encode_zda", "iso_utc", "parse_fast", "parse_line",
+    "FAST_TYPES",
+    "KNOTS_TO_MPS",
+    "BadSentenceError",
+    "NmeaDecoder",
+    "NmeaSentenceDecoder",
+    "Sentence",
+    "UtcDater",
+    "check_frame",
+    "checksum",
+    "encode_gga",
+    "encode_gst",
+    "encode_rmc",
+    "encode_vtg",
+    "encode_zda",
+    "iso_utc",
+    "parse_fast",
+    "parse_line",
     "parse_pynmeagps",
 ]
 
@@ -88,10 +102,25 @@ def encode_gga(
     _, hms = _split_time(t)
     lat, ns = _angle(lat_deg, 2, "NS")
     lon, ew = _angle(lon_deg, 3, "EW")
-    return _sentence([
-        f"{talker}GGA", hms, lat, ns, lon, ew, str(int(quality)), f"{int(n_sats):02d}",
-        f"{hdop:.1f}", f"{alt_msl_m:.4f}", "M", f"{geoid_sep_m:.4f}", "M", "", "",
-    ])
+    return _sentence(
+        [
+            f"{talker}GGA",
+            hms,
+            lat,
+            ns,
+            lon,
+            ew,
+            str(int(quality)),
+            f"{int(n_sats):02d}",
+            f"{hdop:.1f}",
+            f"{alt_msl_m:.4f}",
+            "M",
+            f"{geoid_sep_m:.4f}",
+            "M",
+            "",
+            "",
+        ]
+    )
 
 
 def encode_gst(
@@ -101,10 +130,19 @@ def encode_gst(
     _, hms = _split_time(t)
     major, minor = max(sigma_lat_m, sigma_lon_m), min(sigma_lat_m, sigma_lon_m)
     orient = 0.0 if sigma_lat_m >= sigma_lon_m else 90.0
-    return _sentence([
-        f"{talker}GST", hms, "", f"{major:.4f}", f"{minor:.4f}", f"{orient:.1f}",
-        f"{sigma_lat_m:.4f}", f"{sigma_lon_m:.4f}", f"{sigma_alt_m:.4f}",
-    ])
+    return _sentence(
+        [
+            f"{talker}GST",
+            hms,
+            "",
+            f"{major:.4f}",
+            f"{minor:.4f}",
+            f"{orient:.1f}",
+            f"{sigma_lat_m:.4f}",
+            f"{sigma_lon_m:.4f}",
+            f"{sigma_alt_m:.4f}",
+        ]
+    )
 
 
 def encode_rmc(
@@ -120,27 +158,57 @@ def encode_rmc(
     date, hms = _split_time(t)
     lat, ns = _angle(lat_deg, 2, "NS")
     lon, ew = _angle(lon_deg, 3, "EW")
-    return _sentence([
-        f"{talker}RMC", hms, "A", lat, ns, lon, ew, f"{speed_mps / KNOTS_TO_MPS:.3f}",
-        f"{track_deg % 360.0:.3f}", date.strftime("%d%m%y"), "", "", mode,
-    ])
+    return _sentence(
+        [
+            f"{talker}RMC",
+            hms,
+            "A",
+            lat,
+            ns,
+            lon,
+            ew,
+            f"{speed_mps / KNOTS_TO_MPS:.3f}",
+            f"{track_deg % 360.0:.3f}",
+            date.strftime("%d%m%y"),
+            "",
+            "",
+            mode,
+        ]
+    )
 
 
 def encode_vtg(track_deg: float, speed_mps: float, mode: str = "R", talker: str = "GN") -> bytes:
     """Return a VTG sentence (course true, speed in knots and km/h)."""
-    return _sentence([
-        f"{talker}VTG", f"{track_deg % 360.0:.3f}", "T", "", "M",
-        f"{speed_mps / KNOTS_TO_MPS:.3f}", "N", f"{speed_mps * 3.6:.3f}", "K", mode,
-    ])
+    return _sentence(
+        [
+            f"{talker}VTG",
+            f"{track_deg % 360.0:.3f}",
+            "T",
+            "",
+            "M",
+            f"{speed_mps / KNOTS_TO_MPS:.3f}",
+            "N",
+            f"{speed_mps * 3.6:.3f}",
+            "K",
+            mode,
+        ]
+    )
 
 
 def encode_zda(t: float, talker: str = "GN") -> bytes:
     """Return a ZDA sentence (UTC time and date, zone 00:00)."""
     date, hms = _split_time(t)
-    return _sentence([
-        f"{talker}ZDA", hms, f"{date.day:02d}", f"{date.month:02d}", f"{date.year:04d}",
-        "00", "00",
-    ])
+    return _sentence(
+        [
+            f"{talker}ZDA",
+            hms,
+            f"{date.day:02d}",
+            f"{date.month:02d}",
+            f"{date.year:04d}",
+            "00",
+            "00",
+        ]
+    )
 
 
 # ------------------------------------------------------------------------------------- dating
@@ -251,10 +319,18 @@ class NmeaSentenceDecoder:
                 if s.geoid_sep is not None:
                     d["altHAE"] = s.alt_msl + s.geoid_sep
         for key, v in (
-            ("geoidSep", s.geoid_sep), ("quality", s.quality), ("nSat", s.n_sats),
-            ("hdop", s.hdop), ("status", s.status), ("mode", s.mode), ("speed", s.speed),
-            ("track", s.track), ("heading", s.heading), ("sigma_lat", s.sigma_lat),
-            ("sigma_lon", s.sigma_lon), ("sigma_alt", s.sigma_alt),
+            ("geoidSep", s.geoid_sep),
+            ("quality", s.quality),
+            ("nSat", s.n_sats),
+            ("hdop", s.hdop),
+            ("status", s.status),
+            ("mode", s.mode),
+            ("speed", s.speed),
+            ("track", s.track),
+            ("heading", s.heading),
+            ("sigma_lat", s.sigma_lat),
+            ("sigma_lon", s.sigma_lon),
+            ("sigma_alt", s.sigma_alt),
         ):
             if v is not None:
                 d[key] = v
@@ -379,18 +455,30 @@ class NmeaDecoder:
             return
         sigma = None
         if ep.gst is not None and None not in (
-            ep.gst.sigma_lat, ep.gst.sigma_lon, ep.gst.sigma_alt
+            ep.gst.sigma_lat,
+            ep.gst.sigma_lon,
+            ep.gst.sigma_alt,
         ):
-            sigma = (float(ep.gst.sigma_lon or 0.0), float(ep.gst.sigma_lat or 0.0),
-                     float(ep.gst.sigma_alt or 0.0))
+            sigma = (
+                float(ep.gst.sigma_lon or 0.0),
+                float(ep.gst.sigma_lat or 0.0),
+                float(ep.gst.sigma_alt or 0.0),
+            )
         vel = None
         if ep.vel is not None and ep.vel.speed is not None:
             tr = math.radians(ep.vel.track or 0.0)
             vel = (ep.vel.speed * math.sin(tr), ep.vel.speed * math.cos(tr))
         fix = GnssFix(
-            t=t, antenna=self.antenna, lat_deg=g.lat, lon_deg=g.lon,
-            h_m=g.alt_msl + (g.geoid_sep or 0.0), quality=int(g.quality or 0),
-            sigma_enu_m=sigma, vel_en_mps=vel, n_sats=g.n_sats or 0, t_rx=ep.t_rx,
+            t=t,
+            antenna=self.antenna,
+            lat_deg=g.lat,
+            lon_deg=g.lon,
+            h_m=g.alt_msl + (g.geoid_sep or 0.0),
+            quality=int(g.quality or 0),
+            sigma_enu_m=sigma,
+            vel_en_mps=vel,
+            n_sats=g.n_sats or 0,
+            t_rx=ep.t_rx,
         )
         self.stats.last_t = t
         out.append(fix)

@@ -26,7 +26,6 @@ def checksum(body: bytes) -> int:
     return c
 
 
-
 @dataclass(slots=True)
 class Sentence:
     """One checked sentence's fields in SI units; None where the field was empty."""

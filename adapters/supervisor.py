@@ -165,13 +165,19 @@ class SensorSupervisor:
         d = self.decoder
         if isinstance(d, GeoComDriver):
             s.detail = {
-                "requests": d.requests, "relocks": d.relocks, "lock_state": d.lock_state,
-                "ppm_set": d.ppm_set, "last_latency_s": d.last_latency_s,
+                "requests": d.requests,
+                "relocks": d.relocks,
+                "lock_state": d.lock_state,
+                "ppm_set": d.ppm_set,
+                "last_latency_s": d.last_latency_s,
                 "mean_latency_s": d.mean_latency_s,
             }
         elif hasattr(d, "clock") and hasattr(d.clock, "resets"):
-            s.detail = {"clock_resets": d.clock.resets, "gaps": getattr(d, "gaps", 0),
-                        "missing_frames": getattr(d, "missing", 0)}
+            s.detail = {
+                "clock_resets": d.clock.resets,
+                "gaps": getattr(d, "gaps", 0),
+                "missing_frames": getattr(d, "missing", 0),
+            }
         if isinstance(self._link, UdpLink):
             s.detail["udp_overflow"] = self._link.overflow
             s.detail["local_address"] = list(self._link.local_address)
@@ -261,9 +267,7 @@ class SensorSupervisor:
             while not self._closing:
                 self._set_state(CONNECTING)
                 try:
-                    self._link = await asyncio.wait_for(
-                        open_link(self.url), self.connect_timeout_s
-                    )
+                    self._link = await asyncio.wait_for(open_link(self.url), self.connect_timeout_s)
                 except (OSError, TimeoutError, ValueError) as err:
                     self._state.connect_failures += 1
                     self._state.last_error = f"connect: {type(err).__name__}: {err}"

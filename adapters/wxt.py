@@ -91,6 +91,9 @@ class WxtDecoder:
             return None
         self.stats.last_t = t_rx
         return WeatherSample(
-            t=t_rx, temp_c=vals["Ta"], pressure_hpa=vals["Pa"], humidity_pct=vals["Ua"],
+            t=t_rx,
+            temp_c=vals["Ta"],
+            pressure_hpa=vals["Pa"],
+            humidity_pct=vals["Ua"],
             station=self.station,
         )

@@ -51,14 +51,15 @@ def bench_nmea(epochs: int = 5000) -> None:
         for i, c in enumerate(chunks):
             ep.feed(c, T0 + 0.05 * i)
         dt = time.perf_counter() - t
-        print(f"NMEA epoch decode (GnssFix), {label}: {dt / n * 1e6:.1f} us/sentence, "
-              f"370k sentences in {dt / n * 370e3:.1f} s")
+        print(
+            f"NMEA epoch decode (GnssFix), {label}: {dt / n * 1e6:.1f} us/sentence, "
+            f"370k sentences in {dt / n * 370e3:.1f} s"
+        )
 
 
 def bench_kvh(frames: int = 20000) -> None:
     data = b"".join(
-        encode_frame((1e-5 * math.sin(i), 2e-5, 3e-5), (0.0, 0.0, 0.049), i)
-        for i in range(frames)
+        encode_frame((1e-5 * math.sin(i), 2e-5, 3e-5), (0.0, 0.0, 0.049), i) for i in range(frames)
     )
     dec = KvhDecoder(200.0, "imu")
     t = time.perf_counter()

@@ -35,14 +35,20 @@ async def main(rate: float, secs: float) -> None:
         nonlocal n
         n += len(batch)
 
-    sup = SensorSupervisor("imu", "udp://127.0.0.1:0", KvhDecoder(rate, "imu"), on_samples,
-                           None, rate)
+    sup = SensorSupervisor(
+        "imu", "udp://127.0.0.1:0", KvhDecoder(rate, "imu"), on_samples, None, rate
+    )
     await sup.start()
     await asyncio.wait_for(sup.connected_event.wait(), 5)
     port = sup.snapshot().detail["local_address"][1]
     cpu0 = time.process_time()
     proc = await asyncio.create_subprocess_exec(
-        sys.executable, "-c", SENDER, str(port), str(rate), str(secs),
+        sys.executable,
+        "-c",
+        SENDER,
+        str(port),
+        str(rate),
+        str(secs),
         stdout=subprocess.DEVNULL,
     )
     await proc.wait()
@@ -51,9 +57,11 @@ async def main(rate: float, secs: float) -> None:
     snap = sup.snapshot()
     await sup.close()
     sent = int(rate * secs)
-    print(f"{rate:.0f} Hz for {secs:.0f} s: received {n}/{sent} frames, "
-          f"gaps {snap.flagged.get('gap', 0)}, bad {snap.bad_frames}, "
-          f"receiver CPU {cpu / max(n, 1) * 1e6:.1f} us/frame ({cpu / secs * 100:.1f} % of a core)")
+    print(
+        f"{rate:.0f} Hz for {secs:.0f} s: received {n}/{sent} frames, "
+        f"gaps {snap.flagged.get('gap', 0)}, bad {snap.bad_frames}, "
+        f"receiver CPU {cpu / max(n, 1) * 1e6:.1f} us/frame ({cpu / secs * 100:.1f} % of a core)"
+    )
 
 
 if __name__ == "__main__":

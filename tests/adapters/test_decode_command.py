@@ -53,10 +53,14 @@ def test_kvh_binary_file(tmp_path: Path) -> None:
 
 def test_geocom_dialogue(tmp_path: Path) -> None:
     lines = [
-        encode_request(2108, [100, 1], 1), encode_reply(0, [1.0, 1.5, 123.4], 1),
-        encode_request(2108, [100, 1], 2), encode_reply(0, [1.0, 1.5, 123.4], 9),
-        encode_request(2108, [100, 1], 3), encode_reply(1285, [1.0, 1.5], 3),
-        encode_request(2108, [100, 1], 4), encode_reply(1284, [1.1, 1.6, 99.0], 4),
+        encode_request(2108, [100, 1], 1),
+        encode_reply(0, [1.0, 1.5, 123.4], 1),
+        encode_request(2108, [100, 1], 2),
+        encode_reply(0, [1.0, 1.5, 123.4], 9),
+        encode_request(2108, [100, 1], 3),
+        encode_reply(1285, [1.0, 1.5], 3),
+        encode_request(2108, [100, 1], 4),
+        encode_reply(1284, [1.1, 1.6, 99.0], 4),
     ]
     f = tmp_path / "ts.txt"
     f.write_bytes(b"".join(lines))
@@ -67,19 +71,29 @@ def test_geocom_dialogue(tmp_path: Path) -> None:
 
 
 def test_capture_with_stream_filter(tmp_path: Path) -> None:
-    cfg = {"sensors": [
-        {"name": "gnss1", "kind": "gnss", "protocol": "nmea"},
-        {"name": "gnss2", "kind": "gnss", "protocol": "nmea"},
-        {"name": "weather", "kind": "weather", "protocol": "wxt"},
-    ]}
+    cfg = {
+        "sensors": [
+            {"name": "gnss1", "kind": "gnss", "protocol": "nmea"},
+            {"name": "gnss2", "kind": "gnss", "protocol": "nmea"},
+            {"name": "weather", "kind": "weather", "protocol": "wxt"},
+        ]
+    }
     recs = [{"capture": 1, "started": "2020-02-25T15:52:10Z", "config": cfg}]
-    for k, (stream, data) in enumerate([
-        ("gnss1", encode_gga(T, 25.0, 106.0, 1.0, 0.0, 4)),
-        ("weather", encode_wxt(10.0, 50.0, 900.0)),
-        ("gnss2", encode_gga(T, 25.1, 106.0, 1.0, 0.0, 5)),
-    ]):
-        recs.append({"t": T + 0.03 + k, "stream": stream, "dir": "rx",
-                     "data": base64.b64encode(data).decode()})
+    for k, (stream, data) in enumerate(
+        [
+            ("gnss1", encode_gga(T, 25.0, 106.0, 1.0, 0.0, 4)),
+            ("weather", encode_wxt(10.0, 50.0, 900.0)),
+            ("gnss2", encode_gga(T, 25.1, 106.0, 1.0, 0.0, 5)),
+        ]
+    ):
+        recs.append(
+            {
+                "t": T + 0.03 + k,
+                "stream": stream,
+                "dir": "rx",
+                "data": base64.b64encode(data).decode(),
+            }
+        )
     f = tmp_path / "cap.jsonl"
     f.write_text("".join(json.dumps(r) + "\n" for r in recs))
     out = _run("nmea", f)
@@ -117,7 +131,10 @@ def test_cli_entry_point(tmp_path: Path) -> None:
     f.write_bytes(encode_wxt(1.0, 2.0, 900.0) + b"xx\r\n")
     r = subprocess.run(
         [sys.executable, "-m", "service.cli", "decode", "wxt", str(f)],
-        capture_output=True, text=True, timeout=60, check=False,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
     )
     assert r.returncode == 0, r.stderr
     out = [json.loads(x) for x in r.stdout.splitlines()]

@@ -31,8 +31,10 @@ class Run:
         self.obs: list[TsObservation] = []
         self.chunks: list[tuple[float, str, bytes]] = []
         self.driver = GeoComDriver(
-            "ts1", on_samples=self.obs.extend,
-            on_chunk=lambda t, d, b: self.chunks.append((t, d, b)), **kw,
+            "ts1",
+            on_samples=self.obs.extend,
+            on_chunk=lambda t, d, b: self.chunks.append((t, d, b)),
+            **kw,
         )
 
     async def until(self, cond: Callable[[], bool], timeout: float = 10.0) -> None:

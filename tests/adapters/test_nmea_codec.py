@@ -25,8 +25,13 @@ T = 1582645930.35  # 2020-02-25 15:52:10.35 UTC
 LAT, LON = 25.6529389123, 106.8565944456
 
 
-def _epoch(t: float, lat: float = LAT, lon: float = LON, v: tuple[float, float] = (0.0097, -0.003),
-           talker: str = "GN") -> bytes:
+def _epoch(
+    t: float,
+    lat: float = LAT,
+    lon: float = LON,
+    v: tuple[float, float] = (0.0097, -0.003),
+    talker: str = "GN",
+) -> bytes:
     speed = math.hypot(*v)
     track = math.degrees(math.atan2(v[0], v[1])) % 360.0
     return (

@@ -21,8 +21,14 @@ from adapters.nmea import NmeaSentenceDecoder
 DATA = Path(__file__).resolve().parents[3] / "shared" / "data" / "gpsd-nmea"
 LOGS = sorted(p.stem for p in DATA.glob("*.log")) if DATA.is_dir() else []
 
-TOL = {"lat": 1e-9, "lon": 1e-9, "altHAE": 1e-3, "altMSL": 1e-3, "speed": 5e-4 + 1e-9,
-       "track": 5e-5 + 1e-9}
+TOL = {
+    "lat": 1e-9,
+    "lon": 1e-9,
+    "altHAE": 1e-3,
+    "altMSL": 1e-3,
+    "speed": 5e-4 + 1e-9,
+    "track": 5e-5 + 1e-9,
+}
 # The fields each sentence carries itself; gpsd carries the others over from earlier ones.
 OWN = {
     "GGA": ("lat", "lon", "altHAE", "altMSL"),
@@ -56,8 +62,11 @@ def _compare(name: str, fast: bool) -> int:
         for rep in reports:
             if rep.get("class") == "GST" and typ == "GST":
                 assert mine is not None, sentence
-                for ours, theirs in (("sigma_lat", "lat"), ("sigma_lon", "lon"),
-                                     ("sigma_alt", "alt")):
+                for ours, theirs in (
+                    ("sigma_lat", "lat"),
+                    ("sigma_lon", "lon"),
+                    ("sigma_alt", "alt"),
+                ):
                     if theirs in rep:
                         assert mine[ours] == pytest.approx(rep[theirs], abs=5e-4), sentence
                 if "time" in mine:
@@ -121,7 +130,8 @@ def test_epoch_decoder_on_real_logs(name: str) -> None:
         assert x.h_m == pytest.approx(y.h_m, abs=1e-6)
     # one fix per GGA with a position (gpsd's rule: quality > 0 and satellites used)
     n_gga = sum(
-        1 for d in NmeaSentenceDecoder().feed(data) if d["sentence"] == "GGA" and "lat" in d
-        and "altMSL" in d
+        1
+        for d in NmeaSentenceDecoder().feed(data)
+        if d["sentence"] == "GGA" and "lat" in d and "altMSL" in d
     )
     assert len(a) == n_gga

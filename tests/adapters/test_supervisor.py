@@ -70,9 +70,14 @@ async def test_serial_survives_other_end_closing_and_reopening(tmp_path: Path) -
     fixes: list[GnssFix] = []
     chunks: list[tuple[float, str, bytes]] = []
     sup = SensorSupervisor(
-        "gnss1", f"serial://{dev}?baud=115200", NmeaDecoder("gnss1"), fixes.extend,
-        lambda t, d, b: chunks.append((t, d, b)), 20.0,
-        backoff_initial_s=0.05, backoff_max_s=0.2,
+        "gnss1",
+        f"serial://{dev}?baud=115200",
+        NmeaDecoder("gnss1"),
+        fixes.extend,
+        lambda t, d, b: chunks.append((t, d, b)),
+        20.0,
+        backoff_initial_s=0.05,
+        backoff_max_s=0.2,
     )
     await sup.start()
     await asyncio.wait_for(sup.connected_event.wait(), 5)
@@ -110,8 +115,14 @@ async def test_tcp_reconnects_after_refusal_and_server_close() -> None:
     port = _free_port()
     samples: list[ImuSample] = []
     sup = SensorSupervisor(
-        "imu1", f"tcp://127.0.0.1:{port}", KvhDecoder(200.0, "imu1"), samples.extend, None,
-        200.0, backoff_initial_s=0.02, backoff_max_s=0.1,
+        "imu1",
+        f"tcp://127.0.0.1:{port}",
+        KvhDecoder(200.0, "imu1"),
+        samples.extend,
+        None,
+        200.0,
+        backoff_initial_s=0.02,
+        backoff_max_s=0.1,
     )
     await sup.start()
     await _until(lambda: sup.snapshot().connect_failures >= 2)  # nobody listens yet
@@ -147,8 +158,16 @@ async def test_tcp_reconnects_after_refusal_and_server_close() -> None:
 async def test_backoff_is_capped_exponential_with_jitter() -> None:
     port = _free_port()
     sup = SensorSupervisor(
-        "x", f"tcp://127.0.0.1:{port}", KvhDecoder(100.0, "x"), None, None, None,
-        backoff_initial_s=0.01, backoff_max_s=0.04, jitter=0.25, rng=random.Random(1),
+        "x",
+        f"tcp://127.0.0.1:{port}",
+        KvhDecoder(100.0, "x"),
+        None,
+        None,
+        None,
+        backoff_initial_s=0.01,
+        backoff_max_s=0.04,
+        jitter=0.25,
+        rng=random.Random(1),
     )
     seen: list[float] = []
     await sup.start()
@@ -176,8 +195,9 @@ async def test_udp_rate_bad_frames_and_callback_errors() -> None:
         if len(got) == 10:
             raise RuntimeError("a consumer bug must not stop the sensor")
 
-    sup = SensorSupervisor("imu2", "udp://127.0.0.1:0", KvhDecoder(200.0, "imu2"), on_samples,
-                           None, 200.0)
+    sup = SensorSupervisor(
+        "imu2", "udp://127.0.0.1:0", KvhDecoder(200.0, "imu2"), on_samples, None, 200.0
+    )
     await sup.start()
     await asyncio.wait_for(sup.connected_event.wait(), 5)
     addr = tuple(sup.snapshot().detail["local_address"])
@@ -208,9 +228,15 @@ async def test_total_station_driver_under_supervisor() -> None:
     obs: list[Any] = []
     chunks: list[tuple[float, str, bytes]] = []
     drv = GeoComDriver("ts1", reply_timeout_s=1.0)
-    sup = SensorSupervisor("ts1", f"tcp://127.0.0.1:{port}", drv, obs.extend,
-                           lambda t, d, b: chunks.append((t, d, b)), 5.0,
-                           backoff_initial_s=0.02)
+    sup = SensorSupervisor(
+        "ts1",
+        f"tcp://127.0.0.1:{port}",
+        drv,
+        obs.extend,
+        lambda t, d, b: chunks.append((t, d, b)),
+        5.0,
+        backoff_initial_s=0.02,
+    )
     await sup.start()
     await _until(lambda: len(obs) >= 5)
     await inst.close()  # the instrument drops the link

@@ -13,7 +13,11 @@ def test_round_trip() -> None:
     dec = WxtDecoder("weather")
     (s,) = dec.feed(msg[:7], 100.0) + dec.feed(msg[7:], 100.5)
     assert (s.temp_c, s.humidity_pct, s.pressure_hpa, s.t, s.station) == (
-        15.2, 80.1, 898.2, 100.5, "weather"
+        15.2,
+        80.1,
+        898.2,
+        100.5,
+        "weather",
     )
 
 
