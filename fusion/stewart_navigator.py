@@ -95,10 +95,10 @@ class StewartNavigator:
                 s.angle_sigma_arcsec,
                 s.distance_sigma_mm,
                 s.distance_sigma_ppm,
+                s.time_sigma_s,
             )
             for s in cfg.stations
         }
-        self._time_sigma_s = {s.name: s.time_sigma_s for s in cfg.stations}
         y, p, r = (math.radians(v) for v in cfg.imu_rotation_ypr_deg)
         self._mat_si = mat_from_ypr(y, p, r)  # sensor frame i -> body s
         self._lever_s = np.asarray(cfg.imu_lever_s, dtype=float)
@@ -247,7 +247,6 @@ class StewartNavigator:
             ppm_atm=ppm,
             ppm_sigma=ppm_sigma,
             sigma_scale=scale,
-            time_sigma_s=self._time_sigma_s[st.name],
             use_angles=self.cfg.use_ts_angles,
             name=st.name,
         )

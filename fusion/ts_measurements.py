@@ -44,6 +44,7 @@ class Station:
     sigma_angle_rad: float = 0.5 * ARCSEC
     sigma_dist_mm: float = 0.5
     sigma_dist_ppm: float = 1.0
+    sigma_time_s: float = 0.0
 
     def sigma_dist_m(self, slope_m: float) -> float:
         return distance_sigma_m(slope_m, self.sigma_dist_mm, self.sigma_dist_ppm)
@@ -64,6 +65,7 @@ def make_station(
     sigma_angle_arcsec: float = 0.5,
     sigma_dist_mm: float = 0.5,
     sigma_dist_ppm: float = 1.0,
+    sigma_time_s: float = 0.0,
 ) -> Station:
     p = np.asarray(pos_F, dtype=float)
     return Station(
@@ -74,6 +76,7 @@ def make_station(
         sigma_angle_arcsec * ARCSEC,
         sigma_dist_mm,
         sigma_dist_ppm,
+        sigma_time_s,
     )
 
 
@@ -188,7 +191,7 @@ class TsObservationModel:
     Blocks ``<station>.angles`` (Hz, V) and ``<station>.range`` (atmosphere-corrected slope
     distance), each gated on its own. ``lever_b`` is the prism from the IMU in the sensor frame.
     ``ppm_atm`` None (no weather) widens the range noise by ``ppm_sigma`` ppm;
-    ``time_sigma_s`` is the uncertainty of the observation's time (reply latency jitter).
+    the station's ``sigma_time_s`` (reply latency jitter) smears a moving prism into R.
     """
 
     frame: FastFrame
@@ -201,7 +204,6 @@ class TsObservationModel:
     ppm_atm: float | None
     ppm_sigma: float = 0.0
     sigma_scale: float = 1.0
-    time_sigma_s: float = 0.0
     use_angles: bool = True
     use_range: bool = True
     name: str = "ts"
@@ -228,10 +230,10 @@ class TsObservationModel:
         h_prism[:, PHI] = mat_Fn @ skew(arm_n)
         h_prism[:, DP] = mat_Fn @ state.mat_pos_m()
         R = r.R * self.sigma_scale**2
-        if self.time_sigma_s > 0.0:
-            # the observation's time is known to time_sigma_s: a moving prism (up to 0.4 m/s
+        if self.station.sigma_time_s > 0.0:
+            # the observation's time is known to sigma_time_s: a moving prism (up to 0.4 m/s
             # while the source changes) smears it along H_F v, the same error on every row
-            smear = (r.H_F @ (mat_Fn @ state.vel_n)) * self.time_sigma_s
+            smear = (r.H_F @ (mat_Fn @ state.vel_n)) * self.station.sigma_time_s
             R = R + np.outer(smear, smear)
         blocks: list[tuple[str, int, int]] = []
         if self.use_angles:

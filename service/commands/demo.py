@@ -71,9 +71,7 @@ def demo_config_path(args: argparse.Namespace) -> Path:
     raw["capture"]["directory"] = str(work / "captures")
     for sensor in raw["sensors"]:
         if sensor["kind"] == "total_station":
-            # the simulated instruments answer once per measuring cycle (2.4 s, as the
-            # paper's); the driver must wait longer than that for a reply
-            sensor["reply_timeout_s"] = max(sensor["reply_timeout_s"], 4.0)
+            # the reply timeout's default (4 s) already outlasts the paper's 2.4 s cycle;
             # the simulator and the service share this machine's two cores: a reply can
             # leave tens of ms after its measurement, as a real instrument's latency would
             sensor["time_sigma_s"] = max(sensor["time_sigma_s"], 0.02)

@@ -125,17 +125,11 @@ class LiveSimulator:
 
 
 def soak_config(workdir: Path) -> FeedNavConfig:
-    """The reference layout (demo's) on a free port block, short alignment, capture here."""
+    """The reference layout (demo's) on a free port block, short alignment, capture here.
 
-    def sensors(ss: list[dict[str, Any]]) -> list[dict[str, Any]]:
-        for sensor in ss:
-            if sensor["kind"] == "total_station":
-                # as `feednav demo` writes it: the simulated instruments answer once per
-                # measuring cycle (2.4 s, the paper's), so the driver waits longer
-                sensor["reply_timeout_s"] = max(sensor["reply_timeout_s"], 4.0)
-        return ss
-
-    return fault_config(workdir, sensors=sensors)
+    The total stations' default reply timeout (4 s) outlasts the simulated 2.4 s cycle.
+    """
+    return fault_config(workdir)
 
 
 def run_soak(
