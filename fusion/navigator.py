@@ -19,6 +19,10 @@ into one update (each gated on its own). Modes (DESIGN §6):
 Divergence (a window of normalised innovations far above its chi-square mean, or every
 antenna rejected for ``reject_streak_s``, or a non-finite state) resets the filter from the
 antennas and is reported in ``status()``.
+
+Its parts: ``cabin_config`` (the configuration), ``cabin_alignment`` (where the filter
+starts), ``cabin_modes`` (the mode once aligned, the reset triggers), ``cabin_estimate`` (the
+estimates of the cabin point and their sigma floors).
 """
 
 from __future__ import annotations
@@ -26,108 +30,27 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections import deque
-from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
 from fusion import earth
-from fusion.alignment import coarse_align_inertial, pose_from_antennas, sigma_ypr
-from fusion.error_model import ImuErrorSpec, initial_covariance
+from fusion.alignment import sigma_ypr
+from fusion.cabin_alignment import FilterStart, antenna_start, inertial_start
+from fusion.cabin_config import CabinNavigatorConfig
+from fusion.cabin_estimate import CabinPoseBuilder, CabinState, correlated_floors
+from fusion.cabin_modes import aided_mode, divergence_reason
 from fusion.gnss_epochs import EpochQueue, Fix, GnssPolicy
 from fusion.ins_filter import InsFilter, InsFilterConfig
-from fusion.measurements import (
-    AntennaPositions,
-    FixedPosition,
-    GnssVelocity,
-    MeasurementModel,
-    Stacked,
-    ZeroVelocity,
-)
+from fusion.measurements import AntennaPositions, GnssVelocity, MeasurementModel
 from fusion.output_grid import OutputGrid
-from fusion.rotation import (
-    QuatT,
-    mat_from_quat,
-    quat_from_mat,
-    quat_from_rotvec_t,
-    quat_mult_t,
-    ypr_from_mat,
-)
+from fusion.rotation import QuatT, quat_from_mat
 from fusion.smoother import RtsRecorder, rts_smooth
 from fusion.types import GnssFix, ImuSample, Mode, NavEstimate, NavStatus, SourceCounters
 
 Array = NDArray[np.float64]
 DEG = math.pi / 180.0
-
-
-@dataclass(frozen=True)
-class CabinNavigatorConfig:
-    """Everything the cabin navigator needs, in SI (service/navconfig.py maps the TOML)."""
-
-    mat_ci: Array = field(default_factory=lambda: np.eye(3))  # IMU sensor frame i -> c
-    imu_lever_c: tuple[float, float, float] = (0.0, 0.0, 0.0)  # IMU origin in c, m
-    imu_spec: ImuErrorSpec = field(default_factory=ImuErrorSpec)
-    imu_rate_hz: float = 200.0
-    antennas_c: dict[str, tuple[float, float, float]] = field(default_factory=dict)
-    antenna_groups: dict[str, str] = field(default_factory=dict)
-    origin_ecef: tuple[float, float, float] = earth.FAST_ORIGIN_ECEF
-    gate_probability: float = 0.9999
-    float_policy: str = "downweight"  # refuse | downweight | accept
-    float_sigma_m: float = 0.10
-    min_quality: int = 4
-    latency_horizon_s: float = 0.4
-    coarse_align_s: float = 5.0
-    fine_align_s: float = 60.0
-    gnss_timeout_s: float = 1.0
-    imu_timeout_s: float = 0.1
-    ins_only_limit_s: float = 60.0
-    max_sigma_position_m: float = 0.05
-    max_sigma_attitude_deg: float = 0.5
-    nees_window: int = 200
-    default_sigma_enu_m: tuple[float, float, float] = (0.006, 0.006, 0.0085)
-    min_sigma_m: float = 0.001
-    use_gnss_velocity: bool = True
-    gnss_velocity_sigma_mps: float = 0.03
-    align_velocity_sigma_mps: float = 0.05
-    align_position_sigma_m: float = 0.3
-    align_update_interval_s: float = 0.1
-    init_sigma_att_deg: float = 0.5
-    init_sigma_vel_mps: float = 0.5
-    divergence_nis: float = 4.0
-    # time-correlated (multipath) part of each antenna's error, 1-sigma E, N, U in m: the
-    # filter treats GNSS noise as white, so the reported sigmas never fall below what this
-    # part, averaged over the antennas in use, leaves in position and attitude
-    gnss_correlated_sigma_m: tuple[float, float, float] = (0.0042, 0.0042, 0.006)
-    reject_streak_s: float = 3.0
-    cov_interval_s: float = 0.25  # covariance propagated at each GNSS update, else this often
-    output_every: int = 1
-    # estimates only on the publication grid (fusion.output_grid; the service's pose rate)
-    output_rate_hz: float | None = None
-    max_gap_s: float = 0.05  # IMU gaps up to this are bridged with the next sample's rates
-    smoother: bool = False  # record for smoothed() (replays; memory grows with the run)
-    body: str = "cabin"
-
-
-_Fix = Fix
-# (t, mode, lat, lon, h, ve, vn, vu, q_ni, omega_ib_i, q_Fn, sigma_pos, sigma_att, sources,
-#  last accepted antenna time): an estimate time's state, see CabinNavigator._tick
-CabinState = tuple[
-    float,
-    Mode,
-    float,
-    float,
-    float,
-    float,
-    float,
-    float,
-    QuatT,
-    tuple[float, float, float],
-    QuatT,
-    tuple[float, float, float],
-    tuple[float, float, float],
-    tuple[str, ...],
-    float | None,
-]
+__all__ = ["CabinNavigator", "CabinNavigatorConfig", "CabinState"]
 
 
 class CabinNavigator:
@@ -138,13 +61,13 @@ class CabinNavigator:
         self.frame = earth.FastFrame(cfg.origin_ecef)
         mat_ic = np.asarray(cfg.mat_ci, dtype=float).T
         self._mat_ic = mat_ic
-        self._q_ic: QuatT = tuple(float(x) for x in quat_from_mat(mat_ic))  # type: ignore[assignment]
         lever = np.asarray(cfg.imu_lever_c, dtype=float)
         self._levers_i = {
             n: mat_ic @ (np.asarray(p, dtype=float) - lever) for n, p in cfg.antennas_c.items()
         }
         o = mat_ic @ (-lever)
         self._origin_i = (float(o[0]), float(o[1]), float(o[2]))
+        self._poses = CabinPoseBuilder(self.frame, mat_ic, self._origin_i, cfg.body)
         self._fcfg = InsFilterConfig(
             spec=cfg.imu_spec,
             gate_probability=cfg.gate_probability,
@@ -268,59 +191,32 @@ class CabinNavigator:
 
     def _coarse_align_inertial(self, t: float) -> None:
         """No antenna geometry yet: gravity in the inertial frame, then a swaying-base KF."""
-        cfg = self.cfg
-        buf = self._align_buf
-        th = np.array([b.dtheta for b in buf])
-        dv = np.array([b.dvel for b in buf])
-        dt = float(np.median([b.dt for b in buf]))
         o = self.frame
         lat, lon, h = o.lat0, o.lon0, o.h0
         near = self._epochs.latest_position()
         if near is not None:
             # any recent antenna position is better than the frame origin
             lat, lon, h = near
-        C0 = coarse_align_inertial(th, dv, dt, lat, h)
-        # carry the start attitude to now with the gyros (the base sways)
-        Cb0b = np.eye(3)
-        for b in buf:
-            Cb0b = Cb0b @ mat_from_quat(_qrv(b.dtheta))
-        C = C0 @ Cb0b
-        P0 = initial_covariance(
-            cfg.imu_spec,
-            (2.0 * DEG, 2.0 * DEG, 20.0 * DEG),
-            cfg.align_velocity_sigma_mps,
-            cfg.align_position_sigma_m,
-            lat,
-            h,
-        )
-        self.filt = InsFilter(self._fcfg, t, lat, lon, h, (0.0, 0.0, 0.0), quat_from_mat(C), P0)
-        self._still = Stacked(
-            [
-                ZeroVelocity(cfg.align_velocity_sigma_mps),
-                FixedPosition(lat, lon, h, cfg.align_position_sigma_m),
-            ]
-        )
-        self._next_still = t + cfg.align_update_interval_s
+        start, self._still = inertial_start(self.cfg, self._align_buf, lat, lon, h)
+        self.filt = self._new_filter(t, start)
+        self._next_still = t + self.cfg.align_update_interval_s
         self._aligned_t = None
         self._align_method = "inertial"
         self._align_buf = []
 
-    def _init_from_antennas(self, t: float, fixes: dict[str, _Fix], now: float) -> bool:
+    def _new_filter(self, t: float, st: FilterStart) -> InsFilter:
+        return InsFilter(self._fcfg, t, st.lat, st.lon, st.h, st.vel_n, st.quat_ni, st.P0)
+
+    def _init_from_antennas(self, t: float, fixes: dict[str, Fix], now: float) -> bool:
         """Attitude and position from three or more antennas of one epoch (Wahba / SVD)."""
-        got = pose_from_antennas(fixes, self._levers_i)
-        if got is None:
+        st = antenna_start(self.cfg, fixes, self._levers_i)
+        if st is None:
             return False
-        C, lat, lon, h, vel = got
-        sv = self.cfg.init_sigma_vel_mps if vel is None else min(self.cfg.init_sigma_vel_mps, 0.1)
-        vel = vel or (0.0, 0.0, 0.0)
-        cfg = self.cfg
-        sa = cfg.init_sigma_att_deg * DEG
-        P0 = initial_covariance(cfg.imu_spec, (sa, sa, sa), sv, 0.05, lat, h)
         if self.filt is None:
-            self.filt = InsFilter(self._fcfg, t, lat, lon, h, vel, quat_from_mat(C), P0)
+            self.filt = self._new_filter(t, st)
         else:
-            self.filt.reset(t, lat, lon, h, vel, quat_from_mat(C), P0)
-        if cfg.smoother:
+            self.filt.reset(t, st.lat, st.lon, st.h, st.vel_n, st.quat_ni, st.P0)
+        if self.cfg.smoother:
             rec = RtsRecorder()
             self.filt.attach_recorder(rec)
             self._segments.append((self.filt, rec))
@@ -362,7 +258,7 @@ class CabinNavigator:
         for t, ep in self._epochs.due(t_now):
             self._apply_epoch(t, ep, t_now)
 
-    def _apply_epoch(self, t: float, ep: dict[str, _Fix], now: float) -> None:
+    def _apply_epoch(self, t: float, ep: dict[str, Fix], now: float) -> None:
         cfg = self.cfg
         f = self.filt
         if f is None or self._need_init:
@@ -418,18 +314,11 @@ class CabinNavigator:
             self._reject_since = t
         self._check_divergence(t, ep, now)
 
-    def _check_divergence(self, t: float, ep: dict[str, _Fix], now: float) -> None:
+    def _check_divergence(self, t: float, ep: dict[str, Fix], now: float) -> None:
         f = self.filt
         assert f is not None
-        reason = None
-        if not math.isfinite(float(f.P.sum()) + f.lat + f.h):
-            reason = "non-finite state"
-        elif self._reject_since is not None and t - self._reject_since >= self.cfg.reject_streak_s:
-            reason = "all antennas rejected"
-        elif len(self._nis) == self._nis.maxlen and sum(self._nis) / len(self._nis) > (
-            self.cfg.divergence_nis
-        ):
-            reason = "innovations inconsistent (NIS)"
+        state_sum = float(f.P.sum()) + f.lat + f.h
+        reason = divergence_reason(self.cfg, t, state_sum, self._reject_since, self._nis)
         if reason is None:
             return
         self._resets += 1
@@ -448,27 +337,9 @@ class CabinNavigator:
         names = self._src if self._src else self._floor_names
         if names != self._floor_names or self._floor is None:
             self._floor_names = names
-            sig = np.asarray(self.cfg.gnss_correlated_sigma_m, dtype=float)
-            pts = np.array([self.cfg.antennas_c[n] for n in names if n in self.cfg.antennas_c])
-            if len(pts) == 0:
-                self._floor = (np.zeros(3), np.zeros(3))
-            else:
-                n = len(pts)
-                d = pts - pts.mean(0)
-                sx, sy = float(np.sum(d[:, 0] ** 2)), float(np.sum(d[:, 1] ** 2))
-                # an angle the antennas in use do not span is not measured by them: it gets
-                # no floor from their correlated error (its sigma is the filter's own); an
-                # "unobservable" floor here turned a coasting cabin invalid whenever the
-                # antennas timed out one by one and the last one alone set the floors
-                none = 0.0
-                att = np.array(
-                    [
-                        sig[0] / math.sqrt(sx + sy) if sx + sy > 1e-6 else none,
-                        sig[2] / math.sqrt(sy) if sy > 1e-6 else none,
-                        sig[2] / math.sqrt(sx) if sx > 1e-6 else none,
-                    ]
-                )
-                self._floor = (sig / math.sqrt(n), np.minimum(att, math.pi))
+            self._floor = correlated_floors(
+                self.cfg.antennas_c, names, self.cfg.gnss_correlated_sigma_m
+            )
         return self._floor
 
     def _refresh_sigmas(self) -> None:
@@ -493,16 +364,9 @@ class CabinNavigator:
                 self._aligned_t = t
             else:
                 return Mode.ALIGNING
-        sp, sa = self._sig_pos, self._sig_att_deg
-        if max(sp) > cfg.max_sigma_position_m or max(sa) > cfg.max_sigma_attitude_deg:
-            return Mode.INVALID
-        last = self._last_accept_t
-        if last is not None and t - last <= cfg.gnss_timeout_s:
-            return Mode.GNSS_INS
-        since = last if last is not None else self._aligned_t
-        if t - since > cfg.ins_only_limit_s:
-            return Mode.INVALID
-        return Mode.INS_ONLY
+        return aided_mode(
+            cfg, t, self._sig_pos, self._sig_att_deg, self._last_accept_t, self._aligned_t
+        )
 
     def _set_mode(self, m: Mode, t: float) -> None:
         if m != self._mode or self._mode_since is None:
@@ -559,58 +423,7 @@ class CabinNavigator:
 
     def build_estimate(self, snap: CabinState) -> NavEstimate:
         """The estimate of a state ``_tick`` returned (pure: any time later, same result)."""
-        t, mode, lat, lon, h, ve, vn, vu, q_ni, omega, q_Fn, sig_pos, sig_att, src, last = snap
-        q_Fi = quat_mult_t(q_Fn, q_ni)
-        q_Fc = quat_mult_t(q_Fi, self._q_ic)
-        w, x, y, z = q_Fi
-        c00 = 1.0 - 2.0 * (y * y + z * z)
-        c01 = 2.0 * (x * y - w * z)
-        c02 = 2.0 * (x * z + w * y)
-        c10 = 2.0 * (x * y + w * z)
-        c11 = 1.0 - 2.0 * (x * x + z * z)
-        c12 = 2.0 * (y * z - w * x)
-        c20 = 2.0 * (x * z - w * y)
-        c21 = 2.0 * (y * z + w * x)
-        c22 = 1.0 - 2.0 * (x * x + y * y)
-        ox, oy, oz = self._origin_i
-        px, py, pz = self.frame.geodetic_to_F_t(lat, lon, h)
-        pos = (
-            px + c00 * ox + c01 * oy + c02 * oz,
-            py + c10 * ox + c11 * oy + c12 * oz,
-            pz + c20 * ox + c21 * oy + c22 * oz,
-        )
-        # velocity of the cabin point: V^n (rotated to F) + omega x arm
-        wx, wy, wz = omega
-        ax, ay, az = wy * oz - wz * oy, wz * ox - wx * oz, wx * oy - wy * ox
-        rx = c00 * ax + c01 * ay + c02 * az
-        ry = c10 * ax + c11 * ay + c12 * az
-        rz = c20 * ax + c21 * ay + c22 * az
-        vel = _rotate(q_Fn, (ve, vn, vu))
-        vel = (vel[0] + rx, vel[1] + ry, vel[2] + rz)
-        w, x, y, z = q_Fc
-        m21 = 2.0 * (y * z + w * x)
-        m01 = 2.0 * (x * y - w * z)
-        m11 = 1.0 - 2.0 * (x * x + z * z)
-        m20 = 2.0 * (x * z - w * y)
-        m22 = 1.0 - 2.0 * (x * x + y * y)
-        pitch = math.asin(max(-1.0, min(1.0, m21)))
-        yaw = math.atan2(-m01, m11)
-        roll = math.atan2(-m20, m22)
-        if w < 0.0:
-            q_Fc = (-w, -x, -y, -z)
-        return NavEstimate(
-            t=t,
-            body=self.cfg.body,
-            pos_F=pos,
-            vel_F=vel,
-            quat_Fb=q_Fc,
-            ypr_deg=(yaw / DEG, pitch / DEG, roll / DEG),
-            sigma_pos_m=sig_pos,
-            sigma_att_deg=sig_att,
-            mode=mode,
-            sources=src,
-            aiding_age_s=None if last is None else t - last,
-        )
+        return self._poses.estimate(snap)
 
     def smoothed(self) -> list[NavEstimate]:
         """RTS-smoothed cabin poses at the covariance epochs since alignment (``smoother``
@@ -621,42 +434,11 @@ class CabinNavigator:
             if P_last is None and len(rec.P_post) < len(rec):
                 rec.P_post.append(rec.P_prior[-1])
             for s in rts_smooth(rec, P_last):
-                out.append(self._pose(s.t, s.lat, s.lon, s.h, s.vel_n, s.quat_nb, s.P))
+                floors = self._floors()
+                out.append(
+                    self._poses.pose(s.t, s.lat, s.lon, s.h, s.vel_n, s.quat_nb, s.P, floors)
+                )
         return out
-
-    def _pose(
-        self, t: float, lat: float, lon: float, h: float, vel_n: Array, q_ni: Array, P: Array
-    ) -> NavEstimate:
-        """A NavEstimate of the cabin point from an IMU state (numpy; not the hot path)."""
-        C_ni = mat_from_quat(q_ni)
-        m_Fn = self.frame.mat_Fn(lat, lon)
-        C_Fi = m_Fn @ C_ni
-        C_Fc = C_Fi @ self._mat_ic
-        pos = self.frame.geodetic_to_F(lat, lon, h) + C_Fi @ np.array(self._origin_i)
-        vel = m_Fn @ vel_n
-        q = quat_from_mat(C_Fc)
-        ypr = np.degrees(ypr_from_mat(C_Fc))
-        rm, rn = earth.radii(lat)
-        d = np.diag(P)
-        sp = np.sqrt(
-            np.maximum([d[7] * ((rn + h) * math.cos(lat)) ** 2, d[6] * (rm + h) ** 2, d[8]], 0)
-        )
-        sa = np.degrees(sigma_ypr(P[0:3, 0:3], C_ni @ self._mat_ic))
-        fp, fa = self._floors()
-        sp = np.sqrt(sp**2 + fp**2)
-        sa = np.sqrt(sa**2 + np.degrees(fa) ** 2)
-        return NavEstimate(
-            t=t,
-            body=self.cfg.body,
-            pos_F=(float(pos[0]), float(pos[1]), float(pos[2])),
-            vel_F=(float(vel[0]), float(vel[1]), float(vel[2])),
-            quat_Fb=(float(q[0]), float(q[1]), float(q[2]), float(q[3])),
-            ypr_deg=(float(ypr[0]), float(ypr[1]), float(ypr[2])),
-            sigma_pos_m=(float(sp[0]), float(sp[1]), float(sp[2])),
-            sigma_att_deg=(float(sa[0]), float(sa[1]), float(sa[2])),
-            mode=Mode.GNSS_INS,
-            sources=(),
-        )
 
     def estimate(self, now: float | None = None) -> NavEstimate | None:
         """The newest estimate (None before the first attitude); ``now`` checks the IMU timeout."""
@@ -708,21 +490,3 @@ class CabinNavigator:
             sigma_att_deg=self._sig_att_deg if f is not None else None,
             detail=detail,
         )
-
-
-def _rotate(q: QuatT, v: tuple[float, float, float]) -> tuple[float, float, float]:
-    w, x, y, z = q
-    vx, vy, vz = v
-    # t = 2 q_vec x v ; v' = v + w t + q_vec x t
-    tx = 2.0 * (y * vz - z * vy)
-    ty = 2.0 * (z * vx - x * vz)
-    tz = 2.0 * (x * vy - y * vx)
-    return (
-        vx + w * tx + (y * tz - z * ty),
-        vy + w * ty + (z * tx - x * tz),
-        vz + w * tz + (x * ty - y * tx),
-    )
-
-
-def _qrv(rv: tuple[float, float, float]) -> QuatT:
-    return quat_from_rotvec_t(rv)

@@ -13,11 +13,13 @@ from api_schema.config import (
     ImuSpec,
     TotalStationSensor,
 )
+from fusion.cabin_config import CabinNavigatorConfig
 from fusion.error_model import ImuErrorSpec
-from fusion.navigator import CabinNavigator, CabinNavigatorConfig
+from fusion.navigator import CabinNavigator
 from fusion.rotation import mat_from_ypr
 from fusion.stewart import ABRotatorParams, StewartParams
-from fusion.stewart_navigator import StationConfig, StewartNavigator, StewartNavigatorConfig
+from fusion.stewart_config import StationConfig, StewartNavigatorConfig
+from fusion.stewart_navigator import StewartNavigator
 
 
 def imu_error_spec(spec: ImuSpec) -> ImuErrorSpec:

@@ -14,8 +14,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fusion import earth
+from fusion.cabin_config import CabinNavigatorConfig
 from fusion.error_model import ImuErrorSpec
-from fusion.navigator import CabinNavigatorConfig
 from fusion.rotation import mat_from_ypr
 from fusion.types import GnssFix, ImuSample
 

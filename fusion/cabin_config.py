@@ -1,0 +1,61 @@
+"""Configuration of the cabin navigator, in SI (service/navconfig.py maps the TOML onto it)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fusion import earth
+from fusion.error_model import ImuErrorSpec
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class CabinNavigatorConfig:
+    """Everything the cabin navigator needs, in SI (service/navconfig.py maps the TOML)."""
+
+    mat_ci: Array = field(default_factory=lambda: np.eye(3))  # IMU sensor frame i -> c
+    imu_lever_c: tuple[float, float, float] = (0.0, 0.0, 0.0)  # IMU origin in c, m
+    imu_spec: ImuErrorSpec = field(default_factory=ImuErrorSpec)
+    imu_rate_hz: float = 200.0
+    antennas_c: dict[str, tuple[float, float, float]] = field(default_factory=dict)
+    antenna_groups: dict[str, str] = field(default_factory=dict)
+    origin_ecef: tuple[float, float, float] = earth.FAST_ORIGIN_ECEF
+    gate_probability: float = 0.9999
+    float_policy: str = "downweight"  # refuse | downweight | accept
+    float_sigma_m: float = 0.10
+    min_quality: int = 4
+    latency_horizon_s: float = 0.4
+    coarse_align_s: float = 5.0
+    fine_align_s: float = 60.0
+    gnss_timeout_s: float = 1.0
+    imu_timeout_s: float = 0.1
+    ins_only_limit_s: float = 60.0
+    max_sigma_position_m: float = 0.05
+    max_sigma_attitude_deg: float = 0.5
+    nees_window: int = 200
+    default_sigma_enu_m: tuple[float, float, float] = (0.006, 0.006, 0.0085)
+    min_sigma_m: float = 0.001
+    use_gnss_velocity: bool = True
+    gnss_velocity_sigma_mps: float = 0.03
+    align_velocity_sigma_mps: float = 0.05
+    align_position_sigma_m: float = 0.3
+    align_update_interval_s: float = 0.1
+    init_sigma_att_deg: float = 0.5
+    init_sigma_vel_mps: float = 0.5
+    divergence_nis: float = 4.0
+    # time-correlated (multipath) part of each antenna's error, 1-sigma E, N, U in m: the
+    # filter treats GNSS noise as white, so the reported sigmas never fall below what this
+    # part, averaged over the antennas in use, leaves in position and attitude
+    gnss_correlated_sigma_m: tuple[float, float, float] = (0.0042, 0.0042, 0.006)
+    reject_streak_s: float = 3.0
+    cov_interval_s: float = 0.25  # covariance propagated at each GNSS update, else this often
+    output_every: int = 1
+    # estimates only on the publication grid (fusion.output_grid; the service's pose rate)
+    output_rate_hz: float | None = None
+    max_gap_s: float = 0.05  # IMU gaps up to this are bridged with the next sample's rates
+    smoother: bool = False  # record for smoothed() (replays; memory grows with the run)
+    body: str = "cabin"

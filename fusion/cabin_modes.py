@@ -1,0 +1,55 @@
+"""The cabin navigator's mode once aligned, and what makes it reset its filter (DESIGN §6).
+
+``aided_mode``: ``gnss_ins`` while an antenna was accepted within ``gnss_timeout_s``,
+``ins_only`` coasting up to ``ins_only_limit_s``, ``invalid`` beyond that or with a sigma past
+its limit. ``divergence_reason``: a non-finite state, every antenna rejected for
+``reject_streak_s``, or a full window of normalised innovations far above their chi-square
+mean.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+from fusion.cabin_config import CabinNavigatorConfig
+from fusion.types import Mode
+
+
+def aided_mode(
+    cfg: CabinNavigatorConfig,
+    t: float,
+    sigma_pos_m: tuple[float, float, float],
+    sigma_att_deg: tuple[float, float, float],
+    last_accept_t: float | None,
+    aligned_t: float,
+) -> Mode:
+    """The mode at ``t`` of a navigator aligned at ``aligned_t``."""
+    sp, sa = sigma_pos_m, sigma_att_deg
+    if max(sp) > cfg.max_sigma_position_m or max(sa) > cfg.max_sigma_attitude_deg:
+        return Mode.INVALID
+    if last_accept_t is not None and t - last_accept_t <= cfg.gnss_timeout_s:
+        return Mode.GNSS_INS
+    since = last_accept_t if last_accept_t is not None else aligned_t
+    if t - since > cfg.ins_only_limit_s:
+        return Mode.INVALID
+    return Mode.INS_ONLY
+
+
+def divergence_reason(
+    cfg: CabinNavigatorConfig,
+    t: float,
+    state_sum: float,
+    reject_since: float | None,
+    nis: deque[float],
+) -> str | None:
+    """Why the filter must be reset at ``t`` (None: it need not). ``state_sum`` is any sum
+    of the state and covariance that is finite when they are; ``reject_since`` the start of
+    the current streak of rejected epochs; ``nis`` the window of normalised innovations."""
+    if not math.isfinite(state_sum):
+        return "non-finite state"
+    if reject_since is not None and t - reject_since >= cfg.reject_streak_s:
+        return "all antennas rejected"
+    if len(nis) == nis.maxlen and sum(nis) / len(nis) > cfg.divergence_nis:
+        return "innovations inconsistent (NIS)"
+    return None
