@@ -132,6 +132,12 @@ def measure(rate: float, seconds: float, work: Path) -> dict[str, Any]:
         }
     res["service"] = {
         "longest_step_ms": h["fusion"]["longest_step_s"] * 1e3,
+        "longest_step_cpu_ms": h["fusion"]["longest_step_cpu_s"] * 1e3,
+        "steps": h["fusion"]["steps"],
+        "steps_over_2ms": h["fusion"]["steps_over_2ms"],
+        "slowest_sample": h["fusion"]["slowest_sample"],
+        "slowest_samples": h["fusion"]["slowest_samples"],
+        "gc": h["fusion"]["gc"],
         "fusion_dropped": h["fusion"]["dropped"],
         "loop_lag": h["fusion"].get("loop_lag"),
         "imu_over_rate": {
@@ -141,6 +147,7 @@ def measure(rate: float, seconds: float, work: Path) -> dict[str, Any]:
         },
     }
     res["loadavg"] = os.getloadavg()
+    res["t_end"] = time.time()
     return res
 
 
@@ -167,8 +174,20 @@ def main() -> int:
                     f"(anchor spread p99 {b['anchor_spread_p99_ms']:.2f} ms)",
                     flush=True,
                 )
+            sv = r["service"]
+            gc2 = sv["gc"]["gen2"]
             print(
-                f"  service: longest fusion step {r['service']['longest_step_ms']:.1f} ms, "
+                f"  service: longest fusion step {sv['longest_step_ms']:.1f} ms wall, "
+                f"{sv['longest_step_cpu_ms']:.1f} ms CPU; {sv['steps_over_2ms']} of "
+                f"{sv['steps']} steps over 2 ms; slowest sample "
+                f"{sv['slowest_sample']['kind']} {1e3 * sv['slowest_sample']['s']:.1f} ms; "
+                f"gen-2 GC longest {1e3 * gc2['longest_s']:.1f} ms ({gc2['collections']}x); "
+                "slowest samples (CPU ms, kind, s before the end) "
+                + ", ".join(
+                    f"{1e3 * x['cpu_s']:.1f} {x['kind']} {r['t_end'] - x['t']:.0f}"
+                    for x in sv["slowest_samples"][:3]
+                )
+                + "; "
                 f"load average {r['loadavg'][0]:.1f}",
                 flush=True,
             )

@@ -15,6 +15,7 @@ Jacobian row ``[u_i, (mat p_i) x u_i]`` (u_i the unit leg vector in base).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -77,13 +78,19 @@ class StewartParams:
     max_inclination_rad: float = math.radians(30.0)
     max_condition: float = 1e4
 
-    @property
+    @functools.cached_property
     def b(self) -> Array:
-        return np.asarray(self.base_joints, dtype=float)
+        """Base joints, 6x3 (read-only: built once)."""
+        a = np.asarray(self.base_joints, dtype=float)
+        a.flags.writeable = False
+        return a
 
-    @property
+    @functools.cached_property
     def p(self) -> Array:
-        return np.asarray(self.platform_joints, dtype=float)
+        """Platform joints, 6x3 (read-only: built once)."""
+        a = np.asarray(self.platform_joints, dtype=float)
+        a.flags.writeable = False
+        return a
 
 
 # ---------------------------------------------------------------------------------------------
@@ -135,7 +142,15 @@ def leg_jacobian(params: StewartParams, pos_base_s: Array, mat_base_s: Array) ->
     arm = params.p @ mat_base_s.T
     legs = pos_base_s[None, :] + arm - params.b
     u = legs / np.linalg.norm(legs, axis=1)[:, None]
-    return np.hstack([u, np.cross(arm, u)])
+    jac = np.empty((6, 6))
+    jac[:, 0:3] = u
+    # arm x u, row by row (np.cross's own formula, without its axis juggling)
+    a0, a1, a2 = arm[:, 0], arm[:, 1], arm[:, 2]
+    u0, u1, u2 = u[:, 0], u[:, 1], u[:, 2]
+    jac[:, 3] = a1 * u2 - a2 * u1
+    jac[:, 4] = a2 * u0 - a0 * u2
+    jac[:, 5] = a0 * u1 - a1 * u0
+    return jac
 
 
 @dataclass(frozen=True)

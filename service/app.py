@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import logging
 import signal
 import socket
@@ -31,6 +32,7 @@ from service.bus import ZenohBus
 from service.capture import CaptureWriter, capture_name
 from service.decoders import ZENOH_ACTUATORS_STREAM, DecoderBank
 from service.fusion_task import FusionTask
+from service.gcwatch import GcWatch
 from service.links import SensorLinks
 from service.messages import (
     is_valid_mode,
@@ -128,6 +130,7 @@ class Service:
         self.watchdog_s = max(cfg.filter.imu_timeout_s, 2.0 / cfg.output.pose_rate_hz, 0.2)
         self.watchdog_publications = 0
         self.loop_lag = Histogram()
+        self.gc_watch = GcWatch()
         self.pose_age: dict[str, Histogram] = {"cabin": Histogram(), "stewart": Histogram()}
         self.problems: list[str] = []
         self.config_generation = 0
@@ -375,10 +378,15 @@ class Service:
                 "dropped": dict(fs.dropped),
                 "steps": fs.steps,
                 "longest_step_s": fs.longest_step_s,
+                "longest_step_cpu_s": fs.longest_step_cpu_s,
+                "steps_over_2ms": fs.steps_over_2ms,
+                "slowest_sample": {"kind": fs.slowest_sample_kind, "s": fs.slowest_sample_s},
+                "slowest_samples": fs.slowest_samples(),
                 "mean_step_s": fs.step_sum_s / fs.steps if fs.steps else None,
                 "navigator_errors": dict(self.pipeline.stats.errors),
                 "watchdog_publications": self.watchdog_publications,
                 "loop_lag": self.loop_lag.as_dict(),
+                "gc": self.gc_watch.as_dict(),
                 "pose_age": {b: h.as_dict() for b, h in self.pose_age.items()},
             },
         )
@@ -399,7 +407,10 @@ class Service:
             parts.append(f"{n.body} {n.mode}{pos}")
         pub = self.bus.published
         parts.append("published " + "/".join(str(pub.get(b, 0)) for b in ("cabin", "stewart")))
-        parts.append(f"max step {self.fusion.stats.longest_step_s * 1e3:.2f} ms")
+        fs = self.fusion.stats
+        parts.append(
+            f"max step {fs.longest_step_s * 1e3:.2f} ms ({fs.longest_step_cpu_s * 1e3:.2f} ms CPU)"
+        )
         return " | ".join(parts)
 
     # ---- lifecycle ----
@@ -468,6 +479,11 @@ class Service:
         if not opened:
             return False
         self._tasks.append(asyncio.create_task(self._health_loop(), name="health"))
+        # everything imported and built so far lives as long as the process: out of the
+        # collector's reach, a full collection takes ~0.1 ms instead of ~35 ms of held loop
+        gc.collect()
+        gc.freeze()
+        self.gc_watch.install()  # from here on, every collection's pause is on record
         self._ready = True
         await self.bus.set_ready(True, self.instance)
         return True
@@ -494,6 +510,7 @@ class Service:
             self._http_sock.close()
         if self.capture is not None:
             await asyncio.to_thread(self.capture.close)
+        self.gc_watch.uninstall()
 
     async def run(
         self,

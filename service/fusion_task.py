@@ -2,14 +2,17 @@
 
 Adapters call ``submit`` (on the event loop; it never blocks: the queue is bounded and drops
 its oldest sample when full, counting the drop per source). The task processes samples in
-arrival order until a step has used ``budget_s`` of CPU, then yields to the loop, so no
-step holds the loop much longer than one navigator update. The longest step is kept for
-``/health`` and ``/metrics``.
+arrival order until a step has used ``budget_s``, then yields to the loop, so no step holds
+the loop much longer than one navigator update. Each step is timed twice: wall time (what
+the loop waited, including any preemption of this process by the OS on a busy host) and
+this thread's CPU time (what the fusion itself cost); the slowest single sample is kept
+with its kind, so ``/health`` says which update a long step was.
 """
 
 from __future__ import annotations
 
 import asyncio
+import heapq
 import time
 from collections import deque
 from collections.abc import Callable
@@ -18,6 +21,7 @@ from dataclasses import dataclass, field
 from fusion.types import NavEstimate
 from service.pipeline import Pipeline, PoseDecimator, Sample
 
+SLOWEST_KEPT = 5
 EstimateSink = Callable[[NavEstimate, int | None], None]
 STEP_BUCKETS_S: tuple[float, ...] = (
     0.00005,
@@ -39,18 +43,43 @@ class FusionStats:
     dropped: dict[str, int] = field(default_factory=dict)
     steps: int = 0
     longest_step_s: float = 0.0
+    longest_step_cpu_s: float = 0.0
     last_step_s: float = 0.0
+    # the slowest single sample (CPU time) and its kind, e.g. "GnssFix"
+    slowest_sample_s: float = 0.0
+    slowest_sample_kind: str = ""
+    # the SLOWEST_KEPT slowest samples: (CPU s, kind, sample time), a min-heap
+    slowest: list[tuple[float, str, float]] = field(default_factory=list)
+
+    def note_sample(self, cpu_s: float, kind: str, t: float) -> None:
+        if cpu_s > self.slowest_sample_s:
+            self.slowest_sample_s = cpu_s
+            self.slowest_sample_kind = kind
+        if len(self.slowest) < SLOWEST_KEPT:
+            heapq.heappush(self.slowest, (cpu_s, kind, t))
+        elif cpu_s > self.slowest[0][0]:
+            heapq.heapreplace(self.slowest, (cpu_s, kind, t))
+
+    def slowest_samples(self) -> list[dict[str, float | str]]:
+        """The slowest samples, slowest first: CPU time, kind and the sample's own time."""
+        return [{"cpu_s": c, "kind": k, "t": t} for c, k, t in sorted(self.slowest, reverse=True)]
+
+    steps_over_2ms: int = 0
     step_hist: list[int] = field(default_factory=lambda: [0] * (len(STEP_BUCKETS_S) + 1))
     step_sum_s: float = 0.0
     queue_high_water: int = 0
     sink_errors: int = 0
 
-    def observe(self, dt: float) -> None:
+    def observe(self, dt: float, cpu_s: float = 0.0) -> None:
         self.steps += 1
         self.last_step_s = dt
         self.step_sum_s += dt
         if dt > self.longest_step_s:
             self.longest_step_s = dt
+        if cpu_s > self.longest_step_cpu_s:
+            self.longest_step_cpu_s = cpu_s
+        if dt > 0.002:
+            self.steps_over_2ms += 1
         for i, b in enumerate(STEP_BUCKETS_S):
             if dt <= b:
                 self.step_hist[i] += 1
@@ -117,21 +146,30 @@ class FusionTask:
 
     async def run(self) -> None:
         self.running = True
-        perf = time.perf_counter
+        perf, cpu = time.perf_counter, time.thread_time
         q = self._q
+        stats = self.stats
+        floor = 0.0  # CPU time a sample must beat to enter the slowest list
         try:
             while not self._stopping:
                 await self._wake.wait()
                 self._wake.clear()
                 while q and not self._stopping:
-                    t0 = perf()
+                    t0 = t1 = perf()
+                    c0 = c1 = cpu()
                     while q:
                         _, sample = q.popleft()
                         self._handle(sample)
-                        self.stats.processed += 1
-                        if perf() - t0 >= self.budget_s:
+                        stats.processed += 1
+                        t2, c2 = perf(), cpu()
+                        if c2 - c1 > floor:
+                            stats.note_sample(c2 - c1, type(sample).__name__, sample.t)
+                            if len(stats.slowest) == SLOWEST_KEPT:
+                                floor = stats.slowest[0][0]
+                        t1, c1 = t2, c2
+                        if t2 - t0 >= self.budget_s:
                             break
-                    self.stats.observe(perf() - t0)
+                    stats.observe(t1 - t0, c1 - c0)
                     await asyncio.sleep(0)
         finally:
             self.running = False

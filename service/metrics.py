@@ -119,7 +119,19 @@ class ServiceCollector(Collector):
             sum_value=f.step_sum_s,
         )
         yield GaugeMetricFamily(
-            "feednav_fusion_longest_step_seconds", "longest step so far", value=f.longest_step_s
+            "feednav_fusion_longest_step_seconds",
+            "longest step so far, wall time (includes preemption by the OS)",
+            value=f.longest_step_s,
+        )
+        yield GaugeMetricFamily(
+            "feednav_fusion_longest_step_cpu_seconds",
+            "longest step so far, CPU time of the fusion itself",
+            value=f.longest_step_cpu_s,
+        )
+        yield CounterMetricFamily(
+            "feednav_fusion_steps_over_2ms",
+            "steps that held the loop over 2 ms (wall)",
+            value=f.steps_over_2ms,
         )
         yield CounterMetricFamily("feednav_fusion_samples", "samples processed", value=f.processed)
         dropped = CounterMetricFamily(

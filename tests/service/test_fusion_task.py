@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import asyncio
+import gc
+import time
 
 from api_schema.defaults import default_config
-from fusion.types import ImuSample
+from fusion.types import GnssFix, ImuSample, Mode, NavStatus
 from service.fusion_task import FusionTask
+from service.gcwatch import GcWatch
 from service.pipeline import Pipeline, PoseDecimator
 
 
@@ -73,3 +76,54 @@ async def test_submit_after_stop_is_ignored() -> None:
     ft.stop()
     ft.submit("x", imu(0))
     assert ft.queued == 0 and ft.stats.submitted == 0
+
+
+class _SlowCabin:
+    """A cabin navigator whose GNSS update burns CPU: the task must name it."""
+
+    def feed_imu(self, s: ImuSample) -> None:
+        return None
+
+    def feed_gnss(self, f: object) -> None:
+        t_end = time.thread_time() + 0.003
+        while time.thread_time() < t_end:
+            pass
+
+    def estimate(self) -> None:
+        return None
+
+    def status(self) -> NavStatus:
+        return NavStatus(body="cabin", mode=Mode.ALIGNING, mode_since=0.0)
+
+
+async def test_the_slowest_sample_is_named_with_its_cpu_time() -> None:
+    pipe = Pipeline(default_config(), _SlowCabin(), None)  # type: ignore[arg-type]
+    ft = FusionTask(pipe, PoseDecimator(50.0))
+    for i in range(20):
+        ft.submit("imu_cabin", imu(i))
+    fix = GnssFix(t=0.1, antenna="gnss1", lat_deg=25.6, lon_deg=106.8, h_m=1000.0, quality=4)
+    ft.submit("gnss1", fix)
+    run = asyncio.create_task(ft.run())
+    while ft.queued:
+        await asyncio.sleep(0.001)
+    ft.stop()
+    await asyncio.wait_for(run, 2.0)
+    s = ft.stats
+    assert s.slowest_sample_kind == "GnssFix"
+    assert 0.003 <= s.slowest_sample_s < 0.5
+    assert s.longest_step_cpu_s >= 0.003 and s.longest_step_s >= s.longest_step_cpu_s * 0.9
+    assert s.steps_over_2ms >= 1
+
+
+def test_gc_watch_times_collections() -> None:
+    w = GcWatch()
+    w.install()
+    try:
+        gc.collect()
+    finally:
+        w.uninstall()
+    d = w.as_dict()
+    assert d["gen2"]["collections"] >= 1 and d["gen2"]["longest_s"] > 0.0
+    n = d["gen2"]["collections"]
+    gc.collect()  # uninstalled: no longer counted
+    assert w.as_dict()["gen2"]["collections"] == n
