@@ -31,26 +31,24 @@ class LineFramer:
 
     def feed(self, data: bytes) -> list[bytes]:
         """Add ``data``; return the lines it completed, without terminator."""
-        out: list[bytes] = []
         buf = self._buf
         term = self.terminator
-        if (
-            not buf
-            and not self._discarding
-            and data.endswith(term)
-            and data.find(term) == len(data) - len(term)
-        ):
-            # exactly one whole line (a datagram, a serial read): the loop below, less copying
-            line = bytes(data[: len(data) - len(term)])
-            if line.endswith(b"\r"):
-                line = line[:-1]
-            if len(line) > self.max_len:
-                self.stats.drop("oversize")
-                return out
-            line = self._trim(line)
-            if line:
-                out.append(line)
-            return out
+        if not buf and not self._discarding:
+            n = len(data) - len(term)
+            if n >= 0 and data.find(term) == n:
+                # exactly one whole line (a datagram, a serial read): the loop below, less
+                # copying
+                if n and data[n - 1] == 13:  # a trailing "\r"
+                    n -= 1
+                line = bytes(data[:n])
+                if n > self.max_len:
+                    self.stats.drop("oversize")
+                    return []
+                start = self.start
+                if start is not None and line.rfind(start) != 0:
+                    line = self._trim(line)
+                return [line] if line else []
+        out: list[bytes] = []
         buf += data
         pos = 0
         while True:

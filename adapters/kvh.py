@@ -23,9 +23,11 @@ HEADER = b"\xfe\x81\xff\x55"
 FRAME_LEN = 36
 STATUS_ALL_VALID = 0x77
 SEQ_MOD = 128
+_LONG_SILENCE = SEQ_MOD * 0.75  # frames of silence after which the counter may have wrapped
 G0 = 9.80665
 
 _BODY = struct.Struct(">4s6fBBh")
+_UNPACK = _BODY.unpack_from
 _CRC = struct.Struct(">I")
 
 
@@ -41,6 +43,8 @@ def _make_crc_table() -> list[int]:
 
 _CRC_TABLE = _make_crc_table()
 _BITREV = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
+_zcrc = zlib.crc32
+_isfinite = math.isfinite
 
 
 def crc32_mpeg2_reference(data: bytes) -> int:
@@ -63,9 +67,14 @@ def crc32_mpeg2(data: bytes) -> int:
 
 
 def _crc_ok(frame: bytes) -> bool:
-    """``crc32_mpeg2(frame[:32])`` equals the frame's CRC, compared in the reflected domain."""
-    r = frame.translate(_BITREV)
-    return zlib.crc32(r[:32]) ^ 0xFFFFFFFF == int.from_bytes(r[32:36], "little")
+    """``crc32_mpeg2(frame[:32])`` equals the 36-byte frame's CRC (bytes 32-35, big-endian).
+
+    CRC-32/MPEG-2 has no final xor, so running it over the body followed by its own CRC
+    leaves the register at 0, and only then (for any other 4 bytes the register is the
+    difference times x^32 mod the polynomial, which is not 0). Through zlib on bit-reversed
+    bytes (see :func:`crc32_mpeg2`), a register of 0 reads as 0xFFFFFFFF.
+    """
+    return _zcrc(frame.translate(_BITREV)) == 0xFFFFFFFF
 
 
 def encode_frame(
@@ -125,11 +134,12 @@ class SeqClock:
     def date(self, n: int, t_rx: float) -> float:
         """Return the smoothed time of frame ``n`` received at ``t_rx``."""
         nominal = n / self.rate_hz
-        if self._t0 is None:
+        t0 = self._t0
+        if t0 is None:
             self._t0 = t_rx - nominal
             self._k = 1
             return t_rx
-        r = t_rx - (self._t0 + nominal)
+        r = t_rx - (t0 + nominal)
         if abs(r) > self.step_s:
             run = self._run
             if run and (run[0] > 0) != (r > 0):
@@ -143,12 +153,20 @@ class SeqClock:
                     self._run = []
                     return t_rx
                 del run[0]
-            return self._t0 + nominal
-        self._run.clear()
-        self._k += 1
-        g = max(self.gain, 1.0 / self._k)
-        self._t0 += g * max(-self.clip_s, min(self.clip_s, r))
-        return self._t0 + nominal
+            return t0 + nominal
+        if self._run:
+            self._run.clear()
+        k = self._k = self._k + 1
+        # t0 += max(gain, 1 / k) * clip(r), the conditionals being what max and min return
+        g = 1.0 / k
+        gain = self.gain
+        g = g if g > gain else gain
+        c = self.clip_s
+        r = r if r < c else c
+        c = -c
+        t0 += g * (r if r > c else c)
+        self._t0 = t0
+        return t0 + nominal
 
 
 class KvhDecoder:
@@ -244,19 +262,37 @@ class KvhDecoder:
         return out
 
     def _decode(self, frame: bytes, t_rx: float) -> ImuSample | None:
-        _, gx, gy, gz, ax, ay, az, status, seq, _temp = _BODY.unpack_from(frame)
-        steps = self._steps(seq, t_rx)
-        if steps == 0:
-            self.stats.drop("duplicate")
-            return None
-        if steps < 0:
-            self.stats.drop("out_of_order")
-            return None
-        if self.max_rate_factor is not None and not self._admit(t_rx):
-            self.stats.drop("over_rate")
-            self._last_seq = seq
-            self._last_rx = t_rx
-            return None
+        _, gx, gy, gz, ax, ay, az, status, seq, _temp = _UNPACK(frame)
+        last_seq = self._last_seq
+        if last_seq is None or self._last_rx is None:
+            steps = 1
+        else:
+            # the usual case of _steps (a step forward within half the counter, no long
+            # silence) here, everything else there
+            steps = (seq - last_seq) % SEQ_MOD
+            if not (
+                0 < steps <= SEQ_MOD // 2 and (t_rx - self._last_rx) * self.rate_hz <= _LONG_SILENCE
+            ):
+                steps = self._steps(seq, t_rx)
+                if steps <= 0:
+                    self.stats.drop("duplicate" if steps == 0 else "out_of_order")
+                    return None
+        if self.max_rate_factor is not None:
+            # the token bucket: refill for the time since the last frame, take one token
+            tt = self._tokens_t
+            if tt is None:
+                self._tokens_t = t_rx
+            elif t_rx > tt:
+                tokens = self._tokens + (t_rx - tt) * self.rate_hz * self.max_rate_factor
+                cap = self._bucket_cap
+                self._tokens = tokens if tokens < cap else cap  # min(cap, tokens)
+                self._tokens_t = t_rx
+            if self._tokens < 1.0:
+                self.stats.drop("over_rate")
+                self._last_seq = seq
+                self._last_rx = t_rx
+                return None
+            self._tokens -= 1.0
         self._last_seq = seq
         self._last_rx = t_rx
         self._n += steps
@@ -266,50 +302,33 @@ class KvhDecoder:
             self.missing += gap
             self.stats.flag("gap")
             self.stats.flag("missing_frames", gap)
-        if not math.isfinite(gx + gy + gz + ax + ay + az):  # float32s: no overflow
+        if not _isfinite(gx + gy + gz + ax + ay + az):  # float32s: no overflow
             self.stats.drop("nan")
             return None
+        # abs(v) > m for finite v
         m = self.max_dtheta
-        if abs(gx) > m or abs(gy) > m or abs(gz) > m:
+        nm = -m
+        if gx > m or gx < nm or gy > m or gy < nm or gz > m or gz < nm:
             self.stats.drop("gyro_range")
             return None
         m = self.max_dvel
-        if abs(ax) > m or abs(ay) > m or abs(az) > m:
+        nm = -m
+        if ax > m or ax < nm or ay > m or ay < nm or az > m or az < nm:
             self.stats.drop("accel_range")
             return None
         valid = (status & STATUS_ALL_VALID) == STATUS_ALL_VALID
         if not valid and not self.keep_invalid:
             self.stats.drop("status")
             return None
-        resets = self.clock.resets
-        t = self.clock.date(self._n, t_rx)
-        if self.clock.resets != resets:
-            self.stats.flag("clock_reset")
-        self.stats.frames += 1
-        self.stats.last_t = t
-        return ImuSample(
-            t=t,
-            dt=self.dt,
-            dtheta=(gx, gy, gz),
-            dvel=(ax, ay, az),
-            seq=seq,
-            valid=valid,
-            gap=gap,
-            sensor=self.sensor,
-        )
-
-    def _admit(self, t_rx: float) -> bool:
-        """Take a token for a frame received at ``t_rx``; False when the bucket is empty."""
-        assert self.max_rate_factor is not None
-        if self._tokens_t is not None and t_rx > self._tokens_t:
-            refill = (t_rx - self._tokens_t) * self.rate_hz * self.max_rate_factor
-            self._tokens = min(self._bucket_cap, self._tokens + refill)
-        if self._tokens_t is None or t_rx > self._tokens_t:
-            self._tokens_t = t_rx
-        if self._tokens < 1.0:
-            return False
-        self._tokens -= 1.0
-        return True
+        clock = self.clock
+        resets = clock.resets
+        t = clock.date(self._n, t_rx)
+        stats = self.stats
+        if clock.resets != resets:
+            stats.flag("clock_reset")
+        stats.frames += 1
+        stats.last_t = t
+        return ImuSample(t, self.dt, (gx, gy, gz), (ax, ay, az), seq, valid, gap, self.sensor)
 
     def _steps(self, seq: int, t_rx: float) -> int:
         """Return frames elapsed since the last one: the sequence step, unwrapped by time.
@@ -326,7 +345,7 @@ class KvhDecoder:
             d = SEQ_MOD
         elif d > SEQ_MOD // 2 and elapsed < d / 4:
             return -1
-        if elapsed > SEQ_MOD * 0.75:
+        if elapsed > _LONG_SILENCE:
             # A long silence: the counter may have wrapped k times. Believe it only when the
             # receive times agree to a few frames; otherwise the host clock stepped.
             k = max(0, round((elapsed - d) / SEQ_MOD))

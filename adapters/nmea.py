@@ -59,6 +59,8 @@ MAX_SENTENCE = 512
 # NavIC, combined); the epoch decoder refuses fixes from any other talker.
 GNSS_TALKERS = frozenset({"GP", "GL", "GA", "GB", "BD", "GQ", "GI", "GN"})
 _EPOCH = _dt.datetime(1970, 1, 1, tzinfo=_dt.UTC)
+_EPOCH_ORDINAL = _EPOCH.date().toordinal()
+_radians, _sin, _cos = math.radians, math.sin, math.cos
 _DAY = 86400.0
 
 
@@ -227,7 +229,7 @@ class UtcDater:
 
     def note_date(self, date: _dt.date, tod: float | None) -> None:
         """Remember a sentence's date (and time of day)."""
-        self.day_start = (date - _EPOCH.date()).days * _DAY
+        self.day_start = (date.toordinal() - _EPOCH_ORDINAL) * _DAY
         self.last_dated = self.day_start + (tod if tod is not None else 0.0)
 
     def utc(self, tod: float, t_rx: float) -> float | None:
@@ -374,21 +376,22 @@ class NmeaDecoder:
 
     def feed(self, data: bytes, t_rx: float) -> list[GnssFix]:
         """Add ``data`` received at ``t_rx``; return the fixes of the epochs it completed."""
-        self.stats.bytes += len(data)
+        stats = self.stats
+        stats.bytes += len(data)
         out: list[GnssFix] = []
         for line in self.framer.feed(data):
             try:
                 s = parse_line(line, self.fast)
             except BadSentenceError as e:
                 if str(e) == "unsupported":
-                    self.stats.flag("ignored")
+                    stats.flag("ignored")
                 else:
-                    self.stats.drop(str(e))
+                    stats.drop(str(e))
                 continue
             if s.talker not in GNSS_TALKERS:
-                self.stats.drop("talker")  # not a satellite receiver's sentence
+                stats.drop("talker")  # not a satellite receiver's sentence
                 continue
-            self.stats.frames += 1
+            stats.frames += 1
             self._add(s, t_rx, out)
         return out
 
@@ -401,38 +404,43 @@ class NmeaDecoder:
         return out
 
     def _add(self, s: Sentence, t_rx: float, out: list[GnssFix]) -> None:
+        typ = s.type
+        tod = s.tod
         if s.date is not None:
-            self.dater.note_date(s.date, s.tod)
+            self.dater.note_date(s.date, tod)
         cur = self._cur
-        if s.tod is None:
-            if s.type != "VTG":
+        if tod is None:
+            if typ != "VTG":
                 return
             if cur is None or cur.done:
                 self._pending_vel = s
                 return
-        elif cur is None or abs(s.tod - cur.tod) > 1e-3:
+        elif cur is None or abs(tod - cur.tod) > 1e-3:
             if cur is not None:
                 self._finish(cur, out)
-            cur = self._cur = _Epoch(s.tod)
+            cur = self._cur = _Epoch(tod)
             if self._pending_vel is not None:
                 cur.vel = self._pending_vel
                 cur.types.add("VTG")
                 self._pending_vel = None
-        assert cur is not None
-        cur.types.add(s.type)
+        types = cur.types
+        types.add(typ)
         cur.t_rx = t_rx
-        if s.type == "GGA":
+        if typ == "GGA":
             cur.gga = s
-        elif s.type == "GST":
+        elif typ == "GST":
             cur.gst = s
-        elif s.type in ("RMC", "VTG"):
-            usable = s.speed is not None and (s.track is not None or s.speed == 0.0)
-            if usable and (cur.vel is None or s.type == "RMC"):
+        elif typ == "RMC" or typ == "VTG":
+            speed = s.speed
+            usable = speed is not None and (s.track is not None or speed == 0.0)
+            if usable and (cur.vel is None or typ == "RMC"):
                 cur.vel = s
-            if s.type == "RMC" and s.status != "A":
+            if typ == "RMC" and s.status != "A":
                 cur.vel = None
-        if not cur.done and self._expected is not None and self._expected <= cur.types:
-            self._emit(cur, out)
+        if not cur.done:
+            expected = self._expected
+            if expected is not None and expected <= types:
+                self._emit(cur, out)
 
     def _finish(self, ep: _Epoch, out: list[GnssFix]) -> None:
         if ep.gga is not None:
@@ -454,20 +462,18 @@ class NmeaDecoder:
             self.stats.drop("no_date")
             return
         sigma = None
-        if ep.gst is not None and None not in (
-            ep.gst.sigma_lat,
-            ep.gst.sigma_lon,
-            ep.gst.sigma_alt,
-        ):
-            sigma = (
-                float(ep.gst.sigma_lon or 0.0),
-                float(ep.gst.sigma_lat or 0.0),
-                float(ep.gst.sigma_alt or 0.0),
-            )
+        gst = ep.gst
+        if gst is not None:
+            s_lat, s_lon, s_alt = gst.sigma_lat, gst.sigma_lon, gst.sigma_alt
+            if s_lat is not None and s_lon is not None and s_alt is not None:
+                sigma = (float(s_lon or 0.0), float(s_lat or 0.0), float(s_alt or 0.0))
         vel = None
-        if ep.vel is not None and ep.vel.speed is not None:
-            tr = math.radians(ep.vel.track or 0.0)
-            vel = (ep.vel.speed * math.sin(tr), ep.vel.speed * math.cos(tr))
+        v = ep.vel
+        if v is not None:
+            speed = v.speed
+            if speed is not None:
+                tr = _radians(v.track or 0.0)
+                vel = (speed * _sin(tr), speed * _cos(tr))
         fix = GnssFix(
             t=t,
             antenna=self.antenna,

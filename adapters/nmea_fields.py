@@ -18,12 +18,47 @@ KNOTS_TO_MPS = 1852.0 / 3600.0
 FAST_TYPES = frozenset({"GGA", "GST", "RMC", "VTG", "ZDA", "HDT"})
 
 
-def checksum(body: bytes) -> int:
-    """Return the XOR of ``body`` (the bytes between ``$`` and ``*``)."""
+def checksum_reference(body: bytes) -> int:
+    """Return the XOR of ``body``, byte by byte, straight from the definition."""
     c = 0
     for b in body:
         c ^= b
     return c
+
+
+def checksum(body: bytes) -> int:
+    """Return the XOR of ``body`` (the bytes between ``$`` and ``*``).
+
+    ``body`` read as one little-endian integer and folded onto itself: after
+    ``x ^= x >> 8 * h`` for h = H/2, H/4, ..., 1 (H a power of two >= the length), the lowest
+    byte is the XOR of all H bytes. Several times faster than the byte loop.
+    """
+    n = len(body)
+    x = int.from_bytes(body, "little")
+    if n > 64:
+        if n > 128:
+            h = 128
+            while h < n:
+                h <<= 1
+            while h > 128:
+                h >>= 1
+                x ^= x >> (8 * h)
+        x ^= x >> 512
+    x ^= x >> 256
+    x ^= x >> 128
+    x ^= x >> 64
+    x ^= x >> 32
+    x ^= x >> 16
+    x ^= x >> 8
+    return x & 0xFF
+
+
+# the two hex digits after "*", in any case, and their value (what int(.., 16) gives)
+_HEX2 = {
+    (a + b).encode(): int(a + b, 16)
+    for a in "0123456789abcdefABCDEF"
+    for b in "0123456789abcdefABCDEF"
+}
 
 
 @dataclass(slots=True)
@@ -60,7 +95,7 @@ def _f(s: str) -> float | None:
     if not s:
         return None
     v = float(s)
-    if not math.isfinite(v):
+    if v - v != 0.0:  # inf or nan (v - v is 0.0 exactly for every finite v)
         raise BadSentenceError("malformed")
     return v
 
@@ -69,7 +104,21 @@ def _i(s: str) -> int | None:
     return int(s) if s else None
 
 
+# "hhmm" of every valid hour and minute -> hh * 3600.0 + mm * 60.0
+_HHMM = {f"{h:02d}{m:02d}": h * 3600.0 + m * 60.0 for h in range(24) for m in range(60)}
+
+
 def _tod(s: str) -> float | None:
+    base = _HHMM.get(s[:4])
+    if base is None or not s[4:6].isdigit():
+        return _tod_checked(s)  # empty, or refused there
+    ss = float(s[4:])
+    if not 0.0 <= ss < 61.0:
+        raise BadSentenceError("malformed")
+    return base + ss
+
+
+def _tod_checked(s: str) -> float | None:
     if not s:
         return None
     if len(s) < 6 or not s[:6].isdigit():
@@ -101,13 +150,24 @@ def _latlon(v: str, hemi: str, deg_digits: int, limit: float) -> float | None:
     return x
 
 
+# ddmmyy -> date, for the last few dates read (a receiver sends the same one all day)
+_DATES: dict[str, _dt.date] = {}
+
+
 def _date_ddmmyy(s: str) -> _dt.date | None:
+    d = _DATES.get(s)
+    if d is not None:
+        return d
     if not s:
         return None
     if len(s) != 6 or not s.isdigit():
         raise BadSentenceError("malformed")
     yy = int(s[4:6])
-    return _dt.date(2000 + yy if yy < 80 else 1900 + yy, int(s[2:4]), int(s[0:2]))
+    d = _dt.date(2000 + yy if yy < 80 else 1900 + yy, int(s[2:4]), int(s[0:2]))
+    if len(_DATES) >= 16:
+        _DATES.clear()
+    _DATES[s] = d
+    return d
 
 
 def check_frame(line: bytes) -> tuple[str, str, list[str]]:
@@ -117,14 +177,17 @@ def check_frame(line: bytes) -> tuple[str, str, list[str]]:
     star = line.rfind(b"*")
     if star < 0:
         raise BadSentenceError("no_checksum")
-    try:
-        given = int(line[star + 1 : star + 3], 16)
-    except ValueError:
-        raise BadSentenceError("checksum") from None
-    if len(line) != star + 3 or given != checksum(line[1:star]):
+    given = _HEX2.get(line[star + 1 : star + 3])
+    if given is None:  # not two hex digits: what else int() takes (" 7", "+7", "7")
+        try:
+            given = int(line[star + 1 : star + 3], 16)
+        except ValueError:
+            raise BadSentenceError("checksum") from None
+    body = line[1:star]
+    if len(line) != star + 3 or given != checksum(body):
         raise BadSentenceError("checksum")
     try:
-        text = line[1:star].decode("ascii")
+        text = body.decode("ascii")
     except UnicodeDecodeError:
         raise BadSentenceError("malformed") from None
     parts = text.split(",")
@@ -134,26 +197,28 @@ def check_frame(line: bytes) -> tuple[str, str, list[str]]:
     return addr[:2], addr[2:], parts[1:]
 
 
-def _need(fields: list[str], n: int) -> None:
-    if len(fields) < n:
-        raise BadSentenceError("malformed")
+_MALFORMED = "malformed"
 
 
 def parse_fast(talker: str, typ: str, f: list[str]) -> Sentence:
     """Read the fields of a checked GGA/GST/RMC/VTG/ZDA/HDT sentence."""
     s = Sentence(talker, typ)
+    n = len(f)
     if typ == "GGA":
-        _need(f, 11)
+        if n < 11:
+            raise BadSentenceError(_MALFORMED)
         s.tod = _tod(f[0])
         s.lat = _latlon(f[1], f[2], 2, 90.0)
         s.lon = _latlon(f[3], f[4], 3, 180.0)
-        s.quality = _i(f[5])
-        s.n_sats = _i(f[6])
+        q, ns = f[5], f[6]
+        s.quality = int(q) if q else None
+        s.n_sats = int(ns) if ns else None
         s.hdop = _f(f[7])
         s.alt_msl = _f(f[8])
         s.geoid_sep = _f(f[10])
     elif typ == "RMC":
-        _need(f, 9)
+        if n < 9:
+            raise BadSentenceError(_MALFORMED)
         s.tod = _tod(f[0])
         s.status = f[1] or None
         s.lat = _latlon(f[2], f[3], 2, 90.0)
@@ -162,9 +227,18 @@ def parse_fast(talker: str, typ: str, f: list[str]) -> Sentence:
         s.speed = None if kn is None else kn * KNOTS_TO_MPS
         s.track = _f(f[7])
         s.date = _date_ddmmyy(f[8])
-        s.mode = f[11] if len(f) > 11 and f[11] else None
+        s.mode = f[11] if n > 11 and f[11] else None
+    elif typ == "GST":
+        if n < 8:
+            raise BadSentenceError(_MALFORMED)
+        s.tod = _tod(f[0])
+        s.extra["rms"] = _f(f[1])
+        s.sigma_lat = _f(f[5])
+        s.sigma_lon = _f(f[6])
+        s.sigma_alt = _f(f[7])
     elif typ == "VTG":
-        _need(f, 7)
+        if n < 7:
+            raise BadSentenceError(_MALFORMED)
         s.track = _f(f[0])
         kn = _f(f[4])
         if kn is not None:
@@ -172,21 +246,16 @@ def parse_fast(talker: str, typ: str, f: list[str]) -> Sentence:
         else:
             kmh = _f(f[6])
             s.speed = None if kmh is None else kmh / 3.6
-        s.mode = f[8] if len(f) > 8 and f[8] else None
-    elif typ == "GST":
-        _need(f, 8)
-        s.tod = _tod(f[0])
-        s.extra["rms"] = _f(f[1])
-        s.sigma_lat = _f(f[5])
-        s.sigma_lon = _f(f[6])
-        s.sigma_alt = _f(f[7])
+        s.mode = f[8] if n > 8 and f[8] else None
     elif typ == "ZDA":
-        _need(f, 4)
+        if n < 4:
+            raise BadSentenceError(_MALFORMED)
         s.tod = _tod(f[0])
         if f[1] and f[2] and f[3]:
             s.date = _dt.date(int(f[3]), int(f[2]), int(f[1]))
     elif typ == "HDT":
-        _need(f, 1)
+        if n < 1:
+            raise BadSentenceError(_MALFORMED)
         s.heading = _f(f[0])
     else:
         raise BadSentenceError("unsupported")

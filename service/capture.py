@@ -74,6 +74,47 @@ def _fast_record(line: bytes, names: dict[bytes, str]) -> CaptureRecord | None:
     return CaptureRecord(float(num), stream, direction, binascii.a2b_base64(b64, strict_mode=True))
 
 
+# the names part of such a line: ,"stream":"S","dir":"D
+_WRITER_NAMES = re.compile(rb',"stream":"([A-Za-z0-9_.@:/+-]*)","dir":"([A-Za-z0-9_.@:/+-]*)')
+_DATA_KEY = b'","data":"'
+_new_tuple = tuple.__new__
+_a2b = binascii.a2b_base64
+
+
+def _quick_record(line: bytes, keys: dict[bytes, tuple[str, str]]) -> CaptureRecord | None:
+    """What ``_fast_record`` gives for a line in the writer's layout whose time is written
+    as digits with an optional fraction (the writer's times), read without the regex; None
+    for any other line, or when in doubt (``_fast_record`` then decides).
+
+    ``keys`` holds the ``,"stream":"S","dir":"D`` parts met so far, each checked once.
+    """
+    if not (line.startswith(b'{"t":') and line.endswith(b'"}\n')):
+        return None
+    i = line.find(b",", 5)
+    num = line[5:i]
+    # the JSON number pattern, in its common form: 0|[1-9][0-9]*, then .[0-9]+ or nothing
+    whole, dot, frac = num.partition(b".")
+    if not (
+        whole.isdigit() and (whole[0] != 0x30 or len(whole) == 1) and (frac.isdigit() or not dot)
+    ):
+        return None
+    j = line.find(_DATA_KEY, i)
+    if j < 0 or len(line) - j < 13:  # the data's quotes must not overlap the key's
+        return None
+    names = keys.get(line[i:j])
+    if names is None:
+        m = _WRITER_NAMES.fullmatch(line, i, j)
+        if m is None:
+            return None
+        names = keys[line[i:j]] = (m[1].decode("ascii"), m[2].decode("ascii"))
+    try:
+        # strict: only base64 characters (so no quote), the pattern's [A-Za-z0-9+/=]*
+        data = _a2b(line[j + 10 : -3], strict_mode=True)
+    except binascii.Error:
+        return None
+    return _new_tuple(CaptureRecord, (float(num), names[0], names[1], data))
+
+
 class CaptureWriter:
     """Append-only capture file; ``write`` is cheap and never raises."""
 
@@ -188,24 +229,31 @@ class CaptureReader:
 
     def records(self) -> Iterator[CaptureRecord]:
         names: dict[bytes, str] = {}  # stream and direction names met so far
+        keys: dict[bytes, tuple[str, str]] = {}  # their ,"stream":..,"dir":.. parts
+        quick = _quick_record
         fast = _fast_record
         with self.path.open("rb") as f:
             f.readline()
             for line in f:
-                if not line.endswith(b"\n"):
-                    self._skip("torn_last_line")
-                    break
-                try:
-                    out = fast(line, names)
-                    if out is None:  # not in the writer's own layout: the JSON parser
-                        rec = json.loads(line)
-                        data = base64.b64decode(rec["data"], validate=True)
-                        out = CaptureRecord(
-                            float(rec["t"]), str(rec["stream"]), str(rec.get("dir", "rx")), data
-                        )
-                except (ValueError, KeyError, TypeError, binascii.Error):
-                    self._skip("bad_record")
-                    continue
+                out = quick(line, keys)
+                if out is None:
+                    if not line.endswith(b"\n"):
+                        self._skip("torn_last_line")
+                        break
+                    try:
+                        out = fast(line, names)
+                        if out is None:  # not in the writer's own layout: the JSON parser
+                            rec = json.loads(line)
+                            data = base64.b64decode(rec["data"], validate=True)
+                            out = CaptureRecord(
+                                float(rec["t"]),
+                                str(rec["stream"]),
+                                str(rec.get("dir", "rx")),
+                                data,
+                            )
+                    except (ValueError, KeyError, TypeError, binascii.Error):
+                        self._skip("bad_record")
+                        continue
                 yield out
 
     def size(self) -> int:

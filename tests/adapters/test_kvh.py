@@ -251,3 +251,20 @@ def test_oscillator_drift_is_followed(rate: float) -> None:
     # steady lag of a first-order loop: drift per frame / gain = 1e-4 / rate / 0.01
     assert worst < 1e-4 / rate / 0.01 + 5e-4
     assert dec.clock.resets == 0
+
+
+def test_crc_residue_check_equals_the_crc_comparison() -> None:
+    from adapters.kvh import _crc_ok
+
+    rng = random.Random(8)
+    for i in range(3000):
+        body = HEADER + rng.randbytes(28)
+        crc = crc32_mpeg2_reference(body)
+        if i % 3 == 0:
+            tail = struct.pack(">I", crc)
+        elif i % 3 == 1:
+            tail = struct.pack(">I", crc ^ (1 << rng.randrange(32)))
+        else:
+            tail = rng.randbytes(4)
+        frame = body + tail
+        assert _crc_ok(frame) == (struct.unpack(">I", tail)[0] == crc)

@@ -41,8 +41,46 @@ def test_hemispheres_and_units(fast: bool) -> None:
         (b"$GNGGA,1*0", "checksum"),
         (b"$GNGGA,120000", "no_checksum"),
         (b"GNGGA*00", "malformed"),
+        # the XOR of "GNGGA,1P" is 5: what int(.., 16) takes is taken (then the fields fail)
+        (b"$GNGGA,1P*05", "malformed"),
+        (b"$GNGGA,1P*+5", "malformed"),
+        (b"$GNGGA,1P* 5", "malformed"),
+        (b"$GNGGA,1P*5 ", "malformed"),
+        (b"$GNGGA,1P*5", "checksum"),  # one digit: the length is wrong
+        (_s("GNGGA,2400,4500.0,N,00000.0,E,1,5,1,1,M,1,M,,"), "malformed"),
+        (_s("GNGGA,1260,4500.0,N,00000.0,E,1,5,1,1,M,1,M,,"), "malformed"),
+        (_s("GNGGA,12000x,4500.0,N,00000.0,E,1,5,1,1,M,1,M,,"), "malformed"),
+        (_s("GNGGA,120061.0,4500.0,N,00000.0,E,1,5,1,1,M,1,M,,"), "malformed"),
+        (_s("GNGGA,120000,4500.0,N,00000.0,E,1,5,1,inf,M,1,M,,"), "malformed"),
+        (_s("GNGGA,120000,4500.0,N,00000.0,E,1,5,1,1,M,nan,M,,"), "malformed"),
     ],
 )
 def test_refusals(line: bytes, reason: str) -> None:
     with pytest.raises(BadSentenceError, match=f"^{reason}$"):
         parse_line(line, True)
+
+
+def test_folded_checksum_equals_the_byte_loop() -> None:
+    import random
+
+    from adapters.nmea_fields import checksum_reference
+
+    rng = random.Random(5)
+    for n in [*range(300), 511, 512, 513, 1024, 1025, 5000]:
+        body = rng.randbytes(n)
+        assert checksum(body) == checksum_reference(body), n
+
+
+def test_an_empty_gga_is_read() -> None:
+    s = parse_line(_s("GNGGA,,,,,,,,,,,,,,"), True)
+    assert s.type == "GGA" and s.tod is None and s.lat is None
+
+
+def test_time_of_day_table_equals_the_arithmetic() -> None:
+    from adapters.nmea_fields import _tod, _tod_checked
+
+    for hh in range(24):
+        for mm in range(60):
+            for ss in ("00", "59.99", "60.5", "07.123456"):
+                s = f"{hh:02d}{mm:02d}{ss}"
+                assert _tod(s) == _tod_checked(s)

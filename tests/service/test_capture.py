@@ -142,3 +142,53 @@ def test_fast_reader_agrees_with_the_json_parser(tmp_path: Path) -> None:
     got = [(x.t, x.stream, x.dir, x.data) for x in r.records()]
     assert got == want
     assert len(got) == 2 + 5 and r.skipped == {"bad_record": 4}
+
+
+def test_quick_reader_agrees_with_the_pattern(tmp_path: Path) -> None:
+    """``_quick_record`` gives ``_fast_record``'s record or declines (None), never another."""
+    import random
+
+    from service.capture import _fast_record, _quick_record
+
+    p = tmp_path / "c.jsonl"
+    w = CaptureWriter(p, {}, fsync=False)
+    rng = random.Random(3)
+    for i in range(200):
+        t = rng.choice([1582615810.0 + i * 1e-3, float(i), 0.5, 1e-7, 1e22, -3.25])
+        w.write(
+            t, rng.choice(["imu_cabin", "a@b", "x/y+z.-:_", ""]), "rx", rng.randbytes(i % 9 + 1)
+        )
+    w.close()
+    lines = p.read_bytes().splitlines(keepends=True)[1:]
+    lines += [
+        b'{"t":1,"stream":"a","dir":"b","data":"}\n',  # the data's opening quote only
+        b'{"t":01,"stream":"a","dir":"b","data":"QQ=="}\n',
+        b'{"t":1.,"stream":"a","dir":"b","data":"QQ=="}\n',
+        b'{"t":0.5,"stream":"a","dir":"b","data":"QQ="}\n',
+        b'{"t":0.5,"stream":"a","dir":"b","data":"Q\\/=="}\n',
+        b'{"t":5,"stream":"a,b","dir":"b","data":"QUJD"}\n',
+        b'{"t":5,"stream":"a","dir":"b","data":"QUJD","data":"QUJD"}\n',
+        b'{"t":5,"stream":"a","dir":"b","data":"QUJD"}\r\n',
+    ]
+    for _ in range(3000):  # one byte changed, dropped or added
+        m = bytearray(rng.choice(lines))
+        i = rng.randrange(len(m) - 1)
+        k = rng.randrange(3)
+        if k == 0:
+            m[i] = rng.choice(b'{}":,019.eE-+ aQ=/\\')
+        elif k == 1:
+            del m[i]
+        else:
+            m[i:i] = bytes([rng.choice(b'{}":,019.eE-+ aQ=/\\')])
+        lines.append(bytes(m))
+    quick = 0
+    for line in lines:
+        try:
+            want = _fast_record(line, {})
+        except ValueError:  # binascii.Error
+            want = None
+        got = _quick_record(line, {})
+        if got is not None:
+            quick += 1
+            assert got == want and type(got) is type(want) and type(got.t) is float, line
+    assert quick > 100
