@@ -1,13 +1,16 @@
 """Run every bench script and write bench/RESULTS.md: each figure with the command behind it.
 
-Run: .venv/bin/python -m bench.run_all [--quick] [--soak-seconds 3600] [--only NAME,...]
+Run: .venv/bin/python -m bench.run_all [--quick] [--soak-seconds 3600] [--only NAME,...] [--merge]
 
 Each ``bench/*.py`` (but this one) runs in turn, alone, as a child process with the
 arguments listed in ``PLAN`` (``--quick`` shortens the long ones); its output goes into
 RESULTS.md under the exact command line, with its wall time, exit status and the machine's
 load average before and after (the machine may be shared: CPU-time figures are the ones that
-hold). Lines that are JSON objects with a ``"bench"`` key go to ``bench/results.json``
-instead. A script that fails is reported as failed, and the others still run.
+hold). Lines that are JSON objects with a ``"bench"`` key go to ``results.json`` beside it
+instead. A script that fails is reported as failed, and the others still run. With
+``--merge`` the sections (and JSON entries) of scripts not run this time are kept from the
+existing files, each still saying when and at which commit it ran (an hour's soak need not be
+repeated to refresh the other figures).
 """
 
 from __future__ import annotations
@@ -66,6 +69,43 @@ def scripts() -> list[str]:
     return known + [n for n in names if n not in PLAN]
 
 
+def commit() -> str:
+    out = subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
+    ).stdout.strip()
+    return out or "?"
+
+
+def kept_sections(path: Path, skip: set[str]) -> list[tuple[str, str, list[str]]]:
+    """(name, table row, section lines) of each script in an existing RESULTS.md not in skip."""
+    if not path.exists():
+        return []
+    lines = path.read_text().splitlines()
+    rows: dict[str, str] = {}
+    sections: dict[str, list[str]] = {}
+    current: str | None = None
+    for line in lines:
+        if line.startswith("| `") and current is None:
+            name = line.split("`")[1]
+            rows[name] = line
+        elif line.startswith("## "):
+            current = line[3:].strip()
+            sections[current] = [line]
+        elif current is not None:
+            sections[current].append(line)
+    return [
+        (name, rows.get(name, f"| `{name}` | | | kept |"), _trim(sec))
+        for name, sec in sections.items()
+        if name not in skip
+    ]
+
+
+def _trim(sec: list[str]) -> list[str]:
+    while sec and not sec[-1].strip():
+        sec = sec[:-1]
+    return sec
+
+
 def run_one(name: str, args: list[str], timeout: float) -> dict[str, Any]:
     cmd = [".venv/bin/python", f"bench/{name}", *args]
     exe = [sys.executable, str(BENCH / name), *args]
@@ -94,6 +134,8 @@ def run_one(name: str, args: list[str], timeout: float) -> dict[str, Any]:
         text.append(line)
     return {
         "name": name,
+        "date": dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
+        "commit": commit(),
         "command": " ".join(shlex.quote(c) for c in cmd),
         "rc": rc,
         "wall_s": wall,
@@ -114,17 +156,20 @@ def machine() -> str:
                 break
     except OSError:
         pass
-    commit = subprocess.run(
-        ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
-    ).stdout.strip()
     return (
         f"{platform.node()}: {os.cpu_count()} CPUs ({cpu}), Python "
         f"{platform.python_version()}, {platform.system()} {platform.release()}, "
-        f"commit {commit or '?'}"
+        f"commit {commit()}"
     )
 
 
-def write_results(runs: list[dict[str, Any]], quick: bool, path: Path) -> None:
+def write_results(
+    runs: list[dict[str, Any]],
+    quick: bool,
+    path: Path,
+    kept: list[tuple[str, str, list[str]]] | None = None,
+) -> None:
+    kept = kept or []
     now = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     lines = [
         "# Bench results",
@@ -135,8 +180,17 @@ def write_results(runs: list[dict[str, Any]], quick: bool, path: Path) -> None:
         "Each section: what the script measures, the exact command, its wall time and exit",
         "status, the load average around it (the machine may be shared with other work; the",
         "CPU-time figures are the ones that hold there), then its output. Machine-readable",
-        "figures: `bench/results.json`.",
+        "figures: `results.json` beside it.",
         "",
+        *(
+            [
+                "Sections of scripts not run this time (`--merge`) are kept from earlier runs:",
+                "each says when and at which commit it ran.",
+                "",
+            ]
+            if kept
+            else []
+        ),
         "| script | measures | wall (s) | status |",
         "|---|---|---|---|",
     ]
@@ -144,6 +198,7 @@ def write_results(runs: list[dict[str, Any]], quick: bool, path: Path) -> None:
         what = PLAN.get(r["name"], ([], [], ""))[2]
         status = "ok" if r["rc"] == 0 else f"FAILED ({r['rc']})"
         lines.append(f"| `{r['name']}` | {what} | {r['wall_s']:.0f} | {status} |")
+    lines += [row for _, row, _ in kept]
     for r in runs:
         lines += [
             "",
@@ -153,8 +208,9 @@ def write_results(runs: list[dict[str, Any]], quick: bool, path: Path) -> None:
             r["command"],
             "```",
             "",
-            f"wall {r['wall_s']:.1f} s, exit {r['rc']}, load average "
-            f"{r['load_before'][0]:.2f} before, {r['load_after'][0]:.2f} after",
+            f"run {r['date']} at commit {r['commit']}; wall {r['wall_s']:.1f} s, exit "
+            f"{r['rc']}, load average {r['load_before'][0]:.2f} before, "
+            f"{r['load_after'][0]:.2f} after",
             "",
             "```text",
             r["output"].rstrip() or "(no output)",
@@ -162,6 +218,8 @@ def write_results(runs: list[dict[str, Any]], quick: bool, path: Path) -> None:
         ]
         if r["rc"] != 0 and r["stderr_tail"]:
             lines += ["", "stderr (last lines):", "", "```text", r["stderr_tail"], "```"]
+    for _, _, sec in kept:
+        lines += ["", *sec]
     path.write_text("\n".join(lines) + "\n")
 
 
@@ -172,11 +230,21 @@ def main() -> int:
     ap.add_argument("--only", help="comma-separated script names")
     ap.add_argument("--out", default=str(BENCH / "RESULTS.md"))
     ap.add_argument("--timeout", type=float, default=5400.0, help="per script, seconds")
+    ap.add_argument(
+        "--merge", action="store_true", help="keep the sections of scripts not run this time"
+    )
     args = ap.parse_args()
     todo = scripts()
     if args.only:
         want = {n if n.endswith(".py") else f"{n}.py" for n in args.only.split(",")}
         todo = [n for n in todo if n in want]
+    out_md = Path(args.out)
+    kept = kept_sections(out_md, set(todo)) if args.merge else []
+    json_path = out_md.with_name("results.json")  # beside the Markdown
+    kept_json: list[dict[str, Any]] = []
+    if args.merge and json_path.exists():
+        kept_names = {n for n, _, _ in kept}
+        kept_json = [e for e in json.loads(json_path.read_text()) if e.get("name") in kept_names]
     runs = []
     for name in todo:
         full, quick, _ = PLAN.get(name, ([], [], ""))
@@ -187,23 +255,20 @@ def main() -> int:
         r = run_one(name, a, args.timeout)
         print(f"  {r['rc']} in {r['wall_s']:.0f} s", flush=True)
         runs.append(r)
-        write_results(runs, args.quick, Path(args.out))
-    (BENCH / "results.json").write_text(
-        json.dumps(
-            [
-                {
-                    "name": r["name"],
-                    "command": r["command"],
-                    "rc": r["rc"],
-                    "wall_s": r["wall_s"],
-                    "data": r["data"],
-                }
-                for r in runs
-            ],
-            indent=1,
-        )
-        + "\n"
-    )
+        write_results(runs, args.quick, out_md, kept)
+    fresh = [
+        {
+            "name": r["name"],
+            "date": r["date"],
+            "commit": r["commit"],
+            "command": r["command"],
+            "rc": r["rc"],
+            "wall_s": r["wall_s"],
+            "data": r["data"],
+        }
+        for r in runs
+    ]
+    json_path.write_text(json.dumps(fresh + kept_json, indent=1) + "\n")
     return 0 if all(r["rc"] == 0 for r in runs) else 1
 
 
