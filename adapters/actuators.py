@@ -15,6 +15,17 @@ from typing import Any
 from adapters.stats import DecoderStats
 from fusion.types import ActuatorSample
 
+_isfinite, _radians = math.isfinite, math.radians
+# json.loads(text) for text (what it does with no options), skipping its checks of the type
+_json_text = json.JSONDecoder().decode
+
+
+def _loads(raw: bytes) -> Any:
+    """``json.loads(raw)``: a line opening with ``{"`` is UTF-8 for json.detect_encoding."""
+    if raw.startswith(b'{"'):
+        return _json_text(raw.decode("utf-8", "surrogatepass"))
+    return json.loads(raw)
+
 
 def encode_actuators(t: float, ab_rad: Sequence[float], legs_m: Sequence[float]) -> bytes:
     """Return the JSON message (with a trailing newline) for one actuator reading."""
@@ -57,7 +68,7 @@ class ActuatorDecoder:
 
     def _try_whole(self, raw: bytes, t_rx: float, out: list[ActuatorSample]) -> bool:
         try:
-            obj = json.loads(raw)
+            obj = _loads(raw)
         except (ValueError, UnicodeDecodeError):
             return False
         self._obj(obj, t_rx, out)
@@ -71,7 +82,7 @@ class ActuatorDecoder:
             self.stats.drop("oversize")
             return
         try:
-            obj = json.loads(line)
+            obj = _loads(line)
         except (ValueError, UnicodeDecodeError):
             self.stats.drop("malformed")
             return
@@ -88,19 +99,17 @@ class ActuatorDecoder:
         if len(ab) != 2 or len(legs) != 6:
             self.stats.drop("malformed")
             return
-        if not all(math.isfinite(x) for x in (t, *ab, *legs)):
+        if not (_isfinite(t) and all(map(_isfinite, ab)) and all(map(_isfinite, legs))):
             self.stats.drop("nan")
             return
-        if any(abs(a) > 360.0 for a in ab) or any(not 0.0 < x < 100.0 for x in legs):
+        a0, a1 = ab
+        # all finite: any(abs(a) > 360) and any(not 0 < x < 100), by their extremes
+        if abs(a0) > 360.0 or abs(a1) > 360.0 or not 0.0 < min(legs) <= max(legs) < 100.0:
             self.stats.drop("range")
             return
         tt = t_rx if self.use_rx_time else t
-        self.stats.frames += 1
-        self.stats.last_t = tt
-        out.append(
-            ActuatorSample(
-                t=tt,
-                ab_rad=(math.radians(ab[0]), math.radians(ab[1])),
-                legs_m=(legs[0], legs[1], legs[2], legs[3], legs[4], legs[5]),
-            )
-        )
+        stats = self.stats
+        stats.frames += 1
+        stats.last_t = tt
+        l0, l1, l2, l3, l4, l5 = legs
+        out.append(ActuatorSample(tt, (_radians(a0), _radians(a1)), (l0, l1, l2, l3, l4, l5)))

@@ -30,6 +30,7 @@ from adapters.nmea_fields import (
     parse_line,
     parse_pynmeagps,
 )
+from adapters.slots import slot_maker
 from adapters.stats import DecoderStats
 from fusion.types import GnssFix
 
@@ -63,6 +64,23 @@ _EPOCH_ORDINAL = _EPOCH.date().toordinal()
 _radians, _sin, _cos = math.radians, math.sin, math.cos
 _DAY = 86400.0
 
+
+# GnssFix(t, antenna, ..., t_rx), all positional, through its slots
+_gnss_fix = slot_maker(
+    GnssFix,
+    (
+        "t",
+        "antenna",
+        "lat_deg",
+        "lon_deg",
+        "h_m",
+        "quality",
+        "sigma_enu_m",
+        "vel_en_mps",
+        "n_sats",
+        "t_rx",
+    ),
+)
 
 # ----------------------------------------------------------------------------------- encoding
 
@@ -474,17 +492,17 @@ class NmeaDecoder:
             if speed is not None:
                 tr = _radians(v.track or 0.0)
                 vel = (speed * _sin(tr), speed * _cos(tr))
-        fix = GnssFix(
-            t=t,
-            antenna=self.antenna,
-            lat_deg=g.lat,
-            lon_deg=g.lon,
-            h_m=g.alt_msl + (g.geoid_sep or 0.0),
-            quality=int(g.quality or 0),
-            sigma_enu_m=sigma,
-            vel_en_mps=vel,
-            n_sats=g.n_sats or 0,
-            t_rx=ep.t_rx,
+        fix = _gnss_fix(
+            t,
+            self.antenna,
+            g.lat,
+            g.lon,
+            g.alt_msl + (g.geoid_sep or 0.0),
+            int(g.quality or 0),
+            sigma,
+            vel,
+            g.n_sats or 0,
+            ep.t_rx,
         )
         self.stats.last_t = t
         out.append(fix)

@@ -75,9 +75,6 @@ class DecoderBank:
                 self.decoders[name] = ActuatorDecoder()
                 self.kinds[name] = "actuators"
         self.unknown_streams: dict[str, int] = {}
-        self._geocom = frozenset(
-            n for n, d in self.decoders.items() if isinstance(d, GeoComCaptureDecoder)
-        )
 
     def feed(self, stream: str, direction: str, data: bytes, t: float) -> list[Sample]:
         """Decode one chunk of ``stream`` seen at host time ``t``; never raises."""
@@ -86,11 +83,12 @@ class DecoderBank:
             self.unknown_streams[stream] = self.unknown_streams.get(stream, 0) + 1
             return []
         try:
-            if stream in self._geocom:
-                return list(dec.feed(data, t, direction))  # type: ignore[call-arg]
+            if isinstance(dec, GeoComCaptureDecoder):
+                return list(dec.feed(data, t, direction))
             if direction != "rx":
                 return []
-            return list(dec.feed(data, t))
+            samples: list[Any] = dec.feed(data, t)  # a new list from every decoder: no copy
+            return samples
         except Exception:
             dec.stats.drop("decoder_error")
             return []
