@@ -256,9 +256,38 @@ def markdown(
 # ------------------------------------------------------------------------------ Monte Carlo
 
 
-def monte_carlo_summary(reports: list[dict[str, Any]]) -> dict[str, Any]:
-    """Mean, standard deviation, min and max over runs of every Ave and RMS entry."""
-    out: dict[str, Any] = {"runs": len(reports)}
+def worst_axes(stats: dict[str, Any], stat: str) -> tuple[float, float]:
+    """(worst of X, Y, Z in mm, worst of yaw, pitch, roll in degrees) of one RMS kind."""
+    vals = stats[stat]
+    return max(vals[k] for k in KEYS[:3]), max(vals[k] for k in KEYS[3:])
+
+
+def run_verdicts(
+    reports: list[dict[str, Any]], seeds: list[int] | None = None
+) -> list[dict[str, Any]]:
+    """Per run, body and phase: the worst axes by both RMS kinds and whether each meets the
+    requirement (``rms`` about the phase mean, the paper's; ``rms_total`` with the mean)."""
+    out: list[dict[str, Any]] = []
+    for i, r in enumerate(reports):
+        row: dict[str, Any] = {"seed": seeds[i] if seeds is not None else i}
+        for body in BODIES:
+            req_mm, req_deg = REQUIREMENT[body]
+            for ph, st in r.get(body, {}).items():
+                cell: dict[str, Any] = {}
+                for stat in ("rms", "rms_total"):
+                    mm, deg = worst_axes(st, stat)
+                    cell[stat] = {"mm": mm, "deg": deg, "meets": mm <= req_mm and deg <= req_deg}
+                row[f"{body}.{ph}"] = cell
+        out.append(row)
+    return out
+
+
+def monte_carlo_summary(
+    reports: list[dict[str, Any]], seeds: list[int] | None = None
+) -> dict[str, Any]:
+    """Mean, standard deviation, min and max over runs of every Ave and RMS entry, and each
+    run's verdict against the requirement (``per_run``)."""
+    out: dict[str, Any] = {"runs": len(reports), "per_run": run_verdicts(reports, seeds)}
     for body in BODIES:
         phases = sorted({p for r in reports for p in r.get(body, {})})
         out[body] = {}
@@ -309,4 +338,41 @@ def monte_carlo_markdown(summary: dict[str, Any], scenario: str, seeds: list[int
                 ]
                 lines.append(f"| {stat} | " + " | ".join(cells) + " |")
             lines.append("")
+    lines += _per_run_markdown(summary.get("per_run", []))
     return "\n".join(lines)
+
+
+def _per_run_markdown(per_run: list[dict[str, Any]]) -> list[str]:
+    """Each run's worst axes per body and phase, RMS about the mean / total RMS."""
+    if not per_run:
+        return []
+    cols = [k for k in per_run[0] if k != "seed"]
+    lines = [
+        "## Each run against the requirement",
+        "",
+        "Worst position axis (mm) and worst angle (°) per body and phase: RMS about the phase "
+        "mean (the paper's) / total RMS (with the mean); ✗ where the requirement (cabin 15 mm, "
+        "Stewart 3 mm, 0.1°) is missed.",
+        "",
+        "| seed | " + " | ".join(cols) + " |",
+        "|---|" + "---|" * len(cols),
+    ]
+    for row in per_run:
+        cells = []
+        for c in cols:
+            a, t = row[c]["rms"], row[c]["rms_total"]
+            cells.append(
+                f"{a['mm']:.2f}{'' if a['meets'] else ' ✗'} / {t['mm']:.2f}"
+                f"{'' if t['meets'] else ' ✗'} mm, {a['deg']:.3f} / {t['deg']:.3f}°"
+            )
+        lines.append(f"| {row['seed']} | " + " | ".join(cells) + " |")
+    n = len(per_run)
+    lines += [""]
+    for c in cols:
+        k_rms = sum(1 for r in per_run if r[c]["rms"]["meets"])
+        k_tot = sum(1 for r in per_run if r[c]["rms_total"]["meets"])
+        lines.append(
+            f"- {c}: meets in {k_rms} of {n} runs (RMS about the mean), {k_tot} of {n} (total RMS)"
+        )
+    lines.append("")
+    return lines

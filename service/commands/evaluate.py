@@ -62,7 +62,7 @@ def _monte_carlo(args: argparse.Namespace) -> int:
         replay_capture(run / "capture.jsonl", run)
         reports.append(_one(run, figures=False, quiet=True, reference=args.reference))
         print(f"seed {seed}: done ({run})", file=sys.stderr)
-    summary = monte_carlo_summary(reports)
+    summary = monte_carlo_summary(reports, seeds)
     (root / "report_mc.json").write_text(json.dumps(summary, indent=1) + "\n")
     from simulator.scenario import Scenario
 

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 
 from service.cli import main as feednav
-from simulator.evaluate import KEYS, PAPER, monte_carlo_summary
+from simulator.evaluate import BODIES, KEYS, PAPER, monte_carlo_markdown, monte_carlo_summary
 
 BIAS = np.array([0.002, -0.001, 0.0005, 0.01, -0.02, 0.03])  # m, m, m, deg, deg, deg
 NOISE = np.array([0.003, 0.002, 0.004, 0.01, 0.02, 0.005])
@@ -95,6 +96,23 @@ def test_monte_carlo_summary_spread() -> None:
     cell = s["cabin"]["tracking"]["rms"]["x_mm"]
     assert cell["mean"] == 2.0 and cell["min"] == 0.0 and cell["max"] == 4.0
     assert cell["std"] == pytest.approx(np.std([0, 1, 2, 3, 4]))
+    # run k has every axis at k mm and k degrees: only run 0 meets 3 mm / 0.1 degrees
+    verdicts = [r["stewart.tracking"]["rms"]["meets"] for r in s["per_run"]]
+    assert verdicts == [True, False, False, False, False]
+    assert s["per_run"][3]["cabin.tracking"]["rms_total"]["mm"] == 3.0
+
+
+def test_monte_carlo_markdown_counts_the_runs_that_meet() -> None:
+    def rep(z_mm: float) -> dict[str, Any]:
+        st = {key: 0.001 if key.endswith("_deg") else 1.0 for key in KEYS}
+        st["z_mm"] = z_mm
+        return {b: {"tracking": {s: dict(st) for s in ("ave", "rms", "rms_total")}} for b in BODIES}
+
+    s = monte_carlo_summary([rep(2.0), rep(3.5), rep(2.9)], seeds=[7, 8, 9])
+    md = monte_carlo_markdown(s, "fog", [7, 8, 9])
+    assert "stewart.tracking: meets in 2 of 3 runs" in md
+    assert "cabin.tracking: meets in 3 of 3 runs" in md
+    assert "| 8 | " in md and "3.50 ✗" in md
 
 
 def test_paper_tables_are_the_papers() -> None:
