@@ -233,8 +233,9 @@ class KvhDecoder:
         buf = self._buf
         if not buf and len(data) == FRAME_LEN and data.startswith(HEADER) and _crc_ok(data):
             # one whole, good frame (a datagram): what the loop below would do, less copying
+            # (_decode only reads the frame)
             self._in_junk = False
-            s = self._decode(bytes(data), t_rx)
+            s = self._decode(data, t_rx)
             return [] if s is None else [s]
         buf += data
         out: list[ImuSample] = []

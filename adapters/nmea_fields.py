@@ -129,6 +129,10 @@ def _tod_checked(s: str) -> float | None:
     return hh * 3600.0 + mm * 60.0 + ss
 
 
+# the degrees of a latitude or longitude as written ("7", "07", "007" ... "180") -> int
+_DEG = {f"{d:0{w}d}": d for w in (1, 2, 3) for d in range(181)}
+
+
 def _latlon(v: str, hemi: str, deg_digits: int, limit: float) -> float | None:
     if not v:
         return None
@@ -136,14 +140,17 @@ def _latlon(v: str, hemi: str, deg_digits: int, limit: float) -> float | None:
     split = (dot if dot >= 0 else len(v)) - 2
     if split < 1 or split > deg_digits:
         raise BadSentenceError("malformed")
-    deg = int(v[:split])
+    d = v[:split]
+    deg = _DEG.get(d)
+    if deg is None:  # beyond 180, or what else int() takes ("+7", " 7")
+        deg = int(d)
     mins = float(v[split:])
     if not 0.0 <= mins < 60.0:
         raise BadSentenceError("malformed")
     x = deg + mins / 60.0
-    if hemi in ("S", "W"):
+    if hemi == "S" or hemi == "W":
         x = -x
-    elif hemi not in ("N", "E"):
+    elif hemi != "N" and hemi != "E":
         raise BadSentenceError("malformed")
     if abs(x) > limit:
         raise BadSentenceError("malformed")
