@@ -6,8 +6,11 @@ Run: .venv/bin/python bench/bench_adapters.py
 from __future__ import annotations
 
 import math
+import tempfile
 import time
+from pathlib import Path
 
+from adapters.actuators import ActuatorDecoder, encode_actuators
 from adapters.geocom import GeoComCaptureDecoder, encode_reply, encode_request
 from adapters.kvh import KvhDecoder, encode_frame
 from adapters.nmea import (
@@ -67,6 +70,43 @@ def bench_kvh(frames: int = 20000) -> None:
         dec.feed(data[i : i + 36 * 4], T0 + i / 36 / 200.0)
     dt = time.perf_counter() - t
     print(f"KVH decode: {dt / frames * 1e6:.1f} us/frame ({frames / dt:.0f} frames/s)")
+    # one frame per datagram, with the service's rate limit (DecoderBank's IMU decoders)
+    frame_list = [data[i : i + 36] for i in range(0, len(data), 36)]
+    dec = KvhDecoder(200.0, "imu", max_rate_factor=1.1)
+    t = time.perf_counter()
+    for i, f in enumerate(frame_list):
+        dec.feed(f, T0 + i / 200.0)
+    dt = time.perf_counter() - t
+    print(f"KVH decode, one frame per datagram: {dt / frames * 1e6:.1f} us/frame")
+
+
+def bench_actuators(n: int = 20000) -> None:
+    msgs = [
+        encode_actuators(T0 + 0.02 * i, (0.01 * math.sin(i), -0.02), [2.6 + 1e-4 * i] * 6)
+        for i in range(n)
+    ]
+    dec = ActuatorDecoder()
+    t = time.perf_counter()
+    for i, m in enumerate(msgs):
+        dec.feed(m, T0 + 0.02 * i)
+    dt = time.perf_counter() - t
+    print(f"actuator JSON decode: {dt / n * 1e6:.1f} us/message")
+
+
+def bench_capture(n: int = 50000) -> None:
+    from service.capture import CaptureReader, CaptureWriter
+
+    frame = encode_frame((1e-5, 2e-5, 3e-5), (0.0, 0.0, 0.049), 0)
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "c.jsonl"
+        w = CaptureWriter(path, {}, fsync=False)
+        for i in range(n):
+            w.write(T0 + i / 200.0, "imu_cabin", "rx", frame)
+        w.close()
+        t = time.perf_counter()
+        got = sum(1 for _ in CaptureReader.open(path).records())
+        dt = time.perf_counter() - t
+    print(f"capture read (36-byte records): {dt / got * 1e6:.1f} us/record")
 
 
 def bench_geocom(n: int = 5000) -> None:
@@ -83,4 +123,6 @@ def bench_geocom(n: int = 5000) -> None:
 if __name__ == "__main__":
     bench_nmea()
     bench_kvh()
+    bench_actuators()
     bench_geocom()
+    bench_capture()
