@@ -16,7 +16,6 @@ import math
 import struct
 import zlib
 
-from adapters.slots import slot_maker
 from adapters.stats import DecoderStats
 from fusion.types import ImuSample, Vec3
 
@@ -30,10 +29,6 @@ G0 = 9.80665
 _BODY = struct.Struct(">4s6fBBh")
 _UNPACK = _BODY.unpack_from
 _CRC = struct.Struct(">I")
-
-
-# ImuSample(t, dt, dtheta, dvel, seq, valid, gap, sensor), through its slots
-_imu_sample = slot_maker(ImuSample, ("t", "dt", "dtheta", "dvel", "seq", "valid", "gap", "sensor"))
 
 
 def _make_crc_table() -> list[int]:
@@ -334,7 +329,7 @@ class KvhDecoder:
             stats.flag("clock_reset")
         stats.frames += 1
         stats.last_t = t
-        return _imu_sample(t, self.dt, (gx, gy, gz), (ax, ay, az), seq, valid, gap, self.sensor)
+        return ImuSample(t, self.dt, (gx, gy, gz), (ax, ay, az), seq, valid, gap, self.sensor)
 
     def _steps(self, seq: int, t_rx: float) -> int:
         """Return frames elapsed since the last one: the sequence step, unwrapped by time.

@@ -30,7 +30,6 @@ from adapters.nmea_fields import (
     parse_line,
     parse_pynmeagps,
 )
-from adapters.slots import slot_maker
 from adapters.stats import DecoderStats
 from fusion.types import GnssFix
 
@@ -64,23 +63,6 @@ _EPOCH_ORDINAL = _EPOCH.date().toordinal()
 _radians, _sin, _cos = math.radians, math.sin, math.cos
 _DAY = 86400.0
 
-
-# GnssFix(t, antenna, ..., t_rx), all positional, through its slots
-_gnss_fix = slot_maker(
-    GnssFix,
-    (
-        "t",
-        "antenna",
-        "lat_deg",
-        "lon_deg",
-        "h_m",
-        "quality",
-        "sigma_enu_m",
-        "vel_en_mps",
-        "n_sats",
-        "t_rx",
-    ),
-)
 
 # ----------------------------------------------------------------------------------- encoding
 
@@ -492,7 +474,7 @@ class NmeaDecoder:
             if speed is not None:
                 tr = _radians(v.track or 0.0)
                 vel = (speed * _sin(tr), speed * _cos(tr))
-        fix = _gnss_fix(
+        fix = GnssFix(
             t,
             self.antenna,
             g.lat,
