@@ -178,7 +178,9 @@ class KvhDecoder:
     ``max_rate_factor`` (live use): a source sending faster than ``max_rate_factor * rate_hz``
     on average (a flood, a misconfigured rate) would date its frames ahead of the host clock
     by the counter; frames beyond a token bucket (refilled at that rate, ``burst_s`` deep,
-    on receive time) are dropped as ``over_rate`` and do not advance the counter.
+    on receive time) are dropped as ``over_rate`` and do not advance the counter. After a
+    silence the bucket holds what the silence earned, up to ``stall_s``: the frames a stalled
+    host (or link) kept in its buffer then arrive at once and are not refused.
     """
 
     def __init__(
@@ -191,10 +193,12 @@ class KvhDecoder:
         smoothing_gain: float = 0.01,
         max_rate_factor: float | None = None,
         burst_s: float = 0.5,
+        stall_s: float = 3.0,
     ) -> None:
         self.rate_hz = float(rate_hz)
         self.max_rate_factor = max_rate_factor
         self._bucket_cap = max(2.0, self.rate_hz * burst_s)
+        self._stall_cap = max(self._bucket_cap, self.rate_hz * stall_s)
         self._tokens = self._bucket_cap
         self._tokens_t: float | None = None
         self.dt = 1.0 / self.rate_hz
@@ -284,8 +288,13 @@ class KvhDecoder:
             if tt is None:
                 self._tokens_t = t_rx
             elif t_rx > tt:
-                tokens = self._tokens + (t_rx - tt) * self.rate_hz * self.max_rate_factor
+                refill = (t_rx - tt) * self.rate_hz * self.max_rate_factor
+                tokens = self._tokens + refill
                 cap = self._bucket_cap
+                if refill > cap:  # a silence: the frames it held may all come now
+                    cap = refill if refill < self._stall_cap else self._stall_cap
+                elif refill < 0.5 * self.max_rate_factor and self._tokens > cap:
+                    cap = self._tokens  # a burst after a silence: keep its credit, no more
                 self._tokens = tokens if tokens < cap else cap  # min(cap, tokens)
                 self._tokens_t = t_rx
             if self._tokens < 1.0:

@@ -268,3 +268,42 @@ def test_crc_residue_check_equals_the_crc_comparison() -> None:
             tail = rng.randbytes(4)
         frame = body + tail
         assert _crc_ok(frame) == (struct.unpack(">I", tail)[0] == crc)
+
+
+def _feed_at(dec: KvhDecoder, seqs: range, t0: float, spacing_s: float) -> int:
+    """Feed one frame per seq, ``spacing_s`` apart from ``t0``; return the samples out."""
+    n = 0
+    for i, seq in enumerate(seqs):
+        n += len(
+            dec.feed(
+                encode_frame((0.0, 0.0, 0.0), (0.0, 0.0, 0.049), seq % 128), t0 + i * spacing_s
+            )
+        )
+    return n
+
+
+def test_frames_held_by_a_stall_arrive_at_once_and_are_kept() -> None:
+    """A host stall of 1.5 s: the 300 frames buffered meanwhile come in one burst."""
+    dec = KvhDecoder(200.0, "imu", max_rate_factor=1.1)
+    assert _feed_at(dec, range(0, 400), 0.0, 0.005) == 400
+    # nothing read for 1.5 s, then the buffered frames (consecutive counters) all at once
+    assert _feed_at(dec, range(400, 700), 2.0 + 1.5, 1e-6) == 300
+    assert dec.stats.dropped.get("over_rate", 0) == 0
+
+
+def test_a_flood_is_still_cut_to_the_rate() -> None:
+    dec = KvhDecoder(200.0, "imu", max_rate_factor=1.1)
+    assert _feed_at(dec, range(0, 400), 0.0, 0.005) == 400
+    # ten times the rate for 2 s: the bucket's half second, then 1.1 x the rate
+    out = _feed_at(dec, range(400, 4400), 2.0, 0.0005)
+    assert 100 + 1.1 * 200 * 2.0 * 0.9 <= out <= 100 + 1.1 * 200 * 2.0 * 1.1 + 2
+    assert dec.stats.dropped["over_rate"] == 4000 - out
+
+
+def test_the_credit_of_a_silence_does_not_outlive_it() -> None:
+    """Silent 10 s, then back at its rate: a later flood gets the usual half second only."""
+    dec = KvhDecoder(200.0, "imu", max_rate_factor=1.1)
+    assert _feed_at(dec, range(0, 400), 0.0, 0.005) == 400
+    assert _feed_at(dec, range(2400, 2800), 12.0, 0.005) == 400
+    out = _feed_at(dec, range(2800, 6800), 14.0, 0.0005)
+    assert out <= 100 + 1.1 * 200 * 2.0 * 1.1 + 2
