@@ -180,7 +180,9 @@ class KvhDecoder:
     by the counter; frames beyond a token bucket (refilled at that rate, ``burst_s`` deep,
     on receive time) are dropped as ``over_rate`` and do not advance the counter. After a
     silence the bucket holds what the silence earned, up to ``stall_s``: the frames a stalled
-    host (or link) kept in its buffer then arrive at once and are not refused.
+    host (or link) kept in its buffer then arrive at once and are not refused. First contact
+    (and a ``reset``) counts as the end of a silence; the credit ends when frames come at
+    their own spacing again.
     """
 
     def __init__(
@@ -199,7 +201,8 @@ class KvhDecoder:
         self.max_rate_factor = max_rate_factor
         self._bucket_cap = max(2.0, self.rate_hz * burst_s)
         self._stall_cap = max(self._bucket_cap, self.rate_hz * stall_s)
-        self._tokens = self._bucket_cap
+        # first contact is like the end of a silence: what the socket buffered may come at once
+        self._tokens = self._stall_cap
         self._tokens_t: float | None = None
         self.dt = 1.0 / self.rate_hz
         self.sensor = sensor
@@ -222,7 +225,7 @@ class KvhDecoder:
         self._in_junk = False
         self._last_seq = None
         self._last_rx = None
-        self._tokens = self._bucket_cap
+        self._tokens = self._stall_cap
         self._tokens_t = None
         self.clock.reset()
 

@@ -307,3 +307,11 @@ def test_the_credit_of_a_silence_does_not_outlive_it() -> None:
     assert _feed_at(dec, range(2400, 2800), 12.0, 0.005) == 400
     out = _feed_at(dec, range(2800, 6800), 14.0, 0.0005)
     assert out <= 100 + 1.1 * 200 * 2.0 * 1.1 + 2
+
+
+def test_a_burst_at_first_contact_is_kept() -> None:
+    """The frames a socket buffered before the service first read it come at once."""
+    dec = KvhDecoder(200.0, "imu", max_rate_factor=1.1)
+    assert _feed_at(dec, range(0, 300), 5.0, 1e-6) == 300
+    assert _feed_at(dec, range(300, 500), 5.01, 0.005) == 200
+    assert dec.stats.dropped.get("over_rate", 0) == 0
