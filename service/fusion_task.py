@@ -45,16 +45,20 @@ class FusionStats:
     longest_step_s: float = 0.0
     longest_step_cpu_s: float = 0.0
     last_step_s: float = 0.0
-    # the slowest single sample (CPU time) and its kind, e.g. "GnssFix"
-    slowest_sample_s: float = 0.0
-    slowest_sample_kind: str = ""
     # the SLOWEST_KEPT slowest samples: (CPU s, kind, sample time), a min-heap
     slowest: list[tuple[float, str, float]] = field(default_factory=list)
 
+    @property
+    def slowest_sample_s(self) -> float:
+        """CPU time of the slowest single sample so far."""
+        return max(self.slowest)[0] if self.slowest else 0.0
+
+    @property
+    def slowest_sample_kind(self) -> str:
+        """Its kind, e.g. "GnssFix" ("" before any)."""
+        return max(self.slowest)[1] if self.slowest else ""
+
     def note_sample(self, cpu_s: float, kind: str, t: float) -> None:
-        if cpu_s > self.slowest_sample_s:
-            self.slowest_sample_s = cpu_s
-            self.slowest_sample_kind = kind
         if len(self.slowest) < SLOWEST_KEPT:
             heapq.heappush(self.slowest, (cpu_s, kind, t))
         elif cpu_s > self.slowest[0][0]:
