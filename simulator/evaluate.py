@@ -185,11 +185,15 @@ def _fmt(v: float, key: str) -> str:
     return f"{v:.2f}" if key.endswith("_mm") else f"{v:.3f}"
 
 
+def worst_axes(stats: dict[str, Any], stat: str) -> tuple[float, float]:
+    """(worst of X, Y, Z in mm, worst of yaw, pitch, roll in degrees) of one RMS kind."""
+    vals = stats[stat]
+    return max(vals[k] for k in KEYS[:3]), max(vals[k] for k in KEYS[3:])
+
+
 def _verdict(body: str, stats: dict[str, Any]) -> str:
     req_mm, req_deg = REQUIREMENT[body]
-    tot = stats["rms_total"]
-    worst_mm = max(tot[k] for k in KEYS[:3])
-    worst_deg = max(tot[k] for k in KEYS[3:])
+    worst_mm, worst_deg = worst_axes(stats, "rms_total")
     if not (math.isfinite(worst_mm) and math.isfinite(worst_deg)):
         return "no estimates in this phase"
     ok = worst_mm <= req_mm and worst_deg <= req_deg
@@ -254,12 +258,6 @@ def markdown(
 
 
 # ------------------------------------------------------------------------------ Monte Carlo
-
-
-def worst_axes(stats: dict[str, Any], stat: str) -> tuple[float, float]:
-    """(worst of X, Y, Z in mm, worst of yaw, pitch, roll in degrees) of one RMS kind."""
-    vals = stats[stat]
-    return max(vals[k] for k in KEYS[:3]), max(vals[k] for k in KEYS[3:])
 
 
 def run_verdicts(
