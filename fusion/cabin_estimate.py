@@ -17,7 +17,14 @@ from numpy.typing import NDArray
 
 from fusion import earth
 from fusion.alignment import sigma_ypr
-from fusion.rotation import QuatT, mat_from_quat, quat_from_mat, quat_mult_t, ypr_from_mat
+from fusion.rotation import (
+    QuatT,
+    mat_from_quat,
+    mat_from_quat_t,
+    quat_from_mat,
+    quat_mult_t,
+    ypr_from_mat,
+)
 from fusion.types import Mode, NavEstimate
 
 Array = NDArray[np.float64]
@@ -96,16 +103,7 @@ class CabinPoseBuilder:
         t, mode, lat, lon, h, ve, vn, vu, q_ni, omega, q_Fn, sig_pos, sig_att, src, last = snap
         q_Fi = quat_mult_t(q_Fn, q_ni)
         q_Fc = quat_mult_t(q_Fi, self._q_ic)
-        w, x, y, z = q_Fi
-        c00 = 1.0 - 2.0 * (y * y + z * z)
-        c01 = 2.0 * (x * y - w * z)
-        c02 = 2.0 * (x * z + w * y)
-        c10 = 2.0 * (x * y + w * z)
-        c11 = 1.0 - 2.0 * (x * x + z * z)
-        c12 = 2.0 * (y * z - w * x)
-        c20 = 2.0 * (x * z - w * y)
-        c21 = 2.0 * (y * z + w * x)
-        c22 = 1.0 - 2.0 * (x * x + y * y)
+        (c00, c01, c02), (c10, c11, c12), (c20, c21, c22) = mat_from_quat_t(q_Fi)
         ox, oy, oz = self.origin_i
         px, py, pz = self.frame.geodetic_to_F_t(lat, lon, h)
         pos = (
