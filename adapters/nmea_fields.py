@@ -10,6 +10,7 @@ eight times faster than pynmeagps; the tests check both against gpsd.
 from __future__ import annotations
 
 import datetime as _dt
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -157,24 +158,14 @@ def _latlon(v: str, hemi: str, deg_digits: int, limit: float) -> float | None:
     return x
 
 
-# ddmmyy -> date, for the last few dates read (a receiver sends the same one all day)
-_DATES: dict[str, _dt.date] = {}
-
-
+@functools.lru_cache(maxsize=16)  # a receiver sends the same date all day
 def _date_ddmmyy(s: str) -> _dt.date | None:
-    d = _DATES.get(s)
-    if d is not None:
-        return d
     if not s:
         return None
     if len(s) != 6 or not s.isdigit():
         raise BadSentenceError("malformed")
     yy = int(s[4:6])
-    d = _dt.date(2000 + yy if yy < 80 else 1900 + yy, int(s[2:4]), int(s[0:2]))
-    if len(_DATES) >= 16:
-        _DATES.clear()
-    _DATES[s] = d
-    return d
+    return _dt.date(2000 + yy if yy < 80 else 1900 + yy, int(s[2:4]), int(s[0:2]))
 
 
 def check_frame(line: bytes) -> tuple[str, str, list[str]]:
