@@ -10,7 +10,8 @@ COPY fusion ./fusion
 COPY service ./service
 COPY simulator ./simulator
 COPY config ./config
-RUN pip install . && useradd --system --uid 10001 feednav \
+# the numerical kernels compile here, as root, into the installed package's cache
+RUN pip install . && (cd / && python -m fusion.jit) && useradd --system --uid 10001 feednav \
     && mkdir -p /var/lib/feednav/captures && chown -R feednav /var/lib/feednav
 USER feednav
 EXPOSE 8080

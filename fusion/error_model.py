@@ -22,6 +22,8 @@ import scipy.linalg
 from numpy.typing import NDArray
 
 from fusion import earth
+from fusion.earth import OMEGA_IE
+from fusion.jit import kernel
 
 Array = NDArray[np.float64]
 
@@ -102,11 +104,44 @@ def system_matrix(
     Mpv, Mpp; biases as first-order Gauss-Markov.
     """
     rm, rn = earth.radii(lat)
-    rmh, rnh = rm + h, rn + h
+    return system_matrix_kernel(
+        lat,
+        rm + h,
+        rn + h,
+        earth.gravity(lat, h),
+        float(vel_n[0]),
+        float(vel_n[1]),
+        float(vel_n[2]),
+        float(f_n[0]),
+        float(f_n[1]),
+        float(f_n[2]),
+        np.ascontiguousarray(mat_nb, dtype=np.float64),
+        -1.0 / spec.gyro_bias_tau,
+        -1.0 / spec.accel_bias_tau,
+    )
+
+
+@kernel
+def system_matrix_kernel(
+    lat: float,
+    rmh: float,
+    rnh: float,
+    g: float,
+    ve: float,
+    vn: float,
+    vu: float,
+    fx: float,
+    fy: float,
+    fz: float,
+    mat_nb: Array,
+    gb: float,
+    ab: float,
+) -> Array:
+    """``system_matrix`` on scalars: R_M + h, R_N + h, gravity, V^n, f^n, C_b^n and the bias
+    decay rates -1/tau (gyro, accelerometer)."""
     sl, cl = math.sin(lat), math.cos(lat)
     tl, secl = sl / cl, 1.0 / cl
-    ve, vn, vu = float(vel_n[0]), float(vel_n[1]), float(vel_n[2])
-    wie = earth.OMEGA_IE
+    wie = OMEGA_IE
     wx, wy, wz = -vn / rmh, wie * cl + ve / rnh, wie * sl + ve * tl / rnh  # w_in
     ux, uy, uz = wx, wy + wie * cl, wz + wie * sl  # w_ie + w_in
     F = np.zeros((N_STATES, N_STATES))
@@ -125,23 +160,20 @@ def system_matrix(
     F[2, 8] = -ve * tl / rnh2
     F[0:3, 9:12] = -mat_nb
     # dV row
-    fx, fy, fz = float(f_n[0]), float(f_n[1]), float(f_n[2])
     F[3, 1], F[3, 2] = -fz, fy
     F[4, 0], F[4, 2] = fz, -fx
     F[5, 0], F[5, 1] = -fy, fx
     Mav = F[0:3, 3:6].copy()
-    sv = np.array([[0.0, -vu, vn], [vu, 0.0, -ve], [-vn, ve, 0.0]])
-    F[3:6, 3:6] = sv @ Mav - np.array([[0.0, -uz, uy], [uz, 0.0, -ux], [-uy, ux, 0.0]])
-    M1 = np.array([[0.0, 0.0, 0.0], [-wie * sl, 0.0, 0.0], [wie * cl, 0.0, 0.0]])
-    M2 = np.array(
-        [
-            [0.0, 0.0, vn / rmh2],
-            [0.0, 0.0, -ve / rnh2],
-            [ve * secl * secl / rnh, 0.0, -ve * tl / rnh2],
-        ]
-    )
-    F[3:6, 6:9] = sv @ (2.0 * M1 + M2)
-    F[5, 8] += 2.0 * earth.gravity(lat, h) / math.sqrt(rmh * rnh)
+    sv = _skew3(ve, vn, vu)
+    F[3:6, 3:6] = sv @ Mav - _skew3(ux, uy, uz)
+    M = np.zeros((3, 3))  # 2 M1 + M2
+    M[0, 2] = vn / rmh2
+    M[1, 0] = -2.0 * wie * sl
+    M[1, 2] = -ve / rnh2
+    M[2, 0] = 2.0 * wie * cl + ve * secl * secl / rnh
+    M[2, 2] = -ve * tl / rnh2
+    F[3:6, 6:9] = sv @ M
+    F[5, 8] += 2.0 * g / math.sqrt(rmh * rnh)
     F[3:6, 12:15] = mat_nb
     # position row
     F[6, 4] = 1.0 / rmh
@@ -150,10 +182,20 @@ def system_matrix(
     F[6, 8] = -vn / rmh2
     F[7, 6] = ve * secl * tl / rnh
     F[7, 8] = -ve * secl / rnh2
-    gb, ab = -1.0 / spec.gyro_bias_tau, -1.0 / spec.accel_bias_tau
-    F[9, 9] = F[10, 10] = F[11, 11] = gb
-    F[12, 12] = F[13, 13] = F[14, 14] = ab
+    for i in range(9, 12):
+        F[i, i] = gb
+    for i in range(12, 15):
+        F[i, i] = ab
     return F
+
+
+@kernel
+def _skew3(x: float, y: float, z: float) -> Array:
+    m = np.zeros((3, 3))
+    m[0, 1], m[0, 2] = -z, y
+    m[1, 0], m[1, 2] = z, -x
+    m[2, 0], m[2, 1] = -y, x
+    return m
 
 
 def noise_matrix(spec: ImuErrorSpec) -> Array:
@@ -203,20 +245,19 @@ def discretize_van_loan(F: Array, Qc: Array, dt: float) -> tuple[Array, Array]:
     return Phi, 0.5 * (Qd + Qd.T)
 
 
+@kernel
 def discretize_series(F: Array, Qc: Array, dt: float) -> tuple[Array, Array]:
     """Second-order series: Phi = I + F dt + (F dt)^2/2, Qd to third order in dt.
 
     Accurate when ||F dt|| << 1 (the case for navigation errors over tens of milliseconds).
     """
+    n = F.shape[0]
     Fdt = F * dt
-    Phi = np.eye(F.shape[0]) + Fdt + 0.5 * (Fdt @ Fdt)
-    q = np.diagonal(Qc)
-    if np.count_nonzero(Qc) == np.count_nonzero(q):  # diagonal Qc: cheaper products
-        FQ = F * q[None, :]
-        FQF = FQ @ F.T
-    else:
-        FQ = F @ Qc
-        FQF = FQ @ F.T
+    Phi = np.eye(n) + Fdt + 0.5 * (Fdt @ Fdt)
+    q = np.diag(Qc)
+    diagonal = np.count_nonzero(Qc) == np.count_nonzero(q)
+    FQ = F * q.reshape((1, n)) if diagonal else F @ Qc  # diagonal Qc: cheaper products
+    FQF = FQ @ F.T
     Qd = Qc * dt + (FQ + FQ.T) * (0.5 * dt * dt) + FQF * (dt**3 / 3.0)
     return Phi, Qd
 

@@ -359,8 +359,7 @@ class InsFilter:
         if not math.isfinite(float(z.sum()) + float(H.sum()) + float(R.sum())):
             return UpdateResult(applied=False)
         P = self.P
-        PHt = P @ H.T
-        S = H @ PHt + R
+        PHt, S = kalman.innovation(P, H, R)
         blocks = meas.block_list()
         nis_vals = _block_nis(S, z, blocks)
         keep: list[int] = []
@@ -383,14 +382,9 @@ class InsFilter:
         if len(keep) < len(z):
             idx = np.array(keep)
             z, H, R = z[idx], H[idx], R[np.ix_(idx, idx)]
-            PHt = PHt[:, idx]
+            PHt = np.ascontiguousarray(PHt[:, idx])
             S = S[np.ix_(idx, idx)]
-        Sinv = np.linalg.inv(0.5 * (S + S.T))
-        K = PHt @ Sinv
-        dx = K @ z
-        IKH = _EYE - K @ H
-        Pn = IKH @ P @ IKH.T + K @ R @ K.T
-        self.P = 0.5 * (Pn + Pn.T)
+        dx, self.P, nis_total = kalman.joseph(P, PHt, S, H, R, z)
         self.p_version += 1
         self._feedback(dx)
         if self.recorder is not None:
@@ -401,7 +395,7 @@ class InsFilter:
             rejected=tuple(rej_names),
             nis=nis_map,
             dof=len(z),
-            nis_total=float(z @ Sinv @ z),
+            nis_total=nis_total,
             dx=dx,
         )
 

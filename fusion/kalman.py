@@ -15,6 +15,8 @@ import scipy.linalg
 import scipy.stats
 from numpy.typing import NDArray
 
+from fusion.jit import kernel
+
 Array = NDArray[np.float64]
 
 
@@ -58,6 +60,30 @@ def correct(P: Array, z: Array, H: Array, R: Array) -> Correction:
     return Correction(dx=dx, P=Pn, nis=float(z @ Sinv_z), S=S)
 
 
+@kernel
+def innovation(P: Array, H: Array, R: Array) -> tuple[Array, Array]:
+    """P H^T and the innovation covariance S = H P H^T + R."""
+    PHt = P @ H.T
+    return PHt, H @ PHt + R
+
+
+@kernel
+def joseph(
+    P: Array, PHt: Array, S: Array, H: Array, R: Array, z: Array
+) -> tuple[Array, Array, float]:
+    """The correction of ``correct`` from ``innovation``'s products, with S inverted directly
+    (S is at most a few tens of rows): dx, the Joseph-form posterior (symmetrised) and
+    z^T S^-1 z."""
+    Sinv = np.linalg.inv(0.5 * (S + S.T))
+    K = PHt @ Sinv
+    dx = K @ z
+    IKH = np.eye(P.shape[0]) - K @ H
+    Pn = IKH @ P @ IKH.T + K @ R @ K.T
+    return dx, 0.5 * (Pn + Pn.T), float((z @ Sinv) @ z)
+
+
+@kernel
 def predict(P: Array, Phi: Array, Qd: Array) -> Array:
+    """P+ = Phi P Phi^T + Qd, symmetrised."""
     Pn: Array = Phi @ P @ Phi.T + Qd
     return 0.5 * (Pn + Pn.T)

@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 
 from fusion import earth
 from fusion.error_model import DP, DV, N_STATES, PHI
+from fusion.jit import kernel
 from fusion.rotation import skew
 
 Array = NDArray[np.float64]
@@ -112,30 +113,16 @@ class AntennaPositions:
         names = [n for n in self.fixes if n in self.levers_b]
         if not names:
             return None
+        fixes = self.fixes
+        z, H = antenna_rows(
+            np.array([fixes[n][:3] for n in names]),
+            np.array([self.levers_b[n] for n in names]),
+            state.mat_nb,
+            state.mat_en(),
+            np.array(earth.geodetic_to_ecef_t(state.lat, state.lon, state.h)),
+            state.mat_pos_m(),
+        )
         k = len(names)
-        men = state.mat_en()
-        C = state.mat_nb
-        lev = np.array([self.levers_b[n] for n in names])  # (k, 3)
-        arms = lev @ C.T  # (k, 3) in n
-        g = np.array([self.fixes[n][:3] for n in names])  # (k, 3) lat, lon, h
-        sl, cl = np.sin(g[:, 0]), np.cos(g[:, 0])
-        rn = earth.A / np.sqrt(1.0 - earth.E2 * sl * sl)
-        meas = np.empty((k, 3))
-        meas[:, 0] = (rn + g[:, 2]) * cl * np.cos(g[:, 1])
-        meas[:, 1] = (rn + g[:, 2]) * cl * np.sin(g[:, 1])
-        meas[:, 2] = (rn * (1.0 - earth.E2) + g[:, 2]) * sl
-        r_imu = np.array(earth.geodetic_to_ecef_t(state.lat, state.lon, state.h))
-        z = ((r_imu - meas) @ men + arms).ravel()
-        H = np.zeros((3 * k, N_STATES))
-        Hv = H.reshape(k, 3, N_STATES)
-        # skew(arm) rows
-        Hv[:, 0, 1] = -arms[:, 2]
-        Hv[:, 0, 2] = arms[:, 1]
-        Hv[:, 1, 0] = arms[:, 2]
-        Hv[:, 1, 2] = -arms[:, 0]
-        Hv[:, 2, 0] = -arms[:, 1]
-        Hv[:, 2, 1] = arms[:, 0]
-        Hv[:, :, 6:9] = state.mat_pos_m()
         r = np.square(np.array([self.fixes[n][3] for n in names])).ravel()
         blocks = tuple((n, 3 * i, 3 * i + 3) for i, n in enumerate(names))
         v = self.velocity
@@ -146,6 +133,37 @@ class AntennaPositions:
             r = np.concatenate([r, [v.sigma**2, v.sigma**2]])
             blocks = (*blocks, (v.name, 3 * k, 3 * k + 2))
         return Measurement(z=z, H=H, R=np.diag(r), blocks=blocks)
+
+
+@kernel
+def antenna_rows(
+    geo: Array, lev: Array, C: Array, men: Array, r_imu: Array, mat_pos: Array
+) -> tuple[Array, Array]:
+    """Residuals (3k,) and H (3k, 15) of k antenna fixes.
+
+    ``geo``: (k, 3) measured latitude, longitude (rad), height (m); ``lev``: (k, 3) lever arms
+    in b; ``C``: C_b^n; ``men``: C_e^n columns as rows of ``earth.mat_en``; ``r_imu``: the IMU's
+    ECEF position; ``mat_pos``: ``NominalState.mat_pos_m``. Each antenna's rows are
+    z = C_e^n^T (r_imu - r_meas) + C_b^n lever, H = [skew(arm) 0 mat_pos 0 0].
+    """
+    k = geo.shape[0]
+    arms = lev @ C.T  # (k, 3) in n
+    sl, cl = np.sin(geo[:, 0]), np.cos(geo[:, 0])
+    rn = earth.A / np.sqrt(1.0 - earth.E2 * sl * sl)
+    meas = np.empty((k, 3))
+    meas[:, 0] = (rn + geo[:, 2]) * cl * np.cos(geo[:, 1])
+    meas[:, 1] = (rn + geo[:, 2]) * cl * np.sin(geo[:, 1])
+    meas[:, 2] = (rn * (1.0 - earth.E2) + geo[:, 2]) * sl
+    zk = (r_imu.reshape((1, 3)) - meas) @ men + arms
+    H = np.zeros((3 * k, N_STATES))
+    for i in range(k):
+        ax, ay, az = arms[i, 0], arms[i, 1], arms[i, 2]
+        r = 3 * i
+        H[r, 1], H[r, 2] = -az, ay  # skew(arm) rows
+        H[r + 1, 0], H[r + 1, 2] = az, -ax
+        H[r + 2, 0], H[r + 2, 1] = -ay, ax
+        H[r : r + 3, 6:9] = mat_pos
+    return zk.ravel(), H
 
 
 @dataclass

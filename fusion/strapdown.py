@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 
 from fusion import earth
+from fusion.jit import kernel
 from fusion.rotation import QuatT, Vec3T
 
 _OM = earth.OMEGA_IE
@@ -92,89 +93,142 @@ class Strapdown:
         """
         if abs(self.lat - self._cache_lat) > 1e-8 or abs(self.h - self._cache_h) > 0.05:
             self._refresh()
-        rmh, rnh, g, tL = self._rmh, self._rnh, self._g, self._tL
-        sL, cL = self._sL, self._cL
-        ve, vn, vu = self.ve, self.vn, self.vu
-        # rates in n
-        om = self._om
-        wie_n, wie_u = om * cL, om * sL
-        wen_e, wen_n, wen_u = -vn / rmh, ve / rnh, ve * tL / rnh
-        zx, zy, zz = wen_e * dt, (wie_n + wen_n) * dt, (wie_u + wen_u) * dt
-        ax, ay, az = dth
-        bx, by, bz = dv
         p = self.dth_prev
-        if p is None:
-            px = py = pz = 0.0
-            ux = uy = uz = 0.0
-        else:
-            px, py, pz = p
-            ux, uy, uz = self.dv_prev
-        # coning (one-plus-previous) rotation vector
-        c12 = 1.0 / 12.0
-        phx = ax + c12 * (py * az - pz * ay)
-        phy = ay + c12 * (pz * ax - px * az)
-        phz = az + c12 * (px * ay - py * ax)
-        # rotation compensation + sculling
-        sx = bx + 0.5 * (ay * bz - az * by) + c12 * (py * bz - pz * by + uy * az - uz * ay)
-        sy = by + 0.5 * (az * bx - ax * bz) + c12 * (pz * bx - px * bz + uz * ax - ux * az)
-        sz = bz + 0.5 * (ax * by - ay * bx) + c12 * (px * by - py * bx + ux * ay - uy * ax)
+        (self.lat, self.lon, self.h, self.ve, self.vn, self.vu, self.q, f) = step_kernel(
+            self.lat,
+            self.lon,
+            self.h,
+            self.ve,
+            self.vn,
+            self.vu,
+            self.q,
+            _ZERO3 if p is None else p,
+            _ZERO3 if p is None else self.dv_prev,
+            dth,
+            dv,
+            dt,
+            self._rmh,
+            self._rnh,
+            self._g,
+            self._tL,
+            self._sL,
+            self._cL,
+            self._om,
+        )
         self.dth_prev = dth
         self.dv_prev = dv
-        # C_b^n dv_b
-        qw, qx, qy, qz = self.q
-        c00 = 1.0 - 2.0 * (qy * qy + qz * qz)
-        c01 = 2.0 * (qx * qy - qw * qz)
-        c02 = 2.0 * (qx * qz + qw * qy)
-        c10 = 2.0 * (qx * qy + qw * qz)
-        c11 = 1.0 - 2.0 * (qx * qx + qz * qz)
-        c12_ = 2.0 * (qy * qz - qw * qx)
-        c20 = 2.0 * (qx * qz - qw * qy)
-        c21 = 2.0 * (qy * qz + qw * qx)
-        c22 = 1.0 - 2.0 * (qx * qx + qy * qy)
-        fx = c00 * sx + c01 * sy + c02 * sz
-        fy = c10 * sx + c11 * sy + c12_ * sz
-        fz = c20 * sx + c21 * sy + c22 * sz
-        fx, fy, fz = (
-            fx - 0.5 * (zy * fz - zz * fy),
-            fy - 0.5 * (zz * fx - zx * fz),
-            fz - 0.5 * (zx * fy - zy * fx),
-        )
-        # Coriolis and gravity: (2 w_ie + w_en) x V
-        wx, wy, wz = wen_e, 2.0 * wie_n + wen_n, 2.0 * wie_u + wen_u
-        cx = wy * vu - wz * vn
-        cy = wz * ve - wx * vu
-        cz = wx * vn - wy * ve
-        ve2 = ve + fx - cx * dt
-        vn2 = vn + fy - cy * dt
-        vu2 = vu + fz + (-g - cz) * dt
-        # position with the mean velocity
-        self.lat += 0.5 * (vn + vn2) * dt / rmh
-        self.lon += 0.5 * (ve + ve2) * dt / (rnh * cL)
-        self.h += 0.5 * (vu + vu2) * dt
-        self.ve, self.vn, self.vu = ve2, vn2, vu2
-        # attitude: q(-zeta) ⊗ q ⊗ q(phi)
-        a2 = phx * phx + phy * phy + phz * phz
-        if a2 < 1e-10:
-            cb = 1.0 - a2 / 8.0
-            sb = 0.5 - a2 / 48.0
-        else:
-            an = math.sqrt(a2)
-            cb = math.cos(0.5 * an)
-            sb = math.sin(0.5 * an) / an
-        rw, rx, ry, rz = cb, sb * phx, sb * phy, sb * phz
-        tw = qw * rw - qx * rx - qy * ry - qz * rz
-        tx = qw * rx + qx * rw + qy * rz - qz * ry
-        ty = qw * ry - qx * rz + qy * rw + qz * rx
-        tz = qw * rz + qx * ry - qy * rx + qz * rw
-        z2 = zx * zx + zy * zy + zz * zz
-        lw = 1.0 - z2 / 8.0
-        ls = -(0.5 - z2 / 48.0)
-        lx, ly, lz = ls * zx, ls * zy, ls * zz
-        nw = lw * tw - lx * tx - ly * ty - lz * tz
-        nx = lw * tx + lx * tw + ly * tz - lz * ty
-        ny = lw * ty - lx * tz + ly * tw + lz * tx
-        nz = lw * tz + lx * ty - ly * tx + lz * tw
-        inv = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-        self.q = (nw * inv, nx * inv, ny * inv, nz * inv)
         self.t += dt
-        return (fx, fy, fz)
+        return f
+
+
+_ZERO3: Vec3T = (0.0, 0.0, 0.0)
+
+
+@kernel
+def step_kernel(
+    lat: float,
+    lon: float,
+    h: float,
+    ve: float,
+    vn: float,
+    vu: float,
+    q: QuatT,
+    dth_prev: Vec3T,
+    dv_prev: Vec3T,
+    dth: Vec3T,
+    dv: Vec3T,
+    dt: float,
+    rmh: float,
+    rnh: float,
+    g: float,
+    tL: float,
+    sL: float,
+    cL: float,
+    om: float,
+) -> tuple[float, float, float, float, float, float, QuatT, Vec3T]:
+    """One strapdown interval (the module docstring's equations) on plain scalars.
+
+    Returns latitude, longitude, height, V_E, V_N, V_U, q_nb and the specific-force
+    increment in n. ``dth_prev``/``dv_prev`` are zero on the first interval.
+    """
+    # rates in n
+    wie_n, wie_u = om * cL, om * sL
+    wen_e, wen_n, wen_u = -vn / rmh, ve / rnh, ve * tL / rnh
+    zx, zy, zz = wen_e * dt, (wie_n + wen_n) * dt, (wie_u + wen_u) * dt
+    ax, ay, az = dth
+    bx, by, bz = dv
+    px, py, pz = dth_prev
+    ux, uy, uz = dv_prev
+    # coning (one-plus-previous) rotation vector
+    c12 = 1.0 / 12.0
+    phx = ax + c12 * (py * az - pz * ay)
+    phy = ay + c12 * (pz * ax - px * az)
+    phz = az + c12 * (px * ay - py * ax)
+    # rotation compensation + sculling
+    sx = bx + 0.5 * (ay * bz - az * by) + c12 * (py * bz - pz * by + uy * az - uz * ay)
+    sy = by + 0.5 * (az * bx - ax * bz) + c12 * (pz * bx - px * bz + uz * ax - ux * az)
+    sz = bz + 0.5 * (ax * by - ay * bx) + c12 * (px * by - py * bx + ux * ay - uy * ax)
+    # C_b^n dv_b
+    qw, qx, qy, qz = q
+    c00 = 1.0 - 2.0 * (qy * qy + qz * qz)
+    c01 = 2.0 * (qx * qy - qw * qz)
+    c02 = 2.0 * (qx * qz + qw * qy)
+    c10 = 2.0 * (qx * qy + qw * qz)
+    c11 = 1.0 - 2.0 * (qx * qx + qz * qz)
+    c12_ = 2.0 * (qy * qz - qw * qx)
+    c20 = 2.0 * (qx * qz - qw * qy)
+    c21 = 2.0 * (qy * qz + qw * qx)
+    c22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    fx = c00 * sx + c01 * sy + c02 * sz
+    fy = c10 * sx + c11 * sy + c12_ * sz
+    fz = c20 * sx + c21 * sy + c22 * sz
+    fx, fy, fz = (
+        fx - 0.5 * (zy * fz - zz * fy),
+        fy - 0.5 * (zz * fx - zx * fz),
+        fz - 0.5 * (zx * fy - zy * fx),
+    )
+    # Coriolis and gravity: (2 w_ie + w_en) x V
+    wx, wy, wz = wen_e, 2.0 * wie_n + wen_n, 2.0 * wie_u + wen_u
+    cx = wy * vu - wz * vn
+    cy = wz * ve - wx * vu
+    cz = wx * vn - wy * ve
+    ve2 = ve + fx - cx * dt
+    vn2 = vn + fy - cy * dt
+    vu2 = vu + fz + (-g - cz) * dt
+    # position with the mean velocity
+    lat2 = lat + 0.5 * (vn + vn2) * dt / rmh
+    lon2 = lon + 0.5 * (ve + ve2) * dt / (rnh * cL)
+    h2 = h + 0.5 * (vu + vu2) * dt
+    # attitude: q(-zeta) ⊗ q ⊗ q(phi)
+    a2 = phx * phx + phy * phy + phz * phz
+    if a2 < 1e-10:
+        cb = 1.0 - a2 / 8.0
+        sb = 0.5 - a2 / 48.0
+    else:
+        an = math.sqrt(a2)
+        cb = math.cos(0.5 * an)
+        sb = math.sin(0.5 * an) / an
+    rw, rx, ry, rz = cb, sb * phx, sb * phy, sb * phz
+    tw = qw * rw - qx * rx - qy * ry - qz * rz
+    tx = qw * rx + qx * rw + qy * rz - qz * ry
+    ty = qw * ry - qx * rz + qy * rw + qz * rx
+    tz = qw * rz + qx * ry - qy * rx + qz * rw
+    z2 = zx * zx + zy * zy + zz * zz
+    lw = 1.0 - z2 / 8.0
+    ls = -(0.5 - z2 / 48.0)
+    lx, ly, lz = ls * zx, ls * zy, ls * zz
+    nw = lw * tw - lx * tx - ly * ty - lz * tz
+    nx = lw * tx + lx * tw + ly * tz - lz * ty
+    ny = lw * ty - lx * tz + ly * tw + lz * tx
+    nz = lw * tz + lx * ty - ly * tx + lz * tw
+    inv = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+    return (
+        lat2,
+        lon2,
+        h2,
+        ve2,
+        vn2,
+        vu2,
+        (nw * inv, nx * inv, ny * inv, nz * inv),
+        (fx, fy, fz),
+    )

@@ -26,6 +26,7 @@ from api_schema.config import FeedNavConfig, Sensor
 from api_schema.health import Health, NavigatorHealth, SensorHealth
 from api_schema.keys import Keys
 from api_schema.pose import Pose
+from fusion import jit
 from fusion.types import Mode, NavEstimate, NavStatus, WeatherSample
 from service.api import make_app, wrap
 from service.bus import ZenohBus
@@ -466,8 +467,12 @@ class Service:
                 path, redacted(cfg), cfg.capture.flush_interval_s, cfg.capture.fsync
             )
             self._tasks.append(asyncio.create_task(self._capture_sync_loop(self.capture)))
-        self._tasks.append(asyncio.create_task(self.fusion.run(), name="fusion"))
         await self._start_http()
+        # the numerical kernels compile (first run of a checkout) or load from their cache
+        # before any sample needs them; the HTTP server answers meanwhile
+        took = await asyncio.to_thread(jit.warm_up)
+        log.info("fusion kernels ready in %.1f s (compiled: %s)", took, jit.COMPILED)
+        self._tasks.append(asyncio.create_task(self.fusion.run(), name="fusion"))
         # sensors first: the navigators align while a client still waits for its router
         await self.links.start()
         self._tasks.append(asyncio.create_task(self._watchdog(), name="watchdog"))

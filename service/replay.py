@@ -54,12 +54,9 @@ class ReplayResult:
         return d
 
 
-def csv_row(e: NavEstimate) -> list[str]:
-    return [
-        repr(float(e.t)),
-        *(repr(float(v)) for v in e.pos_F),
-        *(repr(float(v)) for v in e.ypr_deg),
-    ]
+def csv_row(e: NavEstimate) -> list[float]:
+    """t, position in F, yaw/pitch/roll in degrees, as floats (csv writes each as its repr)."""
+    return [float(e.t), *map(float, e.pos_F), *map(float, e.ypr_deg)]
 
 
 def replay_capture(

@@ -1,0 +1,71 @@
+"""Compilation of the hot numerical kernels with numba, when numba is there.
+
+``kernel`` marks a function written in the subset of Python and numpy that numba compiles
+(scalars, tuples, contiguous float arrays, ``@``). With numba installed it is compiled on
+first call in nopython mode and cached beside its module (``__pycache__``), so a process
+pays the compilation once per source change, not per start. Without numba, or with
+``NUMBA_DISABLE_JIT=1`` in the environment (numba's own switch), the same source runs as
+plain Python: slower, with the same results to rounding.
+
+A kernel compiles once per argument-type signature. The callers pass float64 scalars,
+tuples of float64 and C-contiguous float64 arrays only, and ``warm_up`` calls every kernel
+once with those types: the service runs it before it opens its sensors, so no sample waits
+for the compiler (a fresh checkout compiles in about 12 s, later starts load the cache in
+well under one).
+
+Each kernel keeps its Python original as ``.py_func`` (numba's attribute; set here too when
+numba is absent), so tests can compare the two.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any, TypeVar, cast
+
+Fn = TypeVar("Fn", bound=Callable[..., Any])
+
+_numba: Any
+try:
+    import numba as _numba
+except ImportError:  # pragma: no cover - numba is a declared dependency
+    _numba = None
+
+COMPILED: bool = _numba is not None and not _numba.config.DISABLE_JIT
+
+
+def kernel(fn: Fn) -> Fn:
+    """Compile ``fn`` with ``numba.njit(cache=True)``, or return it unchanged."""
+    if _numba is None:
+        setattr(fn, "py_func", fn)  # noqa: B010 - the attribute numba's dispatchers carry
+        return fn
+    return cast(Fn, _numba.njit(cache=True, nogil=True)(fn))
+
+
+def warm_up() -> float:
+    """Compile (or load from the cache) every kernel for the types the navigators use;
+    returns the seconds it took. ``python -m fusion.jit`` runs it (set-up and CI do)."""
+    import numpy as np
+
+    from fusion import error_model, kalman, measurements, strapdown
+
+    t0 = time.perf_counter()
+    z3, q = (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0)
+    strapdown.step_kernel(0.4, 1.8, 1e3, 0.0, 0.0, 0.0, q, z3, z3, z3, z3, 0.005,
+                          6.4e6, 6.4e6, 9.8, 0.4, 0.4, 0.9, 7.3e-5)  # fmt: skip
+    eye3 = np.eye(3)
+    F = error_model.system_matrix_kernel(
+        0.4, 6.4e6, 6.4e6, 9.8, 0.0, 0.0, 0.0, 0.0, 0.0, 9.8, eye3, -1e-4, -1e-4
+    )
+    P = np.eye(error_model.N_STATES)
+    Phi, Qd = error_model.discretize_series(F, P * 1e-9, 0.05)
+    P = kalman.predict(P, Phi, Qd)
+    H, R = np.zeros((3, error_model.N_STATES)), np.eye(3)
+    PHt, S = kalman.innovation(P, H, R)
+    kalman.joseph(P, PHt, S, H, R, np.zeros(3))
+    measurements.antenna_rows(np.zeros((2, 3)), np.zeros((2, 3)), eye3, eye3, np.zeros(3), eye3)
+    return time.perf_counter() - t0
+
+
+if __name__ == "__main__":
+    print(f"fusion kernels ready in {warm_up():.1f} s (compiled: {COMPILED})")

@@ -1,0 +1,115 @@
+"""The compiled kernels give what their Python source gives (numba's ``py_func``), and the
+navigators' calls hit one compiled signature each (no recompilation mid-run)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from fusion import error_model, jit, kalman, measurements, strapdown
+from fusion.error_model import N_STATES
+from fusion.rotation import mat_from_quat, quat_from_ypr
+
+RNG = np.random.default_rng(7)
+
+
+def _spd(n: int, scale: float) -> np.ndarray:
+    a = RNG.normal(size=(n, n)) * scale
+    return a @ a.T + np.eye(n) * scale * scale
+
+
+def _both(fn, *args):  # type: ignore[no-untyped-def]
+    return fn(*args), fn.py_func(*args)
+
+
+def _close(a: object, b: object, rtol: float = 1e-12, atol: float = 0.0) -> None:
+    if isinstance(a, tuple):
+        assert isinstance(b, tuple) and len(a) == len(b)
+        for x, y in zip(a, b, strict=True):
+            _close(x, y, rtol, atol)
+    else:
+        assert_allclose(np.asarray(a), np.asarray(b), rtol=rtol, atol=atol)
+
+
+def test_warm_up_compiles_every_kernel() -> None:
+    took = jit.warm_up()
+    assert took >= 0.0
+    if jit.COMPILED:
+        for k in (
+            strapdown.step_kernel,
+            error_model.system_matrix_kernel,
+            error_model.discretize_series,
+            kalman.predict,
+            kalman.innovation,
+            kalman.joseph,
+            measurements.antenna_rows,
+        ):
+            assert k.signatures, k  # type: ignore[attr-defined]
+
+
+def test_strapdown_kernel_matches_its_source() -> None:
+    q = tuple(float(v) for v in quat_from_ypr(0.3, -0.1, 0.05))
+    for _ in range(20):
+        dth = tuple(float(v) for v in RNG.normal(scale=1e-3, size=3))
+        dv = tuple(float(v) for v in RNG.normal(scale=0.05, size=3))
+        prev = tuple(float(v) for v in RNG.normal(scale=1e-3, size=3))
+        args = (0.45, 1.86, 1050.0, 0.2, -0.1, 0.01, q, prev, prev, dth, dv, 0.005)
+        args += (6.36e6, 6.38e6, 9.79, 0.48, 0.44, 0.9, 7.29e-5)
+        got, ref = _both(strapdown.step_kernel, *args)
+        _close(got, ref, rtol=1e-13)
+
+
+def test_small_rotation_branch_of_the_strapdown_kernel() -> None:
+    """Below 1e-5 rad the quaternion of the rotation vector uses its series."""
+    z = (0.0, 0.0, 0.0)
+    got = strapdown.step_kernel(
+        0.45, 1.86, 1050.0, 0.0, 0.0, 0.0, (1.0, 0.0, 0.0, 0.0), z, z, (1e-7, 0.0, 0.0), z,
+        0.005, 6.36e6, 6.38e6, 9.79, 0.48, 0.44, 0.9, 0.0,
+    )  # fmt: skip
+    qw, qx, _, _ = got[6]
+    assert qx == pytest.approx(0.5e-7, rel=1e-9) and qw == pytest.approx(1.0, abs=1e-14)
+
+
+def test_error_model_kernels_match_their_source() -> None:
+    C = mat_from_quat(quat_from_ypr(1.2, 0.1, -0.2))
+    args = (0.449, 6.36e6 + 1000.0, 6.38e6 + 1000.0, 9.79, 0.3, -0.2, 0.05, 0.1, 0.2, 9.79, C)
+    got, ref = _both(error_model.system_matrix_kernel, *args, -1 / 3600, -1 / 1800)
+    _close(got, ref)
+    assert got[9, 9] == -1 / 3600 and got[14, 14] == -1 / 1800
+    Qc = np.diag(RNG.uniform(1e-12, 1e-8, N_STATES))
+    _close(*_both(error_model.discretize_series, got, Qc, 0.05), rtol=1e-12, atol=1e-30)
+    full = _spd(N_STATES, 1e-5)  # the non-diagonal branch
+    _close(*_both(error_model.discretize_series, got, full, 0.05), rtol=1e-10, atol=1e-22)
+
+
+def test_kalman_kernels_match_their_source_and_correct() -> None:
+    P = _spd(N_STATES, 1e-2)
+    Phi = np.eye(N_STATES) + RNG.normal(scale=1e-3, size=(N_STATES, N_STATES))
+    _close(*_both(kalman.predict, P, Phi, _spd(N_STATES, 1e-4)), rtol=1e-10)
+    H = RNG.normal(size=(5, N_STATES))
+    R = _spd(5, 0.1)
+    z = RNG.normal(size=5)
+    PHt, S = kalman.innovation(P, H, R)
+    _close((PHt, S), kalman.innovation.py_func(P, H, R), rtol=1e-12)  # type: ignore[attr-defined]
+    dx, Pn, nis = kalman.joseph(P, PHt, S, H, R, z)
+    dx_r, Pn_r, nis_r = kalman.joseph.py_func(P, PHt, S, H, R, z)  # type: ignore[attr-defined]
+    _close((dx, Pn), (dx_r, Pn_r), rtol=1e-9, atol=1e-18)
+    assert nis == pytest.approx(nis_r, rel=1e-10)
+    ref = kalman.correct(P, z, H, R)  # the Cholesky form of the same update
+    _close((dx, Pn), (ref.dx, ref.P), rtol=1e-7, atol=1e-15)
+    assert nis == pytest.approx(ref.nis, rel=1e-9)
+
+
+def test_antenna_rows_match_their_source() -> None:
+    geo = np.array([[0.4495, 1.8635, 1040.0 + i] for i in range(6)])
+    lev = RNG.normal(scale=3.0, size=(6, 3))
+    C = mat_from_quat(quat_from_ypr(0.7, 0.02, -0.01))
+    from fusion import earth
+
+    men = earth.mat_en(0.4495, 1.8635)
+    r_imu = np.array(earth.geodetic_to_ecef_t(0.4495, 1.8635, 1041.0))
+    mat_pos = np.diag([6.38e6 * math.cos(0.4495), 6.36e6, 1.0])
+    _close(*_both(measurements.antenna_rows, geo, lev, C, men, r_imu, mat_pos), rtol=1e-9)
