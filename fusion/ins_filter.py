@@ -50,6 +50,7 @@ from fusion.error_model import (
     system_matrix,
 )
 from fusion.history import NominalHistory
+from fusion.jit import kernel
 from fusion.measurements import MeasurementModel, NominalState
 from fusion.rotation import mat_from_quat
 from fusion.smoother import RtsRecorder
@@ -62,51 +63,57 @@ _EYE = np.eye(N_STATES)
 
 def _block_nis(S: Array, z: Array, blocks: tuple[tuple[str, int, int], ...]) -> list[float]:
     """NIS of each block on its own (closed form for blocks of 1 to 3 rows)."""
-    out: list[float] = []
-    Sl: list[list[float]] | None = None
-    zl = z.tolist()
-    for _, i0, i1 in blocks:
-        m = i1 - i0
-        if m > 3:
+    bounds = np.array([(i0, i1) for _, i0, i1 in blocks], dtype=np.int64)
+    out: list[float] = block_nis(S, z, bounds).tolist()
+    for k, (_, i0, i1) in enumerate(blocks):
+        if i1 - i0 > 3:
             zb = z[i0:i1]
             try:
-                out.append(float(zb @ np.linalg.solve(S[i0:i1, i0:i1], zb)))
+                out[k] = float(zb @ np.linalg.solve(S[i0:i1, i0:i1], zb))
             except np.linalg.LinAlgError:
-                out.append(math.inf)
-            continue
-        if Sl is None:
-            Sl = S.tolist()
-        out.append(_nis_small(Sl, zl, i0, m))
+                out[k] = math.inf
     return out
 
 
-def _nis_small(S: list[list[float]], z: list[float], i: int, m: int) -> float:
-    if m == 1:
-        s = S[i][i]
-        return z[i] * z[i] / s if s > 0.0 else math.inf
-    if m == 2:
-        a, b, d = S[i][i], S[i][i + 1], S[i + 1][i + 1]
-        det = a * d - b * b
-        if det <= 0.0:
-            return math.inf
-        x, y = z[i], z[i + 1]
-        return (d * x * x - 2.0 * b * x * y + a * y * y) / det
-    r0, r1, r2 = S[i], S[i + 1], S[i + 2]
-    a, b, c = r0[i], r0[i + 1], r0[i + 2]
-    d, e, f = r1[i + 1], r1[i + 2], r2[i + 2]
-    # inverse of the symmetric [[a b c] [b d e] [c e f]] by cofactors
-    A = d * f - e * e
-    B = c * e - b * f
-    C = b * e - c * d
-    det = a * A + b * B + c * C
-    if det <= 0.0:
-        return math.inf
-    D = a * f - c * c
-    E = b * c - a * e
-    G = a * d - b * b
-    x, y, w = z[i], z[i + 1], z[i + 2]
-    q = A * x * x + D * y * y + G * w * w + 2.0 * (B * x * y + C * x * w + E * y * w)
-    return q / det
+@kernel
+def block_nis(S: Array, z: Array, bounds: NDArray[np.int64]) -> Array:
+    """z_b^T S_bb^-1 z_b of the row blocks [i0, i1) in ``bounds`` of one to three rows; inf
+    where the block is not positive definite (its NIS would mean nothing, and a negative
+    one would pass the gate); NaN for longer blocks."""
+    out = np.empty(bounds.shape[0])
+    for k in range(bounds.shape[0]):
+        i, m = bounds[k, 0], bounds[k, 1] - bounds[k, 0]
+        if m == 1:
+            s = S[i, i]
+            out[k] = z[i] * z[i] / s if s > 0.0 else math.inf
+        elif m == 2:
+            a, b, d = S[i, i], S[i, i + 1], S[i + 1, i + 1]
+            det = a * d - b * b
+            if det <= 0.0 or a <= 0.0:  # Sylvester: not positive definite
+                out[k] = math.inf
+            else:
+                x, y = z[i], z[i + 1]
+                out[k] = (d * x * x - 2.0 * b * x * y + a * y * y) / det
+        elif m == 3:
+            a, b, c = S[i, i], S[i, i + 1], S[i, i + 2]
+            d, e, f = S[i + 1, i + 1], S[i + 1, i + 2], S[i + 2, i + 2]
+            # inverse of the symmetric [[a b c] [b d e] [c e f]] by cofactors
+            A = d * f - e * e
+            B = c * e - b * f
+            C = b * e - c * d
+            det = a * A + b * B + c * C
+            G = a * d - b * b
+            if det <= 0.0 or a <= 0.0 or G <= 0.0:  # Sylvester: not positive definite
+                out[k] = math.inf
+            else:
+                D = a * f - c * c
+                E = b * c - a * e
+                x, y, w = z[i], z[i + 1], z[i + 2]
+                q = A * x * x + D * y * y + G * w * w + 2.0 * (B * x * y + C * x * w + E * y * w)
+                out[k] = q / det
+        else:
+            out[k] = math.nan
+    return out
 
 
 @dataclass(frozen=True, slots=True)
@@ -402,7 +409,7 @@ class InsFilter:
     def _feedback(self, dx: Array) -> None:
         """Closed-loop correction: fold the error estimate into the nominal state."""
         sd = self.sd
-        px, py, pz = float(dx[0]), float(dx[1]), float(dx[2])
+        px, py, pz, dve, dvn, dvu, dlat, dlon, dh = dx[0:9].tolist()
         qw, qx, qy, qz = sd.q
         rw, rx, ry, rz = 1.0, 0.5 * px, 0.5 * py, 0.5 * pz
         nw = rw * qw - rx * qx - ry * qy - rz * qz
@@ -411,30 +418,17 @@ class InsFilter:
         nz = rw * qz + rx * qy - ry * qx + rz * qw
         inv = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
         sd.q = (nw * inv, nx * inv, ny * inv, nz * inv)
-        sd.ve -= float(dx[3])
-        sd.vn -= float(dx[4])
-        sd.vu -= float(dx[5])
-        sd.lat -= float(dx[6])
-        sd.lon -= float(dx[7])
-        sd.h -= float(dx[8])
+        sd.ve -= dve
+        sd.vn -= dvn
+        sd.vu -= dvu
+        sd.lat -= dlat
+        sd.lon -= dlon
+        sd.h -= dh
         self.gyro_bias = self.gyro_bias + dx[9:12]
         self.accel_bias = self.accel_bias + dx[12:15]
-        self._bg = tuple(float(x) for x in self.gyro_bias)
-        self._ba = tuple(float(x) for x in self.accel_bias)
-        self.history.push_correction(
-            (
-                sd.t,
-                px,
-                py,
-                pz,
-                float(dx[3]),
-                float(dx[4]),
-                float(dx[5]),
-                float(dx[6]),
-                float(dx[7]),
-                float(dx[8]),
-            )
-        )
+        self._bg = tuple(self.gyro_bias.tolist())
+        self._ba = tuple(self.accel_bias.tolist())
+        self.history.push_correction((sd.t, px, py, pz, dve, dvn, dvu, dlat, dlon, dh))
 
     # -- smoothing -----------------------------------------------------------------------
     def _state_tuple(self) -> tuple[float, ...]:

@@ -47,7 +47,7 @@ def warm_up() -> float:
     returns the seconds it took. ``python -m fusion.jit`` runs it (set-up and CI do)."""
     import numpy as np
 
-    from fusion import error_model, kalman, measurements, strapdown
+    from fusion import error_model, ins_filter, kalman, measurements, stewart_imu, strapdown
 
     t0 = time.perf_counter()
     z3, q = (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0)
@@ -63,7 +63,9 @@ def warm_up() -> float:
     H, R = np.zeros((3, error_model.N_STATES)), np.eye(3)
     PHt, S = kalman.innovation(P, H, R)
     kalman.joseph(P, PHt, S, H, R, np.zeros(3))
-    measurements.antenna_rows(np.zeros((2, 3)), np.zeros((2, 3)), eye3, eye3, np.zeros(3), eye3)
+    stewart_imu.body_attitude_sigmas_deg(P, eye3, eye3)
+    ins_filter.block_nis(S, np.zeros(3), np.array([[0, 3]], dtype=np.int64))
+    measurements.antenna_rows(np.zeros((2, 3)), np.zeros((2, 3)), eye3, eye3, np.zeros(3), eye3, 2)
     return time.perf_counter() - t0
 
 

@@ -113,33 +113,36 @@ class AntennaPositions:
         names = [n for n in self.fixes if n in self.levers_b]
         if not names:
             return None
-        fixes = self.fixes
+        fixes = [self.fixes[n] for n in names]
+        v = self.velocity
+        extra = 0 if v is None else 2
         z, H = antenna_rows(
-            np.array([fixes[n][:3] for n in names]),
+            np.array([f[:3] for f in fixes]),
             np.array([self.levers_b[n] for n in names]),
             state.mat_nb,
             state.mat_en(),
             np.array(earth.geodetic_to_ecef_t(state.lat, state.lon, state.h)),
             state.mat_pos_m(),
+            extra,
         )
         k = len(names)
-        r = np.square(np.array([self.fixes[n][3] for n in names])).ravel()
+        r = np.empty(3 * k + extra)
+        r[: 3 * k] = np.array([f[3] for f in fixes]).ravel()
         blocks = tuple((n, 3 * i, 3 * i + 3) for i, n in enumerate(names))
-        v = self.velocity
         if v is not None:
-            zv, Hv_ = v.rows(state)
-            z = np.concatenate([z, zv])
-            H = np.vstack([H, Hv_])
-            r = np.concatenate([r, [v.sigma**2, v.sigma**2]])
+            z[3 * k :], H[3 * k :] = v.rows(state)
+            r[3 * k :] = v.sigma
             blocks = (*blocks, (v.name, 3 * k, 3 * k + 2))
+        r *= r
         return Measurement(z=z, H=H, R=np.diag(r), blocks=blocks)
 
 
 @kernel
 def antenna_rows(
-    geo: Array, lev: Array, C: Array, men: Array, r_imu: Array, mat_pos: Array
+    geo: Array, lev: Array, C: Array, men: Array, r_imu: Array, mat_pos: Array, extra: int
 ) -> tuple[Array, Array]:
-    """Residuals (3k,) and H (3k, 15) of k antenna fixes.
+    """Residuals (3k + extra,) and H (3k + extra, 15) of k antenna fixes (the ``extra`` rows
+    at the end are zero, for the caller to fill).
 
     ``geo``: (k, 3) measured latitude, longitude (rad), height (m); ``lev``: (k, 3) lever arms
     in b; ``C``: C_b^n; ``men``: C_e^n columns as rows of ``earth.mat_en``; ``r_imu``: the IMU's
@@ -155,7 +158,9 @@ def antenna_rows(
     meas[:, 1] = (rn + geo[:, 2]) * cl * np.sin(geo[:, 1])
     meas[:, 2] = (rn * (1.0 - earth.E2) + geo[:, 2]) * sl
     zk = (r_imu.reshape((1, 3)) - meas) @ men + arms
-    H = np.zeros((3 * k, N_STATES))
+    z = np.zeros(3 * k + extra)
+    z[: 3 * k] = zk.ravel()
+    H = np.zeros((3 * k + extra, N_STATES))
     for i in range(k):
         ax, ay, az = arms[i, 0], arms[i, 1], arms[i, 2]
         r = 3 * i
@@ -163,7 +168,7 @@ def antenna_rows(
         H[r + 1, 0], H[r + 1, 2] = az, -ax
         H[r + 2, 0], H[r + 2, 1] = -ay, ax
         H[r : r + 3, 6:9] = mat_pos
-    return zk.ravel(), H
+    return z, H
 
 
 @dataclass

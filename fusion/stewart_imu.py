@@ -19,6 +19,7 @@ from fusion.earth import FastFrame
 from fusion.earth import radii as earth_radii
 from fusion.error_model import initial_covariance
 from fusion.ins_filter import InsFilter, InsFilterConfig
+from fusion.jit import kernel
 from fusion.rotation import mat_from_quat, mat_from_ypr, quat_from_mat
 from fusion.stewart_config import StewartNavigatorConfig
 from fusion.types import Vec3
@@ -87,11 +88,23 @@ class PlatformImu:
         sp = f.sigma_pos_m()
         if var_corr is not None:
             sp = np.sqrt(sp**2 + var_corr)
-        # attitude covariance about the body axes: yaw about z, pitch about x, roll about y
-        mat_ns = f.mat_nb @ self.mat_si.T
-        pb = mat_ns.T @ f.P[0:3, 0:3] @ mat_ns
-        d = np.degrees(np.sqrt(np.maximum(np.diag(pb), 0.0)))
-        return (float(sp[0]), float(sp[1]), float(sp[2])), (float(d[2]), float(d[0]), float(d[1]))
+        return (float(sp[0]), float(sp[1]), float(sp[2])), body_attitude_sigmas_deg(
+            f.P, f.mat_nb, self.mat_si
+        )
+
+
+@kernel
+def body_attitude_sigmas_deg(P: Array, mat_nb: Array, mat_si: Array) -> Vec3:
+    """1-sigma attitude (yaw about z, pitch about x, roll about y; deg) of the body whose
+    axes are C_n^s = C_b^n C_s^i^T, from the misalignment block of ``P``: the diagonal of
+    C^T P_phi C."""
+    var = np.zeros(3)
+    p_phi = np.ascontiguousarray(P[0:3, 0:3])
+    for j in range(3):
+        c = mat_nb @ np.ascontiguousarray(mat_si[j, :])  # column j of C_b^n C_s^i^T
+        var[j] = c @ (p_phi @ c)
+    d = np.degrees(np.sqrt(np.maximum(var, 0.0)))
+    return (d[2], d[0], d[1])
 
 
 def floor_position(f: InsFilter, var_m2: Array, var_vel: float = 0.0, var_att: float = 0.0) -> None:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from fusion import error_model, jit, kalman, measurements, strapdown
+from fusion import error_model, ins_filter, jit, kalman, measurements, stewart_imu, strapdown
 from fusion.error_model import N_STATES
 from fusion.rotation import mat_from_quat, quat_from_ypr
 
@@ -46,6 +46,8 @@ def test_warm_up_compiles_every_kernel() -> None:
             kalman.innovation,
             kalman.joseph,
             measurements.antenna_rows,
+            ins_filter.block_nis,
+            stewart_imu.body_attitude_sigmas_deg,
         ):
             assert k.signatures, k  # type: ignore[attr-defined]
 
@@ -112,4 +114,34 @@ def test_antenna_rows_match_their_source() -> None:
     men = earth.mat_en(0.4495, 1.8635)
     r_imu = np.array(earth.geodetic_to_ecef_t(0.4495, 1.8635, 1041.0))
     mat_pos = np.diag([6.38e6 * math.cos(0.4495), 6.36e6, 1.0])
-    _close(*_both(measurements.antenna_rows, geo, lev, C, men, r_imu, mat_pos), rtol=1e-9)
+    for extra in (0, 2):
+        got = _both(measurements.antenna_rows, geo, lev, C, men, r_imu, mat_pos, extra)
+        _close(*got, rtol=1e-9)
+        assert got[0][0].shape == (18 + extra,) and not got[0][1][18:].any()
+
+
+def test_block_nis_matches_a_direct_solve() -> None:
+    S = _spd(9, 0.3)
+    z = RNG.normal(size=9)
+    blocks = (("a", 0, 1), ("b", 1, 3), ("c", 3, 6), ("d", 6, 9))
+    got = ins_filter._block_nis(S, z, blocks)
+    for (_, i0, i1), v in zip(blocks, got, strict=True):
+        zb = z[i0:i1]
+        assert v == pytest.approx(float(zb @ np.linalg.solve(S[i0:i1, i0:i1], zb)), rel=1e-10)
+    bounds = np.array([(i0, i1) for _, i0, i1 in blocks], dtype=np.int64)
+    _close(*_both(ins_filter.block_nis, S, z, bounds))
+    long = ins_filter._block_nis(S, z, (("all", 0, 9),))  # past three rows: numpy's solve
+    assert long[0] == pytest.approx(float(z @ np.linalg.solve(S, z)), rel=1e-10)
+    bad = S.copy()
+    bad[1, 1] = bad[2, 2] = -1.0  # not positive definite: the block is refused
+    assert ins_filter._block_nis(bad, z, (("b", 1, 3),)) == [math.inf]
+
+
+def test_body_attitude_sigmas_are_the_rotated_covariance() -> None:
+    P = _spd(N_STATES, 1e-3)
+    C_nb = mat_from_quat(quat_from_ypr(0.4, 0.1, -0.3))
+    C_si = mat_from_quat(quat_from_ypr(-1.0, 0.2, 0.05))
+    got = stewart_imu.body_attitude_sigmas_deg(P, C_nb, C_si)
+    m = C_nb @ C_si.T
+    d = np.degrees(np.sqrt(np.diag(m.T @ P[0:3, 0:3] @ m)))
+    _close(got, (d[2], d[0], d[1]), rtol=1e-12)
