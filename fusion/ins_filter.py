@@ -37,6 +37,7 @@ from __future__ import annotations
 import math
 from collections import defaultdict
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -63,8 +64,10 @@ _EYE = np.eye(N_STATES)
 
 def _block_nis(S: Array, z: Array, blocks: tuple[tuple[str, int, int], ...]) -> list[float]:
     """NIS of each block on its own (closed form for blocks of 1 to 3 rows)."""
-    bounds = np.array([(i0, i1) for _, i0, i1 in blocks], dtype=np.int64)
+    bounds, longest = _bounds(blocks)
     out: list[float] = block_nis(S, z, bounds).tolist()
+    if longest <= 3:
+        return out
     for k, (_, i0, i1) in enumerate(blocks):
         if i1 - i0 > 3:
             zb = z[i0:i1]
@@ -73,6 +76,14 @@ def _block_nis(S: Array, z: Array, blocks: tuple[tuple[str, int, int], ...]) -> 
             except np.linalg.LinAlgError:
                 out[k] = math.inf
     return out
+
+
+@lru_cache(maxsize=64)
+def _bounds(blocks: tuple[tuple[str, int, int], ...]) -> tuple[NDArray[np.int64], int]:
+    """The blocks' [i0, i1) rows as an array for ``block_nis``, and the longest block's rows
+    (a model's blocks repeat from one measurement to the next)."""
+    bounds = np.array([(i0, i1) for _, i0, i1 in blocks], dtype=np.int64).reshape(-1, 2)
+    return bounds, max((i1 - i0 for _, i0, i1 in blocks), default=0)
 
 
 @kernel
@@ -358,15 +369,10 @@ class InsFilter:
         meas = model.evaluate(st)
         if meas is None:
             return UpdateResult(applied=False)
-        H = meas.H
-        lag = self.sd.t - t
-        if lag > 1e-6:
-            H = H - (H @ self.F_last) * lag
-        z, R = meas.z, meas.R
-        if not math.isfinite(float(z.sum()) + float(H.sum()) + float(R.sum())):
+        z, R, P = meas.z, meas.R, self.P
+        H, PHt, S, finite = kalman.innovation(P, meas.H, R, z, self.F_last, self.sd.t - t)
+        if not finite:
             return UpdateResult(applied=False)
-        P = self.P
-        PHt, S = kalman.innovation(P, H, R)
         blocks = meas.block_list()
         nis_vals = _block_nis(S, z, blocks)
         keep: list[int] = []

@@ -61,11 +61,12 @@ def warm_up() -> float:
     Phi, Qd = error_model.discretize_series(F, P * 1e-9, 0.05)
     P = kalman.predict(P, Phi, Qd)
     H, R = np.zeros((3, error_model.N_STATES)), np.eye(3)
-    PHt, S = kalman.innovation(P, H, R)
+    H, PHt, S, _ = kalman.innovation(P, H, R, np.zeros(3), F, 0.1)
     kalman.joseph(P, PHt, S, H, R, np.zeros(3))
     stewart_imu.body_attitude_sigmas_deg(P, eye3, eye3)
     ins_filter.block_nis(S, np.zeros(3), np.array([[0, 3]], dtype=np.int64))
-    measurements.antenna_rows(np.zeros((2, 3)), np.zeros((2, 3)), eye3, eye3, np.zeros(3), eye3, 2)
+    a2 = np.zeros((2, 3))
+    measurements.antenna_rows(a2, a2, a2 + 0.01, eye3, eye3, np.zeros(3), eye3, 2, 0.01)
     return time.perf_counter() - t0
 
 

@@ -61,10 +61,16 @@ def correct(P: Array, z: Array, H: Array, R: Array) -> Correction:
 
 
 @kernel
-def innovation(P: Array, H: Array, R: Array) -> tuple[Array, Array]:
-    """P H^T and the innovation covariance S = H P H^T + R."""
+def innovation(
+    P: Array, H: Array, R: Array, z: Array, F: Array, lag: float
+) -> tuple[Array, Array, Array, bool]:
+    """H back-dated by ``lag`` seconds to the state now (H - H F lag, F the system matrix;
+    none below a microsecond), P H^T, S = H P H^T + R, and whether z, H and R are finite."""
+    if lag > 1e-6:
+        H = H - (H @ F) * lag
+    finite = bool(np.isfinite(z.sum() + H.sum() + R.sum()))
     PHt = P @ H.T
-    return PHt, H @ PHt + R
+    return H, PHt, H @ PHt + R, finite
 
 
 @kernel

@@ -116,38 +116,46 @@ class AntennaPositions:
         fixes = [self.fixes[n] for n in names]
         v = self.velocity
         extra = 0 if v is None else 2
-        z, H = antenna_rows(
+        z, H, R = antenna_rows(
             np.array([f[:3] for f in fixes]),
             np.array([self.levers_b[n] for n in names]),
+            np.array([f[3] for f in fixes], dtype=np.float64).reshape(-1, 3),
             state.mat_nb,
             state.mat_en(),
             np.array(earth.geodetic_to_ecef_t(state.lat, state.lon, state.h)),
             state.mat_pos_m(),
             extra,
+            0.0 if v is None else v.sigma,
         )
         k = len(names)
-        r = np.empty(3 * k + extra)
-        r[: 3 * k] = np.array([f[3] for f in fixes]).ravel()
         blocks = tuple((n, 3 * i, 3 * i + 3) for i, n in enumerate(names))
         if v is not None:
             z[3 * k :], H[3 * k :] = v.rows(state)
-            r[3 * k :] = v.sigma
             blocks = (*blocks, (v.name, 3 * k, 3 * k + 2))
-        r *= r
-        return Measurement(z=z, H=H, R=np.diag(r), blocks=blocks)
+        return Measurement(z=z, H=H, R=R, blocks=blocks)
 
 
 @kernel
 def antenna_rows(
-    geo: Array, lev: Array, C: Array, men: Array, r_imu: Array, mat_pos: Array, extra: int
-) -> tuple[Array, Array]:
-    """Residuals (3k + extra,) and H (3k + extra, 15) of k antenna fixes (the ``extra`` rows
-    at the end are zero, for the caller to fill).
+    geo: Array,
+    lev: Array,
+    sig: Array,
+    C: Array,
+    men: Array,
+    r_imu: Array,
+    mat_pos: Array,
+    extra: int,
+    extra_sigma: float,
+) -> tuple[Array, Array, Array]:
+    """Residuals (3k + extra,), H (3k + extra, 15) and the diagonal R of k antenna fixes; the
+    ``extra`` rows at the end are zero in z and H, for the caller to fill, with 1-sigma
+    ``extra_sigma`` in R.
 
     ``geo``: (k, 3) measured latitude, longitude (rad), height (m); ``lev``: (k, 3) lever arms
-    in b; ``C``: C_b^n; ``men``: C_e^n columns as rows of ``earth.mat_en``; ``r_imu``: the IMU's
-    ECEF position; ``mat_pos``: ``NominalState.mat_pos_m``. Each antenna's rows are
-    z = C_e^n^T (r_imu - r_meas) + C_b^n lever, H = [skew(arm) 0 mat_pos 0 0].
+    in b; ``sig``: (k, 3) the fixes' 1-sigma E, N, U (m); ``C``: C_b^n; ``men``:
+    ``earth.mat_en``; ``r_imu``: the IMU's ECEF position; ``mat_pos``:
+    ``NominalState.mat_pos_m``. Each antenna's rows are z = C_e^n^T (r_imu - r_meas) + C_b^n
+    lever, H = [skew(arm) 0 mat_pos 0 0].
     """
     k = geo.shape[0]
     arms = lev @ C.T  # (k, 3) in n
@@ -168,7 +176,9 @@ def antenna_rows(
         H[r + 1, 0], H[r + 1, 2] = az, -ax
         H[r + 2, 0], H[r + 2, 1] = -ay, ax
         H[r : r + 3, 6:9] = mat_pos
-    return z, H
+    var = np.full(3 * k + extra, extra_sigma * extra_sigma)
+    var[: 3 * k] = (sig * sig).ravel()
+    return z, H, np.diag(var)
 
 
 @dataclass

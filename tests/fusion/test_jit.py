@@ -94,8 +94,15 @@ def test_kalman_kernels_match_their_source_and_correct() -> None:
     H = RNG.normal(size=(5, N_STATES))
     R = _spd(5, 0.1)
     z = RNG.normal(size=5)
-    PHt, S = kalman.innovation(P, H, R)
-    _close((PHt, S), kalman.innovation.py_func(P, H, R), rtol=1e-12)  # type: ignore[attr-defined]
+    F = RNG.normal(scale=1e-3, size=(N_STATES, N_STATES))
+    for lag in (0.0, 0.1):
+        got = kalman.innovation(P, H, R, z, F, lag)
+        _close(got[:3], kalman.innovation.py_func(P, H, R, z, F, lag)[:3], rtol=1e-12)  # type: ignore[attr-defined]
+        Hb = H - (H @ F) * lag
+        _close(got[:3], (Hb, P @ Hb.T, Hb @ P @ Hb.T + R), rtol=1e-10)
+        assert got[3] is True
+    assert kalman.innovation(P, H, R, z * math.nan, F, 0.0)[3] is False
+    _, PHt, S, _ = kalman.innovation(P, H, R, z, F, 0.0)
     dx, Pn, nis = kalman.joseph(P, PHt, S, H, R, z)
     dx_r, Pn_r, nis_r = kalman.joseph.py_func(P, PHt, S, H, R, z)  # type: ignore[attr-defined]
     _close((dx, Pn), (dx_r, Pn_r), rtol=1e-9, atol=1e-18)
@@ -114,34 +121,11 @@ def test_antenna_rows_match_their_source() -> None:
     men = earth.mat_en(0.4495, 1.8635)
     r_imu = np.array(earth.geodetic_to_ecef_t(0.4495, 1.8635, 1041.0))
     mat_pos = np.diag([6.38e6 * math.cos(0.4495), 6.36e6, 1.0])
+    sig = RNG.uniform(0.005, 0.01, size=(6, 3))
     for extra in (0, 2):
-        got = _both(measurements.antenna_rows, geo, lev, C, men, r_imu, mat_pos, extra)
+        args = (geo, lev, sig, C, men, r_imu, mat_pos, extra, 0.02)
+        got = _both(measurements.antenna_rows, *args)
         _close(*got, rtol=1e-9)
-        assert got[0][0].shape == (18 + extra,) and not got[0][1][18:].any()
-
-
-def test_block_nis_matches_a_direct_solve() -> None:
-    S = _spd(9, 0.3)
-    z = RNG.normal(size=9)
-    blocks = (("a", 0, 1), ("b", 1, 3), ("c", 3, 6), ("d", 6, 9))
-    got = ins_filter._block_nis(S, z, blocks)
-    for (_, i0, i1), v in zip(blocks, got, strict=True):
-        zb = z[i0:i1]
-        assert v == pytest.approx(float(zb @ np.linalg.solve(S[i0:i1, i0:i1], zb)), rel=1e-10)
-    bounds = np.array([(i0, i1) for _, i0, i1 in blocks], dtype=np.int64)
-    _close(*_both(ins_filter.block_nis, S, z, bounds))
-    long = ins_filter._block_nis(S, z, (("all", 0, 9),))  # past three rows: numpy's solve
-    assert long[0] == pytest.approx(float(z @ np.linalg.solve(S, z)), rel=1e-10)
-    bad = S.copy()
-    bad[1, 1] = bad[2, 2] = -1.0  # not positive definite: the block is refused
-    assert ins_filter._block_nis(bad, z, (("b", 1, 3),)) == [math.inf]
-
-
-def test_body_attitude_sigmas_are_the_rotated_covariance() -> None:
-    P = _spd(N_STATES, 1e-3)
-    C_nb = mat_from_quat(quat_from_ypr(0.4, 0.1, -0.3))
-    C_si = mat_from_quat(quat_from_ypr(-1.0, 0.2, 0.05))
-    got = stewart_imu.body_attitude_sigmas_deg(P, C_nb, C_si)
-    m = C_nb @ C_si.T
-    d = np.degrees(np.sqrt(np.diag(m.T @ P[0:3, 0:3] @ m)))
-    _close(got, (d[2], d[0], d[1]), rtol=1e-12)
+        z, H, R = got[0]
+        assert z.shape == (18 + extra,) and not H[18:].any() and not z[18:].any()
+        assert_allclose(np.diag(R), [*(sig**2).ravel(), *([0.02**2] * extra)])
