@@ -11,7 +11,9 @@ Run: .venv/bin/python bench/bench_replay.py [--scenario paper] [--seed 0] [--wor
    the Stewart platform alone (its IMU, total stations, weather, encoders; without the
    cabin's estimates its chain has no cabin pose), and a baseline in the same run: reading
    and decoding every record with no navigator ("decode"). Speed = capture span / wall
-   time, and span / CPU time of the child (the figure that holds on a busy machine).
+   time, and span / CPU time of the child (the figure that holds on a busy machine). The
+   child imports the code and loads the compiled kernels (``fusion.jit.warm_up``, about
+   0.8 s from the cache) before the clock starts.
 
 The last line is a JSON object with every figure.
 """
@@ -49,8 +51,11 @@ def _variant_config(header_cfg: dict[str, Any], variant: str) -> Any:
 def child(capture: str, variant: str, cpu: int) -> dict[str, Any]:
     """Replay ``capture`` on one CPU; return the figures."""
     os.sched_setaffinity(0, {cpu})
+    from fusion import jit
     from service.capture import CaptureReader
     from service.replay import replay_capture
+
+    jit.warm_up()  # the compiled kernels load from their cache before the clock, as imports do
 
     if variant == "decode":
         return decode_only(capture, cpu)

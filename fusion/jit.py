@@ -66,6 +66,7 @@ def warm_up() -> float:
     stewart_imu.body_attitude_sigmas_deg(P, eye3, eye3)
     ins_filter.block_nis(S, np.zeros(3), np.array([[0, 3]], dtype=np.int64))
     a2 = np.zeros((2, 3))
+    measurements.velocity_rows(eye3, np.zeros(3), 0.4, np.zeros(3), np.zeros(3), 0.0, 0.0)
     measurements.antenna_rows(a2, a2, a2 + 0.01, eye3, eye3, np.zeros(3), eye3, 2, 0.01)
     return time.perf_counter() - t0
 

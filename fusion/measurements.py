@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fusion import earth
+from fusion.earth import OMEGA_IE
 from fusion.error_model import DP, DV, N_STATES, PHI
 from fusion.jit import kernel
 from fusion.rotation import skew
@@ -196,27 +197,44 @@ class GnssVelocity:
 
     def rows(self, state: NominalState) -> tuple[Array, Array]:
         """Residual (2,) and H (2, 15): V_EN + C (omega_nb x lever) - measured."""
-        C = state.mat_nb
-        w_ie = earth.OMEGA_IE
-        cl, sl = math.cos(state.lat), math.sin(state.lat)
-        # omega_nb^b = omega_ib^b - C^T omega_ie^n (transport rate neglected at cabin speeds)
-        wb = state.omega_ib_b - C[1, :] * (w_ie * cl) - C[2, :] * (w_ie * sl)
-        lx, ly, lz = (float(v) for v in self.lever_b)
-        wx, wy, wz = (float(v) for v in wb)
-        arm = C @ np.array([wy * lz - wz * ly, wz * lx - wx * lz, wx * ly - wy * lx])
-        ax, ay, az = (float(v) for v in arm)
-        z = np.array(
-            [
-                float(state.vel_n[0]) + ax - self.vel_en[0],
-                float(state.vel_n[1]) + ay - self.vel_en[1],
-            ]
+        return velocity_rows(
+            state.mat_nb,
+            np.asarray(state.omega_ib_b, dtype=np.float64),
+            state.lat,
+            np.asarray(self.lever_b, dtype=np.float64),
+            np.asarray(state.vel_n, dtype=np.float64),
+            float(self.vel_en[0]),
+            float(self.vel_en[1]),
         )
-        H = np.zeros((2, N_STATES))
-        H[0, 3] = H[1, 4] = 1.0
-        # skew(arm) rows E, N
-        H[0, 1], H[0, 2] = -az, ay
-        H[1, 0], H[1, 2] = az, -ax
-        return z, H
+
+
+@kernel
+def velocity_rows(
+    C: Array, omega_ib_b: Array, lat: float, lever_b: Array, vel_n: Array, ve: float, vn: float
+) -> tuple[Array, Array]:
+    """``GnssVelocity.rows``: the east and north residuals of an antenna's velocity (V_E, V_N
+    measured ``ve``, ``vn``) and their H rows, for C = C_b^n and the body rate omega_ib^b."""
+    w_ie = OMEGA_IE
+    cl, sl = math.cos(lat), math.sin(lat)
+    # omega_nb^b = omega_ib^b - C^T omega_ie^n (transport rate neglected at cabin speeds)
+    wx = omega_ib_b[0] - C[1, 0] * (w_ie * cl) - C[2, 0] * (w_ie * sl)
+    wy = omega_ib_b[1] - C[1, 1] * (w_ie * cl) - C[2, 1] * (w_ie * sl)
+    wz = omega_ib_b[2] - C[1, 2] * (w_ie * cl) - C[2, 2] * (w_ie * sl)
+    lx, ly, lz = lever_b[0], lever_b[1], lever_b[2]
+    cx, cy, cz = wy * lz - wz * ly, wz * lx - wx * lz, wx * ly - wy * lx
+    ax = C[0, 0] * cx + C[0, 1] * cy + C[0, 2] * cz
+    ay = C[1, 0] * cx + C[1, 1] * cy + C[1, 2] * cz
+    az = C[2, 0] * cx + C[2, 1] * cy + C[2, 2] * cz
+    z = np.empty(2)
+    z[0] = vel_n[0] + ax - ve
+    z[1] = vel_n[1] + ay - vn
+    H = np.zeros((2, N_STATES))
+    H[0, 3] = 1.0
+    H[1, 4] = 1.0
+    # skew(arm) rows E, N
+    H[0, 1], H[0, 2] = -az, ay
+    H[1, 0], H[1, 2] = az, -ax
+    return z, H
 
 
 @dataclass

@@ -485,7 +485,7 @@ class CabinNavigator:
             counters=self.counters,
             resets=self._resets,
             last_reset_reason=self._reset_reason,
-            nis_mean=float(np.mean(self._nis)) if self._nis else None,
+            nis_mean=math.fsum(self._nis) / len(self._nis) if self._nis else None,
             sigma_pos_m=self._sig_pos if f is not None else None,
             sigma_att_deg=self._sig_att_deg if f is not None else None,
             detail=detail,

@@ -238,7 +238,7 @@ class StewartNavigator:
     def status(self) -> NavStatus:
         self._check_imu_silence()
         sigp, siga = self._sigmas()
-        nis = float(np.mean(self._nis)) if self._nis else None
+        nis = math.fsum(self._nis) / len(self._nis) if self._nis else None
         return NavStatus(
             body="stewart",
             mode=self._mode,
@@ -258,7 +258,11 @@ class StewartNavigator:
                     stations_used(self.cfg, self.stations, self.counters, self._t_imu)
                 ),
                 "reopenings": str(self.reopenings),
-                **{f"nis.{k}": f"{float(np.mean(v)):.2f}" for k, v in self._nis_src.items() if v},
+                **{
+                    f"nis.{k}": f"{math.fsum(v) / len(v):.2f}"
+                    for k, v in self._nis_src.items()
+                    if v
+                },
                 "imu_gaps": str(self.imu_gaps),
                 "imu_refused": str(self.imu_refused),
             },
