@@ -11,7 +11,9 @@ Run: .venv/bin/python bench/bench_replay.py [--scenario paper] [--seed 0] [--wor
    the Stewart platform alone (its IMU, total stations, weather, encoders; without the
    cabin's estimates its chain has no cabin pose), and a baseline in the same run: reading
    and decoding every record with no navigator ("decode"). Speed = capture span / wall
-   time, and span / CPU time of the child (the figure that holds on a busy machine). The
+   time, and span / CPU time of the child (the figure that holds on a busy machine). Each
+   variant runs ``--repeat`` times, interleaved with the others; the best run is reported,
+   with the median and every run's CPU seconds beside it. The
    child imports the code and loads the compiled kernels (``fusion.jit.warm_up``, about
    0.8 s from the cache) before the clock starts.
 
@@ -151,6 +153,13 @@ def main() -> int:
     ap.add_argument("--work", help="directory with (or for) capture.jsonl")
     ap.add_argument("--cpu", type=int, default=None, help="CPU to pin the replay to")
     ap.add_argument("--variants", default="all,cabin,stewart,decode")
+    ap.add_argument(
+        "--repeat",
+        type=int,
+        default=3,
+        help="runs of each variant, interleaved; the best is reported (timeit's rule: the "
+        "others are slower by what else the machine did), with the median beside it",
+    )
     ap.add_argument("--child", help=argparse.SUPPRESS)
     ap.add_argument("--capture", help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -170,15 +179,25 @@ def main() -> int:
     size_mb = capture.stat().st_size / 1e6
     took = f", simulated in {sim_s:.0f} s" if sim_s else ""
     print(f"capture {capture} ({size_mb:.0f} MB){took}")
+    variants = args.variants.split(",")
+    runs: dict[str, list[dict[str, Any]]] = {v: [] for v in variants}
+    for _ in range(max(1, args.repeat)):
+        for v in variants:  # interleaved: a slow spell of the machine hits every variant
+            runs[v].append(run_child(capture, v, cpu))
     rows = []
-    for v in args.variants.split(","):
-        r = run_child(capture, v, cpu)
-        rows.append(r)
+    for v in variants:
+        best = min(runs[v], key=lambda r: r["cpu_s"])
+        cpus = sorted(r["cpu_s"] for r in runs[v])
+        best["cpu_s_runs"] = cpus
+        best["x_real_time_cpu_median"] = best["span_s"] / cpus[len(cpus) // 2]
+        rows.append(best)
+        r = best
         print(
             f"replay {v:8s}: {r['span_s']:.0f} s of capture in {r['wall_s']:.1f} s wall "
             f"({r['x_real_time_wall']:.0f}x real time), {r['cpu_s']:.1f} s CPU "
-            f"({r['x_real_time_cpu']:.0f}x); {r['records']} records, {r['samples']} samples, "
-            f"estimates {r['estimates']}",
+            f"({r['x_real_time_cpu']:.0f}x; median of {len(cpus)} runs "
+            f"{r['x_real_time_cpu_median']:.0f}x, CPU s {', '.join(f'{c:.1f}' for c in cpus)}); "
+            f"{r['records']} records, {r['samples']} samples, estimates {r['estimates']}",
             flush=True,
         )
     load = os.getloadavg()

@@ -21,7 +21,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
-from fusion import earth
+from fusion import earth, kalman
 from fusion.earth import OMEGA_IE
 from fusion.jit import kernel
 
@@ -187,6 +187,31 @@ def system_matrix_kernel(
     for i in range(12, 15):
         F[i, i] = ab
     return F
+
+
+@kernel
+def propagate_covariance(
+    P: Array,
+    lat: float,
+    rmh: float,
+    rnh: float,
+    g: float,
+    vel_n: tuple[float, float, float],
+    f_n: tuple[float, float, float],
+    mat_nb: Array,
+    decay: tuple[float, float],
+    Qc: Array,
+    dt: float,
+) -> tuple[Array, Array, Array]:
+    """P over ``dt`` on the nominal trajectory (``system_matrix_kernel``, ``discretize_series``,
+    ``kalman.predict``); returns P, F and Phi. ``decay``: -1/tau of the gyro and accelerometer
+    biases."""
+    F = system_matrix_kernel(
+        lat, rmh, rnh, g, vel_n[0], vel_n[1], vel_n[2], f_n[0], f_n[1], f_n[2], mat_nb,
+        decay[0], decay[1],
+    )  # fmt: skip
+    Phi, Qd = discretize_series(F, Qc, dt)
+    return kalman.predict(P, Phi, Qd), F, Phi
 
 
 @kernel

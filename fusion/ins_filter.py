@@ -46,9 +46,8 @@ from fusion import earth, kalman
 from fusion.error_model import (
     N_STATES,
     ImuErrorSpec,
-    discretize_series,
     noise_matrix,
-    system_matrix,
+    propagate_covariance,
 )
 from fusion.history import NominalHistory
 from fusion.jit import kernel
@@ -169,6 +168,7 @@ class InsFilter:
         self.cfg = cfg
         self.spec = cfg.spec
         self._Qc = noise_matrix(cfg.spec)
+        self._decay = (-1.0 / cfg.spec.gyro_bias_tau, -1.0 / cfg.spec.accel_bias_tau)
         self.history = NominalHistory(cfg.history_s)
         self._keep_history = cfg.history_s > 0.0
         self._max_dt = cfg.max_dt_s
@@ -345,13 +345,25 @@ class InsFilter:
         if T <= 0.0:
             return
         sd = self.sd
-        f_n = np.array(self._acc_f) / T
-        F = system_matrix(sd.lat, sd.h, self.vel_n, f_n, self.mat_nb, self.spec)
-        Phi, Qd = discretize_series(F, self._Qc, T)
+        a = self._acc_f
+        rm, rn = earth.radii(sd.lat)
         rec = self.recorder
         if rec is not None:
             rec.close(self.P)
-        self.P = kalman.predict(self.P, Phi, Qd)
+        # system_matrix, discretize_series and kalman.predict in one compiled call
+        self.P, F, Phi = propagate_covariance(
+            self.P,
+            sd.lat,
+            rm + sd.h,
+            rn + sd.h,
+            earth.gravity(sd.lat, sd.h),
+            (sd.ve, sd.vn, sd.vu),
+            (a[0] / T, a[1] / T, a[2] / T),
+            self.mat_nb,
+            self._decay,
+            self._Qc,
+            T,
+        )
         if rec is not None:
             rec.epoch(sd.t, self._state_tuple(), self.P, Phi)
         self.p_version += 1

@@ -47,7 +47,15 @@ def warm_up() -> float:
     returns the seconds it took. ``python -m fusion.jit`` runs it (set-up and CI do)."""
     import numpy as np
 
-    from fusion import error_model, ins_filter, kalman, measurements, stewart_imu, strapdown
+    from fusion import (
+        error_model,
+        ins_filter,
+        kalman,
+        measurements,
+        stewart_imu,
+        stewart_output,
+        strapdown,
+    )
 
     t0 = time.perf_counter()
     z3, q = (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0)
@@ -60,11 +68,17 @@ def warm_up() -> float:
     P = np.eye(error_model.N_STATES)
     Phi, Qd = error_model.discretize_series(F, P * 1e-9, 0.05)
     P = kalman.predict(P, Phi, Qd)
+    v3 = (0.0, 0.0, 0.0)
+    error_model.propagate_covariance(
+        P, 0.4, 6.4e6, 6.4e6, 9.8, v3, v3, eye3, (-1e-4, -1e-4), Qd, 0.05
+    )
     H, R = np.zeros((3, error_model.N_STATES)), np.eye(3)
     H, PHt, S, _ = kalman.innovation(P, H, R, np.zeros(3), F, 0.1)
     kalman.joseph(P, PHt, S, H, R, np.zeros(3))
     stewart_imu.body_attitude_sigmas_deg(P, eye3, eye3)
     ins_filter.block_nis(S, np.zeros(3), np.array([[0, 3]], dtype=np.int64))
+    r3 = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+    stewart_output.body_pose(q, z3, z3, r3, r3, z3, z3, False, r3)
     a2 = np.zeros((2, 3))
     measurements.velocity_rows(eye3, np.zeros(3), 0.4, np.zeros(3), np.zeros(3), 0.0, 0.0)
     measurements.antenna_rows(a2, a2, a2 + 0.01, eye3, eye3, np.zeros(3), eye3, 2, 0.01)

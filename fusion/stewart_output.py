@@ -4,7 +4,7 @@ For ``blend_window_s`` after any change of aiding the filter's corrections reach
 pose smoothly: ``PoseBlend`` holds the part of the corrections not yet published (position in
 F, attitude as a rotation vector in F) and lets it decay with ``blend_tau_s``;
 ``published_pose`` is the pose of the body origin from the nominal state less that part, at
-output rate (50 Hz), without numpy.
+output rate (50 Hz), in scalar code compiled by ``fusion.jit``.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fusion.earth import FastFrame
+from fusion.jit import kernel
 from fusion.rotation import mat_from_rotvec, rotvec_from_mat
 from fusion.strapdown import Strapdown
 from fusion.types import Vec3
@@ -75,9 +76,46 @@ def published_pose(
     """(pos_F, vel_F, quat_Fs, yaw-pitch-roll in degrees) of the body origin ``origin_t`` (in
     the sensor frame) from the nominal state ``sd``, less ``blend``; ``mat_Fn_t`` is mat_Fn
     at ``sd``'s position and ``si_T_t`` mat_si^T, both as rows."""
-    lat, lon = sd.lat, sd.lon
+    bp = blend.pos.tolist()
+    active = blend.active
+    rot = _rows_of(mat_from_rotvec(-blend.att)) if active else _IDENTITY
+    return body_pose(
+        sd.q,
+        frame.geodetic_to_F_t(sd.lat, sd.lon, sd.h),
+        (sd.ve, sd.vn, sd.vu),
+        mat_Fn_t,
+        si_T_t,
+        origin_t,
+        (bp[0], bp[1], bp[2]),
+        active,
+        rot,
+    )
+
+
+_IDENTITY: Rows = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+
+
+def _rows_of(m: Array) -> Rows:
+    (a, b, c), (d, e, f), (g, h, i) = m.tolist()
+    return ((a, b, c), (d, e, f), (g, h, i))
+
+
+@kernel
+def body_pose(
+    q_nb: Quat,
+    pos_imu_F: Vec3,
+    vel_n: Vec3,
+    mat_Fn_t: Rows,
+    si_T_t: Rows,
+    origin_t: Vec3,
+    blend_pos: Vec3,
+    blending: bool,
+    blend_rot: Rows,
+) -> tuple[Vec3, Vec3, Quat, Vec3]:
+    """``published_pose`` on scalars: the IMU's position in F, V^n, the blend's position and
+    (when ``blending``) the rotation that takes its attitude part back out."""
     (f00, f01, f02), (f10, f11, f12), (f20, f21, f22) = mat_Fn_t
-    w, x, y, z = sd.q
+    w, x, y, z = q_nb
     k = 2.0 / (w * w + x * x + y * y + z * z)
     n00, n01, n02 = 1.0 - k * (y * y + z * z), k * (x * y - w * z), k * (x * z + w * y)
     n10, n11, n12 = k * (x * y + w * z), 1.0 - k * (x * x + z * z), k * (y * z - w * x)
@@ -92,15 +130,14 @@ def published_pose(
     b20 = f20 * n00 + f21 * n10 + f22 * n20
     b21 = f20 * n01 + f21 * n11 + f22 * n21
     b22 = f20 * n02 + f21 * n12 + f22 * n22
-    px, py, pz = frame.geodetic_to_F_t(lat, lon, sd.h)
+    px, py, pz = pos_imu_F
     ox, oy, oz = origin_t
-    bp = blend.pos.tolist()
     pos = (
-        px + (b00 * ox + b01 * oy + b02 * oz) - bp[0],
-        py + (b10 * ox + b11 * oy + b12 * oz) - bp[1],
-        pz + (b20 * ox + b21 * oy + b22 * oz) - bp[2],
+        px + (b00 * ox + b01 * oy + b02 * oz) - blend_pos[0],
+        py + (b10 * ox + b11 * oy + b12 * oz) - blend_pos[1],
+        pz + (b20 * ox + b21 * oy + b22 * oz) - blend_pos[2],
     )
-    ve, vn, vu = sd.ve, sd.vn, sd.vu
+    ve, vn, vu = vel_n
     vel = (
         f00 * ve + f01 * vn + f02 * vu,
         f10 * ve + f11 * vn + f12 * vu,
@@ -117,8 +154,8 @@ def published_pose(
     m20 = b20 * s00 + b21 * s10 + b22 * s20
     m21 = b20 * s01 + b21 * s11 + b22 * s21
     m22 = b20 * s02 + b21 * s12 + b22 * s22
-    if blend.active:
-        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = mat_from_rotvec(-blend.att).tolist()
+    if blending:
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = blend_rot
         m00, m10, m20 = (
             r00 * m00 + r01 * m10 + r02 * m20,
             r10 * m00 + r11 * m10 + r12 * m20,
@@ -146,6 +183,7 @@ def published_pose(
     return pos, vel, q, (math.degrees(yaw), math.degrees(pitch), math.degrees(roll))
 
 
+@kernel
 def quat_of(
     m00: float,
     m01: float,

@@ -9,7 +9,16 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from fusion import error_model, ins_filter, jit, kalman, measurements, stewart_imu, strapdown
+from fusion import (
+    error_model,
+    ins_filter,
+    jit,
+    kalman,
+    measurements,
+    stewart_imu,
+    stewart_output,
+    strapdown,
+)
 from fusion.error_model import N_STATES
 from fusion.rotation import mat_from_quat, quat_from_ypr
 
@@ -42,12 +51,15 @@ def test_warm_up_compiles_every_kernel() -> None:
             strapdown.step_kernel,
             error_model.system_matrix_kernel,
             error_model.discretize_series,
+            error_model.propagate_covariance,
             kalman.predict,
             kalman.innovation,
             kalman.joseph,
             measurements.antenna_rows,
             ins_filter.block_nis,
             stewart_imu.body_attitude_sigmas_deg,
+            stewart_output.body_pose,
+            measurements.velocity_rows,
         ):
             assert k.signatures, k  # type: ignore[attr-defined]
 
@@ -83,6 +95,12 @@ def test_error_model_kernels_match_their_source() -> None:
     assert got[9, 9] == -1 / 3600 and got[14, 14] == -1 / 1800
     Qc = np.diag(RNG.uniform(1e-12, 1e-8, N_STATES))
     _close(*_both(error_model.discretize_series, got, Qc, 0.05), rtol=1e-12, atol=1e-30)
+    P = _spd(N_STATES, 1e-3)
+    P2, F2, Phi2 = error_model.propagate_covariance(
+        P, *args[:4], args[4:7], args[7:10], C, (-1 / 3600, -1 / 1800), Qc, 0.05
+    )
+    Phi, Qd = error_model.discretize_series(got, Qc, 0.05)
+    _close((F2, Phi2, P2), (got, Phi, kalman.predict(P, Phi, Qd)), rtol=1e-12, atol=1e-30)
     full = _spd(N_STATES, 1e-5)  # the non-diagonal branch
     _close(*_both(error_model.discretize_series, got, full, 0.05), rtol=1e-10, atol=1e-22)
 
