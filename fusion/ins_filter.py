@@ -77,6 +77,16 @@ def _block_nis(S: Array, z: Array, blocks: tuple[tuple[str, int, int], ...]) -> 
     return out
 
 
+@kernel
+def position_sigmas(P: Array, east_m_per_rad: float, north_m_per_rad: float) -> Array:
+    """1-sigma E, N, U (m) of the position error states (dL, dlambda, dh) of ``P``."""
+    out = np.empty(3)
+    out[0] = math.sqrt(max(P[7, 7] * east_m_per_rad**2, 0.0))
+    out[1] = math.sqrt(max(P[6, 6] * north_m_per_rad**2, 0.0))
+    out[2] = math.sqrt(max(P[8, 8], 0.0))
+    return out
+
+
 @lru_cache(maxsize=64)
 def _bounds(blocks: tuple[tuple[str, int, int], ...]) -> tuple[NDArray[np.int64], int]:
     """The blocks' [i0, i1) rows as an array for ``block_nis``, and the longest block's rows
@@ -313,11 +323,8 @@ class InsFilter:
         if not s.valid or not (0.0 < dt <= self._max_dt):
             self.skipped_samples += 1
             return
-        bg, ba = self._bg, self._ba
-        a, v = s.dtheta, s.dvel
-        dth = (a[0] - bg[0] * dt, a[1] - bg[1] * dt, a[2] - bg[2] * dt)
         sd = self.sd
-        f = sd.step(dth, (v[0] - ba[0] * dt, v[1] - ba[1] * dt, v[2] - ba[2] * dt), dt)
+        dth, f = sd.step_biased(s.dtheta, s.dvel, self._bg, self._ba, dt)
         sd.t = t = s.t
         acc = self._acc_f
         acc[0] += f[0]
@@ -482,15 +489,6 @@ class InsFilter:
 
     def sigma_pos_m(self) -> Array:
         """1-sigma position error E, N, U (m)."""
-        rm, rn = earth.radii(self.sd.lat)
-        d = np.diag(self.P)
-        return np.sqrt(
-            np.maximum(
-                [
-                    d[7] * ((rn + self.sd.h) * math.cos(self.sd.lat)) ** 2,
-                    d[6] * (rm + self.sd.h) ** 2,
-                    d[8],
-                ],
-                0.0,
-            )
-        )
+        sd = self.sd
+        rm, rn = earth.radii(sd.lat)
+        return position_sigmas(self.P, (rn + sd.h) * math.cos(sd.lat), rm + sd.h)

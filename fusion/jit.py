@@ -59,8 +59,10 @@ def warm_up() -> float:
 
     t0 = time.perf_counter()
     z3, q = (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0)
-    strapdown.step_kernel(0.4, 1.8, 1e3, 0.0, 0.0, 0.0, q, z3, z3, z3, z3, 0.005,
-                          6.4e6, 6.4e6, 9.8, 0.4, 0.4, 0.9, 7.3e-5)  # fmt: skip
+    strapdown.biased_step_kernel(
+        0.4, 1.8, 1e3, 0.0, 0.0, 0.0, q, z3, z3, z3, z3, z3, z3, 0.005,
+        6.4e6, 6.4e6, 9.8, 0.4, 0.4, 0.9, 7.3e-5,
+    )  # fmt: skip
     eye3 = np.eye(3)
     F = error_model.system_matrix_kernel(
         0.4, 6.4e6, 6.4e6, 9.8, 0.0, 0.0, 0.0, 0.0, 0.0, 9.8, eye3, -1e-4, -1e-4
@@ -76,6 +78,7 @@ def warm_up() -> float:
     H, PHt, S, _ = kalman.innovation(P, H, R, np.zeros(3), F, 0.1)
     kalman.joseph(P, PHt, S, H, R, np.zeros(3))
     stewart_imu.body_attitude_sigmas_deg(P, eye3, eye3)
+    ins_filter.position_sigmas(P, 6.4e6, 6.4e6)
     ins_filter.block_nis(S, np.zeros(3), np.array([[0, 3]], dtype=np.int64))
     r3 = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
     stewart_output.body_pose(q, z3, z3, r3, r3, z3, z3, False, r3)

@@ -91,37 +91,82 @@ class Strapdown:
 
         ``dth`` and ``dv`` must already be corrected for the estimated biases.
         """
+        return self.step_biased(dth, dv, _ZERO3, _ZERO3, dt)[1]
+
+    def step_biased(
+        self, dth: Vec3T, dv: Vec3T, gyro_bias: Vec3T, accel_bias: Vec3T, dt: float
+    ) -> tuple[Vec3T, Vec3T]:
+        """``step`` with the increments less ``bias * dt`` first (rad/s, m/s^2 in b); returns
+        the corrected angle increment and the specific-force increment in n."""
         if abs(self.lat - self._cache_lat) > 1e-8 or abs(self.h - self._cache_h) > 0.05:
             self._refresh()
         p = self.dth_prev
-        (self.lat, self.lon, self.h, self.ve, self.vn, self.vu, self.q, f) = step_kernel(
-            self.lat,
-            self.lon,
-            self.h,
-            self.ve,
-            self.vn,
-            self.vu,
-            self.q,
-            _ZERO3 if p is None else p,
-            _ZERO3 if p is None else self.dv_prev,
-            dth,
-            dv,
-            dt,
-            self._rmh,
-            self._rnh,
-            self._g,
-            self._tL,
-            self._sL,
-            self._cL,
-            self._om,
+        (self.lat, self.lon, self.h, self.ve, self.vn, self.vu, self.q, f, dth_c, dv_c) = (
+            biased_step_kernel(
+                self.lat,
+                self.lon,
+                self.h,
+                self.ve,
+                self.vn,
+                self.vu,
+                self.q,
+                _ZERO3 if p is None else p,
+                _ZERO3 if p is None else self.dv_prev,
+                dth,
+                dv,
+                gyro_bias,
+                accel_bias,
+                dt,
+                self._rmh,
+                self._rnh,
+                self._g,
+                self._tL,
+                self._sL,
+                self._cL,
+                self._om,
+            )
         )
-        self.dth_prev = dth
-        self.dv_prev = dv
+        self.dth_prev = dth_c
+        self.dv_prev = dv_c
         self.t += dt
-        return f
+        return dth_c, f
 
 
 _ZERO3: Vec3T = (0.0, 0.0, 0.0)
+
+
+@kernel
+def biased_step_kernel(
+    lat: float,
+    lon: float,
+    h: float,
+    ve: float,
+    vn: float,
+    vu: float,
+    q: QuatT,
+    dth_prev: Vec3T,
+    dv_prev: Vec3T,
+    dth: Vec3T,
+    dv: Vec3T,
+    bg: Vec3T,
+    ba: Vec3T,
+    dt: float,
+    rmh: float,
+    rnh: float,
+    g: float,
+    tL: float,
+    sL: float,
+    cL: float,
+    om: float,
+) -> tuple[float, float, float, float, float, float, QuatT, Vec3T, Vec3T, Vec3T]:
+    """``step_kernel`` on the increments less the biases times ``dt``; also returns the
+    corrected increments (the next interval's ``dth_prev``, ``dv_prev``)."""
+    a = (dth[0] - bg[0] * dt, dth[1] - bg[1] * dt, dth[2] - bg[2] * dt)
+    v = (dv[0] - ba[0] * dt, dv[1] - ba[1] * dt, dv[2] - ba[2] * dt)
+    la, lo, hh, e, n, u, qn, f = step_kernel(
+        lat, lon, h, ve, vn, vu, q, dth_prev, dv_prev, a, v, dt, rmh, rnh, g, tL, sL, cL, om
+    )
+    return la, lo, hh, e, n, u, qn, f, a, v
 
 
 @kernel

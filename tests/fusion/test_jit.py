@@ -48,7 +48,7 @@ def test_warm_up_compiles_every_kernel() -> None:
     assert took >= 0.0
     if jit.COMPILED:
         for k in (
-            strapdown.step_kernel,
+            strapdown.biased_step_kernel,
             error_model.system_matrix_kernel,
             error_model.discretize_series,
             error_model.propagate_covariance,
@@ -59,6 +59,7 @@ def test_warm_up_compiles_every_kernel() -> None:
             ins_filter.block_nis,
             stewart_imu.body_attitude_sigmas_deg,
             stewart_output.body_pose,
+            ins_filter.position_sigmas,
             measurements.velocity_rows,
         ):
             assert k.signatures, k  # type: ignore[attr-defined]
@@ -74,6 +75,23 @@ def test_strapdown_kernel_matches_its_source() -> None:
         args += (6.36e6, 6.38e6, 9.79, 0.48, 0.44, 0.9, 7.29e-5)
         got, ref = _both(strapdown.step_kernel, *args)
         _close(got, ref, rtol=1e-13)
+
+
+def test_biased_step_is_the_step_of_the_corrected_increments() -> None:
+    q = tuple(float(v) for v in quat_from_ypr(0.3, -0.1, 0.05))
+    dth, dv = (1e-4, -2e-4, 3e-5), (0.01, -0.02, 0.049)
+    bg, ba, dt = (1e-6, 2e-6, -3e-6), (1e-4, -2e-4, 5e-5), 0.005
+    prev = (1e-4, 1e-4, 0.0)
+    earth_terms = (6.36e6, 6.38e6, 9.79, 0.48, 0.44, 0.9, 7.29e-5)
+    got = strapdown.biased_step_kernel(
+        0.45, 1.86, 1050.0, 0.2, -0.1, 0.01, q, prev, prev, dth, dv, bg, ba, dt, *earth_terms
+    )
+    a = tuple(x - b * dt for x, b in zip(dth, bg, strict=True))
+    v = tuple(x - b * dt for x, b in zip(dv, ba, strict=True))
+    ref = strapdown.step_kernel(
+        0.45, 1.86, 1050.0, 0.2, -0.1, 0.01, q, prev, prev, a, v, dt, *earth_terms
+    )
+    assert got[:8] == ref and got[8] == a and got[9] == v
 
 
 def test_small_rotation_branch_of_the_strapdown_kernel() -> None:
