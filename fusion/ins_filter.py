@@ -77,6 +77,11 @@ def _block_nis(S: Array, z: Array, blocks: tuple[tuple[str, int, int], ...]) -> 
     return out
 
 
+def _vec3(v: Array) -> tuple[float, float, float]:
+    x, y, z = v.tolist()
+    return (x, y, z)
+
+
 @kernel
 def position_sigmas(P: Array, east_m_per_rad: float, north_m_per_rad: float) -> Array:
     """1-sigma E, N, U (m) of the position error states (dL, dlambda, dh) of ``P``."""
@@ -208,8 +213,8 @@ class InsFilter:
         self.P: Array = np.array(P0, dtype=float).copy()
         self.gyro_bias: Array = np.zeros(3) if gyro_bias is None else np.array(gyro_bias, float)
         self.accel_bias: Array = np.zeros(3) if accel_bias is None else np.array(accel_bias, float)
-        self._bg = tuple(float(x) for x in self.gyro_bias)
-        self._ba = tuple(float(x) for x in self.accel_bias)
+        self._bg = _vec3(self.gyro_bias)
+        self._ba = _vec3(self.accel_bias)
         self._acc_dt = 0.0
         self._acc_f = [0.0, 0.0, 0.0]
         self._acc_w = [0.0, 0.0, 0.0]
@@ -451,8 +456,8 @@ class InsFilter:
         sd.h -= dh
         self.gyro_bias = self.gyro_bias + dx[9:12]
         self.accel_bias = self.accel_bias + dx[12:15]
-        self._bg = tuple(self.gyro_bias.tolist())
-        self._ba = tuple(self.accel_bias.tolist())
+        self._bg = _vec3(self.gyro_bias)
+        self._ba = _vec3(self.accel_bias)
         self.history.push_correction((sd.t, px, py, pz, dve, dvn, dvu, dlat, dlon, dh))
 
     # -- smoothing -----------------------------------------------------------------------
