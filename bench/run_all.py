@@ -35,7 +35,11 @@ PLAN: dict[str, tuple[list[str], list[str], str]] = {
     "bench_adapters.py": ([], [], "decoding cost per frame of each codec"),
     "bench_fusion.py": ([], ["--duration", "60", "--repeat", "1"], "navigation core costs"),
     "bench_simulate.py": ([], [], "time to simulate the paper scenario"),
-    "bench_replay.py": ([], ["--variants", "all,decode"], "replay speed on one core (x real time)"),
+    "bench_replay.py": (
+        [],
+        ["--variants", "all,decode", "--repeat", "1"],
+        "replay speed on one core (x real time)",
+    ),
     "bench_latency.py": (
         ["--seconds", "60"],
         ["--seconds", "15"],
