@@ -180,3 +180,54 @@ def test_velocity_rows_are_the_lever_arm_velocity() -> None:
     assert H[0, 3] == H[1, 4] == 1.0
     _close(H[:2, 0:3], np.array([[0, -arm[2], arm[1]], [arm[2], 0, -arm[0]]]), rtol=1e-12)
     _close((z, H), measurements.velocity_rows.py_func(C, w_ib, lat, lever, vel, 0.01, 0.02))  # type: ignore[attr-defined]
+
+
+SHORT_SCENARIO = """
+base = "paper"
+name = "short"
+description = "A 70 s cut of the paper scenario"
+[source]
+duration_s = 60.0
+[phases]
+align_s = 10.0
+changing_s = 30.0
+[slew]
+from_az_deg = 328.0
+from_za_deg = 11.0
+start_s = 2.0
+end_s = 25.0
+"""
+
+
+def _kernels() -> list[object]:
+    import importlib
+    import pkgutil
+
+    import fusion
+
+    found: list[object] = []
+    for m in pkgutil.iter_modules(fusion.__path__):
+        for v in vars(importlib.import_module(f"fusion.{m.name}")).values():
+            if hasattr(v, "py_func") and hasattr(v, "signatures") and v not in found:
+                found.append(v)
+    return found
+
+
+@pytest.mark.skipif(not jit.COMPILED, reason="numba absent or disabled: nothing compiles")
+def test_warm_up_covers_every_signature_a_replay_uses(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """After ``warm_up`` the navigators compile nothing more: a replay of a short paper
+    capture (alignment, source change, tracking; both bodies) adds no signature."""
+    from service.replay import replay_capture
+    from simulator.emit import simulate
+
+    scn = tmp_path / "short.toml"
+    scn.write_text(SHORT_SCENARIO)
+    simulate(str(scn), tmp_path / "sim", seed=2)
+    jit.warm_up()
+    kernels = _kernels()
+    assert len(kernels) >= 10
+    before = {id(k): len(k.signatures) for k in kernels}  # type: ignore[attr-defined]
+    res = replay_capture(tmp_path / "sim" / "capture.jsonl", tmp_path / "out")
+    assert res.estimates.get("cabin", 0) > 1000 and res.estimates.get("stewart", 0) > 1000
+    grew = [k.__name__ for k in kernels if len(k.signatures) != before[id(k)]]  # type: ignore[attr-defined]
+    assert grew == []
