@@ -10,11 +10,11 @@ plain Python: slower, with the same results to rounding.
 A kernel compiles once per argument-type signature. The callers pass float64 scalars,
 tuples of float64 and C-contiguous float64 arrays only, and ``warm_up`` calls every kernel
 once with those types: the service runs it before it opens its sensors, so no sample waits
-for the compiler (a fresh checkout compiles in about 12 s, later starts load the cache in
+for the compiler (a fresh checkout compiles in 12-17 s here, later starts load the cache in
 well under one).
 
 Each kernel keeps its Python original as ``.py_func`` (numba's attribute; set here too when
-numba is absent), so tests can compare the two.
+nothing is compiled), so tests can compare the two.
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ COMPILED: bool = _numba is not None and not _numba.config.DISABLE_JIT
 
 def kernel(fn: Fn) -> Fn:
     """Compile ``fn`` with ``numba.njit(cache=True)``, or return it unchanged."""
-    if _numba is None:
+    if not COMPILED:
         setattr(fn, "py_func", fn)  # noqa: B010 - the attribute numba's dispatchers carry
         return fn
     return cast(Fn, _numba.njit(cache=True, nogil=True)(fn))
