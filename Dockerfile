@@ -10,10 +10,14 @@ COPY fusion ./fusion
 COPY service ./service
 COPY simulator ./simulator
 COPY config ./config
-# the numerical kernels compile here, as root, into the installed package's cache
-RUN pip install . && (cd / && python -m fusion.jit) && useradd --system --uid 10001 feednav \
-    && mkdir -p /var/lib/feednav/captures && chown -R feednav /var/lib/feednav
+# numba caches the compiled kernels here (the installed package is not the service's to write)
+ENV NUMBA_CACHE_DIR=/var/cache/feednav/numba
+RUN pip install . && useradd --system --uid 10001 feednav \
+    && mkdir -p /var/lib/feednav/captures "$NUMBA_CACHE_DIR" \
+    && chown -R feednav /var/lib/feednav /var/cache/feednav
 USER feednav
+# compile the numerical kernels once, into the image (from /, so the installed package)
+RUN cd / && python -m fusion.jit
 EXPOSE 8080
 HEALTHCHECK --interval=5s --timeout=3s --retries=6 \
   CMD python -c "import urllib.request as u; u.urlopen('http://127.0.0.1:8080/readyz', timeout=2)"

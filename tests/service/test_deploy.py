@@ -70,6 +70,9 @@ def test_dockerfile_builds_the_cli() -> None:
     assert 'ENTRYPOINT ["feednav"]' in text and "USER feednav" in text
     for pkg in ("api_schema", "adapters", "fusion", "service", "simulator"):
         assert f"COPY {pkg} ./{pkg}" in text
+    # the kernels compile at build time, as the service's user, into a cache it can read
+    assert "ENV NUMBA_CACHE_DIR=" in text
+    assert "python -m fusion.jit" in text.split("USER feednav", 1)[1]
 
 
 def _session(
