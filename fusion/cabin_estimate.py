@@ -17,8 +17,10 @@ from numpy.typing import NDArray
 
 from fusion import earth
 from fusion.alignment import sigma_ypr
+from fusion.jit import kernel
 from fusion.rotation import (
     QuatT,
+    Vec3T,
     mat_from_quat,
     mat_from_quat_t,
     quat_from_mat,
@@ -101,42 +103,22 @@ class CabinPoseBuilder:
     def estimate(self, snap: CabinState) -> NavEstimate:
         """The estimate of a state ``CabinNavigator._tick`` returned (pure)."""
         t, mode, lat, lon, h, ve, vn, vu, q_ni, omega, q_Fn, sig_pos, sig_att, src, last = snap
-        q_Fi = quat_mult_t(q_Fn, q_ni)
-        q_Fc = quat_mult_t(q_Fi, self._q_ic)
-        (c00, c01, c02), (c10, c11, c12), (c20, c21, c22) = mat_from_quat_t(q_Fi)
-        ox, oy, oz = self.origin_i
-        px, py, pz = self.frame.geodetic_to_F_t(lat, lon, h)
-        pos = (
-            px + c00 * ox + c01 * oy + c02 * oz,
-            py + c10 * ox + c11 * oy + c12 * oz,
-            pz + c20 * ox + c21 * oy + c22 * oz,
+        pos, vel, q_Fc, ypr_deg = cabin_point(
+            q_Fn,
+            q_ni,
+            self._q_ic,
+            self.origin_i,
+            self.frame.geodetic_to_F_t(lat, lon, h),
+            omega,
+            (ve, vn, vu),
         )
-        # velocity of the cabin point: V^n (rotated to F) + omega x arm
-        wx, wy, wz = omega
-        ax, ay, az = wy * oz - wz * oy, wz * ox - wx * oz, wx * oy - wy * ox
-        rx = c00 * ax + c01 * ay + c02 * az
-        ry = c10 * ax + c11 * ay + c12 * az
-        rz = c20 * ax + c21 * ay + c22 * az
-        vel = rotate(q_Fn, (ve, vn, vu))
-        vel = (vel[0] + rx, vel[1] + ry, vel[2] + rz)
-        w, x, y, z = q_Fc
-        m21 = 2.0 * (y * z + w * x)
-        m01 = 2.0 * (x * y - w * z)
-        m11 = 1.0 - 2.0 * (x * x + z * z)
-        m20 = 2.0 * (x * z - w * y)
-        m22 = 1.0 - 2.0 * (x * x + y * y)
-        pitch = math.asin(max(-1.0, min(1.0, m21)))
-        yaw = math.atan2(-m01, m11)
-        roll = math.atan2(-m20, m22)
-        if w < 0.0:
-            q_Fc = (-w, -x, -y, -z)
         return NavEstimate(
             t=t,
             body=self.body,
             pos_F=pos,
             vel_F=vel,
             quat_Fb=q_Fc,
-            ypr_deg=(yaw / DEG, pitch / DEG, roll / DEG),
+            ypr_deg=ypr_deg,
             sigma_pos_m=sig_pos,
             sigma_att_deg=sig_att,
             mode=mode,
@@ -188,6 +170,51 @@ class CabinPoseBuilder:
         )
 
 
+@kernel
+def cabin_point(
+    q_Fn: QuatT,
+    q_ni: QuatT,
+    q_ic: QuatT,
+    origin_i: Vec3T,
+    pos_imu_F: Vec3T,
+    omega_ib_i: Vec3T,
+    vel_n: Vec3T,
+) -> tuple[Vec3T, Vec3T, QuatT, Vec3T]:
+    """Position, velocity (F), q_Fc (w >= 0) and yaw/pitch/roll (deg) of the cabin point
+    ``origin_i`` (in the IMU frame i) from the IMU's position in F, q_ni, V^n and rate."""
+    q_Fi = quat_mult_t(q_Fn, q_ni)
+    q_Fc = quat_mult_t(q_Fi, q_ic)
+    (c00, c01, c02), (c10, c11, c12), (c20, c21, c22) = mat_from_quat_t(q_Fi)
+    ox, oy, oz = origin_i
+    px, py, pz = pos_imu_F
+    pos = (
+        px + c00 * ox + c01 * oy + c02 * oz,
+        py + c10 * ox + c11 * oy + c12 * oz,
+        pz + c20 * ox + c21 * oy + c22 * oz,
+    )
+    # velocity of the cabin point: V^n (rotated to F) + omega x arm
+    wx, wy, wz = omega_ib_i
+    ax, ay, az = wy * oz - wz * oy, wz * ox - wx * oz, wx * oy - wy * ox
+    rx = c00 * ax + c01 * ay + c02 * az
+    ry = c10 * ax + c11 * ay + c12 * az
+    rz = c20 * ax + c21 * ay + c22 * az
+    vr = rotate(q_Fn, vel_n)
+    vel = (vr[0] + rx, vr[1] + ry, vr[2] + rz)
+    w, x, y, z = q_Fc
+    m21 = 2.0 * (y * z + w * x)
+    m01 = 2.0 * (x * y - w * z)
+    m11 = 1.0 - 2.0 * (x * x + z * z)
+    m20 = 2.0 * (x * z - w * y)
+    m22 = 1.0 - 2.0 * (x * x + y * y)
+    pitch = math.asin(max(-1.0, min(1.0, m21)))
+    yaw = math.atan2(-m01, m11)
+    roll = math.atan2(-m20, m22)
+    if w < 0.0:
+        q_Fc = (-w, -x, -y, -z)
+    return pos, vel, q_Fc, (yaw / DEG, pitch / DEG, roll / DEG)
+
+
+@kernel
 def rotate(q: QuatT, v: tuple[float, float, float]) -> tuple[float, float, float]:
     """``v`` rotated by the unit quaternion ``q`` (scalar code)."""
     w, x, y, z = q

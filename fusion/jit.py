@@ -48,10 +48,12 @@ def warm_up() -> float:
     import numpy as np
 
     from fusion import (
+        cabin_estimate,
         error_model,
         ins_filter,
         kalman,
         measurements,
+        rotation,
         stewart_imu,
         stewart_output,
         strapdown,
@@ -81,6 +83,10 @@ def warm_up() -> float:
     ins_filter.position_sigmas(P, 6.4e6, 6.4e6)
     ins_filter.block_nis(S, np.zeros(3), np.array([[0, 3]], dtype=np.int64))
     r3 = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+    rotation.quat_mult_t(q, q)
+    rotation.mat_from_quat_t(q)
+    cabin_estimate.rotate(q, z3)
+    cabin_estimate.cabin_point(q, q, q, z3, z3, z3, z3)
     stewart_output.body_pose(q, z3, z3, r3, r3, z3, z3, False, r3)
     a2 = np.zeros((2, 3))
     measurements.velocity_rows(eye3, np.zeros(3), 0.4, np.zeros(3), np.zeros(3), 0.0, 0.0)

@@ -13,6 +13,8 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from fusion.jit import kernel
+
 Array = NDArray[np.float64]
 QuatT = tuple[float, float, float, float]
 Vec3T = tuple[float, float, float]
@@ -69,6 +71,7 @@ def quat_mult(p: Array, q: Array) -> Array:
     return np.array(quat_mult_t(a, b))
 
 
+@kernel
 def quat_mult_t(p: QuatT, q: QuatT) -> QuatT:
     pw, px, py, pz = p
     qw, qx, qy, qz = q
@@ -132,6 +135,7 @@ def mat_from_quat(q: Array | QuatT) -> Array:
     )
 
 
+@kernel
 def mat_from_quat_t(q: QuatT) -> tuple[Vec3T, Vec3T, Vec3T]:
     w, x, y, z = q
     return (

@@ -231,3 +231,15 @@ def test_warm_up_covers_every_signature_a_replay_uses(tmp_path) -> None:  # type
     assert res.estimates.get("cabin", 0) > 1000 and res.estimates.get("stewart", 0) > 1000
     grew = [k.__name__ for k in kernels if len(k.signatures) != before[id(k)]]  # type: ignore[attr-defined]
     assert grew == []
+
+
+def test_cabin_point_matches_its_source() -> None:
+    from fusion import cabin_estimate
+
+    q1 = tuple(float(v) for v in quat_from_ypr(0.2, 0.01, -0.02))
+    q2 = tuple(float(v) for v in quat_from_ypr(-2.0, 0.1, 0.05))
+    q3 = tuple(float(v) for v in quat_from_ypr(3.0, -0.2, 0.3))  # w < 0 branch of q_Fc
+    args = (q1, q2, q3, (0.1, -0.2, 1.5), (10.0, -20.0, -150.0), (1e-3, 2e-3, -1e-3))
+    got, ref = _both(cabin_estimate.cabin_point, *args, (0.02, 0.01, -0.003))
+    _close(got, ref, rtol=1e-13, atol=1e-15)
+    assert got[2][0] >= 0.0
