@@ -54,6 +54,7 @@ def warm_up() -> float:
         kalman,
         measurements,
         rotation,
+        stewart,
         stewart_imu,
         stewart_output,
         strapdown,
@@ -88,6 +89,10 @@ def warm_up() -> float:
     cabin_estimate.rotate(q, z3)
     cabin_estimate.cabin_point(q, q, q, z3, z3, z3, z3)
     stewart_output.body_pose(q, z3, z3, r3, r3, z3, z3, False, r3)
+    joints = np.array([[1.0, 0.1 * k, 0.0] for k in range(6)])
+    joints.flags.writeable = False  # as StewartParams.b and .p
+    legs = stewart.leg_lengths(joints, joints, np.array([0.0, 0.0, 1.0]), eye3)
+    stewart.newton_kernel(joints, joints, legs, np.array([0.0, 0.0, 1.0]), eye3, 1e-11, 2)
     a2 = np.zeros((2, 3))
     measurements.velocity_rows(eye3, np.zeros(3), 0.4, np.zeros(3), np.zeros(3), 0.0, 0.0)
     measurements.antenna_rows(a2, a2, a2 + 0.01, eye3, eye3, np.zeros(3), eye3, 2, 0.01)

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from fusion.jit import kernel
 from fusion.rotation import rot_x, rot_y
 
 Array = NDArray[np.float64]
@@ -31,13 +32,17 @@ def _skew(v: Array) -> Array:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
-def _rot_exp(phi: Array) -> Array:
+@kernel
+def rot_exp(phi: Array) -> Array:
     """Rotation matrix of a rotation vector (Rodrigues)."""
-    a = float(np.linalg.norm(phi))
-    k = _skew(phi)
+    a = math.sqrt(float(np.sum(phi * phi)))
+    k = np.zeros((3, 3))
+    k[0, 1], k[0, 2] = -phi[2], phi[1]
+    k[1, 0], k[1, 2] = phi[2], -phi[0]
+    k[2, 0], k[2, 1] = -phi[1], phi[0]
     if a < 1e-8:
-        return np.eye(3) + k + 0.5 * k @ k
-    return np.eye(3) + math.sin(a) / a * k + (1.0 - math.cos(a)) / (a * a) * k @ k
+        return np.eye(3) + k + 0.5 * (k @ k)
+    return np.eye(3) + math.sin(a) / a * k + (1.0 - math.cos(a)) / (a * a) * (k @ k)
 
 
 def inclination_rad(mat: Array) -> float:
@@ -133,18 +138,35 @@ def ab_jacobian(params: ABRotatorParams, a: float, b: float, pos_c_point: Array)
 
 def inverse_kinematics(params: StewartParams, pos_base_s: Array, mat_base_s: Array) -> Array:
     """The six leg lengths (m) of a platform pose in the base frame."""
-    legs = pos_base_s[None, :] + params.p @ mat_base_s.T - params.b
-    return np.asarray(np.linalg.norm(legs, axis=1), dtype=float)
+    return leg_lengths(params.b, params.p, _f64(pos_base_s), _f64(mat_base_s))
 
 
 def leg_jacobian(params: StewartParams, pos_base_s: Array, mat_base_s: Array) -> Array:
     """6x6 d(legs)/d(dpos, phi) at a pose (rows [u_i, (mat p_i) x u_i])."""
-    arm = params.p @ mat_base_s.T
-    legs = pos_base_s[None, :] + arm - params.b
-    u = legs / np.linalg.norm(legs, axis=1)[:, None]
+    return leg_jacobian_kernel(params.b, params.p, _f64(pos_base_s), _f64(mat_base_s))
+
+
+def _f64(a: Array) -> Array:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+@kernel
+def leg_lengths(b: Array, p: Array, pos: Array, mat: Array) -> Array:
+    """``inverse_kinematics`` on the joint arrays (base joints ``b``, platform joints ``p``)."""
+    legs = pos.reshape((1, 3)) + p @ mat.T - b
+    out: Array = np.sqrt((legs * legs).sum(axis=1))
+    return out
+
+
+@kernel
+def leg_jacobian_kernel(b: Array, p: Array, pos: Array, mat: Array) -> Array:
+    """``leg_jacobian`` on the joint arrays."""
+    arm = p @ mat.T
+    legs = pos.reshape((1, 3)) + arm - b
+    u = legs / np.sqrt((legs * legs).sum(axis=1)).reshape((-1, 1))
     jac = np.empty((6, 6))
     jac[:, 0:3] = u
-    # arm x u, row by row (np.cross's own formula, without its axis juggling)
+    # arm x u, row by row
     a0, a1, a2 = arm[:, 0], arm[:, 1], arm[:, 2]
     u0, u1, u2 = u[:, 0], u[:, 1], u[:, 2]
     jac[:, 3] = a1 * u2 - a2 * u1
@@ -235,30 +257,43 @@ def _replace(r: FkResult, reason: str) -> FkResult:
 def _newton(
     params: StewartParams, legs: Array, pos: Array, mat: Array, tol: float, max_iter: int
 ) -> tuple[Array, Array, int, float, Array] | None:
+    ok, pos, mat, it, resid, jac = newton_kernel(
+        params.b, params.p, _f64(legs), _f64(pos), _f64(mat), tol, max_iter
+    )
+    return (pos, mat, it, resid, jac) if ok else None
+
+
+@kernel
+def newton_kernel(
+    b: Array, p: Array, legs: Array, pos: Array, mat: Array, tol: float, max_iter: int
+) -> tuple[bool, Array, Array, int, float, Array]:
+    """Newton-Raphson on the leg lengths from (``pos``, ``mat``): (converged, pose,
+    iterations, largest leg residual, Jacobian at the solution)."""
     pos = pos.copy()
     mat = mat.copy()
+    jac = np.zeros((6, 6))
+    resid = math.inf
     for it in range(max_iter + 1):
-        f = inverse_kinematics(params, pos, mat) - legs
-        resid = float(np.max(np.abs(f)))
-        jac = leg_jacobian(params, pos, mat)
+        f = leg_lengths(b, p, pos, mat) - legs
+        resid = np.max(np.abs(f))
+        jac = leg_jacobian_kernel(b, p, pos, mat)
         if resid < tol:
-            return pos, mat, it, resid, jac
+            return True, pos, mat, it, resid, jac
         if it == max_iter:
             break
-        try:
-            dx = np.linalg.solve(jac, -f)
-        except np.linalg.LinAlgError:
-            return None
-        step = float(np.linalg.norm(dx))
+        if not np.all(np.isfinite(jac)) or abs(np.linalg.det(jac)) < 1e-300:
+            return False, pos, mat, it, resid, jac
+        dx = np.linalg.solve(jac, -f)
+        step = np.sqrt(np.sum(dx * dx))
         if not math.isfinite(step):
-            return None
+            return False, pos, mat, it, resid, jac
         if step > 0.5:  # damp wild steps far from the solution
             dx *= 0.5 / step
         pos = pos + dx[0:3]
-        mat = _rot_exp(np.asarray(dx[3:6], dtype=float)) @ mat
+        mat = rot_exp(np.ascontiguousarray(dx[3:6])) @ mat
         u, _, vt = np.linalg.svd(mat)  # keep it orthonormal
         mat = u @ vt
-    return None
+    return False, pos, mat, max_iter, resid, jac
 
 
 # ---------------------------------------------------------------------------------------------
