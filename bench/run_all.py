@@ -114,6 +114,9 @@ def run_one(name: str, args: list[str], timeout: float) -> dict[str, Any]:
     cmd = [".venv/bin/python", f"bench/{name}", *args]
     exe = [sys.executable, str(BENCH / name), *args]
     load0 = os.getloadavg()
+    # when and at which commit it started: an hour's soak outlives later commits
+    started = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
+    at_commit = commit()
     t0 = time.perf_counter()
     env = dict(os.environ)
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
@@ -138,8 +141,8 @@ def run_one(name: str, args: list[str], timeout: float) -> dict[str, Any]:
         text.append(line)
     return {
         "name": name,
-        "date": dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
-        "commit": commit(),
+        "date": started,
+        "commit": at_commit,
         "command": " ".join(shlex.quote(c) for c in cmd),
         "rc": rc,
         "wall_s": wall,
