@@ -334,7 +334,8 @@ class GeoComDriver:
         self._stopping = True
 
     async def observations(self) -> AsyncIterator[TsObservation]:
-        """Yield observations as they arrive (oldest dropped when nobody reads)."""
+        """Yield observations as they arrive (oldest dropped when nobody reads); only
+        without ``on_samples``, which otherwise receives them instead."""
         while True:
             yield await self._obs.get()
 
@@ -498,7 +499,11 @@ class GeoComDriver:
             return is_lost_lock(rep.rc)
         self.stats.last_t = obs.t
         if self.on_samples is not None:
+            # the callback is the consumer: queueing as well kept the last ``queue_size``
+            # observations of every station that nobody read (1000 each, about 1.4 MB/h of
+            # growth over the first 40 minutes of the service's hour soak)
             self.on_samples([obs])
+            return False
         if self._obs.full():
             self._obs.get_nowait()
         self._obs.put_nowait(obs)

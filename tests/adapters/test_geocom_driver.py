@@ -207,3 +207,22 @@ async def test_silent_instrument_ends_the_session() -> None:
     await inst.close()
     link.close()
     await link.wait_closed()
+
+
+async def test_a_callback_driver_keeps_no_observations() -> None:
+    """With ``on_samples`` the callback is the only consumer: nothing piles up unread."""
+    inst = TinyInstrument()
+    link = await _tcp(inst)
+    got: list[object] = []
+    drv = GeoComDriver("ts9", on_samples=got.extend)
+    assert link.reader is not None and link.writer is not None
+    task = asyncio.create_task(drv.run(link.reader, link.writer))
+    async with asyncio.timeout(5):
+        while len(got) < 5:
+            await asyncio.sleep(0.01)
+    assert drv._obs.qsize() == 0
+    drv.stop()
+    await asyncio.wait_for(task, 5)
+    await inst.close()
+    link.close()
+    await link.wait_closed()
