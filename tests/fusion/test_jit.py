@@ -21,6 +21,7 @@ from fusion import (
 )
 from fusion.error_model import N_STATES
 from fusion.rotation import mat_from_quat, quat_from_ypr
+from tests.simulator.conftest import SHORT
 
 RNG = np.random.default_rng(7)
 
@@ -182,23 +183,6 @@ def test_velocity_rows_are_the_lever_arm_velocity() -> None:
     _close((z, H), measurements.velocity_rows.py_func(C, w_ib, lat, lever, vel, 0.01, 0.02))  # type: ignore[attr-defined]
 
 
-SHORT_SCENARIO = """
-base = "paper"
-name = "short"
-description = "A 70 s cut of the paper scenario"
-[source]
-duration_s = 60.0
-[phases]
-align_s = 10.0
-changing_s = 30.0
-[slew]
-from_az_deg = 328.0
-from_za_deg = 11.0
-start_s = 2.0
-end_s = 25.0
-"""
-
-
 def _kernels() -> list[object]:
     import importlib
     import pkgutil
@@ -221,7 +205,7 @@ def test_warm_up_covers_every_signature_a_replay_uses(tmp_path) -> None:  # type
     from simulator.emit import simulate
 
     scn = tmp_path / "short.toml"
-    scn.write_text(SHORT_SCENARIO)
+    scn.write_text(SHORT)  # the simulator tests' 70 s cut of the paper scenario
     simulate(str(scn), tmp_path / "sim", seed=2)
     jit.warm_up()
     kernels = _kernels()
