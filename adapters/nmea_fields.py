@@ -101,10 +101,6 @@ def _f(s: str) -> float | None:
     return v
 
 
-def _i(s: str) -> int | None:
-    return int(s) if s else None
-
-
 # "hhmm" of every valid hour and minute -> hh * 3600.0 + mm * 60.0
 _HHMM = {f"{h:02d}{m:02d}": h * 3600.0 + m * 60.0 for h in range(24) for m in range(60)}
 

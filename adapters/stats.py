@@ -29,11 +29,6 @@ class DecoderStats:
         """Count ``n`` remarks for ``reason`` (the frame itself was used)."""
         self.flagged[reason] = self.flagged.get(reason, 0) + n
 
-    @property
-    def dropped_total(self) -> int:
-        """Return the number of refused frames, all reasons."""
-        return sum(self.dropped.values())
-
     def as_dict(self) -> dict[str, Any]:
         """Return a JSON-ready copy."""
         return {

@@ -24,7 +24,6 @@ from fusion.ins_filter import InsFilter, InsFilterConfig
 from fusion.measurements import FixedPosition, Stacked, ZeroVelocity
 from fusion.rotation import (
     mat_from_quat,
-    mat_from_ypr,
     orthonormalize,
     quat_from_mat,
     quat_from_rotvec_t,
@@ -49,14 +48,6 @@ def coarse_align_double_vector(f_b: Array, w_b: Array, lat: float, h: float = 0.
     Mn = np.vstack([g_n, w_n, np.cross(g_n, w_n)])
     Mb = np.vstack([g_b, w_b, np.cross(g_b, w_b)])
     return orthonormalize(np.linalg.solve(Mn, Mb))
-
-
-def coarse_align_level(f_b: Array, yaw: float = 0.0) -> Array:
-    """C_b^n from the specific force only (pitch, roll), with a given yaw (3-1-2)."""
-    fx, fy, fz = (float(v) for v in f_b)
-    pitch = math.atan2(fy, math.hypot(fx, fz))
-    roll = math.atan2(-fx, fz)
-    return mat_from_ypr(yaw, pitch, roll)
 
 
 def attitude_from_baselines(

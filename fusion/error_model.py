@@ -285,8 +285,3 @@ def discretize_series(F: Array, Qc: Array, dt: float) -> tuple[Array, Array]:
     FQF = FQ @ F.T
     Qd = Qc * dt + (FQ + FQ.T) * (0.5 * dt * dt) + FQF * (dt**3 / 3.0)
     return Phi, Qd
-
-
-def _skew(v: Array) -> Array:
-    x, y, z = float(v[0]), float(v[1]), float(v[2])
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])

@@ -83,10 +83,6 @@ def quat_mult_t(p: QuatT, q: QuatT) -> QuatT:
     )
 
 
-def quat_conj(q: Array) -> Array:
-    return np.array([q[0], -q[1], -q[2], -q[3]], dtype=float)
-
-
 def quat_normalize(q: Array) -> Array:
     q = np.asarray(q, dtype=float)
     n = float(np.linalg.norm(q))

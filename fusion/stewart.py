@@ -189,10 +189,6 @@ class FkResult:
     reason: str = ""
 
 
-class KinematicsError(ValueError):
-    """Leg lengths that no admissible pose fits (out of range, singular, wrong mode)."""
-
-
 def _check_pose(params: StewartParams, pos: Array, mat: Array, cond: float) -> str:
     home = np.asarray(params.home_s_in_base, dtype=float)
     if float(np.dot(pos, home)) <= 0.0:
@@ -310,14 +306,6 @@ class ChainPose:
     pos_c_s: Array
     mat_cs: Array
     fk: FkResult
-
-
-def internal_pose(
-    ab: ABRotatorParams, pos_base_s: Array, mat_base_s: Array, a: float, b: float
-) -> tuple[Array, Array]:
-    """(pos_c_s, mat_cs): the platform in the cabin frame."""
-    pos_cb, mat_cb = ab_transform(ab, a, b)
-    return pos_cb + mat_cb @ pos_base_s, mat_cb @ mat_base_s
 
 
 def chain_pose(

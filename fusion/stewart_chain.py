@@ -101,9 +101,6 @@ class ChainAiding:
     def has_cabin(self) -> bool:
         return bool(self.cabin)
 
-    def latest_cabin(self) -> NavEstimate | None:
-        return self._cabin_est(-1) if self.cabin else None
-
     def _cabin_at(self, t: float) -> NavEstimate | None:
         cab = self.cabin
         if not cab or t - cab[-1][0] > self.cfg.cabin_max_age_s or t < cab[0][0]:

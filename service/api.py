@@ -21,6 +21,7 @@ from api_schema.health import Health
 from api_schema.pose import Pose
 from service.messages import is_valid_mode, pose_dict
 from service.settings import ConfigError, redacted, restore_secrets, validate_config
+from service.stream import make_router  # the operator view
 
 log = logging.getLogger("feednav.api")
 
@@ -228,12 +229,7 @@ def make_app(svc: ServiceView) -> FastAPI:
         body, ctype = svc.metrics()
         return Response(body, media_type=ctype)
 
-    try:
-        from service.stream import make_router  # operator view, lands in parallel
-    except ImportError:
-        pass
-    else:
-        app.include_router(make_router(svc.snapshot, svc.config.rest.stream_rate_hz))
+    app.include_router(make_router(svc.snapshot, svc.config.rest.stream_rate_hz))
 
     return app
 

@@ -108,10 +108,6 @@ def stewart_config(
     )
 
 
-def gnss_antennas(cfg: FeedNavConfig) -> dict[str, tuple[float, float, float]]:
-    return {s.name: s.antenna_c_m for s in cfg.sensors if isinstance(s, GnssSensor) and s.enabled}
-
-
 def cabin_config(cfg: FeedNavConfig, output_rate_hz: float | None = None) -> CabinNavigatorConfig:
     f = cfg.filter
     imu = body_imu(cfg, "cabin")
