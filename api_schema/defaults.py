@@ -1,7 +1,9 @@
 """The reference FAST layout: two SINS, six RTK antennas, six total stations, weather, encoders.
 
-Used by ``feednav demo``, the simulator's scenarios and ``config/feednav.example.toml``. The
-real plant's coordinates are not public; these are plausible (DESIGN §3).
+Used by ``feednav demo``, the simulator's scenarios, ``config/feednav.example.toml`` and the
+tests. The real plant's coordinates are not public; these are plausible (DESIGN §3). This is
+the one home of the total-station piers: ``fusion`` has no plant table of its own (it imports
+nothing of the project); ``service.navconfig`` passes these into it.
 """
 
 from __future__ import annotations
@@ -32,13 +34,20 @@ STATION_PIERS: tuple[tuple[float, float], ...] = (
 )
 STATION_PRISMS = ("p1", "p1", "p1", "p1", "p2", "p3")
 REFLECTOR_RADIUS_M = 300.0
+PIER_DEPTH_M = 5.0  # ground under the reflector surface at a pier
+INSTRUMENT_HEIGHT_M = 1.5  # instrument centre above the pier's ground
 
 
 def station_position_F(radius_m: float, azimuth_deg: float) -> tuple[float, float, float]:
-    """A pier on the ground 5 m under the reflector surface, instrument 1.5 m above it."""
-    z = -math.sqrt(REFLECTOR_RADIUS_M**2 - radius_m**2) - 5.0 + 1.5
+    """A pier on the ground under the reflector surface, the instrument centre above it."""
+    z = -math.sqrt(REFLECTOR_RADIUS_M**2 - radius_m**2) - PIER_DEPTH_M + INSTRUMENT_HEIGHT_M
     az = math.radians(azimuth_deg)
     return (round(radius_m * math.sin(az), 4), round(radius_m * math.cos(az), 4), round(z, 4))
+
+
+def station_hz_zero_deg(i: int) -> float:
+    """Azimuth of station ``i``'s (0-based) horizontal-circle zero: set up anyhow, deg."""
+    return float((37 * (i + 1)) % 360)
 
 
 def default_sensors(host: str = "127.0.0.1", base_port: int = 9100) -> list[Sensor]:
@@ -77,7 +86,7 @@ def default_sensors(host: str = "127.0.0.1", base_port: int = 9100) -> list[Sens
                 name=f"ts{i + 1}",
                 transport=f"tcp://{host}:{p + 21 + i}",
                 station_F_m=station_position_F(r, az),
-                hz_zero_azimuth_deg=float((37 * (i + 1)) % 360),
+                hz_zero_azimuth_deg=station_hz_zero_deg(i),
                 prism=prism,
             )
         )

@@ -1,53 +1,19 @@
 """Configuration of the Stewart navigator: plain numbers (the service maps the TOML onto it).
 
-Defaults are the reference layout of ``api_schema.defaults`` (six stations, prisms p1..p3,
-IMU lever arm), repeated here because ``fusion`` imports nothing else of the project.
+The plant's geometry (the total stations and the prisms) has no default here: it comes from
+the configuration (``service.navconfig`` maps ``api_schema.defaults`` or the TOML onto it), so
+the pier table has one home, ``api_schema.defaults``. Without stations the navigator runs on
+the kinematic chain alone.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 from fusion.earth import FAST_ORIGIN_ECEF
 from fusion.error_model import ImuErrorSpec
 from fusion.stewart import ABRotatorParams, StewartParams
 from fusion.types import Vec3
-
-
-def _reference_stations() -> tuple[StationConfig, ...]:
-    piers = (
-        (100.0, 20.0),
-        (150.0, 80.0),
-        (200.0, 140.0),
-        (230.0, 200.0),
-        (130.0, 260.0),
-        (180.0, 320.0),
-    )
-    prisms = ("p1", "p1", "p1", "p1", "p2", "p3")
-    out = []
-    for i, ((r, az), prism) in enumerate(zip(piers, prisms, strict=True)):
-        z = -math.sqrt(300.0**2 - r**2) - 5.0 + 1.5
-        a = math.radians(az)
-        out.append(
-            StationConfig(
-                f"ts{i + 1}",
-                (r * math.sin(a), r * math.cos(a), z),
-                float((37 * (i + 1)) % 360),
-                prism,
-            )
-        )
-    return tuple(out)
-
-
-def _reference_prisms() -> dict[str, Vec3]:
-    c, s = math.cos, math.sin
-    r = math.radians
-    return {
-        "p1": (0.0, 0.0, -0.4),
-        "p2": (1.2 * c(r(210)), 1.2 * s(r(210)), -0.4),
-        "p3": (1.2 * c(r(330)), 1.2 * s(r(330)), -0.4),
-    }
 
 
 @dataclass(frozen=True)
@@ -70,8 +36,8 @@ class StationConfig:
 class StewartNavigatorConfig:
     """Everything the Stewart navigator needs, in plain numbers (the service maps the TOML)."""
 
-    stations: tuple[StationConfig, ...] = field(default_factory=_reference_stations)
-    prisms_s: dict[str, Vec3] = field(default_factory=_reference_prisms)
+    stations: tuple[StationConfig, ...] = ()
+    prisms_s: dict[str, Vec3] = field(default_factory=dict)
     origin_ecef: Vec3 = FAST_ORIGIN_ECEF
     imu_rotation_ypr_deg: Vec3 = (0.0, 0.0, 0.0)
     imu_lever_s: Vec3 = (0.3, 0.0, 0.1)

@@ -12,7 +12,7 @@ import numpy as np
 from fusion.rotation import mat_from_quat
 from fusion.stewart_navigator import StewartNavigator, StewartNavigatorConfig
 from fusion.types import NavEstimate, TsObservation
-from tests.fusion.stewart_truth import T0, Truth
+from tests.fusion.stewart_truth import T0, Truth, reference_config
 
 
 @dataclass
@@ -40,7 +40,7 @@ def run(
     ts_repeat: int = 0,
 ) -> RunResult:
     tr = truth or Truth()
-    nav = StewartNavigator(cfg or StewartNavigatorConfig())
+    nav = StewartNavigator(cfg or reference_config())
     imu, _ = tr.imu(t_end)
     events: list[tuple[float, int, str, object]] = []
     k = 0

@@ -11,10 +11,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from api_schema.config import TotalStationSensor
+from api_schema.defaults import default_config, default_sensors
 from fusion.atmosphere import reported_distance
 from fusion.earth import OMEGA_IE, FastFrame, gravity
 from fusion.rotation import mat_from_rotvec, quat_from_mat, ypr_from_mat
@@ -24,6 +27,7 @@ from fusion.stewart import (
     ab_transform,
     inverse_kinematics,
 )
+from fusion.stewart_config import StationConfig, StewartNavigatorConfig
 from fusion.ts_measurements import Station, make_station, observe
 from fusion.types import (
     ActuatorSample,
@@ -37,39 +41,33 @@ from fusion.types import (
 Array = NDArray[np.float64]
 ARCSEC = math.pi / 180 / 3600
 FRAME = FastFrame()
-PIERS = (
-    (100.0, 20.0),
-    (150.0, 80.0),
-    (200.0, 140.0),
-    (230.0, 200.0),
-    (130.0, 260.0),
-    (180.0, 320.0),
-)
-PRISMS = {
-    "p1": (0.0, 0.0, -0.4),
-    "p2": (1.2 * math.cos(math.radians(210)), 1.2 * math.sin(math.radians(210)), -0.4),
-    "p3": (1.2 * math.cos(math.radians(330)), 1.2 * math.sin(math.radians(330)), -0.4),
-}
-STATION_PRISMS = ("p1", "p1", "p1", "p1", "p2", "p3")
+# the plant's reference layout, from its one home (api_schema.defaults)
+PRISMS: dict[str, tuple[float, float, float]] = dict(default_config().geometry.prisms_s_m)
 IMU_LEVER_S = np.array([0.3, 0.0, 0.1])
 T0 = 1.582616e9  # 2020-02-25 07:33 UTC
 
 
+def reference_stations() -> tuple[StationConfig, ...]:
+    """The reference total stations (api_schema.defaults) with fusion's data-sheet noise."""
+    return tuple(
+        StationConfig(s.name, s.station_F_m, s.hz_zero_azimuth_deg, s.prism)
+        for s in default_sensors()
+        if isinstance(s, TotalStationSensor)
+    )
+
+
+def reference_config(**kw: Any) -> StewartNavigatorConfig:
+    """A StewartNavigatorConfig on the reference stations and prisms; ``kw`` overrides."""
+    kw.setdefault("stations", reference_stations())
+    kw.setdefault("prisms_s", dict(PRISMS))
+    return StewartNavigatorConfig(**kw)
+
+
 def stations() -> list[Station]:
-    out = []
-    for i, ((r, az), prism) in enumerate(zip(PIERS, STATION_PRISMS, strict=True)):
-        z = -math.sqrt(300.0**2 - r**2) - 3.5
-        a = math.radians(az)
-        out.append(
-            make_station(
-                FRAME,
-                f"ts{i + 1}",
-                (r * math.sin(a), r * math.cos(a), z),
-                float((37 * (i + 1)) % 360),
-                prism,
-            )
-        )
-    return out
+    return [
+        make_station(FRAME, s.name, s.pos_F, s.hz_zero_azimuth_deg, s.prism)
+        for s in reference_stations()
+    ]
 
 
 @dataclass
@@ -340,4 +338,14 @@ def _t3(v: Array) -> tuple[float, float, float]:
     return (float(v[0]), float(v[1]), float(v[2]))
 
 
-__all__ = ["FRAME", "IMU_LEVER_S", "PRISMS", "T0", "Truth", "ab_transform", "stations"]
+__all__ = [
+    "FRAME",
+    "IMU_LEVER_S",
+    "PRISMS",
+    "T0",
+    "Truth",
+    "ab_transform",
+    "reference_config",
+    "reference_stations",
+    "stations",
+]

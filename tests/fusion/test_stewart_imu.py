@@ -8,10 +8,10 @@ from numpy.testing import assert_allclose
 from fusion.earth import FastFrame
 from fusion.ins_filter import InsFilter, InsFilterConfig
 from fusion.rotation import mat_from_ypr
-from fusion.stewart_config import StewartNavigatorConfig
 from fusion.stewart_imu import PlatformImu, floor_position
+from tests.fusion.stewart_truth import reference_config
 
-CFG = StewartNavigatorConfig(imu_rotation_ypr_deg=(90.0, 0.0, 180.0), imu_lever_s=(0.2, -0.1, 0.3))
+CFG = reference_config(imu_rotation_ypr_deg=(90.0, 0.0, 180.0), imu_lever_s=(0.2, -0.1, 0.3))
 POS = np.array([2.0, -1.0, -160.0])
 MAT = mat_from_ypr(0.4, 0.03, -0.02)
 VEL = np.array([0.01, -0.02, 0.005])

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from fusion.stewart_config import StewartNavigatorConfig
 from fusion.stewart_modes import aligned, fresh, next_mode, sources
 from fusion.types import Mode, SourceCounters
+from tests.fusion.stewart_truth import reference_config
 
-CFG = StewartNavigatorConfig()
+CFG = reference_config()
 GOOD = (0.001, 0.001, 0.001)
 BAD = (1.0, 1.0, 1.0)
 

@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from fusion.stewart_navigator import StewartNavigator, StewartNavigatorConfig
+from fusion.stewart_navigator import StewartNavigator
 from fusion.types import Mode, TsObservation
 from tests.fusion.stewart_run import RunResult, rms, run
-from tests.fusion.stewart_truth import T0
+from tests.fusion.stewart_truth import T0, reference_config
 
 
 @pytest.fixture(scope="module")
@@ -86,13 +86,13 @@ def test_without_the_chain_calibration_the_cabin_error_shows() -> None:
         90.0,
         ts_gap=(50.0, 200.0),
         truth=BiasedCabin(),
-        cfg=StewartNavigatorConfig(cabin_error_tau_s=1e4),
+        cfg=reference_config(cabin_error_tau_s=1e4),
     )
     raw = run(
         90.0,
         ts_gap=(50.0, 200.0),
         truth=BiasedCabin(),
-        cfg=StewartNavigatorConfig(calibrate_chain=False),
+        cfg=reference_config(calibrate_chain=False),
     )
     for r, lo, hi in ((cal, 0.0, 2e-3), (raw, 4e-3, 8e-3)):
         sel = (np.array(r.modes) == Mode.KINEMATIC) & (r.t > 60.0)
@@ -129,7 +129,7 @@ def test_missing_weather_is_survivable_and_said() -> None:
 
 
 def test_imu_silence_makes_the_pose_invalid_and_bad_input_is_counted() -> None:
-    nav = StewartNavigator()
+    nav = StewartNavigator(reference_config())
     assert nav.estimate() is None
     assert nav.status().mode == Mode.INVALID
     nav.feed_ts(TsObservation(T0, "ts9", 0.0, 1.0, 100.0))
@@ -160,14 +160,9 @@ def test_starts_on_the_total_stations_alone_without_a_cabin_pose() -> None:
 
 
 def test_wrong_station_coordinate_and_uncorrected_ppm_show_in_the_residuals() -> None:
-    base = StewartNavigatorConfig()
-    # the test truth's piers (stewart_truth.PIERS) with a 15 mm error on ts2's
-    from tests.fusion.stewart_truth import stations as truth_stations
-
-    exact = tuple(
-        dataclasses.replace(c, pos_F=tuple(float(x) for x in t.pos_F))  # type: ignore[arg-type]
-        for c, t in zip(base.stations, truth_stations(), strict=True)
-    )
+    # the truth's stations are the configured ones (both api_schema.defaults); ts2's 15 mm off
+    base = reference_config()
+    exact = base.stations
     moved = tuple(
         dataclasses.replace(e, pos_F=(e.pos_F[0] + 0.015, e.pos_F[1], e.pos_F[2]))
         if e.name == "ts2"
@@ -197,7 +192,7 @@ def test_wrong_station_coordinate_and_uncorrected_ppm_show_in_the_residuals() ->
 
 
 def test_ins_only_then_invalid_when_every_aiding_is_lost() -> None:
-    cfg = StewartNavigatorConfig(ins_only_limit_s=8.0)
+    cfg = reference_config(ins_only_limit_s=8.0)
     r = run(60.0, cfg=cfg, ts_gap=(35.0, 100.0), chain_gap=(45.0, 100.0))
     m = np.array(r.modes)
     assert np.all(m[(r.t > 42.0) & (r.t < 45.0)] == Mode.KINEMATIC)

@@ -11,14 +11,14 @@ from numpy.testing import assert_allclose
 
 from fusion.earth import FastFrame
 from fusion.rotation import mat_from_ypr
-from fusion.stewart_config import StewartNavigatorConfig
 from fusion.stewart_ts import REDUCED_RC, TsAiding
 from fusion.ts_measurements import observe
 from fusion.types import SourceCounters, TsObservation, WeatherSample
+from tests.fusion.stewart_truth import reference_config
 
 
 def _aiding() -> tuple[TsAiding, dict[str, SourceCounters]]:
-    cfg = StewartNavigatorConfig()
+    cfg = reference_config()
     ts = TsAiding(cfg, FastFrame(cfg.origin_ecef))
     return ts, {n: SourceCounters() for n in ts.stations}
 

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from fusion.stewart_config import StewartNavigatorConfig
 from fusion.stewart_ts_timing import StationTiming
+from tests.fusion.stewart_truth import reference_config
 
 
 def test_angle_offsets_are_taken_relative_to_the_stations_mean() -> None:
-    tm = StationTiming(StewartNavigatorConfig())
+    tm = StationTiming(reference_config())
     for i, st in enumerate(tm.cal.values()):
         st["angles"].x = 0.010 + 0.001 * i  # a common 10 ms and a small spread
         st["angles"].updates = 40
@@ -20,7 +20,7 @@ def test_angle_offsets_are_taken_relative_to_the_stations_mean() -> None:
 
 
 def test_sigmas_widen_with_speed_and_a_wrong_delay_is_a_problem() -> None:
-    cfg = StewartNavigatorConfig()
+    cfg = reference_config()
     tm = StationTiming(cfg)
     tm.note_angle_sigma(0.002)
     still = tm.position_lag_var((0.0, 0.0, 0.0))
