@@ -7,6 +7,7 @@ import json
 import sys
 from pathlib import Path
 
+from service.monte_carlo import SeedJob, default_workers, run_seeds
 from simulator.evaluate import evaluate, monte_carlo_markdown, monte_carlo_summary
 
 
@@ -33,7 +34,29 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--scenario", default="paper", help="scenario for --monte-carlo")
     p.add_argument("--seed", type=int, default=0, help="first seed for --monte-carlo")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument(
+        "--workers",
+        type=_positive,
+        metavar="N",
+        help="with --monte-carlo: seeds in N processes at once (default: one per CPU, "
+        f"{default_workers()} here); 1 runs them one after the other in this process",
+    )
+    where.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="with --monte-carlo: run the seeds on this dask.distributed cluster "
+        "(tcp://HOST:8786); each worker writes its seeds' directories under DIR on its own "
+        "file system, the summary is written here",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _positive(text: str) -> int:
+    n = int(text)
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, not {n}")
+    return n
 
 
 def _one(run: Path, figures: bool, quiet: bool, reference: str = "truth") -> dict[str, object]:
@@ -50,29 +73,33 @@ def _one(run: Path, figures: bool, quiet: bool, reference: str = "truth") -> dic
 
 
 def _monte_carlo(args: argparse.Namespace) -> int:
-    from service.replay import replay_capture
-    from simulator.emit import simulate
-
-    root = Path(args.dir)
-    seeds = list(range(args.seed, args.seed + args.monte_carlo))
-    reports = []
-    for seed in seeds:
-        run = root / f"seed{seed:03d}"
-        simulate(args.scenario, run, seed=seed)
-        replay_capture(run / "capture.jsonl", run)
-        reports.append(_one(run, figures=False, quiet=True, reference=args.reference))
-        print(f"seed {seed}: done ({run})", file=sys.stderr)
-    summary = monte_carlo_summary(reports, seeds)
-    (root / "report_mc.json").write_text(json.dumps(summary, indent=1) + "\n")
     from simulator.scenario import Scenario
 
-    name = Scenario.load(args.scenario).name
-    (root / "report_mc.md").write_text(monte_carlo_markdown(summary, name, seeds))
+    scenario = Scenario.load(args.scenario)  # here: a bad name fails before any seed runs
+    root = Path(args.dir)
+    seeds = list(range(args.seed, args.seed + args.monte_carlo))
+    jobs = [
+        SeedJob(scenario, str((root / f"seed{seed:03d}").absolute()), seed, args.reference)
+        for seed in seeds
+    ]
+
+    def done(job: SeedJob) -> None:
+        print(f"seed {job.seed}: done ({root / Path(job.run).name})", file=sys.stderr)
+
+    workers = default_workers() if args.workers is None else args.workers
+    reports = run_seeds(jobs, workers=workers, scheduler=args.scheduler, done=done)
+    summary = monte_carlo_summary(reports, seeds)
+    root.mkdir(parents=True, exist_ok=True)  # on a cluster, the seeds may be elsewhere
+    (root / "report_mc.json").write_text(json.dumps(summary, indent=1) + "\n")
+    (root / "report_mc.md").write_text(monte_carlo_markdown(summary, scenario.name, seeds))
     print((root / "report_mc.md").read_text())
     return 0
 
 
 def main(args: argparse.Namespace) -> int:
+    if args.monte_carlo <= 0 and (args.workers is not None or args.scheduler is not None):
+        print("feednav evaluate: --workers and --scheduler need --monte-carlo", file=sys.stderr)
+        return 2
     try:
         if args.monte_carlo > 0:
             return _monte_carlo(args)
