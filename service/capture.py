@@ -49,45 +49,38 @@ def encode_record(t: float, stream: str, direction: str, data: bytes) -> bytes:
     return (json.dumps(rec, separators=(",", ":")) + "\n").encode()
 
 
-# a line exactly as encode_record writes it: a JSON number, names without escapes, base64
-_WRITER_LINE = re.compile(
-    rb'\{"t":(-?(?:0|[1-9][0-9]*)(?:\.[0-9]+)?(?:[eE][-+]?[0-9]+)?),'
-    rb'"stream":"([A-Za-z0-9_.@:/+-]*)","dir":"([A-Za-z0-9_.@:/+-]*)",'
-    rb'"data":"([A-Za-z0-9+/=]*)"\}\n'
-)
-
-
-def _fast_record(line: bytes, names: dict[bytes, str]) -> CaptureRecord | None:
-    """A line exactly as ``encode_record`` writes it, read without the JSON parser (the same
-    record ``json.loads`` gives); None for anything else (other layouts, escapes)."""
-    m = _WRITER_LINE.fullmatch(line)
-    if m is None:
-        return None
-    num, sb, db, b64 = m.groups()
-    stream = names.get(sb)
-    if stream is None:
-        stream = names[sb] = sb.decode("ascii")
-    direction = names.get(db)
-    if direction is None:
-        direction = names[db] = db.decode("ascii")
-    # what base64.b64decode(..., validate=True) does
-    return CaptureRecord(float(num), stream, direction, binascii.a2b_base64(b64, strict_mode=True))
-
-
-# the names part of such a line: ,"stream":"S","dir":"D
+# the names part of a line in the writer's layout: ,"stream":"S","dir":"D
 _WRITER_NAMES = re.compile(rb',"stream":"([A-Za-z0-9_.@:/+-]*)","dir":"([A-Za-z0-9_.@:/+-]*)')
 _DATA_KEY = b'","data":"'
 _new_tuple = tuple.__new__
 _a2b = binascii.a2b_base64
+_RECORD_ERRORS = (ValueError, KeyError, TypeError, binascii.Error)
 
 
-def _quick_record(line: bytes, keys: dict[bytes, tuple[str, str]]) -> CaptureRecord | None:
-    """What ``_fast_record`` gives for a line in the writer's layout whose time is written
-    as digits with an optional fraction (the writer's times), read without the regex; None
-    for any other line, or when in doubt (``_fast_record`` then decides).
+def read_record(line: bytes, keys: dict[bytes, tuple[str, str]]) -> CaptureRecord | None:
+    """The record on one complete line (with its newline), or None when it holds none.
 
-    ``keys`` holds the ``,"stream":"S","dir":"D`` parts met so far, each checked once.
+    The one reader of the format, and it gives what ``json.loads`` and
+    ``base64.b64decode(..., validate=True)`` give. A line as ``encode_record`` writes it (a
+    time of digits with an optional fraction, names without escapes) is read without the
+    JSON parser; any other line (other layouts, key orders, escapes, exponents) goes
+    through ``json.loads``.
+
+    ``keys`` caches the ``,"stream":"S","dir":"D`` parts met so far, each checked once.
     """
+    out = _writer_layout(line, keys)
+    if out is not None or not line.endswith(b"\n"):  # no newline: a torn line, no record
+        return out
+    try:
+        rec = json.loads(line)
+        data = base64.b64decode(rec["data"], validate=True)
+        return CaptureRecord(float(rec["t"]), str(rec["stream"]), str(rec.get("dir", "rx")), data)
+    except _RECORD_ERRORS:
+        return None
+
+
+def _writer_layout(line: bytes, keys: dict[bytes, tuple[str, str]]) -> CaptureRecord | None:
+    """``read_record`` for a line in the writer's layout; None for any other, or in doubt."""
     if not (line.startswith(b'{"t":') and line.endswith(b'"}\n')):
         return None
     i = line.find(b",", 5)
@@ -108,7 +101,7 @@ def _quick_record(line: bytes, keys: dict[bytes, tuple[str, str]]) -> CaptureRec
             return None
         names = keys[line[i:j]] = (m[1].decode("ascii"), m[2].decode("ascii"))
     try:
-        # strict: only base64 characters (so no quote), the pattern's [A-Za-z0-9+/=]*
+        # strict: only base64 characters (so no quote), b64decode(validate=True)'s alphabet
         data = _a2b(line[j + 10 : -3], strict_mode=True)
     except binascii.Error:
         return None
@@ -228,32 +221,18 @@ class CaptureReader:
         self.skipped[reason] = self.skipped.get(reason, 0) + 1
 
     def records(self) -> Iterator[CaptureRecord]:
-        names: dict[bytes, str] = {}  # stream and direction names met so far
-        keys: dict[bytes, tuple[str, str]] = {}  # their ,"stream":..,"dir":.. parts
-        quick = _quick_record
-        fast = _fast_record
+        keys: dict[bytes, tuple[str, str]] = {}  # the ,"stream":..,"dir":.. parts met so far
+        read = read_record
         with self.path.open("rb") as f:
             f.readline()
             for line in f:
-                out = quick(line, keys)
+                out = read(line, keys)
                 if out is None:
                     if not line.endswith(b"\n"):
                         self._skip("torn_last_line")
                         break
-                    try:
-                        out = fast(line, names)
-                        if out is None:  # not in the writer's own layout: the JSON parser
-                            rec = json.loads(line)
-                            data = base64.b64decode(rec["data"], validate=True)
-                            out = CaptureRecord(
-                                float(rec["t"]),
-                                str(rec["stream"]),
-                                str(rec.get("dir", "rx")),
-                                data,
-                            )
-                    except (ValueError, KeyError, TypeError, binascii.Error):
-                        self._skip("bad_record")
-                        continue
+                    self._skip("bad_record")
+                    continue
                 yield out
 
     def size(self) -> int:
@@ -266,11 +245,10 @@ class CaptureReader:
             end = f.tell()
             f.seek(max(0, end - 65536))
             tail = f.read()
-        for line in reversed(tail.split(b"\n")[1:-1] if end > 65536 else tail.split(b"\n")[:-1]):
-            try:
-                rec = json.loads(line)
-                if isinstance(rec, dict) and "stream" in rec:
-                    return float(rec["t"])
-            except (ValueError, KeyError, TypeError):
-                continue
+        keys: dict[bytes, tuple[str, str]] = {}
+        lines = tail.split(b"\n")[1 if end > 65536 else 0 : -1]
+        for line in reversed(lines):
+            rec = read_record(line + b"\n", keys)
+            if rec is not None:
+                return rec.t
         return None

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import base64
+import binascii
 import json
 import os
 import signal
@@ -10,7 +12,13 @@ import sys
 import time
 from pathlib import Path
 
-from service.capture import CaptureReader, CaptureWriter
+from service.capture import (
+    CaptureReader,
+    CaptureRecord,
+    CaptureWriter,
+    _writer_layout,
+    read_record,
+)
 
 
 def test_write_read_round_trip(tmp_path: Path) -> None:
@@ -106,12 +114,19 @@ def test_last_time_reads_the_tail(tmp_path: Path) -> None:
     assert CaptureReader.open(p).last_time() == 3009.0
 
 
-def test_fast_reader_agrees_with_the_json_parser(tmp_path: Path) -> None:
+def _json_record(line: bytes) -> tuple[float, str, str, bytes] | None:
+    """The format's definition: what json.loads + b64decode(validate=True) give."""
+    try:
+        rec = json.loads(line)
+        d = base64.b64decode(rec["data"], validate=True)
+        return (float(rec["t"]), str(rec["stream"]), str(rec.get("dir", "rx")), d)
+    except (ValueError, KeyError, TypeError, binascii.Error):
+        return None
+
+
+def test_reader_agrees_with_the_json_parser(tmp_path: Path) -> None:
     """Lines in the writer's layout skip the JSON parser; any other line goes through it,
     and every line gives what json.loads + b64decode(validate=True) give."""
-    import base64
-    import binascii
-
     p = tmp_path / "c.jsonl"
     w = CaptureWriter(p, {"a": 1}, fsync=False)
     w.write(1.25, "imu_cabin", "rx", b"\x00\xff\x10")
@@ -127,28 +142,21 @@ def test_fast_reader_agrees_with_the_json_parser(tmp_path: Path) -> None:
         b'{"t":nan,"stream":"gnss1","dir":"rx","data":"QUJD"}\n',
         b'{"t":8,"stream":"gnss1","dir":"rx","data":"QUJD","t":9}\n',  # repeated key
         b'{"t":10,"stream":"g\\"x","dir":"rx","data":"QUJD"}\n',
+        b'{"t":1.5e9,"stream":"gnss1","dir":"rx","data":"QUJD"}\n',  # exponent
     ]
     with p.open("ab") as f:
         f.writelines(odd)
-    want = []
-    for line in p.read_bytes().splitlines(keepends=True)[1:]:
-        try:
-            rec = json.loads(line)
-            d = base64.b64decode(rec["data"], validate=True)
-            want.append((float(rec["t"]), str(rec["stream"]), str(rec.get("dir", "rx")), d))
-        except (ValueError, KeyError, TypeError, binascii.Error):
-            pass
+    want = [_json_record(line) for line in p.read_bytes().splitlines(keepends=True)[1:]]
     r = CaptureReader.open(p)
     got = [(x.t, x.stream, x.dir, x.data) for x in r.records()]
-    assert got == want
-    assert len(got) == 2 + 5 and r.skipped == {"bad_record": 4}
+    assert got == [x for x in want if x is not None]
+    assert len(got) == 2 + 6 and r.skipped == {"bad_record": 4}
 
 
-def test_quick_reader_agrees_with_the_pattern(tmp_path: Path) -> None:
-    """``_quick_record`` gives ``_fast_record``'s record or declines (None), never another."""
+def test_reader_fuzzed_gives_the_json_record_or_none(tmp_path: Path) -> None:
+    """``read_record`` on writer lines and on lines with one byte changed, dropped or
+    added: the JSON parser's record, or None where the JSON parser finds none."""
     import random
-
-    from service.capture import _fast_record, _quick_record
 
     p = tmp_path / "c.jsonl"
     w = CaptureWriter(p, {}, fsync=False)
@@ -181,14 +189,17 @@ def test_quick_reader_agrees_with_the_pattern(tmp_path: Path) -> None:
         else:
             m[i:i] = bytes([rng.choice(b'{}":,019.eE-+ aQ=/\\')])
         lines.append(bytes(m))
-    quick = 0
+    keys: dict[bytes, tuple[str, str]] = {}
+    found = quick = 0
     for line in lines:
-        try:
-            want = _fast_record(line, {})
-        except ValueError:  # binascii.Error
-            want = None
-        got = _quick_record(line, {})
-        if got is not None:
-            quick += 1
-            assert got == want and type(got) is type(want) and type(got.t) is float, line
-    assert quick > 100
+        quick += _writer_layout(line, keys) is not None  # read without the JSON parser
+        got = read_record(line, keys)
+        want = _json_record(line)
+        if got is None:
+            assert want is None, line
+            continue
+        found += 1
+        assert tuple(got) == want and type(got) is CaptureRecord and type(got.t) is float, line
+    assert found > 300 and quick > 100
+    # a line without its newline is torn, even when its JSON is complete
+    assert read_record(lines[0].rstrip(b"\n"), keys) is None
