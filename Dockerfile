@@ -17,7 +17,7 @@ RUN pip install . && useradd --system --uid 10001 feednav \
     && chown -R feednav /var/lib/feednav /var/cache/feednav
 USER feednav
 # compile the numerical kernels once, into the image (from /, so the installed package)
-RUN cd / && python -m fusion.jit
+RUN cd / && python -m fusion.warmup
 EXPOSE 8080
 HEALTHCHECK --interval=5s --timeout=3s --retries=6 \
   CMD python -c "import urllib.request as u; u.urlopen('http://127.0.0.1:8080/readyz', timeout=2)"

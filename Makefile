@@ -8,7 +8,7 @@ $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -e '.[dev]'
-	$(BIN)/python -m fusion.jit  # compile the numerical kernels once (cached in __pycache__)
+	$(BIN)/python -m fusion.warmup  # compile the numerical kernels once (cached in __pycache__)
 	touch $(STAMP)
 
 .PHONY: venv demo test lint typecheck bench clean

@@ -14,7 +14,7 @@ Run: .venv/bin/python bench/bench_replay.py [--scenario paper] [--seed 0] [--wor
    time, and span / CPU time of the child (the figure that holds on a busy machine). Each
    variant runs ``--repeat`` times, interleaved with the others; the best run is reported,
    with the median and every run's CPU seconds beside it. The
-   child imports the code and loads the compiled kernels (``fusion.jit.warm_up``, about
+   child imports the code and loads the compiled kernels (``fusion.warmup.warm_up``, about
    0.8 s from the cache) before the clock starts.
 
 The last line is a JSON object with every figure.
@@ -53,11 +53,11 @@ def _variant_config(header_cfg: dict[str, Any], variant: str) -> Any:
 def child(capture: str, variant: str, cpu: int) -> dict[str, Any]:
     """Replay ``capture`` on one CPU; return the figures."""
     os.sched_setaffinity(0, {cpu})
-    from fusion import jit
+    from fusion.warmup import warm_up
     from service.capture import CaptureReader
     from service.replay import replay_capture
 
-    jit.warm_up()  # the compiled kernels load from their cache before the clock, as imports do
+    warm_up()  # the compiled kernels load from their cache before the clock, as imports do
 
     if variant == "decode":
         return decode_only(capture, cpu)

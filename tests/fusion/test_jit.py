@@ -3,7 +3,13 @@ navigators' calls hit one compiled signature each (no recompilation mid-run)."""
 
 from __future__ import annotations
 
+import ast
 import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,9 +27,11 @@ from fusion import (
 )
 from fusion.error_model import N_STATES
 from fusion.rotation import mat_from_quat, quat_from_ypr
+from fusion.warmup import warm_up
 from tests.simulator.conftest import SHORT
 
 RNG = np.random.default_rng(7)
+REPO = Path(__file__).resolve().parents[2]
 
 
 def _spd(n: int, scale: float) -> np.ndarray:
@@ -45,8 +53,9 @@ def _close(a: object, b: object, rtol: float = 1e-12, atol: float = 0.0) -> None
 
 
 def test_warm_up_compiles_every_kernel() -> None:
-    took = jit.warm_up()
-    assert took >= 0.0
+    t0 = time.perf_counter()
+    took = warm_up()
+    assert 0.0 < took <= time.perf_counter() - t0  # it reports the time it took
     if jit.COMPILED:
         for k in (
             strapdown.biased_step_kernel,
@@ -64,6 +73,46 @@ def test_warm_up_compiles_every_kernel() -> None:
             measurements.velocity_rows,
         ):
             assert k.signatures, k  # type: ignore[attr-defined]
+
+
+# every kernel of fusion, and those warm_up does not run (plain Python: kernels called from
+# kernels run too, so a kernel missing from warm_up, or reached by no warmed one, shows)
+_REACH = """
+import importlib, pkgutil, sys
+import fusion
+from fusion.warmup import warm_up
+kernels = {}
+for m in pkgutil.iter_modules(fusion.__path__):
+    mod = importlib.import_module(f"fusion.{m.name}")
+    for name, v in vars(mod).items():
+        if getattr(v, "py_func", None) is v and v.__module__ == mod.__name__:
+            kernels[v.__code__] = f"{mod.__name__}.{name}"
+called = set()
+sys.setprofile(lambda frame, event, arg: called.add(frame.f_code) if event == "call" else None)
+warm_up()
+sys.setprofile(None)
+print(len(kernels), sorted(n for c, n in kernels.items() if c not in called))
+"""
+
+
+def test_warm_up_runs_every_kernel_of_fusion() -> None:
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    out = subprocess.run(
+        [sys.executable, "-c", _REACH], env=env, cwd=REPO, capture_output=True, text=True
+    )
+    assert out.returncode == 0, out.stderr
+    count, missing = out.stdout.split(" ", 1)
+    assert int(count) >= 20 and missing.strip() == "[]", out.stdout
+
+
+def test_jit_imports_no_kernel_module() -> None:
+    """The kernels import ``fusion.jit``; it imports none of them (warm-up is above them)."""
+    tree = ast.parse((REPO / "fusion" / "jit.py").read_text())
+    imported = {n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)} | {
+        a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names
+    }
+    # the one exception until service.app calls fusion.warmup (jit.warm_up forwards to it)
+    assert {m for m in imported if m.startswith("fusion")} <= {"fusion.warmup"}, imported
 
 
 def test_strapdown_kernel_matches_its_source() -> None:
@@ -207,7 +256,7 @@ def test_warm_up_covers_every_signature_a_replay_uses(tmp_path) -> None:  # type
     scn = tmp_path / "short.toml"
     scn.write_text(SHORT)  # the simulator tests' 70 s cut of the paper scenario
     simulate(str(scn), tmp_path / "sim", seed=2)
-    jit.warm_up()
+    warm_up()
     kernels = _kernels()
     assert len(kernels) >= 10
     before = {id(k): len(k.signatures) for k in kernels}  # type: ignore[attr-defined]

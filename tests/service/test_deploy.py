@@ -72,7 +72,7 @@ def test_dockerfile_builds_the_cli() -> None:
         assert f"COPY {pkg} ./{pkg}" in text
     # the kernels compile at build time, as the service's user, into a cache it can read
     assert "ENV NUMBA_CACHE_DIR=" in text
-    assert "python -m fusion.jit" in text.split("USER feednav", 1)[1]
+    assert "python -m fusion.warmup" in text.split("USER feednav", 1)[1]
 
 
 def _session(
