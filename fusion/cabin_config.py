@@ -34,6 +34,8 @@ class CabinNavigatorConfig:
     gnss_timeout_s: float = 1.0
     # an antenna whose every fix the gate refuses this long, while it reports, is a problem
     antenna_refused_problem_s: float = 10.0
+    # an antenna the start from the baselines finds inconsistent is held out this long
+    start_hold_s: float = 10.0
     imu_timeout_s: float = 0.1
     ins_only_limit_s: float = 60.0
     max_sigma_position_m: float = 0.05
@@ -49,10 +51,15 @@ class CabinNavigatorConfig:
     init_sigma_att_deg: float = 0.5
     init_sigma_vel_mps: float = 0.5
     divergence_nis: float = 4.0
-    # time-correlated (multipath) part of each antenna's error, 1-sigma E, N, U in m: the
-    # filter treats GNSS noise as white, so the reported sigmas never fall below what this
-    # part, averaged over the antennas in use, leaves in position and attitude
+    # time-correlated (multipath) part of each antenna's error, 1-sigma E, N, U in m, and its
+    # correlation time. "gauss_markov": a first-order Gauss-Markov state per antenna and axis
+    # in the filter (the fixes' white part alone in R); "white": the fixes are applied as
+    # white noise and the reported sigmas never fall below what this part, averaged over the
+    # antennas in use, leaves in position and attitude (the floors of cabin_estimate)
     gnss_correlated_sigma_m: tuple[float, float, float] = (0.0042, 0.0042, 0.006)
+    gnss_corr_time_s: float = 60.0
+    gnss_error_model: str = "gauss_markov"  # gauss_markov | white
+    gnss_rate_hz: float = 20.0  # epochs per second of the receivers (for float fixes' weight)
     reject_streak_s: float = 3.0
     cov_interval_s: float = 0.25  # covariance propagated at each GNSS update, else this often
     output_every: int = 1

@@ -252,8 +252,9 @@ def initial_covariance(
     d[6] = (sigma_pos_m / (rm + h)) ** 2
     d[7] = (sigma_pos_m / ((rn + h) * math.cos(lat))) ** 2
     d[8] = sigma_pos_m**2
-    d[EPS] = spec.gyro_bias_init**2
-    d[NAB] = spec.accel_bias_init**2
+    # the turn-on bias (repeatability) and the instability are both there at the start
+    d[EPS] = spec.gyro_bias_init**2 + spec.gyro_bias_sigma**2
+    d[NAB] = spec.accel_bias_init**2 + spec.accel_bias_sigma**2
     return np.diag(d)
 
 

@@ -30,6 +30,11 @@ class GnssPolicy:
     use_velocity: bool = True
     latency_horizon_s: float = 0.4
     gnss_timeout_s: float = 1.0
+    # a fix that is not RTK fixed errs by an offset held for its whole episode, not by white
+    # noise: its sigma is multiplied by this so that averaging many of them in a filter does
+    # not make them count more than a few independent ones (sqrt(2 tau rate) for errors
+    # correlated over tau)
+    nonfixed_sigma_scale: float = 1.0
 
 
 def fix_sigma(f: GnssFix, p: GnssPolicy) -> tuple[float, float, float] | None:
@@ -47,12 +52,12 @@ def fix_sigma(f: GnssFix, p: GnssPolicy) -> tuple[float, float, float] | None:
         if p.float_policy == "downweight":
             fs = p.float_sigma_m
             sig = (max(sig[0], fs), max(sig[1], fs), max(sig[2], fs))
-        return sig
-    if q == 4:
+    elif q == 4:
         return sig if p.min_quality <= 4 else None
-    if q <= 0 or q < p.min_quality or q > 5:
+    elif q <= 0 or q < p.min_quality or q > 5:
         return None
-    return sig
+    k = p.nonfixed_sigma_scale
+    return sig if k == 1.0 else (sig[0] * k, sig[1] * k, sig[2] * k)
 
 
 class EpochQueue:

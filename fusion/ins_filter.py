@@ -28,6 +28,11 @@ biases in b (rad/s, m/s^2), and the 15x15 error covariance ``P`` in the state or
   blocks are applied together in Joseph form and the error estimate is fed back into the
   nominal state (closed loop), which resets the error state to zero.
 * ``reset(...)`` re-initialises the state honestly (counted in ``resets``).
+* Augmented states (``aug_tau_s``, ``aug_sigma``): first-order Gauss-Markov error states after
+  the 15 (state 15 + j, nominal value ``aug_x[j]``, defined as computed minus true like the
+  navigation errors), for example a GNSS antenna's time-correlated error. A measurement model
+  that does not know them returns a 15-column H; one that does returns ``n_states`` columns.
+  They are propagated in closed form and fed back like the biases (``aug_x -= dx``).
 
 Nothing here reads a clock or does I/O.
 """
@@ -58,7 +63,6 @@ from fusion.strapdown import Strapdown
 from fusion.types import ImuSample
 
 Array = NDArray[np.float64]
-_EYE = np.eye(N_STATES)
 
 
 def _block_nis(S: Array, z: Array, blocks: tuple[tuple[str, int, int], ...]) -> list[float]:
@@ -148,6 +152,10 @@ class InsFilterConfig:
     cov_interval_s: float = 0.05
     history_s: float = 0.5
     max_dt_s: float = 0.1
+    # first-order Gauss-Markov states appended after the 15 (e.g. each GNSS antenna's
+    # time-correlated error): correlation time and steady 1-sigma of each
+    aug_tau_s: tuple[float, ...] = ()
+    aug_sigma: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -189,6 +197,12 @@ class InsFilter:
         self._keep_history = cfg.history_s > 0.0
         self._max_dt = cfg.max_dt_s
         self._cov_int = cfg.cov_interval_s
+        if len(cfg.aug_tau_s) != len(cfg.aug_sigma):
+            raise ValueError("aug_tau_s and aug_sigma differ in length")
+        self.n_aug = len(cfg.aug_tau_s)
+        self.n_states = N_STATES + self.n_aug
+        self._aug_rate = -1.0 / np.asarray(cfg.aug_tau_s, dtype=float)
+        self._aug_var = np.square(np.asarray(cfg.aug_sigma, dtype=float))
         self.recorder: RtsRecorder | None = None
         self.gate_rejections: dict[str, int] = defaultdict(int)
         self.skipped_samples = 0
@@ -211,7 +225,18 @@ class InsFilter:
         q = tuple(float(c) for c in quat_nb)
         n = math.sqrt(sum(c * c for c in q))
         self.sd = Strapdown(t, lat, lon, h, v, (q[0] / n, q[1] / n, q[2] / n, q[3] / n))
-        self.P: Array = np.array(P0, dtype=float).copy()
+        P = np.array(P0, dtype=float)
+        if self.n_aug and P.shape[0] == N_STATES:
+            # augmented states start at their steady variance, uncorrelated with the rest
+            Pa = np.zeros((self.n_states, self.n_states))
+            Pa[:N_STATES, :N_STATES] = P
+            Pa[N_STATES:, N_STATES:] = np.diag(self._aug_var)
+            P = Pa
+        if P.shape != (self.n_states, self.n_states):
+            raise ValueError(f"P0 must be {self.n_states}x{self.n_states}")
+        self.P: Array = P
+        # the augmented states' nominal values (closed loop, like the biases)
+        self.aug_x: Array = np.zeros(self.n_aug)
         self.gyro_bias: Array = np.zeros(3) if gyro_bias is None else np.array(gyro_bias, float)
         self.accel_bias: Array = np.zeros(3) if accel_bias is None else np.array(accel_bias, float)
         self._bg = _vec3(self.gyro_bias)
@@ -221,7 +246,9 @@ class InsFilter:
         self._acc_w = [0.0, 0.0, 0.0]
         self._last_dth: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._last_dt = 1.0
-        self.F_last: Array = np.zeros((N_STATES, N_STATES))
+        self.F_last: Array = np.zeros((self.n_states, self.n_states))
+        if self.n_aug:
+            self.F_last[N_STATES:, N_STATES:] = np.diag(self._aug_rate)
         self.p_version = getattr(self, "p_version", 0) + 1
         self.history.clear()
         self._push_history()
@@ -363,9 +390,11 @@ class InsFilter:
         rec = self.recorder
         if rec is not None:
             rec.close(self.P)
+        m = self.n_aug
+        P = self.P
         # system_matrix, discretize_series and kalman.predict in one compiled call
-        self.P, F, Phi = propagate_covariance(
-            self.P,
+        Pc, F, Phi = propagate_covariance(
+            np.ascontiguousarray(P[:N_STATES, :N_STATES]) if m else P,
             sd.lat,
             rm + sd.h,
             rn + sd.h,
@@ -377,10 +406,32 @@ class InsFilter:
             self._Qc,
             T,
         )
-        if rec is not None:
-            rec.epoch(sd.t, self._state_tuple(), self.P, Phi)
+        if m:
+            # the Gauss-Markov states are uncoupled: P's other blocks are propagated in closed
+            # form (exact), at O(15^2 m + m^2) instead of O((15 + m)^3)
+            g = np.exp(self._aug_rate * T)
+            Pn = np.empty_like(P)
+            Pn[:N_STATES, :N_STATES] = Pc
+            X = (Phi @ P[:N_STATES, N_STATES:]) * g[None, :]
+            Pn[:N_STATES, N_STATES:] = X
+            Pn[N_STATES:, :N_STATES] = X.T
+            Pn[N_STATES:, N_STATES:] = P[N_STATES:, N_STATES:] * np.outer(g, g) + np.diag(
+                self._aug_var * (1.0 - g * g)
+            )
+            self.P = Pn
+            self.aug_x = self.aug_x * g
+            self.F_last[:N_STATES, :N_STATES] = F
+            if rec is not None:
+                Phi_n = np.zeros_like(Pn)
+                Phi_n[:N_STATES, :N_STATES] = Phi
+                Phi_n[N_STATES:, N_STATES:] = np.diag(g)
+                rec.epoch(sd.t, self._state_tuple(), self.P, Phi_n)
+        else:
+            self.P = Pc
+            self.F_last = F
+            if rec is not None:
+                rec.epoch(sd.t, self._state_tuple(), self.P, Phi)
         self.p_version += 1
-        self.F_last = F
         self._acc_dt = 0.0
         self._acc_f = [0.0, 0.0, 0.0]
 
@@ -395,7 +446,12 @@ class InsFilter:
         if meas is None:
             return UpdateResult(applied=False)
         z, R, P = meas.z, meas.R, self.P
-        H, PHt, S, finite = kalman.innovation(P, meas.H, R, z, self.F_last, self.sd.t - t)
+        H = meas.H
+        if H.shape[1] < self.n_states:  # a model of the 15 core states only
+            Hn = np.zeros((H.shape[0], self.n_states))
+            Hn[:, : H.shape[1]] = H
+            H = Hn
+        H, PHt, S, finite = kalman.innovation(P, H, R, z, self.F_last, self.sd.t - t)
         if not finite:
             return UpdateResult(applied=False)
         blocks = meas.block_list()
@@ -466,6 +522,8 @@ class InsFilter:
         self.accel_bias = self.accel_bias + dx[12:15]
         self._bg = _vec3(self.gyro_bias)
         self._ba = _vec3(self.accel_bias)
+        if self.n_aug:
+            self.aug_x = self.aug_x - dx[N_STATES:]
         self.history.push_correction((sd.t, px, py, pz, dve, dvn, dvu, dlat, dlon, dh))
 
     # -- smoothing -----------------------------------------------------------------------
@@ -477,7 +535,7 @@ class InsFilter:
         """Record from now on for ``fusion.smoother.rts_smooth`` (the current state opens it)."""
         self.flush()
         self.recorder = rec
-        rec.epoch(self.sd.t, self._state_tuple(), self.P, _EYE)
+        rec.epoch(self.sd.t, self._state_tuple(), self.P, np.eye(self.n_states))
 
     # -- misc ----------------------------------------------------------------------------
     def reset(

@@ -109,6 +109,11 @@ class AntennaPositions:
     levers_b: dict[str, Array]
     name: str = "gnss"
     velocity: GnssVelocity | None = None  # appended as two more rows (one block)
+    # each antenna's time-correlated error as Gauss-Markov filter states (InsFilter's
+    # augmented states): name -> (index of its E state, its nominal value E, N, U in m). The
+    # fix is corrected by the nominal value and H gets +I there (error = nominal - true).
+    gm: Mapping[str, tuple[int, Array]] | None = None
+    n_states: int = N_STATES
 
     def evaluate(self, state: NominalState) -> Measurement | None:
         names = [n for n in self.fixes if n in self.levers_b]
@@ -133,6 +138,17 @@ class AntennaPositions:
         if v is not None:
             z[3 * k :], H[3 * k :] = v.rows(state)
             blocks = (*blocks, (v.name, 3 * k, 3 * k + 2))
+        gm = self.gm
+        if gm:
+            Hn = np.zeros((H.shape[0], self.n_states))
+            Hn[:, :N_STATES] = H
+            for i, n in enumerate(names):
+                got = gm.get(n)
+                if got is not None:
+                    j, value = got
+                    z[3 * i : 3 * i + 3] += value
+                    Hn[3 * i, j] = Hn[3 * i + 1, j + 1] = Hn[3 * i + 2, j + 2] = 1.0
+            H = Hn
         return Measurement(z=z, H=H, R=R, blocks=blocks)
 
 

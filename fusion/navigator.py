@@ -40,6 +40,7 @@ from fusion.cabin_alignment import FilterStart, antenna_start, inertial_start
 from fusion.cabin_config import CabinNavigatorConfig
 from fusion.cabin_estimate import CabinPoseBuilder, CabinState, correlated_floors
 from fusion.cabin_modes import aided_mode, divergence_reason
+from fusion.error_model import N_STATES
 from fusion.gnss_epochs import EpochQueue, Fix, GnssPolicy
 from fusion.ins_filter import InsFilter, InsFilterConfig
 from fusion.measurements import AntennaPositions, GnssVelocity, MeasurementModel
@@ -68,11 +69,26 @@ class CabinNavigator:
         o = mat_ic @ (-lever)
         self._origin_i = (float(o[0]), float(o[1]), float(o[2]))
         self._poses = CabinPoseBuilder(self.frame, mat_ic, self._origin_i, cfg.body)
+        # each antenna's time-correlated error: three Gauss-Markov states (E, N, U) after the
+        # 15 of the SINS, in the order of cfg.antennas_c
+        self._gm = (
+            cfg.gnss_error_model == "gauss_markov"
+            and bool(cfg.antennas_c)
+            and min(cfg.gnss_correlated_sigma_m) > 0.0
+        )
+        self._gm_index = (
+            {n: N_STATES + 3 * i for i, n in enumerate(cfg.antennas_c)} if self._gm else {}
+        )
+        sc = np.asarray(cfg.gnss_correlated_sigma_m, dtype=float)
+        self._gm_var = sc * sc
+        k = len(self._gm_index)
         self._fcfg = InsFilterConfig(
             spec=cfg.imu_spec,
             gate_probability=cfg.gate_probability,
             cov_interval_s=cfg.cov_interval_s,
             history_s=cfg.latency_horizon_s + 0.1,
+            aug_tau_s=(cfg.gnss_corr_time_s,) * (3 * k),
+            aug_sigma=tuple(float(x) for x in np.tile(sc, k)),
         )
         self.filt: InsFilter | None = None
         self.counters: dict[str, SourceCounters] = {n: SourceCounters() for n in cfg.antennas_c}
@@ -87,11 +103,17 @@ class CabinNavigator:
                 use_velocity=cfg.use_gnss_velocity,
                 latency_horizon_s=cfg.latency_horizon_s,
                 gnss_timeout_s=cfg.gnss_timeout_s,
+                nonfixed_sigma_scale=(
+                    math.sqrt(2.0 * cfg.gnss_corr_time_s * cfg.gnss_rate_hz) if self._gm else 1.0
+                ),
             )
         )
         self._last_used_t: dict[str, float] = {}
         self._refused_since: dict[str, float] = {}  # antenna: first of its current refusals
         self._last_refused_t: dict[str, float] = {}
+        # antennas a start from the baselines left out, held out until this time; then
+        # gated like the others (the first updates after a start gate nothing: P is wide)
+        self._held_out: dict[str, float] = {}
         self._align_buf: list[ImuSample] = []
         self._recent: deque[ImuSample] = deque(
             maxlen=int((cfg.latency_horizon_s + 0.2) * cfg.imu_rate_hz) + 10
@@ -223,6 +245,7 @@ class CabinNavigator:
             self.filt = self._new_filter(t, st)
         else:
             self.filt.reset(t, st.lat, st.lon, st.h, st.vel_n, st.quat_ni, st.P0)
+        self._held_out = {n: t + self.cfg.start_hold_s for n in st.excluded}
         if self.cfg.smoother:
             rec = RtsRecorder()
             self.filt.attach_recorder(rec)
@@ -276,6 +299,8 @@ class CabinNavigator:
         if f is None or self._need_init:
             if self._init_from_antennas(t, ep, now):
                 for n in ep:
+                    if n in self._held_out:
+                        continue
                     self.counters[n].used += 1
                     self.counters[n].last_t = t
                     self._last_used_t[n] = t
@@ -283,7 +308,32 @@ class CabinNavigator:
                 self._used_version += 1
                 self._last_accept_t = t
             return
-        fixes = {n: (v[0], v[1], v[2], v[3]) for n, v in ep.items()}
+        if self._held_out:
+            held = [n for n in ep if self._held_out.get(n, -math.inf) > t]
+            for n in held:
+                self.counters[n].rejected_gate += 1
+                self._refused_since.setdefault(n, t)
+                self._last_refused_t[n] = t
+            ep = {n: v for n, v in ep.items() if n not in held}
+            if not ep:
+                return
+        gm = None
+        if self._gm:
+            # the filter carries the correlated part: R gets only what is left of each
+            # fix's sigma (a float fix's extra error counts as white)
+            floor = cfg.min_sigma_m * cfg.min_sigma_m
+            fixes = {
+                n: (v[0], v[1], v[2], np.sqrt(np.maximum(np.square(v[3]) - self._gm_var, floor)))
+                for n, v in ep.items()
+            }
+            x = f.aug_x
+            gm = {
+                n: (j, x[j - N_STATES : j - N_STATES + 3])
+                for n in ep
+                if (j := self._gm_index.get(n)) is not None
+            }
+        else:
+            fixes = {n: (v[0], v[1], v[2], v[3]) for n, v in ep.items()}
         vel = None
         ve = vn = 0.0
         lever = None
@@ -298,7 +348,10 @@ class CabinNavigator:
         if k and lever is not None:
             # one velocity for the epoch: the mean over the antennas, at their mean lever arm
             vel = GnssVelocity((ve / k, vn / k), lever / k, cfg.gnss_velocity_sigma_mps)
-        r = f.update(t, AntennaPositions(fixes, self._levers_i, velocity=vel))
+        r = f.update(
+            t,
+            AntennaPositions(fixes, self._levers_i, velocity=vel, gm=gm, n_states=f.n_states),
+        )
         if r.too_old:
             for n in ep:
                 self.counters[n].too_old += 1
@@ -349,6 +402,8 @@ class CabinNavigator:
     # -- output ------------------------------------------------------------------------
     def _floors(self) -> tuple[Array, Array]:
         """Position (E, N, U) and attitude (yaw, pitch, roll) floors of the antennas in use."""
+        if self._gm:  # the filter's own covariance carries the correlated error
+            return (np.zeros(3), np.zeros(3))
         names = self._src if self._src else self._floor_names
         if names != self._floor_names or self._floor is None:
             self._floor_names = names

@@ -11,7 +11,8 @@ filtered x⁺_k = x⁻_k ⊖ dx_k,
     P^s_k = P⁺_k + A_k (P^s_{k+1} - P⁻_{k+1}) A_kᵀ,
 
 and returns x⁻_k ⊖ D_k at every epoch (D⁺ = 0 at the last one, where smoothed = filtered).
-Memory is three 15x15 matrices per epoch (about 5 kB; 20 Hz epochs: 6 MB per minute).
+Memory is three n x n matrices per epoch (n = 15: about 5 kB, 20 Hz epochs 6 MB per minute;
+the cabin with six antennas' Gauss-Markov states, n = 33: about 26 kB).
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ class RtsRecorder:
         self.x_prior.append(x_prior)
         self.P_prior.append(P_prior.copy())
         self.Phi.append(Phi.copy())
-        self.dx.append(np.zeros(15))
+        self.dx.append(np.zeros(P_prior.shape[0]))
 
     def correction(self, dx: Array) -> None:
         if self.dx:
@@ -106,8 +107,8 @@ def rts_smooth(rec: RtsRecorder, P_last: Array | None = None) -> list[SmoothedSt
             raise ValueError("the newest epoch has no posterior: pass P_last")
         rec.close(P_last)
     out: list[SmoothedState] = [None] * n  # type: ignore[list-item]
-    D_post = np.zeros(15)
-    D_next = np.zeros(15)
+    D_post = np.zeros(rec.P_post[-1].shape[0])
+    D_next = np.zeros_like(D_post)
     Ps = rec.P_post[-1]
     for k in range(n - 1, -1, -1):
         if k < n - 1:

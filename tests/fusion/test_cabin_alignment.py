@@ -35,6 +35,19 @@ def _fixes(vel: tuple[float, float] | None) -> dict[str, tuple]:  # type: ignore
     return out
 
 
+def test_antenna_start_leaves_out_an_antenna_whose_baseline_is_wrong() -> None:
+    fixes = _fixes(None)
+    assert len(fixes) >= 4
+    st = antenna_start(CFG, fixes, LEVERS)
+    assert st is not None and st.excluded == ()
+    # 8 cm up on the centre antenna (8 sigma; on the outer ones a tilt would take most of it)
+    lat, lon, h, sig, vel = fixes["d"]
+    fixes["d"] = (lat, lon, h + 0.08, sig, vel)
+    st = antenna_start(CFG, fixes, LEVERS)
+    assert st is not None and st.excluded == ("d",)
+    assert np.max(np.abs(rotvec_from_mat(mat_from_quat(st.quat_ni) @ C_NI.T))) < 1e-6
+
+
 def test_antenna_start_needs_three_antennas_and_finds_the_attitude() -> None:
     fixes = _fixes(None)
     assert antenna_start(CFG, {n: fixes[n] for n in ("a", "b")}, LEVERS) is None
@@ -42,8 +55,17 @@ def test_antenna_start_needs_three_antennas_and_finds_the_attitude() -> None:
     assert st is not None
     assert np.max(np.abs(rotvec_from_mat(mat_from_quat(st.quat_ni) @ C_NI.T))) < 1e-6
     assert st.vel_n == (0.0, 0.0, 0.0)
-    sa = math.radians(CFG.init_sigma_att_deg)
-    assert_allclose(np.diag(st.P0)[0:3], sa * sa)
+    # the attitude's sigma: three times what the fixes' sigmas give over the baselines,
+    # at most init_sigma_att_deg
+    sa = np.sqrt(np.diag(st.P0)[0:3])
+    d = np.array(list(LEVERS.values())) @ C_NI.T
+    d = d - d.mean(0)
+    want = 3.0 * np.array(
+        [0.01 / math.sqrt(np.sum(d[:, 1] ** 2)), 0.01 / math.sqrt(np.sum(d[:, 0] ** 2)),
+         0.005 / math.sqrt(np.sum(d[:, :2] ** 2))]
+    )  # fmt: skip
+    assert_allclose(sa, np.minimum(want, math.radians(CFG.init_sigma_att_deg)), rtol=1e-9)
+    assert np.all(sa < math.radians(CFG.init_sigma_att_deg))
     assert_allclose(np.diag(st.P0)[3:6], CFG.init_sigma_vel_mps**2)
     # with the antennas' velocity, the start has it, more tightly
     st = antenna_start(CFG, _fixes((0.03, -0.01)), LEVERS)

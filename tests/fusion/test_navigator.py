@@ -9,13 +9,17 @@ import math
 import numpy as np
 import pytest
 import scipy.stats
+from numpy.typing import NDArray
 
+from fusion.cabin_config import CabinNavigatorConfig
 from fusion.error_model import initial_covariance
 from fusion.navigator import CabinNavigator
 from fusion.rotation import mat_from_quat, quat_from_rotvec_t, quat_mult_t
 from fusion.types import GnssFix, ImuSample, Mode, NavEstimate
 
 from . import fusion_scenario as fs
+
+Array = NDArray[np.float64]
 
 
 def _run(sc: fs.Scenario, nav: CabinNavigator | None = None, hook=None):
@@ -115,15 +119,14 @@ def test_float_fixes_downweighted_or_refused(policy: str) -> None:
         assert c.refused_quality == 0
 
 
-def test_filter_is_consistent_on_white_gnss_noise() -> None:
-    """NEES of the IMU position and attitude against the filter's own P."""
-    sc = fs.make(110.0, seed=5, rate_hz=100.0, correlated=False)
-    cfg = dataclasses.replace(sc.cfg, gnss_correlated_sigma_m=(0.0, 0.0, 0.0))
+def _nees_run(sc: fs.Scenario, cfg: CabinNavigatorConfig, every_s: float) -> Array:
+    """NEES of the IMU position and attitude against the filter's own P, every ``every_s``."""
     tr = sc.truth
     nees: list[float] = []
+    k = round(every_s * 100)
 
     def hook(nav: CabinNavigator, e: NavEstimate) -> None:
-        if e.mode != Mode.GNSS_INS or round(e.t * 100) % 200:
+        if e.mode != Mode.GNSS_INS or round(e.t * 100) % k:
             return
         f = nav.filt
         assert f is not None
@@ -134,20 +137,43 @@ def test_filter_is_consistent_on_white_gnss_noise() -> None:
         E = C_true[0] @ C_est.T
         phi = 0.5 * np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
         err = np.concatenate([phi, p_est - p_true[0]])
-        T = np.zeros((6, 15))
+        T = np.zeros((6, f.n_states))
         T[0:3, 0:3] = np.eye(3)
         T[3:6, 6:9] = st.mat_pos_m()
         P6 = T @ f.P @ T.T
         nees.append(float(err @ np.linalg.solve(P6, err)))
 
     _run(sc, CabinNavigator(cfg), hook)
-    x = np.array(nees)
+    return np.array(nees)
+
+
+def test_filter_is_consistent_on_white_gnss_noise() -> None:
+    """NEES of the IMU position and attitude against the filter's own P."""
+    sc = fs.make(110.0, seed=5, rate_hz=100.0, correlated=False)
+    cfg = dataclasses.replace(sc.cfg, gnss_error_model="white")
+    x = _nees_run(sc, cfg, 2.0)
     assert len(x) > 35
     # mean NEES inside its two-sided 99.9 % chi-square band; the samples are 2 s apart and the
     # errors stay correlated for about 10 s, so one in five counts as independent
     n_eff = len(x) / 5.0
     lo, hi = (scipy.stats.chi2.ppf(q, 6 * n_eff) / n_eff for q in (0.0005, 0.9995))
     assert lo < float(np.mean(x)) < hi, (np.mean(x), lo, hi)
+
+
+def test_gauss_markov_antenna_states_are_consistent_on_correlated_gnss_errors() -> None:
+    """Half of each antenna's error a 60 s Gauss-Markov process (seed paper Table 2 split):
+    with a state per antenna and axis the NEES sits in its chi-square band; applied as white
+    noise (the model before) the same data give a NEES two orders of magnitude too high."""
+    runs = [fs.make(240.0, seed=seed, rate_hz=100.0, correlated=True) for seed in (1, 4)]
+    x = np.concatenate([_nees_run(sc, sc.cfg, 2.0) for sc in runs])
+    assert len(x) > 200
+    # the tilt error follows the accelerometer bias and the antennas' 60 s errors: about
+    # one independent sample per minute of each run
+    n_eff = 2 * 4.0
+    lo, hi = (scipy.stats.chi2.ppf(q, 6 * n_eff) / n_eff for q in (0.0005, 0.9995))
+    assert lo < float(np.mean(x)) < hi, (np.mean(x), lo, hi)
+    white = _nees_run(runs[0], dataclasses.replace(runs[0].cfg, gnss_error_model="white"), 2.0)
+    assert float(np.mean(white)) > 10 * hi
 
 
 def test_divergence_is_detected_reset_and_reported() -> None:
@@ -159,7 +185,9 @@ def test_divergence_is_detected_reset_and_reported() -> None:
             f = nav.filt
             assert f is not None
             f.sd.q = quat_mult_t(quat_from_rotvec_t((0.0, 0.0, math.radians(3.0))), f.sd.q)
-            f.P[:] = initial_covariance(f.spec, (1e-6,) * 3, 1e-4, 1e-4, f.lat, f.h)
+            f.P[:15, :15] = initial_covariance(f.spec, (1e-6,) * 3, 1e-4, 1e-4, f.lat, f.h)
+            f.P[:15, 15:] = 0.0
+            f.P[15:, :15] = 0.0
             done["k"] = True
 
     nav, out = _run(sc, hook=hook)
