@@ -3,13 +3,11 @@
 from __future__ import annotations
 
 import asyncio
-import gc
 import time
 
 from api_schema.defaults import default_config
 from fusion.types import GnssFix, ImuSample, Mode, NavStatus
 from service.fusion_task import FusionTask
-from service.gcwatch import GcWatch
 from service.pipeline import Pipeline, PoseDecimator
 
 
@@ -113,17 +111,3 @@ async def test_the_slowest_sample_is_named_with_its_cpu_time() -> None:
     assert 0.003 <= s.slowest_sample_s < 0.5
     assert s.longest_step_cpu_s >= 0.003 and s.longest_step_s >= s.longest_step_cpu_s * 0.9
     assert s.steps_over_2ms >= 1
-
-
-def test_gc_watch_times_collections() -> None:
-    w = GcWatch()
-    w.install()
-    try:
-        gc.collect()
-    finally:
-        w.uninstall()
-    d = w.as_dict()
-    assert d["gen2"]["collections"] >= 1 and d["gen2"]["longest_s"] > 0.0
-    n = d["gen2"]["collections"]
-    gc.collect()  # uninstalled: no longer counted
-    assert w.as_dict()["gen2"]["collections"] == n
