@@ -278,7 +278,28 @@ class FilterTuning(Strict):
     )
     max_sigma_position_m: float = Field(0.05, gt=0)
     max_sigma_attitude_deg: float = Field(0.5, gt=0)
-    nees_window: int = Field(200, ge=10)
+    nees_window: int = Field(
+        200,
+        ge=10,
+        description="antenna innovations in the cabin's consistency window (sigma inflation, "
+        "reset)",
+    )
+    gnss_error_model: Literal["gauss_markov", "white"] = Field(
+        "gauss_markov",
+        description="gauss_markov: each antenna's time-correlated error as three filter states "
+        "(E, N, U); white: fixes applied as white noise, sigmas floored by the correlated part",
+    )
+    gnss_sigma_mm: Vec3 = Field(
+        (6.0, 6.0, 8.5),
+        description="1-sigma error E, N, U of an RTK-fixed antenna position, mm (seed paper "
+        "Table 2); also the sigma of a fix without GST",
+    )
+    gnss_white_share: float = Field(
+        0.5, ge=0.0, le=1.0, description="share of that variance that is white noise"
+    )
+    gnss_corr_time_s: float = Field(
+        60.0, gt=0, le=3600, description="correlation time of the rest (Gauss-Markov), s"
+    )
     smoother: bool = Field(False, description="also write an RTS-smoothed trajectory on replay")
 
 

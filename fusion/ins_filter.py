@@ -554,6 +554,19 @@ class InsFilter:
         self.recorder = None  # a smoothing segment ends at a reset
         self._init(t, lat, lon, h, vel_n, quat_nb, P0, gyro_bias, accel_bias)
 
+    def reset_aug(self, idx: slice) -> None:
+        """Augmented states ``idx`` (0 = the first after the 15) back to their prior: zero
+        nominal value, steady variance, no correlation with the rest."""
+        j = np.arange(self.n_aug)[idx] + N_STATES
+        P = self.P.copy()
+        P[j, :] = 0.0
+        P[:, j] = 0.0
+        P[j, j] = self._aug_var[j - N_STATES]
+        self.P = P
+        self.aug_x = self.aug_x.copy()
+        self.aug_x[j - N_STATES] = 0.0
+        self.p_version += 1
+
     def sigma_att(self) -> Array:
         """1-sigma misalignment about E, N, U (rad)."""
         return np.sqrt(np.maximum(np.diag(self.P)[0:3], 0.0))

@@ -39,6 +39,7 @@ from fusion.alignment import sigma_ypr
 from fusion.cabin_alignment import FilterStart, antenna_start, inertial_start
 from fusion.cabin_config import CabinNavigatorConfig
 from fusion.cabin_estimate import CabinPoseBuilder, CabinState, correlated_floors
+from fusion.cabin_integrity import CabinIntegrity
 from fusion.cabin_modes import aided_mode, divergence_reason
 from fusion.error_model import N_STATES
 from fusion.gnss_epochs import EpochQueue, Fix, GnssPolicy
@@ -80,6 +81,7 @@ class CabinNavigator:
             {n: N_STATES + 3 * i for i, n in enumerate(cfg.antennas_c)} if self._gm else {}
         )
         sc = np.asarray(cfg.gnss_correlated_sigma_m, dtype=float)
+        self._gm_sigma = sc
         self._gm_var = sc * sc
         k = len(self._gm_index)
         self._fcfg = InsFilterConfig(
@@ -114,6 +116,7 @@ class CabinNavigator:
         # antennas a start from the baselines left out, held out until this time; then
         # gated like the others (the first updates after a start gate nothing: P is wide)
         self._held_out: dict[str, float] = {}
+        self._integrity = CabinIntegrity(gm_window=max(20, round(10.0 * cfg.gnss_rate_hz)))
         self._align_buf: list[ImuSample] = []
         self._recent: deque[ImuSample] = deque(
             maxlen=int((cfg.latency_horizon_s + 0.2) * cfg.imu_rate_hz) + 10
@@ -315,8 +318,14 @@ class CabinNavigator:
                 self._refused_since.setdefault(n, t)
                 self._last_refused_t[n] = t
             ep = {n: v for n, v in ep.items() if n not in held}
-            if not ep:
-                return
+        integ = self._integrity
+        out = [n for n in ep if integ.excluded(n, t)]
+        for n in out:
+            self.counters[n].refused_quality += 1
+        if out:
+            ep = {n: v for n, v in ep.items() if n not in out}
+        if not ep:
+            return
         gm = None
         if self._gm:
             # the filter carries the correlated part: R gets only what is left of each
@@ -375,6 +384,13 @@ class CabinNavigator:
             # gate (a jump, multipath) says nothing about divergence and must not reset it
             if n in self._levers_i and n in r.accepted:
                 self._nis.append(v / 3.0)
+        integ.add_nis(r.nis, [n for n in ep if n in self._levers_i], t)
+        if gm and r.applied:
+            x = f.aug_x
+            est = {n: x[j - N_STATES : j - N_STATES + 3] for n, (j, _) in gm.items()}
+            for n in integ.add_errors(est, self._gm_sigma, t):
+                j = self._gm_index[n] - N_STATES
+                f.reset_aug(slice(j, j + 3))
         if any(n in self._levers_i for n in r.accepted):
             self._last_accept_t = t
             self._reject_since = None
@@ -416,10 +432,11 @@ class CabinNavigator:
         f = self.filt
         assert f is not None
         fp, fa = self._floors()
-        sp = np.sqrt(f.sigma_pos_m() ** 2 + fp**2)
+        k = self._integrity.whole(self._nis)  # > 1 while the innovations say P is too small
+        sp = k * np.sqrt(f.sigma_pos_m() ** 2 + fp**2)
         self._sig_pos = (float(sp[0]), float(sp[1]), float(sp[2]))
         mat_nc = f.mat_nb @ self._mat_ic
-        sy = np.sqrt(np.square(sigma_ypr(f.P[0:3, 0:3], mat_nc)) + fa**2) / DEG
+        sy = k * np.sqrt(np.square(sigma_ypr(f.P[0:3, 0:3], mat_nc)) + fa**2) / DEG
         self._sig_att_deg = (float(sy[0]), float(sy[1]), float(sy[2]))
         self._p_version = f.p_version
 
@@ -556,7 +573,8 @@ class CabinNavigator:
             if t is not None
             and t - since > self.cfg.antenna_refused_problem_s
             and t - self._last_refused_t.get(n, -math.inf) < 2.0
-        )
+        ) + self._integrity.problems(t)
+        detail.update(self._integrity.detail())
         return NavStatus(
             body=self.cfg.body,
             problems=problems,

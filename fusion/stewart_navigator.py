@@ -38,10 +38,10 @@ from fusion.earth import FastFrame
 from fusion.ins_filter import InsFilter, InsFilterConfig, UpdateResult
 from fusion.measurements import MeasurementModel
 from fusion.output_grid import OutputGrid
+from fusion.source_integrity import SourceIntegrity
 from fusion.stewart_chain import ChainAiding
 from fusion.stewart_config import StationConfig, StewartNavigatorConfig
 from fusion.stewart_imu import PlatformImu, floor_position
-from fusion.stewart_integrity import StationIntegrity
 from fusion.stewart_modes import fresh, next_mode, sources, stations_used
 from fusion.stewart_output import PoseBlend, published_pose, rows, t3
 from fusion.stewart_ts import TsAiding
@@ -84,7 +84,7 @@ class StewartNavigator:
         )
         self.filter: InsFilter | None = None
         self.counters: dict[str, SourceCounters] = {n: SourceCounters() for n in self.stations}
-        self.integrity = StationIntegrity(
+        self.integrity = SourceIntegrity(
             cfg.exclude_window, cfg.exclude_nis, cfg.exclude_ratio, cfg.exclude_s
         )
         self.timing = StationTiming(cfg)

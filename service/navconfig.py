@@ -112,6 +112,7 @@ def cabin_config(cfg: FeedNavConfig, output_rate_hz: float | None = None) -> Cab
     f = cfg.filter
     imu = body_imu(cfg, "cabin")
     gnss = [s for s in cfg.sensors if isinstance(s, GnssSensor) and s.enabled]
+    sc = f.gnss_sigma_mm
     kw: dict[str, Any] = {}
     if imu is not None:
         y, p, r = (math.radians(v) for v in imu.mounting.rotation_deg)
@@ -136,6 +137,15 @@ def cabin_config(cfg: FeedNavConfig, output_rate_hz: float | None = None) -> Cab
         max_sigma_position_m=f.max_sigma_position_m,
         max_sigma_attitude_deg=f.max_sigma_attitude_deg,
         nees_window=f.nees_window,
+        gnss_error_model=f.gnss_error_model,
+        gnss_correlated_sigma_m=(
+            1e-3 * sc[0] * math.sqrt(1.0 - f.gnss_white_share),
+            1e-3 * sc[1] * math.sqrt(1.0 - f.gnss_white_share),
+            1e-3 * sc[2] * math.sqrt(1.0 - f.gnss_white_share),
+        ),
+        gnss_corr_time_s=f.gnss_corr_time_s,
+        gnss_rate_hz=max((s.rate_hz for s in gnss), default=20.0),
+        default_sigma_enu_m=(1e-3 * sc[0], 1e-3 * sc[1], 1e-3 * sc[2]),
         output_rate_hz=output_rate_hz,
         **kw,
     )

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fusion.stewart_integrity import StationIntegrity
+from fusion.source_integrity import SourceIntegrity
 
 
 def _chi2(rng: np.random.Generator, n: int, scale: float = 1.0) -> list[float]:
@@ -14,7 +14,7 @@ def _chi2(rng: np.random.Generator, n: int, scale: float = 1.0) -> list[float]:
 
 def test_one_biased_station_is_excluded_named_and_tried_again() -> None:
     rng = np.random.default_rng(0)
-    mon = StationIntegrity(window=100, nis_limit=3.0, ratio=3.0, hold_s=60.0, min_count=20)
+    mon = SourceIntegrity(window=100, nis_limit=3.0, ratio=3.0, hold_s=60.0, min_count=20)
     t = 0.0
     for k in range(200):
         t = 0.1 * k
@@ -29,7 +29,7 @@ def test_one_biased_station_is_excluded_named_and_tried_again() -> None:
 
 def test_occasional_blunders_and_a_common_inconsistency_exclude_nobody() -> None:
     rng = np.random.default_rng(1)
-    mon = StationIntegrity()
+    mon = SourceIntegrity()
     for k in range(400):
         t = 0.1 * k
         for i, name in enumerate(("ts1", "ts2", "ts3", "ts4")):

@@ -1,18 +1,19 @@
-"""Which total stations the Stewart navigator can trust: innovation consistency per station.
+"""Which sources a navigator can trust: innovation consistency per source (a total station
+of the Stewart, a GNSS antenna of the cabin).
 
-Every block a station's observation gives (its angles, its distance) leaves a NIS per degree
-of freedom, accepted by the gate or not. The median over a station's last ``window`` blocks
-(judged from ``min_count`` blocks on) is robust to the odd blunder, which the gate refuses
-anyway, and grows as k^2 with a persistent error of k sigma (a station coordinate, a prism, a
-delay): a consistent station's is about 0.45 (chi-square, one degree of freedom) to 0.69
-(two, per degree). A station whose median is above ``nis_limit`` and above ``ratio`` times
-the median of the other stations' medians (so that a filter inconsistent as a whole, which
-every station then sees, does not exclude them all; at least two others must have their
-windows) is
-excluded for ``hold_s``; each further exclusion doubles that (at most 16 times). An excluded
-station's measurements are refused (counted as ``refused_quality``), and its exclusion is a
-problem in ``/health`` naming it and its mean NIS. It is tried again after the hold with a
-fresh window.
+Every block a source's observation gives (a station's angles, its distance; an antenna's
+position) leaves a NIS per degree of freedom, accepted by the gate or not. The median over a
+source's last ``window`` blocks (judged from ``min_count`` blocks on) is robust to the odd
+blunder, which the gate refuses anyway, and grows as k^2 with a persistent error of k sigma
+(a station coordinate, a prism, a delay, a lever arm): a consistent source's is about 0.45
+(chi-square, one degree of freedom) to 0.79 (three, per degree). A source whose median is
+above ``nis_limit`` and above ``ratio`` times the median of the other sources' medians (so
+that a filter inconsistent as a whole, which every source then sees, does not exclude them
+all; at least two others must have their windows) is excluded for ``hold_s``; each further
+exclusion doubles that (at most 16 times). ``exclude`` does the same on another test's
+finding. An excluded source's measurements are refused (counted as ``refused_quality``),
+and its exclusion is a problem in ``/health`` naming it and why. It is tried again after the
+hold with a fresh window.
 """
 
 from __future__ import annotations
@@ -33,8 +34,8 @@ class _Station:
 
 
 @dataclass
-class StationIntegrity:
-    """Consistency windows and exclusions of the total stations (see the module)."""
+class SourceIntegrity:
+    """Consistency windows and exclusions of a navigator's sources (see the module)."""
 
     window: int = 100
     nis_limit: float = 3.0
@@ -71,10 +72,17 @@ class StationIntegrity:
         ]
         if len(others) < 2 or m <= self.ratio * statistics.median(others):
             return  # only against at least two others can one station be told apart
+        self.exclude(
+            name, t, f"median NIS {m:.1f} per dof over its last {len(st.nis)} measurements"
+        )
+
+    def exclude(self, name: str, t: float, reason: str) -> None:
+        """Exclude ``name`` from ``t`` for its hold (doubling with each exclusion)."""
+        st = self._get(name)
         st.exclusions += 1
         st.until = t + self.hold_s * 2 ** min(st.exclusions - 1, 4)
         st.since = t
-        st.reason = f"median NIS {m:.1f} per dof over its last {len(st.nis)} measurements"
+        st.reason = reason
         st.nis.clear()
 
     def excluded(self, name: str, t: float) -> bool:
@@ -82,7 +90,7 @@ class StationIntegrity:
         return st is not None and t < st.until
 
     def problems(self, t: float | None) -> tuple[str, ...]:
-        """One line per station excluded at ``t``."""
+        """One line per source excluded at ``t``."""
         if t is None:
             return ()
         return tuple(
@@ -91,6 +99,9 @@ class StationIntegrity:
             for name, st in sorted(self._st.items())
             if t < st.until
         )
+
+    def names(self) -> list[str]:
+        return sorted(self._st)
 
     def exclusions(self) -> dict[str, int]:
         return {k: v.exclusions for k, v in self._st.items() if v.exclusions}

@@ -1,0 +1,74 @@
+"""The cabin's integrity monitor on a bias the Gauss-Markov states would absorb."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections import deque
+
+import numpy as np
+
+from fusion.cabin_integrity import CabinIntegrity
+from fusion.navigator import CabinNavigator
+from fusion.types import GnssFix, Mode, NavEstimate
+
+from . import fusion_scenario as fs
+from .test_navigator import _run
+
+
+def _ramp(sc: fs.Scenario, antenna: str, start_s: float, rate_mps: float) -> fs.Scenario:
+    """The scenario with a bias growing on one antenna from ``start_s`` (E and half as much
+    up, up to 60 mm): too slow for the gate, what the antenna's error states take up."""
+    fr, t0 = sc.truth.frame, sc.truth.t[0]
+    ev: list[tuple[float, object]] = []
+    for ta, e in sc.events:
+        if isinstance(e, GnssFix) and e.antenna == antenna and e.t - t0 > start_s:
+            p = fr.geodetic_to_F(math.radians(e.lat_deg), math.radians(e.lon_deg), e.h_m)
+            off = min((e.t - t0 - start_s) * rate_mps, 0.06)
+            lat, lon, h = fr.F_to_geodetic(p + np.array([off, 0.0, 0.5 * off]))
+            e = dataclasses.replace(e, lat_deg=math.degrees(lat), lon_deg=math.degrees(lon), h_m=h)
+        ev.append((ta, e))
+    return dataclasses.replace(sc, events=ev)
+
+
+def test_a_slowly_growing_antenna_bias_is_named_excluded_and_refused() -> None:
+    sc = fs.make(150.0, seed=3, rate_hz=100.0)
+    t0 = sc.truth.t[0]
+    first: dict[str, float] = {}
+
+    def hook(nav: CabinNavigator, e: NavEstimate) -> None:
+        for p in nav.status().problems if round(e.t * 100) % 50 == 0 else ():
+            first.setdefault(p.split(":")[0], e.t - t0)
+
+    nav, out = _run(_ramp(sc, "gnss3", 60.0, 0.001), CabinNavigator(sc.cfg), hook)
+    assert set(first) == {"gnss3"}, first  # that antenna and no other
+    assert 60.0 < first["gnss3"] < 120.0  # within a minute of the bias starting
+    assert nav.counters["gnss3"].refused_quality > 0
+    _, dp, _ = fs.errors(sc.truth, out)
+    good = np.array([e.mode == Mode.GNSS_INS for e in out])
+    assert np.max(np.abs(dp[good])) < 0.015  # the requirement held throughout
+
+
+def test_error_estimates_past_three_sigma_exclude_the_antenna() -> None:
+    ci = CabinIntegrity(gm_window=20)
+    sig = np.array([0.004, 0.004, 0.006])
+    for k in range(40):
+        assert ci.add_errors({"a": 0.5 * sig, "b": -0.8 * sig}, sig, float(k)) == ()
+    got = ()
+    for k in range(40, 80):
+        got = got or ci.add_errors({"a": 0.5 * sig, "b": np.array([0.03, 0.0, 0.0])}, sig, k)
+    assert got == ("b",) and ci.excluded("b", 80.0) and not ci.excluded("a", 80.0)
+    assert any(p.startswith("b: excluded") and "+30, +0, +0" in p for p in ci.problems(80.0))
+    assert not ci.excluded("b", 80.0 + ci.hold_s)
+
+
+def test_an_inconsistent_filter_gets_wider_sigmas_and_a_problem() -> None:
+    ci = CabinIntegrity()
+    w: deque[float] = deque(maxlen=50)
+    w.extend([1.0] * 49)
+    assert ci.whole(w) == 1.0  # not a full window yet
+    w.append(1.0)
+    assert ci.whole(w) == 1.0 and ci.problems(0.0) == ()
+    w.extend([4.0] * 50)
+    assert math.isclose(ci.whole(w), 2.0)
+    assert any("4.0 times their expected variance" in p for p in ci.problems(0.0))
