@@ -68,28 +68,42 @@ def main() -> int:
     sc = fs.make(args.duration, seed=1, rate_hz=args.rate)
     dur = float(sc.truth.t[-1] - sc.truth.t[0])
     print(f"cabin scenario: {dur:.0f} s, IMU {args.rate:g} Hz, 6 antennas at 20 Hz")
+    models = ("gauss_markov", "white")
+    navs: dict[str, CabinNavigator] = {}
     for every, rate in ((1, None), (4, None), (1, 50.0)):
-        # best of --repeat runs: the machine is shared, the minimum is the code's own cost
-        runs = []
+        # best of --repeat runs, the two GNSS error models interleaved: the machine is
+        # shared, the minimum is the code's own cost
+        runs: dict[str, list[tuple[float, float, float, int, int]]] = {m: [] for m in models}
         for _ in range(args.repeat):
-            cfg = dataclasses.replace(sc.cfg, output_every=every, output_rate_hz=rate)
-            nav = CabinNavigator(cfg)
-            runs.append(replay(sc, nav))
-        total, ti, tg, ni, ng = min(runs)
+            for m in models:
+                cfg = dataclasses.replace(
+                    sc.cfg, output_every=every, output_rate_hz=rate, gnss_error_model=m
+                )
+                navs[m] = CabinNavigator(cfg)
+                runs[m].append(replay(sc, navs[m]))
         what = (
             f"estimate every {every} IMU step{'s' if every > 1 else ''}"
             if rate is None
             else f"estimates on the {rate:g} Hz pose grid"
         )
-        print(
-            f"  replay ({what}): "
-            f"{dur / total:6.1f}x real time  "
-            f"[IMU {ti / ni * 1e6:5.1f} us/sample (incl. covariance and epochs due), "
-            f"GNSS {tg / ng * 1e6:5.1f} us/fix (incl. batched updates)]"
-        )
+        for m in models:
+            total, ti, tg, ni, ng = min(runs[m])
+            print(
+                f"  replay ({what}, {m}): "
+                f"{dur / total:6.1f}x real time  "
+                f"[IMU {ti / ni * 1e6:5.1f} us/sample (incl. covariance and epochs due), "
+                f"GNSS {tg / ng * 1e6:5.1f} us/fix (incl. batched updates)]"
+            )
+    for m in models:
+        micro(navs[m], sc, args.rate, m)
+    return 0
+
+
+def micro(nav: CabinNavigator, sc: fs.Scenario, rate_hz: float, model: str) -> None:
+    print(f"  -- {model}: {nav.filt.n_states if nav.filt else 0} states")
     f = nav.filt
     assert f is not None
-    s = ImuSample(t=f.t, dt=1 / args.rate, dtheta=(1e-6, -2e-6, 3e-7), dvel=(0.0, 0.0, 0.049))
+    s = ImuSample(t=f.t, dt=1 / rate_hz, dtheta=(1e-6, -2e-6, 3e-7), dvel=(0.0, 0.0, 0.049))
     sd = f.sd
     us = per_call(lambda: sd.step(s.dtheta, s.dvel, s.dt), 20000)
     print(f"  strapdown step          {us:6.1f} us")
@@ -103,7 +117,8 @@ def main() -> int:
         f._acc_dt = 0.05
         f.flush()
 
-    print(f"  covariance propagation  {per_call(flush, 2000):6.1f} us (15x15, one interval)")
+    n = f.n_states
+    print(f"  covariance propagation  {per_call(flush, 2000):6.1f} us ({n}x{n}, one interval)")
     st = f.state()
     fixes = {n: (st.lat, st.lon, st.h, np.array([0.006, 0.006, 0.0085])) for n in sc.cfg.antennas_c}
     levers = nav._levers_i
@@ -111,17 +126,22 @@ def main() -> int:
     f.cfg = gate
     P = f.P.copy()
 
+    x = f.aug_x
+    gm = {n: (15 + 3 * i, x[3 * i : 3 * i + 3]) for i, n in enumerate(sc.cfg.antennas_c)}
+
     def upd() -> None:
         f.P = P.copy()
         f.history._c.clear()  # the bench repeats one epoch: keep the correction list short
-        f.update(f.t - 0.1, AntennaPositions(fixes, levers))
+        f.update(
+            f.t - 0.1,
+            AntennaPositions(fixes, levers, gm=gm if f.n_aug else None, n_states=f.n_states),
+        )
 
     print(
         f"  update, 6 antennas      {per_call(upd, 2000):6.1f} us (18 rows, per-antenna gates,"
         " 100 ms late)"
     )
     print(f"  navigator output        {per_call(nav._output, 20000):6.1f} us (NavEstimate in F)")
-    return 0
 
 
 if __name__ == "__main__":

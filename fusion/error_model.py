@@ -215,6 +215,29 @@ def propagate_covariance(
 
 
 @kernel
+def propagate_augmented(P: Array, Pc: Array, Phi: Array, g: Array, q: Array) -> Array:
+    """P of the 15 SINS error states plus m uncoupled first-order Gauss-Markov states over
+    one interval, in closed form: the 15x15 block ``Pc`` (propagated already), the cross
+    block Phi P_xa diag(g), and the augmented block g_i g_j P_ij + diag(q), with
+    g = exp(-dt / tau) and q = sigma^2 (1 - g^2) (exact for Gauss-Markov states).
+    O(15^2 m + m^2) instead of O((15 + m)^3)."""
+    n = P.shape[0]
+    Pn = np.empty((n, n))
+    Pn[:N_STATES, :N_STATES] = Pc
+    X = Phi @ np.ascontiguousarray(P[:N_STATES, N_STATES:])
+    for j in range(n - N_STATES):
+        gj = g[j]
+        for i in range(N_STATES):
+            v = X[i, j] * gj
+            Pn[i, N_STATES + j] = v
+            Pn[N_STATES + j, i] = v
+        for i in range(n - N_STATES):
+            Pn[N_STATES + i, N_STATES + j] = P[N_STATES + i, N_STATES + j] * g[i] * gj
+        Pn[N_STATES + j, N_STATES + j] += q[j]
+    return Pn
+
+
+@kernel
 def _skew3(x: float, y: float, z: float) -> Array:
     m = np.zeros((3, 3))
     m[0, 1], m[0, 2] = -z, y

@@ -52,6 +52,7 @@ from fusion.error_model import (
     N_STATES,
     ImuErrorSpec,
     noise_matrix,
+    propagate_augmented,
     propagate_covariance,
 )
 from fusion.history import NominalHistory
@@ -410,14 +411,7 @@ class InsFilter:
             # the Gauss-Markov states are uncoupled: P's other blocks are propagated in closed
             # form (exact), at O(15^2 m + m^2) instead of O((15 + m)^3)
             g = np.exp(self._aug_rate * T)
-            Pn = np.empty_like(P)
-            Pn[:N_STATES, :N_STATES] = Pc
-            X = (Phi @ P[:N_STATES, N_STATES:]) * g[None, :]
-            Pn[:N_STATES, N_STATES:] = X
-            Pn[N_STATES:, :N_STATES] = X.T
-            Pn[N_STATES:, N_STATES:] = P[N_STATES:, N_STATES:] * np.outer(g, g) + np.diag(
-                self._aug_var * (1.0 - g * g)
-            )
+            Pn = propagate_augmented(P, Pc, Phi, g, self._aug_var * (1.0 - g * g))
             self.P = Pn
             self.aug_x = self.aug_x * g
             self.F_last[:N_STATES, :N_STATES] = F

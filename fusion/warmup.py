@@ -47,6 +47,8 @@ def warm_up() -> float:
     error_model.propagate_covariance(
         P, 0.4, 6.4e6, 6.4e6, 9.8, v3, v3, eye3, (-1e-4, -1e-4), Qd, 0.05
     )
+    Pa = np.eye(error_model.N_STATES + 3)
+    error_model.propagate_augmented(Pa, P, Phi, np.ones(3), np.zeros(3))
     H, R = np.zeros((3, error_model.N_STATES)), np.eye(3)
     H, PHt, S, _ = kalman.innovation(P, H, R, np.zeros(3), F, 0.1)
     kalman.joseph(P, PHt, S, H, R, np.zeros(3))

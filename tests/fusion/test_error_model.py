@@ -142,3 +142,28 @@ def test_system_matrix_matches_the_strapdown() -> None:
     err = (got - pred) * scale
     ref = np.abs(pred * scale) + np.array([1e-6] * 3 + [1e-4] * 3 + [1e-3] * 3)
     assert np.all(np.abs(err) < 0.05 * ref), (got * scale, pred * scale)
+
+
+def test_augmented_propagation_is_the_full_product() -> None:
+    """propagate_augmented against Phi_n P Phi_n^T + Q_n with the whole (15 + m) matrices."""
+    from fusion.error_model import N_STATES, propagate_augmented
+
+    rng = np.random.default_rng(3)
+    n = N_STATES + 6
+    A = rng.normal(size=(n, n))
+    P = A @ A.T + n * np.eye(n)
+    Phi = np.eye(N_STATES) + 0.01 * rng.normal(size=(N_STATES, N_STATES))
+    B = rng.normal(size=(N_STATES, N_STATES))
+    Qd = 1e-3 * (B @ B.T)
+    g = np.exp(-0.05 / rng.uniform(10.0, 100.0, 6))
+    q = rng.uniform(0.1, 1.0, 6) * (1.0 - g * g)
+    Phi_n = np.zeros((n, n))
+    Phi_n[:N_STATES, :N_STATES] = Phi
+    Phi_n[N_STATES:, N_STATES:] = np.diag(g)
+    Q_n = np.zeros((n, n))
+    Q_n[:N_STATES, :N_STATES] = Qd
+    Q_n[N_STATES:, N_STATES:] = np.diag(q)
+    want = Phi_n @ P @ Phi_n.T + Q_n
+    Pc = Phi @ P[:N_STATES, :N_STATES] @ Phi.T + Qd
+    got = propagate_augmented(P, np.ascontiguousarray(Pc), Phi, g, q)
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
