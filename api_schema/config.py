@@ -319,6 +319,18 @@ class ZenohOutput(Strict):
     password_env: str = Field(
         "FEEDNAV_ZENOH_PASSWORD", description="environment variable with the password"
     )
+    role: Literal["single", "primary", "standby"] = Field(
+        "single",
+        description="single: publish alone; primary or standby: a failover pair that fuses "
+        "both and publishes one at a time (feednav run --role)",
+    )
+    lease_ms: int = Field(
+        10000,
+        ge=100,
+        le=600000,
+        description="Zenoh lease announced by this session: silent this long, it is gone and "
+        "its liveliness tokens with it (a pair's partition takeover; about 150 for 200 ms)",
+    )
 
 
 class RestConfig(Strict):

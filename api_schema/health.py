@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import BaseModel, Field
 
 from api_schema.pose import BodyName, ModeName
+
+RoleName = Literal["single", "primary", "standby", "gateway"]
 
 
 class SensorHealth(BaseModel):
@@ -50,6 +54,18 @@ class Health(BaseModel):
     instance: str
     ready: bool
     uptime_s: float
+    role: RoleName = Field(
+        "single",
+        description="how the process was started: single (publishes alone), primary or "
+        "standby (a failover pair: one publishes at a time), gateway (sensor links only)",
+    )
+    publishing: bool = Field(
+        True, description="this process puts the poses on Zenoh now (the pair's active one)"
+    )
+    failover: dict[str, object] = Field(
+        default_factory=dict,
+        description="a pair's election: state, term, the publisher seen, takeovers",
+    )
     navigators: list[NavigatorHealth]
     sensors: list[SensorHealth]
     zenoh: dict[str, object] = Field(default_factory=dict)

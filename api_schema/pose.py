@@ -59,3 +59,8 @@ class Pose(BaseModel):
     aiding_age: float | None = Field(
         default=None, description="s since the newest accepted aiding measurement"
     )
+    instance: str | None = Field(
+        default=None,
+        description="the FeedNav instance that published this pose (output.instance); with a "
+        "primary and a standby it changes at a takeover. Absent from replays and older senders",
+    )

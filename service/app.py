@@ -1,9 +1,13 @@
 """Composition and lifecycle of the running service.
 
 Start: capture file, fusion task, HTTP server, sensor links, Zenoh session (a client waits
-for its router while the navigators already align); then ready (liveliness token).
-Stop (SIGINT/SIGTERM, owned here, not by uvicorn): not ready, sensor links, fusion, Zenoh
-(undeclare, close), HTTP server, capture flushed and closed.
+for its router while the navigators already align); then ready (liveliness token) and, in a
+failover pair (``output.role``), the election (``service.failover``).
+Stop (SIGINT/SIGTERM, owned here, not by uvicorn): the pair's seat yielded, not ready, sensor
+links, fusion, Zenoh (undeclare, close), HTTP server, capture flushed and closed.
+
+Sensors with ``zenoh:`` transports are read from a gateway's raw chunks (``service.gateway``):
+each chunk is captured and decoded with the gateway's time exactly as a link's would be.
 """
 
 from __future__ import annotations
@@ -13,27 +17,26 @@ import contextlib
 import gc
 import logging
 import signal
-import socket
 import time
 from collections import deque
-from collections.abc import Callable, Generator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
-
-import uvicorn
 
 from api_schema.config import FeedNavConfig, Sensor
 from api_schema.health import Health, NavigatorHealth, SensorHealth
 from api_schema.keys import Keys
 from api_schema.pose import Pose
+from api_schema.raw import RawChunk
 from fusion import jit
 from fusion.types import Mode, NavEstimate, NavStatus, WeatherSample
-from service.api import make_app, wrap
 from service.bus import ZenohBus
 from service.capture import CaptureWriter, capture_name
 from service.decoders import ZENOH_ACTUATORS_STREAM, DecoderBank
+from service.failover import Failover
 from service.fusion_task import FusionTask
 from service.gcwatch import GcWatch
+from service.http import HttpServer
 from service.links import SensorLinks
 from service.messages import (
     is_valid_mode,
@@ -83,14 +86,6 @@ class RateMeter:
         return sum(n for _, n in self._t) / self.window_s
 
 
-class _Server(uvicorn.Server):
-    """uvicorn without its own signal handling: the service owns SIGINT and SIGTERM."""
-
-    @contextlib.contextmanager
-    def capture_signals(self) -> Generator[None, None, None]:
-        yield
-
-
 class Service:
     """The running FeedNav service (implements service.api.ServiceView)."""
 
@@ -112,16 +107,24 @@ class Service:
         self.pipeline = pipeline if pipeline is not None else Pipeline.from_config(cfg)
         self.decimator = PoseDecimator(cfg.output.pose_rate_hz)
         self.fusion = FusionTask(self.pipeline, self.decimator, sink=self._on_estimate)
-        self.bus = ZenohBus(cfg.output, on_actuators=self._on_zenoh_actuators)
-        self.metrics_ = Metrics(self.health, lambda: self.fusion.stats, self._histograms)
         self.links = SensorLinks(
             cfg, self.bank, self._link_chunk, self._samples, self._ppm_for_instrument
         )
+        self.role = cfg.output.role
+        self.failover: Failover | None = None
+        self.bus = ZenohBus(
+            cfg.output,
+            on_actuators=self._on_zenoh_actuators,
+            raw_inputs=self.links.raw_keys(),
+            on_raw=self._on_raw,
+            on_liveliness=self._on_liveliness,
+        )
+        self.links.raw_up = lambda: self.bus.is_open and bool(self.bus.gateways)
+        if self.role != "single":
+            self.failover = Failover(self.bus, self.role, self.instance, self._on_claim)
+        self.metrics_ = Metrics(self.health, lambda: self.fusion.stats, self._histograms)
         self.capture: CaptureWriter | None = None
-        self.server: _Server | None = None
-        self._http_task: asyncio.Task[None] | None = None
-        self._http_sock: socket.socket | None = None
-        self.http_port: int | None = None
+        self.http: HttpServer | None = None
         self.last_pose: dict[str, dict[str, Any]] = {}
         self.meters: dict[str, RateMeter] = {}
         self.started_at = time.time()
@@ -240,6 +243,25 @@ class Service:
     def _on_zenoh_actuators(self, data: bytes, t: float) -> None:
         self.chunk(ZENOH_ACTUATORS_STREAM, "rx", data, t)
 
+    def _on_raw(self, stream: str, c: RawChunk, now: float) -> None:
+        """A gateway's chunk of a ``zenoh:`` sensor: decoded as read, at the gateway's time."""
+        raw = self.links.raw.get(stream)
+        if raw is not None:
+            raw.note(c.seq, c.direction, len(c.data), c.t, now)
+        self.chunk(stream, c.direction, c.data, c.t)
+
+    def _on_liveliness(self, key: str, present: bool, now: float) -> None:
+        if self.failover is not None:
+            self.failover.on_liveliness(key, present, now)
+
+    def _on_claim(self) -> None:
+        """Just became the pair's publisher: our newest pose of each body at once, unless the
+        previous publisher already put that one (or a newer)."""
+        for body, p in self.last_pose.items():
+            seen = self.bus.seen_t.get(body)
+            if seen is None or float(p["t"]) > seen:
+                self.bus.publish_pose(body, pose_json(p))
+
     def _ppm_for_instrument(self) -> float | None:
         if self._last_weather is None:
             return None
@@ -250,7 +272,7 @@ class Service:
     def _on_estimate(self, e: NavEstimate, seq: int | None) -> None:
         if seq is None:
             return
-        p = pose_payload(e, seq)
+        p = pose_payload(e, seq, instance=self.instance)
         self.last_pose[e.body] = p
         self.bus.publish_pose(e.body, pose_json(p))
         age = self.pose_age.get(e.body)
@@ -323,6 +345,8 @@ class Service:
         detail = link.get("detail") or {}
         if detail.get("udp_overflow"):
             dropped["udp_overflow"] = int(detail["udp_overflow"])
+        if detail.get("zenoh_lost"):
+            dropped["zenoh_lost"] = int(detail["zenoh_lost"])
         return SensorHealth(
             name=s.name,
             kind=s.kind,
@@ -353,7 +377,18 @@ class Service:
             st = self.pipeline.status(body)
             if st is not None:
                 statuses[body] = st
-                navs.append(navigator_health(st))
+                nh = navigator_health(st)
+                wall = self.fusion.latest_wall.get(body)
+                if wall is not None and now - wall > self.watchdog_s:
+                    # no estimate for a while: the navigator's status (refreshed by samples)
+                    # is stale; say what the watchdog publishes
+                    nh = nh.model_copy(
+                        update={
+                            "mode": Mode.INVALID.value,
+                            "detail": {**nh.detail, "no_estimate_for_s": f"{now - wall:.1f}"},
+                        }
+                    )
+                navs.append(nh)
         sensors = [self._sensor_health(s, statuses, now) for s in self.running.sensors if s.enabled]
         problems = list(self.problems)
         problems += [f"{s.name}: {s.problem}" for s in sensors if s.problem]
@@ -370,6 +405,9 @@ class Service:
             instance=self.instance,
             ready=self.ready,
             uptime_s=now - self.started_at,
+            role=self.role,
+            publishing=self.bus.publishing,
+            failover=self.failover.as_dict() if self.failover is not None else {},
             navigators=navs,
             sensors=sensors,
             zenoh=self.bus.info(),
@@ -419,46 +457,13 @@ class Service:
     # ---- lifecycle ----
 
     @property
+    def http_port(self) -> int | None:
+        return self.http.port if self.http is not None else None
+
+    @property
     def rest_url(self) -> str:
         host = self.running.rest.host
         return f"http://{host}:{self.http_port or self.running.rest.port}"
-
-    def _bind_http(self) -> socket.socket:
-        """Bind the REST socket here, so a taken port is a clear error, not uvicorn's exit."""
-        rest = self.running.rest
-        infos = socket.getaddrinfo(rest.host, rest.port, type=socket.SOCK_STREAM)
-        family, _, _, _, addr = infos[0]
-        sock = socket.socket(family, socket.SOCK_STREAM)
-        try:
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            sock.bind(addr)
-            sock.listen(128)
-        except OSError as err:
-            sock.close()
-            raise RuntimeError(f"REST cannot listen on {rest.host}:{rest.port}: {err}") from None
-        sock.setblocking(False)
-        return sock
-
-    async def _start_http(self) -> None:
-        app = make_app(self)
-        rest = self.running.rest
-        sock = self._bind_http()
-        self.http_port = int(sock.getsockname()[1])
-        conf = uvicorn.Config(
-            wrap(app, rest.max_body_bytes),
-            log_level="warning",
-            lifespan="off",
-            access_log=False,
-            timeout_graceful_shutdown=2,
-        )
-        self.server = _Server(conf)
-        task = asyncio.create_task(self.server.serve(sockets=[sock]), name="uvicorn")
-        self._http_task = task
-        self._http_sock = sock
-        while not self.server.started:
-            if task.done():
-                raise RuntimeError(f"HTTP server did not start: {task.exception()!r}")
-            await asyncio.sleep(0.01)
 
     async def start(self, stop: asyncio.Event) -> bool:
         """Bring everything up; False if ``stop`` came first."""
@@ -469,7 +474,8 @@ class Service:
                 path, redacted(cfg), cfg.capture.flush_interval_s, cfg.capture.fsync
             )
             self._tasks.append(asyncio.create_task(self._capture_sync_loop(self.capture)))
-        await self._start_http()
+        self.http = HttpServer(self, cfg.rest)
+        await self.http.start()
         # the numerical kernels compile (first run of a checkout) or load from their cache
         # before any sample needs them; the HTTP server answers meanwhile
         took = await asyncio.to_thread(jit.warm_up)
@@ -492,12 +498,18 @@ class Service:
         gc.freeze()
         self.gc_watch.install()  # from here on, every collection's pause is on record
         self._ready = True
+        if self.failover is not None:
+            self.failover.start()
+            self.failover.set_ready(True)
         await self.bus.set_ready(True, self.instance)
         return True
 
     async def shutdown(self) -> None:
         """Stop in order: readiness, sensor links, fusion, Zenoh, HTTP, capture."""
         self._stopping = True
+        if self.failover is not None:
+            with contextlib.suppress(Exception):
+                await self.failover.stop()  # the seat first: the standby takes over now
         with contextlib.suppress(Exception):
             await self.bus.set_ready(False, self.instance)
         await self.links.stop()
@@ -509,12 +521,8 @@ class Service:
                 await t
         self._tasks.clear()
         await self.bus.close()
-        if self.server is not None and self._http_task is not None:
-            self.server.should_exit = True
-            with contextlib.suppress(asyncio.CancelledError, Exception, SystemExit):
-                await asyncio.wait_for(self._http_task, 3.0)
-        if self._http_sock is not None:
-            self._http_sock.close()
+        if self.http is not None:
+            await self.http.stop()
         if self.capture is not None:
             await asyncio.to_thread(self.capture.close)
         self.gc_watch.uninstall()

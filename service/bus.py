@@ -1,10 +1,17 @@
-"""Zenoh: pose publishers and queryables, health, liveliness, the actuator subscription.
+"""Zenoh: pose publishers and queryables, health, liveliness, the actuator subscription,
+the raw sensor chunks of a gateway (``zenoh:`` transports), and a failover pair's view.
 
 zenoh-python has no asyncio API: ``open`` and ``close`` run in a worker thread; callbacks
 run on Zenoh's threads and only hand their data to the event loop
-(``call_soon_threadsafe``); queries are answered on the loop and finalised with
-``with query:``; everything is undeclared before the session closes. A client whose router
-is not up yet keeps retrying (capped backoff) until it connects or the service stops.
+(``call_soon_threadsafe``; raw chunks in batches); queries are answered on the loop and
+finalised with ``with query:``; everything is undeclared before the session closes. A client
+whose router is not up yet keeps retrying (capped backoff) until it connects or the service
+stops; once connected, Zenoh itself reconnects after a lost router (every 0.25 s at first).
+
+In a failover pair (``output.role`` primary or standby) every instance declares the same
+publishers, but ``publishing`` (set by ``service.failover``) lets only the active one put
+poses; the others watch the pose and health keys, and answer a ``get`` with what the active
+one last published.
 """
 
 from __future__ import annotations
@@ -17,6 +24,7 @@ import os
 import random
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -25,11 +33,15 @@ import zenoh
 
 from api_schema.config import ZenohOutput
 from api_schema.keys import Keys
+from api_schema.raw import RawChunk, decode_raw
+from service.rawinput import RawSink, Resequencer
 
 log = logging.getLogger("feednav.bus")
 
 ActuatorBytes = Callable[[bytes, float], None]
+LivelinessSink = Callable[[str, bool, float], None]  # (key, present, monotonic time)
 DROP_WAIT_US = 4000
+RECONNECT_RETRY = "{period_init_ms: 250, period_max_ms: 2000, period_increase_factor: 2}"
 
 
 def zenoh_password(out: ZenohOutput) -> str | None:
@@ -46,8 +58,14 @@ def zenoh_password(out: ZenohOutput) -> str | None:
     return None
 
 
-def zenoh_config(out: ZenohOutput) -> zenoh.Config:
-    """The session configuration for ``out`` (multicast scouting off unless asked)."""
+def zenoh_config(
+    out: ZenohOutput, drop_wait_us: int = DROP_WAIT_US, queue_batches: int | None = None
+) -> zenoh.Config:
+    """The session configuration for ``out`` (multicast scouting off unless asked).
+
+    ``drop_wait_us``: how long a put may wait for room in a full transmit queue before its
+    message is dropped; ``queue_batches``: that queue's size per priority (Zenoh's 2 when None).
+    """
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(out.mode))
     conf.insert_json5("listen/endpoints", json.dumps(list(out.listen)))
@@ -56,8 +74,13 @@ def zenoh_config(out: ZenohOutput) -> zenoh.Config:
     # a pose is dropped (never queued behind older ones) only after this wait, so that a
     # starved transmit thread on a loaded host does not lose poses at once
     conf.insert_json5(
-        "transport/link/tx/queue/congestion_control/drop/wait_before_drop", str(DROP_WAIT_US)
+        "transport/link/tx/queue/congestion_control/drop/wait_before_drop", str(drop_wait_us)
     )
+    if queue_batches is not None:
+        for prio in ("real_time", "interactive_high", "interactive_low", "data_high", "data"):
+            conf.insert_json5(f"transport/link/tx/queue/size/{prio}", str(queue_batches))
+    # silent this long, this session is gone for the others (its liveliness tokens with it)
+    conf.insert_json5("transport/link/tx/lease", str(int(out.lease_ms)))
     if out.username:
         conf.insert_json5(
             "transport/auth/usrpwd",
@@ -66,7 +89,64 @@ def zenoh_config(out: ZenohOutput) -> zenoh.Config:
     # we retry open() ourselves; inside one attempt do not wait forever
     if out.mode == "client":
         conf.insert_json5("connect/timeout_ms", "2000")
+        # a lost router is retried by Zenoh itself: soon, then every 2 s at most
+        conf.insert_json5("connect/retry", RECONNECT_RETRY)
     return conf
+
+
+async def open_session(
+    out: ZenohOutput,
+    stop: asyncio.Event | None,
+    on_error: Callable[[str], None],
+    make_config: Callable[[], zenoh.Config] | None = None,
+    on_attempt: Callable[[], None] | None = None,
+) -> zenoh.Session | None:
+    """Open a session for ``out``, retrying a client's router with capped backoff; None when
+    ``stop`` came first. A peer's failure (e.g. its listen port is taken) is raised."""
+    delay = 0.25
+    make = make_config if make_config is not None else lambda: zenoh_config(out)
+    while True:
+        if on_attempt is not None:
+            on_attempt()
+        try:
+            return await asyncio.to_thread(zenoh.open, make())
+        except Exception as err:
+            on_error(str(err))
+            if out.mode != "client":
+                raise
+            log.warning("zenoh: cannot connect yet (%s); retrying in %.1f s", err, delay)
+            if stop is None:
+                await asyncio.sleep(delay)
+            else:
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(stop.wait(), delay)
+                if stop.is_set():
+                    return None
+            delay = min(5.0, delay * 2) * (0.8 + 0.4 * random.random())
+
+
+class RawBatcher:
+    """Raw chunks from Zenoh's threads to the loop: one wake-up per batch, order kept."""
+
+    def __init__(self, sink: RawSink) -> None:
+        self.sink = sink
+        self.loop: asyncio.AbstractEventLoop | None = None
+        self._q: deque[tuple[str, RawChunk, float]] = deque()
+        self._pending = False
+
+    def push(self, stream: str, chunk: RawChunk, t_local: float) -> None:  # Zenoh thread
+        self._q.append((stream, chunk, t_local))
+        if not self._pending and self.loop is not None:
+            self._pending = True
+            with contextlib.suppress(RuntimeError):
+                self.loop.call_soon_threadsafe(self._drain)
+
+    def _drain(self) -> None:  # loop
+        self._pending = False
+        q = self._q
+        while q:
+            stream, chunk, t = q.popleft()
+            self.sink(stream, chunk, t)
 
 
 class ZenohBus:
@@ -77,17 +157,48 @@ class ZenohBus:
         out: ZenohOutput,
         on_actuators: ActuatorBytes | None = None,
         bodies: tuple[str, ...] = ("cabin", "stewart"),
+        *,
+        raw_inputs: dict[str, str] | None = None,
+        on_raw: RawSink | None = None,
+        on_liveliness: LivelinessSink | None = None,
     ) -> None:
         self.out = out
         self.keys = Keys(out.key_prefix)
         self.bodies = bodies
         self.on_actuators = on_actuators
+        self.paired = out.role != "single"
+        # single: always; a pair's instance: while service.failover says it is the active one
+        self.publishing = not self.paired
+        self.raw_inputs = dict(raw_inputs or {})  # key -> stream
+        self.reseq: Resequencer | None = None
+        self._raw: RawBatcher | None = None
+        self._expire_handle: asyncio.TimerHandle | None = None
+        if on_raw is not None and self.raw_inputs:
+            sink = on_raw
+
+            def wanted(stream: str, chunk: RawChunk, t: float) -> None:
+                if stream:
+                    sink(stream, chunk, t)
+
+            self.reseq = Resequencer(wanted)
+            self._raw = RawBatcher(self._resequence)
+        self.raw_bad = 0
+        self.on_liveliness = on_liveliness
+        self.own_key = self.keys.liveliness(out.instance)
+        self.gateways: set[str] = set()
+        # a pair's view of the pose and health keys: the last payload another instance put
+        self.seen: dict[str, bytes] = {}
+        self.seen_t: dict[str, float] = {}
+        self.seen_instance: dict[str, str] = {}
+        self.foreign_while_publishing = 0
         self.session: zenoh.Session | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._publishers: dict[str, Any] = {}
         self._health_pub: Any = None
+        self._instance_health_pub: Any = None
         self._queryables: list[Any] = []
         self._subscriber: Any = None
+        self._subscribers: list[Any] = []
         self._token: Any = None
         self._last: dict[str, bytes] = {}
         self._closing = False
@@ -112,25 +223,18 @@ class ZenohBus:
         a failure (e.g. the listen port is taken) is raised at once.
         """
         self._loop = asyncio.get_running_loop()
-        delay = 0.25
-        while True:
+        if self._raw is not None:
+            self._raw.loop = self._loop
+
+        def error(msg: str) -> None:
+            self.last_error = msg
+
+        def attempt() -> None:
             self.attempts += 1
-            try:
-                session = await asyncio.to_thread(zenoh.open, zenoh_config(self.out))
-                break
-            except Exception as err:
-                self.last_error = str(err)
-                if self.out.mode != "client":
-                    raise
-                log.warning("zenoh: cannot connect yet (%s); retrying in %.1f s", err, delay)
-                if stop is None:
-                    await asyncio.sleep(delay)
-                else:
-                    with contextlib.suppress(TimeoutError):
-                        await asyncio.wait_for(stop.wait(), delay)
-                    if stop.is_set():
-                        return False
-                delay = min(5.0, delay * 2) * (0.8 + 0.4 * random.random())
+
+        session = await open_session(self.out, stop, error, on_attempt=attempt)
+        if session is None:
+            return False
         self.session = session
         self.last_error = None
         await asyncio.to_thread(self._declare, session)
@@ -158,6 +262,39 @@ class ZenohBus:
             s.declare_queryable(self.keys.health, self._query_callback("health", self.keys.health))
         )
         self._subscriber = s.declare_subscriber(self.keys.actuators, self._on_sample)
+        # the keys under <prefix>/raw/ through one subscriber to all of them, so that the
+        # gateways' order counters have no gaps from sensors this instance does not read;
+        # any other key alone, its chunks taken in arrival order
+        head = self.keys.raw("")
+        under = {k: v for k, v in self.raw_inputs.items() if k.startswith(head)}
+        if under:
+            self._subscribers.append(
+                s.declare_subscriber(self.keys.raw_all, self._raw_callback(under, True))
+            )
+        for key, stream in self.raw_inputs.items():
+            if key not in under:
+                cb = self._raw_callback({key: stream}, False)
+                self._subscribers.append(s.declare_subscriber(key, cb))
+        live = s.liveliness()
+        if self.raw_inputs:
+            self._subscribers.append(
+                live.declare_subscriber(self.keys.gateway_all, self._on_gateway, history=True)
+            )
+        if self.paired:
+            for body in self.bodies:
+                self._subscribers.append(
+                    s.declare_subscriber(self.keys.pose(body), self._seen_callback(body))
+                )
+            self._subscribers.append(
+                s.declare_subscriber(self.keys.health, self._seen_callback("health"))
+            )
+            self._instance_health_pub = s.declare_publisher(
+                self.keys.instance_health(self.out.instance),
+                encoding=zenoh.Encoding.APPLICATION_JSON,
+                congestion_control=zenoh.CongestionControl.DROP,
+            )
+            for key in (self.own_key, self.keys.publisher_all):
+                self._subscribers.append(live.declare_subscriber(key, self._on_token, history=True))
 
     # ---- callbacks (Zenoh threads): hand over to the loop, nothing else ----
 
@@ -170,6 +307,87 @@ class ZenohBus:
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         self._to_loop(self._actuators_on_loop, sample.payload.to_bytes(), time.time())
+
+    def _raw_callback(
+        self, streams: dict[str, str], ordered: bool
+    ) -> Callable[[zenoh.Sample], None]:
+        """Chunks of ``streams`` (key -> stream); keys not in it ("") only keep the order."""
+        batcher = self._raw
+        assert batcher is not None
+
+        def cb(sample: zenoh.Sample) -> None:
+            if self._closing:
+                return
+            now = time.time()
+            stream = streams.get(str(sample.key_expr), "")
+            payload = sample.payload.to_bytes()
+            chunk = decode_raw(payload)
+            if chunk is None:
+                if not stream:
+                    return
+                # not a gateway's chunk: any other publisher's payload is one chunk, now
+                self.raw_bad += 1
+                chunk = RawChunk(now, "rx", -1, bytes(payload))
+            elif not ordered:
+                chunk = chunk._replace(gateway=-1)
+            batcher.push(stream, chunk, now)
+
+        return cb
+
+    def _resequence(self, stream: str, chunk: RawChunk, t_local: float) -> None:  # loop
+        rs = self.reseq
+        assert rs is not None
+        rs.feed(stream, chunk, t_local)  # (stream "": another sensor's, for the order only)
+        due = rs.deadline()
+        if due is not None and self._expire_handle is None and self._loop is not None:
+            self._expire_handle = self._loop.call_later(max(0.0, due - time.time()), self._expire)
+
+    def _expire(self) -> None:  # loop
+        self._expire_handle = None
+        rs = self.reseq
+        if rs is None:
+            return
+        rs.expire(time.time())
+        due = rs.deadline()
+        if due is not None and self._loop is not None:
+            self._expire_handle = self._loop.call_later(max(0.001, due - time.time()), self._expire)
+
+    def _on_gateway(self, sample: zenoh.Sample) -> None:
+        name = str(sample.key_expr).rsplit("/", 1)[-1]
+        if sample.kind == zenoh.SampleKind.PUT:
+            self.gateways.add(name)
+        else:
+            self.gateways.discard(name)
+
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        present = sample.kind == zenoh.SampleKind.PUT
+        if key == self.own_key and not present:
+            # our own token gone through the router: disconnected; stop at once, from this
+            # thread (the loop may be busy); service.failover yields the seat properly
+            self.publishing = False
+        if self.on_liveliness is not None:
+            self._to_loop(self.on_liveliness, key, present, time.monotonic())
+
+    def _seen_callback(self, name: str) -> Callable[[zenoh.Sample], None]:
+        def cb(sample: zenoh.Sample) -> None:
+            payload = sample.payload.to_bytes()
+            try:
+                d = json.loads(payload)
+                inst = d.get("instance")
+                t = float(d.get("t"))
+            except (ValueError, TypeError, AttributeError):
+                return
+            if inst == self.out.instance:
+                return
+            self.seen[name] = payload
+            self.seen_t[name] = t
+            if isinstance(inst, str):
+                self.seen_instance[name] = inst
+            if self.publishing:
+                self.foreign_while_publishing += 1
+
+        return cb
 
     def _query_callback(self, name: str, key: str) -> Callable[[zenoh.Query], None]:
         def cb(query: zenoh.Query) -> None:
@@ -190,6 +408,8 @@ class ZenohBus:
             if self._closing:
                 return
             payload = self._last.get(name)
+            if not self.publishing and name in self.seen:
+                payload = self.seen[name]  # the publishing instance's, as subscribers got it
             try:
                 if payload is None:
                     query.reply_err(
@@ -204,7 +424,7 @@ class ZenohBus:
     def publish_pose(self, body: str, payload: bytes) -> None:
         self._last[body] = payload
         pub = self._publishers.get(body)
-        if pub is None or self._closing:
+        if pub is None or self._closing or not self.publishing:
             return
         try:
             pub.put(payload)
@@ -218,6 +438,11 @@ class ZenohBus:
         if self._health_pub is None or self._closing:
             return
         try:
+            own = self._instance_health_pub
+            if own is not None:
+                own.put(payload)
+            if not self.publishing:
+                return
             self._health_pub.put(payload)
             self.health_published += 1
         except Exception as err:
@@ -252,7 +477,17 @@ class ZenohBus:
             "open_attempts": self.attempts,
             "liveliness": self._token is not None,
             "last_error": self.last_error,
+            "publishing": self.publishing,
         }
+        if self.raw_inputs:
+            d["raw_inputs"] = len(self.raw_inputs)
+            d["raw_not_from_gateway"] = self.raw_bad
+            if self.reseq is not None:
+                d["raw_order"] = self.reseq.as_dict()
+            d["gateways"] = sorted(self.gateways)
+        if self.paired:
+            d["seen_publishers"] = dict(self.seen_instance)
+            d["foreign_poses_while_publishing"] = self.foreign_while_publishing
         if s is not None and not self._closing:
             try:
                 d["zid"] = str(s.info.zid())
@@ -273,8 +508,10 @@ class ZenohBus:
             for obj in [
                 self._token,
                 self._subscriber,
+                *self._subscribers,
                 *self._queryables,
                 self._health_pub,
+                self._instance_health_pub,
                 *self._publishers.values(),
             ]:
                 if obj is not None:
@@ -282,6 +519,8 @@ class ZenohBus:
                         obj.undeclare()
             self._token = None
             self._subscriber = None
+            self._subscribers.clear()
+            self._instance_health_pub = None
             self._queryables.clear()
             self._publishers.clear()
             self._health_pub = None

@@ -15,6 +15,7 @@ from types import ModuleType
 
 COMMANDS: tuple[str, ...] = (
     "run",
+    "gateway",
     "demo",
     "replay",
     "simulate",

@@ -3,25 +3,41 @@
 Each chunk read (``rx``) or written (``tx``, GeoCOM requests) goes to
 ``on_chunk(stream, direction, data, t)`` on the event loop (the capture); samples go to
 ``on_samples(stream, samples)``.
+
+A sensor with ``transport = "zenoh:KEY"`` has no link here: a gateway reads it and puts its
+chunks on KEY (``api_schema.raw``; ``zenoh:`` alone means ``<prefix>/raw/<name>``), the bus
+subscribes, and ``RawInput`` keeps its account (chunks, bytes, chunks lost on the way, gateway
+restarts; ``service.rawinput``) for ``/health``.
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
+import time
 from collections.abc import Callable
 from typing import Any
 
 from adapters.geocom_driver import GeoComDriver
 from adapters.supervisor import SensorSupervisor
 from api_schema.config import FeedNavConfig, Sensor, TotalStationSensor, WeatherSensor
+from api_schema.keys import Keys
 from service.decoders import DecoderBank
+from service.rawinput import RawInput
 
 log = logging.getLogger("feednav.links")
 
 ChunkSink = Callable[[str, str, bytes, float], None]
 SampleSink = Callable[[str, list[Any]], None]
 PpmSource = Callable[[], float | None]
+ZENOH_SCHEME = "zenoh:"
+
+
+def zenoh_key(s: Sensor, keys: Keys) -> str | None:
+    """The key a ``zenoh:`` sensor is read from; None for any other transport."""
+    if not s.transport.startswith(ZENOH_SCHEME):
+        return None
+    return s.transport[len(ZENOH_SCHEME) :] or keys.raw(s.name)
 
 
 class SensorLinks:
@@ -47,8 +63,16 @@ class SensorLinks:
         self.on_samples = on_samples
         self.ppm_source = ppm_source
         self.sensors: list[Sensor] = [
-            s for s in cfg.sensors if s.enabled and not s.transport.startswith("zenoh:")
+            s for s in cfg.sensors if s.enabled and not s.transport.startswith(ZENOH_SCHEME)
         ]
+        keys = Keys(cfg.output.key_prefix)
+        self.raw: dict[str, RawInput] = {}
+        for s in cfg.sensors:
+            key = zenoh_key(s, keys)
+            if s.enabled and key is not None and key != keys.actuators:
+                self.raw[s.name] = RawInput(s.name, key)
+        # whether a gateway is there for the zenoh: sensors (the service sets this)
+        self.raw_up: Callable[[], bool] = lambda: False
         self.weather_streams = {s.name for s in cfg.sensors if isinstance(s, WeatherSensor)}
         self._links: dict[str, SensorSupervisor] = {}
         self._errors: dict[str, str] = {}
@@ -103,12 +127,35 @@ class SensorLinks:
                 asyncio.gather(*(link.close() for link in links), return_exceptions=True), 3.0
             )
 
+    def raw_keys(self) -> dict[str, str]:
+        """Key -> stream of the ``zenoh:`` sensors."""
+        return {r.key: r.name for r in self.raw.values()}
+
     def is_decoded_by_bank(self, name: str) -> bool:
         """True when chunks of ``name`` are decoded by the bank (total stations, Zenoh)."""
         link = self._links.get(name)
         return link is None or isinstance(link.decoder, GeoComDriver)
 
     def info(self, name: str) -> dict[str, Any]:
+        raw = self.raw.get(name)
+        if raw is not None:
+            up = self.raw_up()
+            now = time.time()
+            return {
+                "connected": up,
+                "state": "subscribed" if up else "no gateway",
+                "last_error": None if up else f"no gateway publishes {raw.key}",
+                "bytes_rx": raw.bytes_rx,
+                "reconnects": raw.restarts,
+                "detail": {
+                    "key": raw.key,
+                    "chunks": raw.chunks,
+                    "zenoh_lost": raw.lost,
+                    "gateway_restarts": raw.restarts,
+                    "last_chunk_age_s": None if raw.last_rx is None else now - raw.last_rx,
+                    "last_latency_s": raw.last_latency_s,
+                },
+            }
         link = self._links.get(name)
         if link is None:
             return {"connected": False, "state": "stopped", "last_error": self._errors.get(name)}

@@ -19,15 +19,18 @@ def _f(x: float) -> float | None:
     return x if math.isfinite(x) else None  # null: every JSON parser accepts it
 
 
-def pose_payload(e: NavEstimate, seq: int, mode: str | None = None) -> dict[str, Any]:
-    """The Pose message of an estimate as plain JSON data; ``mode`` overrides the estimate's."""
+def pose_payload(
+    e: NavEstimate, seq: int, mode: str | None = None, instance: str | None = None
+) -> dict[str, Any]:
+    """The Pose message of an estimate as plain JSON data; ``mode`` overrides the estimate's;
+    ``instance`` (the publishing instance) is added last when given (replay has none)."""
     px, py, pz = e.pos_F
     vx, vy, vz = e.vel_F
     qw, qx, qy, qz = e.quat_Fb
     yaw, pitch, roll = e.ypr_deg
     sx, sy, sz = e.sigma_pos_m
     sya, sp, sr = e.sigma_att_deg
-    return {
+    d: dict[str, Any] = {
         "body": e.body,
         "seq": seq,
         "t": float(e.t),
@@ -41,6 +44,9 @@ def pose_payload(e: NavEstimate, seq: int, mode: str | None = None) -> dict[str,
         "sources": list(e.sources),
         "aiding_age": None if e.aiding_age_s is None else float(e.aiding_age_s),
     }
+    if instance is not None:
+        d["instance"] = instance
+    return d
 
 
 def pose_json(d: dict[str, Any]) -> bytes:
@@ -95,11 +101,8 @@ def pose_model(d: dict[str, Any]) -> Pose:
         mode=d["mode"],
         sources=list(d["sources"]),
         aiding_age=d["aiding_age"],
+        instance=d.get("instance"),
     )
-
-
-def pose_from_estimate(e: NavEstimate, seq: int, mode: str | None = None) -> Pose:
-    return pose_model(pose_payload(e, seq, mode))
 
 
 def pose_dict(p: Pose) -> dict[str, Any]:

@@ -101,9 +101,6 @@ class Pipeline:
         self.stats.errors[where] = self.stats.errors.get(where, 0) + 1
         self.stats.last_error = f"{where}: {type(err).__name__}: {err}"
 
-    def _count(self, kind: str) -> None:
-        self.stats.samples[kind] = self.stats.samples.get(kind, 0) + 1
-
     def feed(self, s: Sample) -> list[NavEstimate]:
         out: list[NavEstimate] = []
         try:

@@ -1,4 +1,9 @@
-"""Run the service on real sensors: feednav run --config FILE."""
+"""Run the service on real sensors: feednav run --config FILE.
+
+``--role primary|standby`` makes it one of a failover pair (both fuse, one publishes);
+``--via-gateway`` reads every sensor from a gateway's raw keys (``feednav gateway``) instead
+of its configured transport, so a gateway and both instances can share one file.
+"""
 
 from __future__ import annotations
 
@@ -7,6 +12,8 @@ import asyncio
 import logging
 import sys
 
+from api_schema.config import FeedNavConfig
+from api_schema.keys import Keys
 from service.app import Service, install_stop_signals
 from service.settings import (
     ConfigError,
@@ -14,6 +21,7 @@ from service.settings import (
     apply_overrides,
     load_config,
     resolve_api_key,
+    validate_config,
 )
 
 
@@ -21,7 +29,27 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", required=True, help="TOML configuration file")
     p.add_argument("--check", action="store_true", help="validate the configuration and exit")
     p.add_argument("--log-level", default="INFO")
+    p.add_argument(
+        "--role",
+        choices=("single", "primary", "standby"),
+        help="failover role (default from config: output.role, single)",
+    )
+    p.add_argument(
+        "--via-gateway",
+        action="store_true",
+        help="read every sensor from <prefix>/raw/<name> (a feednav gateway) instead of its "
+        "configured transport",
+    )
     add_override_arguments(p)
+
+
+def via_gateway(cfg: FeedNavConfig) -> FeedNavConfig:
+    """``cfg`` with every sensor's transport ``zenoh:<prefix>/raw/<name>``."""
+    keys = Keys(cfg.output.key_prefix)
+    raw = cfg.model_dump(mode="python")
+    for s in raw["sensors"]:
+        s["transport"] = f"zenoh:{keys.raw(s['name'])}"
+    return validate_config(raw, "--via-gateway")
 
 
 def describe(svc: Service) -> str:
@@ -30,8 +58,9 @@ def describe(svc: Service) -> str:
     where = ", ".join(out.listen) if out.listen else "(not listening)"
     if out.connect:
         where += "; connects to " + ", ".join(out.connect)
+    role = "" if svc.role == "single" else f" ({svc.role})"
     return (
-        f"FeedNav {svc.instance}: REST {svc.rest_url}  (docs {svc.rest_url}/docs)\n"
+        f"FeedNav {svc.instance}{role}: REST {svc.rest_url}  (docs {svc.rest_url}/docs)\n"
         f"  Zenoh {out.mode} on {where}; poses on {svc.keys.cabin_pose}, "
         f"{svc.keys.stewart_pose} at {out.pose_rate_hz:g} Hz\n"
         f"  capture: {svc.capture.path if svc.capture else 'off'}"
@@ -52,6 +81,12 @@ def main(args: argparse.Namespace) -> int:
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(message)s")
     try:
         cfg = apply_overrides(load_config(args.config), args)
+        if getattr(args, "role", None):
+            raw = cfg.model_dump(mode="python")
+            raw["output"]["role"] = args.role
+            cfg = validate_config(raw, "--role")
+        if getattr(args, "via_gateway", False):
+            cfg = via_gateway(cfg)
     except ConfigError as err:
         print(f"feednav: refusing configuration {err.source}:", file=sys.stderr)
         for p in err.problems:
@@ -60,7 +95,10 @@ def main(args: argparse.Namespace) -> int:
     if args.check:
         print(f"{args.config}: valid ({len(cfg.sensors)} sensors)")
         return 0
-    svc = Service(cfg, config_path=args.config, api_key=resolve_api_key(cfg))
+    # with --via-gateway the running transports are not the file's: PUT /config applies
+    # (filter, geometry) but is not written back over the file the gateway shares
+    path = None if getattr(args, "via_gateway", False) else args.config
+    svc = Service(cfg, config_path=path, api_key=resolve_api_key(cfg))
     try:
         return asyncio.run(serve(svc))
     except RuntimeError as err:

@@ -198,6 +198,8 @@ def test_demo_streams_poses_and_replay_reproduces_them(tmp_path: Path) -> None:
                 continue  # the live watchdog's repeat of a stale pose: not an estimate
             q = replayed.get((body, p["seq"]))
             assert q is not None, (body, p["seq"])
+            # the live pose names its publisher; a replay has none (the pose is the same)
+            assert p.pop("instance") == "feednav-1"
             assert same(q, p), (p, q)
     for body in ("cabin", "stewart"):
         est = (tmp_path / "replay" / f"est_{body}.csv").read_text().splitlines()

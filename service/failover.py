@@ -1,0 +1,282 @@
+"""A primary and a standby: both fuse, one publishes, the other takes over when it goes.
+
+Design (README "Operations"): the roles give precedence, the Zenoh liveliness tokens decide.
+
+- Every ready instance holds ``<prefix>/service/<instance>``. It sees that token of its own
+  through the router: while it does, it is *connected*; when the token goes (router lost,
+  partition, lease expired) it stops publishing at once, from the Zenoh thread.
+- The instance that publishes holds a second token, ``<prefix>/publisher/<term>/<instance>``.
+  A claim takes the highest term ever seen plus one.
+- A connected standby claims when no publisher token is present and either the publisher
+  it saw has been gone for ``confirm_s`` (a takeover: the confirmation lets a lost router
+  take our own token too, so that a router outage is not mistaken for a dead publisher),
+  or it has been connected for its settle time without seeing one (cold start, or after a
+  router outage: the primary's settle time is shorter, so the primary comes first).
+- Two publishers seen at once (a healed partition, a start-up race): the higher term keeps
+  publishing, the other yields at once; on equal terms the smaller instance name keeps it.
+  A returning instance therefore never takes the seat back: it waits as the standby.
+
+``Election`` is the rule alone (no I/O; decisions on a monotonic ``now`` passed in);
+``service.bus`` feeds it the token events and carries out its claims and yields.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Literal
+
+if TYPE_CHECKING:
+    from service.bus import ZenohBus
+
+log = logging.getLogger("feednav.failover")
+
+Role = Literal["primary", "standby"]
+Action = Literal["claim", "yield"]
+
+CONFIRM_S = 0.03
+_EPS = 1e-6
+SETTLE_S: dict[str, float] = {"primary": 0.3, "standby": 2.0}
+
+
+@dataclass
+class Election:
+    """Who publishes, as seen from one instance (see the module docstring)."""
+
+    instance: str
+    role: Role
+    confirm_s: float = CONFIRM_S
+    settle_s: float | None = None  # default SETTLE_S[role]
+    active: bool = False
+    term: int = 0  # own term while active
+    max_term: int = 0
+    others: dict[str, int] = field(default_factory=dict)  # publisher tokens present: name -> term
+    ready: bool = False
+    connected_since: float | None = None
+    vacated_at: float | None = None
+    takeovers: int = 0
+    yields: int = 0
+    claims: int = 0
+    events: deque[tuple[float, str]] = field(default_factory=lambda: deque(maxlen=12))
+    wall: Callable[[], float] = time.time  # the events' times (decisions use ``now``)
+
+    def __post_init__(self) -> None:
+        if self.settle_s is None:
+            self.settle_s = SETTLE_S[self.role]
+
+    # ---- inputs
+
+    def set_ready(self, ready: bool, now: float) -> None:
+        self.ready = ready
+        if not ready:
+            self.connected_since = None
+
+    def own_token(self, present: bool, now: float) -> None:
+        """Our ``service`` token seen through the router (connected) or gone."""
+        if present:
+            if self.connected_since is None:
+                self.connected_since = now
+                self.vacated_at = None
+                self._note(now, "connected")
+        elif self.connected_since is not None:
+            self.connected_since = None
+            self._note(now, "disconnected")
+
+    def publisher_token(self, instance: str, term: int, present: bool, now: float) -> None:
+        """Another instance's (or our own) publisher token appeared or went."""
+        self.max_term = max(self.max_term, term)
+        if instance == self.instance:
+            return
+        if present:
+            self.others[instance] = term
+            self.vacated_at = None
+        elif self.others.get(instance) == term:
+            del self.others[instance]
+            if not self.others and self.connected_since is not None:
+                self.vacated_at = now
+                self._note(now, f"{instance} (term {term}) gone")
+
+    # ---- the rule
+
+    def decide(self, now: float) -> Action | None:
+        """What to do now: claim the seat, yield it, or nothing."""
+        connected = self.ready and self.connected_since is not None
+        if self.active:
+            if not connected:
+                return self._yield(now, "not connected")
+            rival = self._rival()
+            if rival is not None:
+                return self._yield(now, f"{rival[1]} publishes with term {rival[0]}")
+            return None
+        if not connected or self.others:
+            return None
+        assert self.connected_since is not None and self.settle_s is not None
+        if self.vacated_at is not None:
+            if now - self.vacated_at < self.confirm_s - _EPS:
+                return None
+            why = "takeover"
+        elif now - self.connected_since >= self.settle_s - _EPS:
+            why = "no publisher"
+        else:
+            return None
+        self.active = True
+        self.max_term += 1
+        self.term = self.max_term
+        self.claims += 1
+        if why == "takeover":
+            self.takeovers += 1
+        self.vacated_at = None
+        self._note(now, f"claim term {self.term} ({why})")
+        return "claim"
+
+    def _rival(self) -> tuple[int, str] | None:
+        """A publisher that ranks above us, if any: higher term, or equal and smaller name."""
+        above = [
+            (term, name)
+            for name, term in self.others.items()
+            if term > self.term or (term == self.term and name < self.instance)
+        ]
+        return max(above) if above else None
+
+    def _yield(self, now: float, why: str) -> Action:
+        self.active = False
+        self.yields += 1
+        self._note(now, f"yield term {self.term} ({why})")
+        return "yield"
+
+    def _note(self, now: float, what: str) -> None:
+        self.events.append((self.wall(), what))
+
+    def publisher(self) -> dict[str, object] | None:
+        """The instance that publishes, as far as we know."""
+        if self.active:
+            return {"instance": self.instance, "term": self.term}
+        if self.others:
+            name, term = max(self.others.items(), key=lambda kv: (kv[1], kv[0]))
+            return {"instance": name, "term": term}
+        return None
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "state": "active" if self.active else "standby",
+            "role": self.role,
+            "term": self.term if self.active else None,
+            "max_term": self.max_term,
+            "connected": self.connected_since is not None,
+            "publisher": self.publisher(),
+            "claims": self.claims,
+            "takeovers": self.takeovers,
+            "yields": self.yields,
+            "events": [{"t": t, "what": w} for t, w in self.events],
+        }
+
+
+class Failover:
+    """An instance's part in a pair: feeds ``Election`` from the bus's liveliness view, sets
+    ``bus.publishing`` at once on a claim or a yield, then declares or withdraws the
+    publisher token (from one task, in order). ``on_claim`` runs right after a claim (the
+    service publishes its newest poses there, so a takeover loses no period)."""
+
+    TICK_S = 0.01
+
+    def __init__(
+        self,
+        bus: ZenohBus,
+        role: Role,
+        instance: str,
+        on_claim: Callable[[], None] | None = None,
+    ) -> None:
+        self.bus = bus
+        self.keys = bus.keys
+        self.election = Election(instance, role)
+        self.on_claim = on_claim
+        self._token: Any = None
+        self._token_term: int | None = None
+        self._task: asyncio.Task[None] | None = None
+        self.token_errors = 0
+
+    # ---- inputs (loop)
+
+    def on_liveliness(self, key: str, present: bool, now: float) -> None:
+        if key == self.bus.own_key:
+            self.election.own_token(present, now)
+        else:
+            parsed = self.keys.parse_publisher(key)
+            if parsed is None:
+                return
+            self.election.publisher_token(parsed[1], parsed[0], present, now)
+        self.step(now)
+
+    def set_ready(self, ready: bool) -> None:
+        now = time.monotonic()
+        self.election.set_ready(ready, now)
+        self.step(now)
+
+    # ---- the rule carried out
+
+    def step(self, now: float | None = None) -> None:
+        action = self.election.decide(time.monotonic() if now is None else now)
+        if action == "claim":
+            self.bus.publishing = True
+            log.warning("%s: publishing (term %d)", self.election.instance, self.election.term)
+            if self.on_claim is not None:
+                try:
+                    self.on_claim()
+                except Exception:
+                    log.exception("on_claim failed")
+        elif action == "yield":
+            self.bus.publishing = False
+            log.warning("%s: standing by", self.election.instance)
+
+    async def _reconcile(self) -> None:
+        """Hold the publisher token exactly while the election says we are active."""
+        want = self.election.term if self.election.active else None
+        if want == self._token_term:
+            return
+        s = self.bus.session
+        tok, self._token = self._token, None
+        self._token_term = None
+        if tok is not None:
+            try:
+                await asyncio.to_thread(tok.undeclare)
+            except Exception:
+                self.token_errors += 1
+        if want is not None and s is not None:
+            key = self.keys.publisher(want, self.election.instance)
+            try:
+                self._token = await asyncio.to_thread(lambda: s.liveliness().declare_token(key))
+                self._token_term = want
+            except Exception:
+                self.token_errors += 1
+
+    async def run(self) -> None:
+        while True:
+            self.step()
+            await self._reconcile()
+            await asyncio.sleep(self.TICK_S)
+
+    def start(self) -> None:
+        if self._task is None:
+            self._task = asyncio.create_task(self.run(), name="failover")
+
+    async def stop(self) -> None:
+        """Yield the seat (the standby takes over at once) and stop."""
+        self.set_ready(False)
+        task, self._task = self._task, None
+        if task is not None:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await task
+        with contextlib.suppress(Exception):
+            await self._reconcile()
+
+    def as_dict(self) -> dict[str, object]:
+        d = self.election.as_dict()
+        d["token_errors"] = self.token_errors
+        d["publishing"] = self.bus.publishing
+        return d

@@ -1,0 +1,387 @@
+"""``feednav gateway``: the sensor links alone, near the instruments, published on Zenoh.
+
+The gateway runs what ``run`` runs up to the bytes: the transports with their reconnects,
+the KVH/NMEA/WXT/actuator framing (for ``/health``'s counts only), and the GeoCOM driver,
+which holds the one dialogue each total station gets (two fusion instances never both drive
+an instrument, and no request waits on a network between the driver and its instrument).
+Every chunk a link moves is captured, as ``run`` captures it, and put on
+``<prefix>/raw/<sensor>`` with its time and direction (``api_schema.raw``): the replies and
+readings (``rx``) and the requests the driver wrote (``tx``), so that a fusion instance's
+GeoCOM decoder sees the dialogue from both sides, exactly as replay does. The driver's ppm
+(``ppm_mode = "instrument"``) comes from the weather station the gateway reads.
+
+A fusion instance reads these keys (``transport = "zenoh:<key>"``, or ``feednav run
+--via-gateway``) and decodes the very bytes with the gateway's times: its capture holds the
+gateway's records, and a replay of either gives the same poses.
+
+While its session is up the gateway holds the liveliness token ``<prefix>/gateway/<instance>``
+(the instances show their ``zenoh:`` sensors as connected while one is there).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import random
+import time
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from api_schema.config import FeedNavConfig, Sensor, ZenohOutput
+from api_schema.health import Health, SensorHealth
+from api_schema.keys import Keys
+from api_schema.pose import Pose
+from api_schema.raw import encode_raw
+from fusion.types import WeatherSample
+from service.bus import open_session, zenoh_config
+from service.capture import CaptureWriter, capture_name
+from service.decoders import DecoderBank
+from service.fusion_task import FusionStats
+from service.http import HttpServer
+from service.links import SensorLinks
+from service.metrics import Metrics
+from service.settings import changed_sections, redacted, restart_needed, save_config
+
+log = logging.getLogger("feednav.gateway")
+
+# wait this long for the router before the links start, so that a gateway started with its
+# router up publishes every chunk it captures (after that the links start anyway)
+OPEN_BEFORE_LINKS_S = 3.0
+# raw chunks wait up to 50 ms for room in a full transmit queue (a loaded host's Zenoh thread
+# late by a few ms must not lose IMU frames), in a queue of 16 batches per priority
+RAW_DROP_WAIT_US = 50_000
+RAW_QUEUE_BATCHES = 16
+
+
+class RawBus:
+    """The gateway's Zenoh session: one publisher per sensor, and its liveliness token."""
+
+    def __init__(self, out: ZenohOutput, streams: list[str]) -> None:
+        self.out = out
+        self.keys = Keys(out.key_prefix)
+        self.streams = streams
+        self.session: zenoh.Session | None = None
+        self._pubs: dict[str, Any] = {}
+        self._token: Any = None
+        self._seq: dict[str, int] = {}
+        self.gateway_id = random.getrandbits(32)
+        self._order = 0
+        self._closing = False
+        self.published: dict[str, int] = {}
+        self.unpublished = 0  # chunks before the session was up (captured, not published)
+        self.put_errors = 0
+        self.attempts = 0
+        self.last_error: str | None = None
+        self.opened_at: float | None = None
+
+    @property
+    def is_open(self) -> bool:
+        return self.session is not None and not self._closing
+
+    async def open(self, stop: asyncio.Event | None = None) -> bool:
+        def error(msg: str) -> None:
+            self.last_error = msg
+
+        def attempt() -> None:
+            self.attempts += 1
+
+        session = await open_session(
+            self.out,
+            stop,
+            error,
+            lambda: zenoh_config(self.out, RAW_DROP_WAIT_US, RAW_QUEUE_BATCHES),
+            attempt,
+        )
+        if session is None:
+            return False
+        await asyncio.to_thread(self._declare, session)
+        self.session = session
+        self.last_error = None
+        self.opened_at = time.time()
+        return True
+
+    def _declare(self, s: zenoh.Session) -> None:
+        for name in self.streams:
+            self._pubs[name] = s.declare_publisher(
+                self.keys.raw(name),
+                encoding=zenoh.Encoding.APPLICATION_OCTET_STREAM,
+                # dropped (after DROP_WAIT_US) rather than hold the links behind a slow router
+                congestion_control=zenoh.CongestionControl.DROP,
+                priority=zenoh.Priority.DATA_HIGH,
+                express=True,
+            )
+        self._token = s.liveliness().declare_token(self.keys.gateway(self.out.instance))
+
+    def put(self, stream: str, t: float, direction: str, data: bytes) -> None:
+        """Publish one chunk (loop thread); every chunk takes a seq, published or not."""
+        seq = self._seq.get(stream, 0)
+        self._seq[stream] = seq + 1
+        order = self._order
+        self._order = order + 1
+        pub = self._pubs.get(stream)
+        if pub is None or self._closing or self.session is None:
+            self.unpublished += 1
+            return
+        try:
+            pub.put(encode_raw(t, direction, seq, data, self.gateway_id, order))
+            self.published[stream] = self.published.get(stream, 0) + 1
+        except Exception as err:
+            self.put_errors += 1
+            self.last_error = f"put: {err}"
+
+    def info(self) -> dict[str, object]:
+        d: dict[str, object] = {
+            "mode": self.out.mode,
+            "open": self.is_open,
+            "listen": list(self.out.listen),
+            "connect": list(self.out.connect),
+            "key_prefix": self.out.key_prefix,
+            "gateway_id": self.gateway_id,
+            "raw_published": dict(self.published),
+            "unpublished": self.unpublished,
+            "put_errors": self.put_errors,
+            "open_attempts": self.attempts,
+            "liveliness": self._token is not None,
+            "last_error": self.last_error,
+        }
+        s = self.session
+        if s is not None and not self._closing:
+            try:
+                d["zid"] = str(s.info.zid())
+                d["routers"] = len(s.info.routers_zid())
+                d["peers"] = len(s.info.peers_zid())
+            except Exception as err:
+                d["last_error"] = str(err)
+        return d
+
+    async def close(self) -> None:
+        self._closing = True
+        s, self.session = self.session, None
+        if s is None:
+            return
+
+        def _close() -> None:
+            for obj in [self._token, *self._pubs.values()]:
+                if obj is not None:
+                    with contextlib.suppress(Exception):
+                        obj.undeclare()
+            self._token = None
+            self._pubs.clear()
+            s.close()  # type: ignore[no-untyped-call]
+
+        await asyncio.to_thread(_close)
+
+
+class Gateway:
+    """The running gateway (implements service.api.ServiceView; no poses)."""
+
+    def __init__(
+        self,
+        cfg: FeedNavConfig,
+        *,
+        config_path: str | Path | None = None,
+        api_key: str | None = None,
+    ) -> None:
+        self._cfg = cfg
+        self.running = cfg
+        self.config_path = Path(config_path) if config_path is not None else None
+        self._api_key = api_key
+        self.instance = cfg.output.instance
+        self.keys = Keys(cfg.output.key_prefix)
+        self.bank = DecoderBank(cfg)
+        self.links = SensorLinks(cfg, self.bank, self._chunk, self._samples, self._ppm)
+        self.bus = RawBus(cfg.output, [s.name for s in self.links.sensors])
+        self.metrics_ = Metrics(self.health, FusionStats)
+        self.capture: CaptureWriter | None = None
+        self.http: HttpServer | None = None
+        self.started_at = time.time()
+        self._ready = False
+        self._stopping = False
+        self._tasks: list[asyncio.Task[Any]] = []
+        self._last_weather: tuple[float, float, float] | None = None
+
+    # ---- ServiceView
+
+    @property
+    def config(self) -> FeedNavConfig:
+        return self._cfg
+
+    @property
+    def api_key(self) -> str | None:
+        return self._api_key
+
+    @property
+    def ready(self) -> bool:
+        return self._ready and self.bus.is_open and not self._stopping
+
+    def pose(self, body: str) -> Pose | None:
+        return None  # a gateway fuses nothing
+
+    def metrics(self) -> tuple[bytes, str]:
+        return self.metrics_.render()
+
+    def snapshot(self) -> dict[str, Any]:
+        return {
+            "t": time.time(),
+            "poses": {"cabin": None, "stewart": None},
+            "health": self.health().model_dump(mode="json"),
+            "config": redacted(self._cfg),
+        }
+
+    async def apply_config(self, new: FeedNavConfig) -> dict[str, Any]:
+        """Persist ``new`` (atomic); everything a gateway runs takes effect at its restart."""
+        sections = changed_sections(self._cfg, new)
+        persisted = None
+        if self.config_path is not None and sections:
+            await asyncio.to_thread(save_config, new, self.config_path, True)
+            persisted = str(self.config_path)
+        self._cfg = new
+        return {
+            "changed": sections,
+            "applied": [],
+            "restart_required": restart_needed(sections) or bool(sections),
+            "persisted": persisted,
+        }
+
+    # ---- data path
+
+    def _chunk(self, stream: str, direction: str, data: bytes, t: float) -> None:
+        if self.capture is not None:
+            self.capture.write(t, stream, direction, data)
+        self.bus.put(stream, t, direction, data)
+
+    def _samples(self, stream: str, samples: list[Any]) -> None:
+        if stream in self.links.weather_streams and samples:
+            w = samples[-1]
+            if isinstance(w, WeatherSample):
+                self._last_weather = (w.temp_c, w.pressure_hpa, w.humidity_pct)
+
+    def _ppm(self) -> float | None:
+        if self._last_weather is None:
+            return None
+        from fusion.atmosphere import ppm_tm30
+
+        return ppm_tm30(*self._last_weather)
+
+    # ---- health
+
+    def _sensor_health(self, s: Sensor) -> SensorHealth:
+        link = self.links.info(s.name)
+        connected = bool(link.get("connected", False))
+        age = link.get("last_sample_age_s")
+        nominal = getattr(s, "rate_hz", None)
+        problem = None
+        if not connected:
+            problem = str(link.get("last_error") or "not connected")
+        elif age is None:
+            problem = "no samples yet"
+        else:
+            limit = 10.0 if s.kind == "total_station" or not nominal else max(3.0 / nominal, 1.0)
+            if age > limit:
+                problem = f"silent for {age:.1f} s"
+        dropped = dict(link.get("bad_frames") or {})
+        detail = link.get("detail") or {}
+        if detail.get("udp_overflow"):
+            dropped["udp_overflow"] = int(detail["udp_overflow"])
+        return SensorHealth(
+            name=s.name,
+            kind=s.kind,
+            body=getattr(s, "body", None),
+            connected=connected,
+            state=str(link.get("state", "stopped")),
+            bytes_rx=int(link.get("bytes_rx") or 0),
+            frames=int(link.get("frames") or 0),
+            bad_frames=dropped,
+            flagged=dict(link.get("flagged") or {}),
+            last_sample_age=None if age is None else float(age),
+            rate_hz=link.get("rate_hz"),
+            nominal_rate_hz=nominal,
+            reconnects=int(link.get("reconnects") or 0),
+            ok=problem is None,
+            problem=problem,
+        )
+
+    def health(self) -> Health:
+        now = time.time()
+        sensors = [self._sensor_health(s) for s in self.links.sensors]
+        problems = [f"{s.name}: {s.problem}" for s in sensors if s.problem]
+        if not self.bus.is_open:
+            problems.append(f"zenoh: not connected ({self.bus.last_error or 'opening'})")
+        return Health(
+            t=now,
+            instance=self.instance,
+            ready=self.ready,
+            uptime_s=now - self.started_at,
+            role="gateway",
+            publishing=False,
+            navigators=[],
+            sensors=sensors,
+            zenoh=self.bus.info(),
+            capture=self.capture.info() if self.capture is not None else {"enabled": False},
+            problems=problems,
+        )
+
+    # ---- lifecycle
+
+    @property
+    def rest_url(self) -> str:
+        port = self.http.port if self.http is not None else self.running.rest.port
+        return f"http://{self.running.rest.host}:{port}"
+
+    async def _capture_sync_loop(self, cap: CaptureWriter) -> None:
+        while True:
+            await asyncio.sleep(cap.flush_interval_s)
+            await asyncio.to_thread(cap.sync)
+
+    async def start(self, stop: asyncio.Event) -> bool:
+        cfg = self.running
+        if cfg.capture.enabled:
+            path = Path(cfg.capture.directory) / capture_name(self.instance)
+            self.capture = CaptureWriter(
+                path, redacted(cfg), cfg.capture.flush_interval_s, cfg.capture.fsync
+            )
+            self._tasks.append(asyncio.create_task(self._capture_sync_loop(self.capture)))
+        self.http = HttpServer(self, cfg.rest)
+        await self.http.start()
+        opening = asyncio.create_task(self.bus.open(stop), name="zenoh-open")
+        self._tasks.append(opening)
+        with contextlib.suppress(TimeoutError):
+            await asyncio.wait_for(asyncio.shield(opening), OPEN_BEFORE_LINKS_S)
+        if opening.done() and opening.exception() is not None:
+            endpoints = ", ".join(cfg.output.listen) or "(no listen endpoint)"
+            raise RuntimeError(
+                f"Zenoh session did not open ({endpoints}): {opening.exception()}"
+            ) from None
+        await self.links.start()
+        opened = await opening
+        if not opened:
+            return False
+        self._ready = True
+        return True
+
+    async def shutdown(self) -> None:
+        self._stopping = True
+        await self.links.stop()
+        for t in self._tasks:
+            t.cancel()
+        for t in self._tasks:
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await t
+        self._tasks.clear()
+        await self.bus.close()
+        if self.http is not None:
+            await self.http.stop()
+        if self.capture is not None:
+            await asyncio.to_thread(self.capture.close)
+
+    async def run(self, stop: asyncio.Event, on_started: Any = None) -> None:
+        try:
+            if await self.start(stop):
+                if on_started is not None:
+                    on_started(self)
+                await stop.wait()
+        finally:
+            await self.shutdown()

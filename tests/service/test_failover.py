@@ -1,0 +1,111 @@
+"""The failover pair's election rule (``service.failover.Election``) on a clock of our own."""
+
+from __future__ import annotations
+
+from service.failover import CONFIRM_S, SETTLE_S, Election
+
+
+def connected(role: str, name: str, now: float = 0.0) -> Election:
+    e = Election(name, role)  # type: ignore[arg-type]
+    e.set_ready(True, now)
+    e.own_token(True, now)
+    return e
+
+
+def test_primary_claims_an_empty_seat_after_its_settle_time() -> None:
+    e = connected("primary", "a")
+    assert e.decide(SETTLE_S["primary"] - 0.01) is None
+    assert e.decide(SETTLE_S["primary"]) == "claim"
+    assert e.active and e.term == 1
+    assert e.decide(1.0) is None  # holds it
+
+
+def test_standby_leaves_the_first_claim_to_the_primary() -> None:
+    b = connected("standby", "b")
+    assert b.decide(SETTLE_S["primary"]) is None
+    b.publisher_token("a", 1, True, 0.31)  # the primary claimed
+    assert b.decide(SETTLE_S["standby"] + 1.0) is None
+    assert not b.active
+
+
+def test_standby_alone_claims_after_its_longer_settle_time() -> None:
+    b = connected("standby", "b")
+    assert b.decide(SETTLE_S["standby"] - 0.01) is None
+    assert b.decide(SETTLE_S["standby"]) == "claim"
+
+
+def test_takeover_after_the_confirmation_with_a_higher_term() -> None:
+    b = connected("standby", "b")
+    b.publisher_token("a", 3, True, 0.1)
+    b.publisher_token("a", 3, False, 10.0)  # crash, kill -9, partition
+    assert b.decide(10.0 + CONFIRM_S / 2) is None
+    assert b.decide(10.0 + CONFIRM_S) == "claim"
+    assert b.term == 4 and b.takeovers == 1
+    assert b.publisher() == {"instance": "b", "term": 4}
+
+
+def test_a_router_outage_is_not_a_takeover() -> None:
+    b = connected("standby", "b")
+    b.publisher_token("a", 1, True, 0.1)
+    # the router goes: the others' tokens and, a moment later, our own
+    b.publisher_token("a", 1, False, 10.0)
+    b.own_token(False, 10.001)
+    assert b.decide(10.0 + CONFIRM_S) is None
+    assert b.decide(20.0) is None and not b.active
+    # back: the settle time again before claiming an empty seat
+    b.own_token(True, 30.0)
+    assert b.decide(30.0 + CONFIRM_S) is None
+    assert b.decide(30.0 + SETTLE_S["standby"]) == "claim"
+
+
+def test_active_instance_yields_when_disconnected() -> None:
+    a = connected("primary", "a")
+    assert a.decide(1.0) == "claim"
+    a.own_token(False, 2.0)
+    assert a.decide(2.0) == "yield" and not a.active
+
+
+def test_returning_instance_finds_the_seat_taken() -> None:
+    a = connected("primary", "a", now=100.0)
+    a.publisher_token("b", 2, True, 100.01)  # history: the standby took over
+    assert a.decide(200.0) is None and not a.active
+    assert a.publisher() == {"instance": "b", "term": 2}
+
+
+def test_two_publishers_the_lower_term_yields() -> None:
+    a = connected("primary", "a")
+    assert a.decide(1.0) == "claim"  # term 1
+    # a healed partition: the other side took over meanwhile with term 2
+    a.publisher_token("b", 2, True, 5.0)
+    assert a.decide(5.0) == "yield"
+    b = connected("standby", "b")
+    b.publisher_token("a", 1, True, 0.0)
+    b.publisher_token("a", 1, False, 1.0)
+    assert b.decide(1.0 + CONFIRM_S) == "claim" and b.term == 2
+    b.publisher_token("a", 1, True, 5.0)  # the old one is seen again: b keeps publishing
+    assert b.decide(5.0) is None and b.active
+
+
+def test_equal_terms_the_smaller_name_keeps_publishing() -> None:
+    a = connected("primary", "a")
+    b = connected("standby", "b")
+    assert a.decide(SETTLE_S["standby"]) == "claim"
+    assert b.decide(SETTLE_S["standby"]) == "claim"  # a start-up race: both term 1
+    a.publisher_token("b", 1, True, 2.1)
+    b.publisher_token("a", 1, True, 2.1)
+    assert a.decide(2.1) is None and a.active
+    assert b.decide(2.1) == "yield" and not b.active
+
+
+def test_not_ready_never_claims_and_stopping_yields() -> None:
+    e = Election("a", "primary")
+    e.own_token(True, 0.0)
+    assert e.decide(10.0) is None
+    e.set_ready(True, 10.0)
+    e.own_token(True, 10.0)
+    assert e.decide(11.0) == "claim"
+    e.set_ready(False, 12.0)
+    assert e.decide(12.0) == "yield"
+    d = e.as_dict()
+    assert d["state"] == "standby" and d["claims"] == 1 and d["yields"] == 1
+    assert [ev["what"] for ev in d["events"]][-1].startswith("yield")
