@@ -96,11 +96,11 @@ def main() -> int:
         if not args.work:
             shutil.rmtree(work, ignore_errors=True)
     first = runs[0]
-    for r in runs:
+    for r in runs[1:]:
         r["speedup"] = first["wall_s"] / r["wall_s"]
         r["identical"] = r["digests"] == first["digests"]
+    for r in runs:
         r["files_compared"] = len(r.pop("digests"))
-    del first["identical"]
     for r in runs[1:]:
         print(
             f"--workers {r['workers']} against --workers {first['workers']}: "

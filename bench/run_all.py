@@ -35,6 +35,11 @@ PLAN: dict[str, tuple[list[str], list[str], str]] = {
     "bench_adapters.py": ([], [], "decoding cost per frame of each codec"),
     "bench_fusion.py": ([], ["--duration", "60", "--repeat", "1"], "navigation core costs"),
     "bench_simulate.py": ([], [], "time to simulate the paper scenario"),
+    "bench_monte_carlo.py": (
+        [],
+        ["--seeds", "2"],
+        "5-seed paper Monte Carlo, --workers 1 against 2 (wall time)",
+    ),
     "bench_replay.py": (
         [],
         ["--variants", "all,decode", "--repeat", "1"],

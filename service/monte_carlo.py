@@ -58,8 +58,8 @@ def run_seeds(
 
     ``scheduler`` (``tcp://host:8786``): on that dask.distributed cluster. Otherwise in up to
     ``workers`` spawned processes (numba's and the BLAS's threads make fork unsafe); one
-    worker, or one job, runs here, one seed after the other. The first failure is raised and
-    the seeds not started are cancelled.
+    worker, or one job, runs here, one seed after the other. The first failure (or Ctrl-C) is
+    raised and the other seeds are stopped.
     """
     if scheduler is not None:
         return _on_cluster(jobs, scheduler, done)
@@ -86,10 +86,25 @@ def _in_processes(jobs: Sequence[SeedJob], workers: int, done: Done | None) -> l
                 reports[i] = fut.result()
                 if done is not None:
                     done(jobs[i])
-        except BaseException:
-            pool.shutdown(wait=False, cancel_futures=True)
+        except BaseException:  # a seed failed, or Ctrl-C: stop the others now
+            _stop(pool)
             raise
     return [reports[i] for i in range(len(jobs))]
+
+
+def _stop(pool: ProcessPoolExecutor) -> None:
+    """Cancel the seeds not started and end the running ones.
+
+    shutdown(cancel_futures=True) alone leaves each worker its seed and the one queued next
+    (a worker takes a KeyboardInterrupt as that seed's result and goes on); Python 3.14 has
+    terminate_workers() for this, 3.11 only the pool's own list of processes.
+    """
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    for proc in procs:
+        proc.terminate()
+    for proc in procs:
+        proc.join(timeout=10.0)
+    pool.shutdown(wait=False, cancel_futures=True)
 
 
 def _on_cluster(jobs: Sequence[SeedJob], address: str, done: Done | None) -> list[Report]:
