@@ -12,6 +12,9 @@ Three tests, each on a window of epochs:
   square: a mean past ``gm_chi2`` (27, the chi-square(3) point at 1e-5, about three sigma
   per axis) names the antenna with the bias it holds. The antenna is excluded, its states go
   back to their prior, and after the hold the gate, no longer fooled, judges its fixes.
+* **The IMU's biases**: an estimate past ``bias_sigmas`` (4) of its data sheet (turn-on
+  and instability together), which a mounting error of the IMU shows as (the antennas give
+  the cabin's tilt, gravity the IMU's: they differ by the mounting error, about bias / g).
 * **The filter as a whole**: the mean NIS per degree of freedom of the accepted antennas
   over ``CabinNavigatorConfig.nees_window`` epochs. Past ``inflate_nis`` the published
   sigmas are multiplied by the square root of that mean (a filter the innovations contradict
@@ -44,6 +47,7 @@ class CabinIntegrity:
     gm_chi2: float = 27.0
     inflate_nis: float = 1.5
     hold_s: float = 60.0
+    bias_sigmas: float = 4.0
     sources: SourceIntegrity = field(default_factory=lambda: SourceIntegrity(window=200))
     _q: dict[str, deque[float]] = field(default_factory=dict)
     _bias: dict[str, tuple[float, float, float]] = field(default_factory=dict)
@@ -109,6 +113,31 @@ class CabinIntegrity:
                 f"cabin: innovations {self._nis_mean:.1f} times their expected variance over "
                 f"the last epochs; the published sigmas are {self._scale:.2f} times the "
                 "filter's"
+            )
+        return tuple(out)
+
+    def imu_problems(
+        self, accel_bias: Array, sigma_accel: float, gyro_bias: Array, sigma_gyro: float
+    ) -> tuple[str, ...]:
+        """The IMU's bias estimates against ``bias_sigmas`` times their specification: an
+        accelerometer bias far past its data sheet is what a mounting error (the antennas'
+        attitude against gravity: about bias / g rad) or a failing unit looks like."""
+        k = self.bias_sigmas
+        out: list[str] = []
+        if np.any(np.abs(accel_bias) > k * sigma_accel):
+            ug = accel_bias / 9.80665e-6
+            tilt = math.degrees(float(np.hypot(accel_bias[0], accel_bias[1])) / 9.80665)
+            out.append(
+                f"cabin IMU: accelerometer bias estimate ({ug[0]:+.0f}, {ug[1]:+.0f}, "
+                f"{ug[2]:+.0f}) ug, past {k:.0f} sigma of its specification "
+                f"({sigma_accel / 9.80665e-6:.0f} ug): its mounting (rotation_deg) may be "
+                f"about {tilt:.3f} deg off, or the unit out of specification"
+            )
+        if np.any(np.abs(gyro_bias) > k * sigma_gyro):
+            dh = np.degrees(gyro_bias) * 3600.0
+            out.append(
+                f"cabin IMU: gyro bias estimate ({dh[0]:+.4f}, {dh[1]:+.4f}, {dh[2]:+.4f}) "
+                f"deg/h, past {k:.0f} sigma of its specification"
             )
         return tuple(out)
 

@@ -575,6 +575,16 @@ class CabinNavigator:
             and t - self._last_refused_t.get(n, -math.inf) < 2.0
         ) + self._integrity.problems(t)
         detail.update(self._integrity.detail())
+        if f is not None and self._aligned_t is not None:
+            sp = f.spec
+            problems += self._integrity.imu_problems(
+                f.accel_bias,
+                math.hypot(sp.accel_bias_init, sp.accel_bias_sigma),
+                f.gyro_bias,
+                math.hypot(sp.gyro_bias_init, sp.gyro_bias_sigma),
+            )
+            ug = f.accel_bias / 9.80665e-6
+            detail["accel_bias_ug"] = f"{ug[0]:+.0f},{ug[1]:+.0f},{ug[2]:+.0f}"
         return NavStatus(
             body=self.cfg.body,
             problems=problems,

@@ -264,7 +264,11 @@ def test_an_antenna_lever_arm_5_cm_wrong_is_refused_and_named(nominal) -> None:
     wrong["gnss2"] = (x + 0.05, y, z)
     nav, out = _run(dataclasses.replace(sc, cfg=dataclasses.replace(sc.cfg, antennas_c=wrong)))
     st = nav.status()
-    assert any(p.startswith("gnss2: every fix refused") for p in st.problems), st.problems
+    # named: refused by the gate, or excluded by the integrity monitor, and no other antenna
+    assert any(
+        p.startswith(("gnss2: every fix refused", "gnss2: excluded")) for p in st.problems
+    ), st.problems
+    assert all(p.startswith("gnss2:") for p in st.problems), st.problems
     sel = np.array([e.mode == Mode.GNSS_INS for e in out])
     _, dp, _ = fs.errors(sc.truth, out)
     assert np.all(_rms(dp[sel][-2000:]) < 0.015)  # within the requirement on the other five
