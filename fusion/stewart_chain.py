@@ -63,6 +63,9 @@ class ChainAiding:
         self.calib = np.zeros(3)
         self.calib_var = 0.0
         self.calib_t: float | None = None
+        self.calibration_refused = 0
+        self.calibration_refused_mm: tuple[float, ...] = ()
+        self.calibration_refused_t = -math.inf
         self.refused = 0
 
     def feed_actuators(self, a: ActuatorSample) -> bool:
@@ -152,6 +155,12 @@ class ChainAiding:
     def calibrate(self, cp: ChainPose, ta: float, filter_pos_F: Array) -> None:
         """Low-pass the offset filter - chain at the encoder time while total stations aid."""
         e = filter_pos_F - cp.pos_F
+        if float(np.max(np.abs(e))) > self.cfg.chain_calibration_max_m:
+            # more than the plant allows: a wrong filter or a wrong chain; learn neither
+            self.calibration_refused += 1
+            self.calibration_refused_mm = tuple(float(v) * 1e3 for v in e)
+            self.calibration_refused_t = ta
+            return
         white = float(np.max(np.diag(cp.cov)[0:3] + self.cab_pos_var))
         if self.calib_t is None:
             self.calib = e.copy()
@@ -161,6 +170,18 @@ class ChainAiding:
             self.calib += a * (e - self.calib)
             self.calib_var = (1 - a) ** 2 * self.calib_var + a**2 * white
         self.calib_t = ta
+
+    def calibration_problem(self, t: float) -> list[str]:
+        """A calibration refused within the last 10 s, as a /health problem."""
+        e = self.calibration_refused_mm
+        if not e or t - self.calibration_refused_t >= 10.0:
+            return []
+        return [
+            f"kinematic chain: filter - chain ({e[0]:+.0f}, {e[1]:+.0f}, {e[2]:+.0f}) mm, past "
+            f"the {1e3 * self.cfg.chain_calibration_max_m:.0f} mm the plant allows: not "
+            f"calibrated ({self.calibration_refused} times); check the encoders and the cabin "
+            "pose"
+        ]
 
     def measurement(
         self,

@@ -88,6 +88,13 @@ class StewartNavigatorConfig:
     calibrate_chain: bool = True
     calibration_tau_s: float = 30.0
     cabin_error_tau_s: float = 60.0
+    # the chain's calibration (filter - chain while total stations aid) stays within what the
+    # plant allows: the cabin's error (15 mm) and the encoders' (1 mm), with margin; an offset
+    # beyond is not learnt, and is a problem
+    chain_calibration_max_m: float = 0.05
+    # re-opening the filter this often within reopen_window_s is itself a fault to report
+    reopen_problem_count: int = 3
+    reopen_window_s: float = 60.0
     lockout_count: int = 12
     reopen_sigma_m: float = 0.02
     reopen_sigma_vel_mps: float = 0.02

@@ -96,3 +96,18 @@ def sources(
     if t is not None and fresh(t_chain_used, t, cfg.chain_timeout_s):
         src += ["chain"]
     return tuple(src)
+
+
+def reopen_problem(
+    cfg: StewartNavigatorConfig, reopen_t: Iterable[float], t: float, reason: str | None
+) -> list[str]:
+    """Re-opening the filter ``reopen_problem_count`` times within ``reopen_window_s`` (a
+    loop of lock-outs) as a /health problem."""
+    w = cfg.reopen_window_s
+    n = sum(1 for r in reopen_t if r > t - w)
+    if n < cfg.reopen_problem_count:
+        return []
+    return [
+        f"stewart: the filter re-opened {n} times in {w:.0f} s (every aiding rejected; last: "
+        f"{reason}): the aiding sources disagree with each other or with the IMU"
+    ]

@@ -42,7 +42,7 @@ from fusion.source_integrity import SourceIntegrity
 from fusion.stewart_chain import ChainAiding
 from fusion.stewart_config import StationConfig, StewartNavigatorConfig
 from fusion.stewart_imu import PlatformImu, floor_position
-from fusion.stewart_modes import fresh, next_mode, sources, stations_used
+from fusion.stewart_modes import fresh, next_mode, reopen_problem, sources, stations_used
 from fusion.stewart_output import PoseBlend, published_pose, rows, t3
 from fusion.stewart_ts import TsAiding
 from fusion.stewart_ts_timing import StationTiming
@@ -119,6 +119,7 @@ class StewartNavigator:
         self._k_out = 0
         self._grid = OutputGrid(cfg.output_rate_hz)
         self.reopenings = 0
+        self._reopen_t: deque[float] = deque(maxlen=64)
         self._init_chain: tuple[float, Array] | None = None
         self._ts_accepted = 0
         self._nis_src: dict[str, deque[float]] = {}
@@ -359,6 +360,10 @@ class StewartNavigator:
 
     def _problems(self) -> tuple[str, ...]:
         out = list(self.integrity.problems(self._t_imu))
+        t = self._t_imu
+        if t is not None:
+            out += reopen_problem(self.cfg, self._reopen_t, t, self.last_reset_reason)
+            out += self.chain.calibration_problem(t)
         if self.cfg.calibrate_ts_timing:
             out += self.timing.problems()
         return tuple(out)
@@ -513,6 +518,8 @@ class StewartNavigator:
         self._ts_rejected_row = 0
         self._chain_rejected_row = 0
         self.reopenings += 1
+        if self._t_imu is not None:
+            self._reopen_t.append(self._t_imu)
         self.last_reset_reason = reason
         s = self.cfg.reopen_sigma_m
         assert self.filter is not None
