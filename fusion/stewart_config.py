@@ -70,6 +70,8 @@ class StewartNavigatorConfig:
     ins_only_limit_s: float = 60.0
     max_sigma_position_m: float = 0.05
     max_sigma_attitude_deg: float = 0.5
+    ts_ins_max_sigma_position_m: float = 0.0015
+    ts_ins_max_sigma_attitude_deg: float = 0.05
     fine_align_s: float = 60.0
     min_align_s: float = 10.0
     aligned_sigma_pos_m: float = 0.003

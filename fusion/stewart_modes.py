@@ -64,6 +64,14 @@ def next_mode(
     if not within:
         return Mode.INVALID  # aided or not: sigmas past the limits are no pose to steer by
     if ts_ok:
+        # ts_ins is the precision mode: a sigma past what its requirement allows (3 mm,
+        # 0.1 deg at two sigma) is not a ts_ins pose, whatever aids it (the dating of an
+        # instrument that repeats old measurements, say): invalid, honestly
+        assert sigp is not None and siga is not None
+        if max(sigp) > cfg.ts_ins_max_sigma_position_m or (
+            max(siga) > cfg.ts_ins_max_sigma_attitude_deg
+        ):
+            return Mode.INVALID
         return Mode.TS_INS
     if chain_ok:
         return Mode.KINEMATIC

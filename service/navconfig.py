@@ -102,6 +102,8 @@ def stewart_config(
         ins_only_limit_s=f.ins_only_limit_s,
         max_sigma_position_m=f.max_sigma_position_m,
         max_sigma_attitude_deg=f.max_sigma_attitude_deg,
+        ts_ins_max_sigma_position_m=f.ts_ins_max_sigma_position_m,
+        ts_ins_max_sigma_attitude_deg=f.ts_ins_max_sigma_attitude_deg,
         fine_align_s=f.fine_align_s,
         output_rate_hz=output_rate_hz,
         **kw,

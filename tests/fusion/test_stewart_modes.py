@@ -55,3 +55,15 @@ def test_sources_are_the_fresh_stations_then_the_chain() -> None:
     assert sources(CFG, c, c, 10.0, 9.9) == ("a", "chain")
     assert sources(CFG, c, c, 10.0, None) == ("a",)
     assert sources(CFG, c, c, None, 9.9) == ()
+
+
+def test_ts_ins_with_a_sigma_past_its_requirement_is_invalid() -> None:
+    """ts_ins promises the Stewart's 3 mm / 0.1 deg: a sigma past half of it (two sigma)
+    is no ts_ins pose; the chain's kinematic mode keeps the general limits."""
+    t = 100.0
+    wide = (0.0, 0.0, 1.1 * CFG.ts_ins_max_sigma_position_m)
+    assert wide[2] < CFG.max_sigma_position_m
+    assert _mode(t_ts_used=t - 0.1, sigp=wide) == Mode.INVALID
+    tilt = (0.0, 1.1 * CFG.ts_ins_max_sigma_attitude_deg, 0.0)
+    assert _mode(t_ts_used=t - 0.1, siga=tilt) == Mode.INVALID
+    assert _mode(t_chain_used=t - 0.1, sigp=wide) == Mode.KINEMATIC
