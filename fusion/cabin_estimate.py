@@ -23,9 +23,11 @@ from fusion.rotation import (
     Vec3T,
     mat_from_quat,
     mat_from_quat_t,
+    mat_vec_t,
     quat_from_mat,
     quat_mult_t,
     ypr_from_mat,
+    ypr_from_mat_t,
 )
 from fusion.types import Mode, NavEstimate
 
@@ -184,31 +186,22 @@ def cabin_point(
     ``origin_i`` (in the IMU frame i) from the IMU's position in F, q_ni, V^n and rate."""
     q_Fi = quat_mult_t(q_Fn, q_ni)
     q_Fc = quat_mult_t(q_Fi, q_ic)
-    (c00, c01, c02), (c10, c11, c12), (c20, c21, c22) = mat_from_quat_t(q_Fi)
+    c = mat_from_quat_t(q_Fi)
+    (c00, c01, c02), (c10, c11, c12), (c20, c21, c22) = c
     ox, oy, oz = origin_i
     px, py, pz = pos_imu_F
-    pos = (
+    pos = (  # not px + mat_vec_t(c, origin_i): this order of the sums is the published one
         px + c00 * ox + c01 * oy + c02 * oz,
         py + c10 * ox + c11 * oy + c12 * oz,
         pz + c20 * ox + c21 * oy + c22 * oz,
     )
     # velocity of the cabin point: V^n (rotated to F) + omega x arm
     wx, wy, wz = omega_ib_i
-    ax, ay, az = wy * oz - wz * oy, wz * ox - wx * oz, wx * oy - wy * ox
-    rx = c00 * ax + c01 * ay + c02 * az
-    ry = c10 * ax + c11 * ay + c12 * az
-    rz = c20 * ax + c21 * ay + c22 * az
+    rx, ry, rz = mat_vec_t(c, (wy * oz - wz * oy, wz * ox - wx * oz, wx * oy - wy * ox))
     vr = rotate(q_Fn, vel_n)
     vel = (vr[0] + rx, vr[1] + ry, vr[2] + rz)
+    yaw, pitch, roll = ypr_from_mat_t(mat_from_quat_t(q_Fc))
     w, x, y, z = q_Fc
-    m21 = 2.0 * (y * z + w * x)
-    m01 = 2.0 * (x * y - w * z)
-    m11 = 1.0 - 2.0 * (x * x + z * z)
-    m20 = 2.0 * (x * z - w * y)
-    m22 = 1.0 - 2.0 * (x * x + y * y)
-    pitch = math.asin(max(-1.0, min(1.0, m21)))
-    yaw = math.atan2(-m01, m11)
-    roll = math.atan2(-m20, m22)
     if w < 0.0:
         q_Fc = (-w, -x, -y, -z)
     return pos, vel, q_Fc, (yaw / DEG, pitch / DEG, roll / DEG)

@@ -15,6 +15,7 @@ import math
 from collections import deque
 
 from fusion import earth
+from fusion.rotation import quat_rotate_small_t
 
 # (t, lat, lon, h, ve, vn, vu, qw, qx, qy, qz)
 Entry = tuple[float, float, float, float, float, float, float, float, float, float, float]
@@ -100,26 +101,8 @@ class NominalHistory:
         lat2 = lat - dlat + dpn / (rm + h)
         lon2 = lon - dlon + dpe / ((rn + h) * math.cos(lat))
         h2 = h - dh
-        # q <- q(phi) ⊗ q (small rotation in n)
-        rw, rx, ry, rz = 1.0, 0.5 * px, 0.5 * py, 0.5 * pz
-        nw = rw * qw - rx * qx - ry * qy - rz * qz
-        nx = rw * qx + rx * qw + ry * qz - rz * qy
-        ny = rw * qy - rx * qz + ry * qw + rz * qx
-        nz = rw * qz + rx * qy - ry * qx + rz * qw
-        inv = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-        return (
-            t,
-            lat2,
-            lon2,
-            h2,
-            ve - dve,
-            vn - dvn,
-            vu - dvu,
-            nw * inv,
-            nx * inv,
-            ny * inv,
-            nz * inv,
-        )
+        qw, qx, qy, qz = quat_rotate_small_t((px, py, pz), (qw, qx, qy, qz))
+        return (t, lat2, lon2, h2, ve - dve, vn - dvn, vu - dvu, qw, qx, qy, qz)
 
 
 def _interp(a: Entry, b: Entry, w: float) -> Entry:

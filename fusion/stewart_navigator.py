@@ -38,12 +38,13 @@ from fusion.earth import FastFrame
 from fusion.ins_filter import InsFilter, InsFilterConfig, UpdateResult
 from fusion.measurements import MeasurementModel
 from fusion.output_grid import OutputGrid
+from fusion.rotation import rows
 from fusion.source_integrity import SourceIntegrity
 from fusion.stewart_chain import ChainAiding
 from fusion.stewart_config import StationConfig, StewartNavigatorConfig
 from fusion.stewart_imu import PlatformImu, floor_position
 from fusion.stewart_modes import fresh, next_mode, reopen_problem, sources, stations_used
-from fusion.stewart_output import PoseBlend, published_pose, rows, t3
+from fusion.stewart_output import PoseBlend, published_pose, t3
 from fusion.stewart_ts import TsAiding
 from fusion.stewart_ts_timing import StationTiming
 from fusion.ts_measurements import Station

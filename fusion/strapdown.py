@@ -22,7 +22,7 @@ import math
 
 from fusion import earth
 from fusion.jit import kernel
-from fusion.rotation import QuatT, Vec3T
+from fusion.rotation import QuatT, Vec3T, mat_from_quat_t, mat_vec_t, quat_mult_t, quat_unit_t
 
 _OM = earth.OMEGA_IE
 
@@ -214,19 +214,7 @@ def step_kernel(
     sy = by + 0.5 * (az * bx - ax * bz) + c12 * (pz * bx - px * bz + uz * ax - ux * az)
     sz = bz + 0.5 * (ax * by - ay * bx) + c12 * (px * by - py * bx + ux * ay - uy * ax)
     # C_b^n dv_b
-    qw, qx, qy, qz = q
-    c00 = 1.0 - 2.0 * (qy * qy + qz * qz)
-    c01 = 2.0 * (qx * qy - qw * qz)
-    c02 = 2.0 * (qx * qz + qw * qy)
-    c10 = 2.0 * (qx * qy + qw * qz)
-    c11 = 1.0 - 2.0 * (qx * qx + qz * qz)
-    c12_ = 2.0 * (qy * qz - qw * qx)
-    c20 = 2.0 * (qx * qz - qw * qy)
-    c21 = 2.0 * (qy * qz + qw * qx)
-    c22 = 1.0 - 2.0 * (qx * qx + qy * qy)
-    fx = c00 * sx + c01 * sy + c02 * sz
-    fy = c10 * sx + c11 * sy + c12_ * sz
-    fz = c20 * sx + c21 * sy + c22 * sz
+    fx, fy, fz = mat_vec_t(mat_from_quat_t(q), (sx, sy, sz))
     fx, fy, fz = (
         fx - 0.5 * (zy * fz - zz * fy),
         fy - 0.5 * (zz * fx - zx * fz),
@@ -253,20 +241,10 @@ def step_kernel(
         an = math.sqrt(a2)
         cb = math.cos(0.5 * an)
         sb = math.sin(0.5 * an) / an
-    rw, rx, ry, rz = cb, sb * phx, sb * phy, sb * phz
-    tw = qw * rw - qx * rx - qy * ry - qz * rz
-    tx = qw * rx + qx * rw + qy * rz - qz * ry
-    ty = qw * ry - qx * rz + qy * rw + qz * rx
-    tz = qw * rz + qx * ry - qy * rx + qz * rw
+    t = quat_mult_t(q, (cb, sb * phx, sb * phy, sb * phz))
     z2 = zx * zx + zy * zy + zz * zz
-    lw = 1.0 - z2 / 8.0
     ls = -(0.5 - z2 / 48.0)
-    lx, ly, lz = ls * zx, ls * zy, ls * zz
-    nw = lw * tw - lx * tx - ly * ty - lz * tz
-    nx = lw * tx + lx * tw + ly * tz - lz * ty
-    ny = lw * ty - lx * tz + ly * tw + lz * tx
-    nz = lw * tz + lx * ty - ly * tx + lz * tw
-    inv = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+    qn = quat_unit_t(quat_mult_t((1.0 - z2 / 8.0, ls * zx, ls * zy, ls * zz), t))
     return (
         lat2,
         lon2,
@@ -274,6 +252,6 @@ def step_kernel(
         ve2,
         vn2,
         vu2,
-        (nw * inv, nx * inv, ny * inv, nz * inv),
+        qn,
         (fx, fy, fz),
     )

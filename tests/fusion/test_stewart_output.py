@@ -7,33 +7,12 @@ import math
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
+from scipy.spatial.transform import Rotation
 
 from fusion.earth import FastFrame
-from fusion.rotation import (
-    mat_from_quat,
-    mat_from_rotvec,
-    mat_from_ypr,
-    quat_from_mat,
-    ypr_from_mat,
-)
-from fusion.stewart_output import PoseBlend, published_pose, quat_of, rows, t3
+from fusion.rotation import mat_from_rotvec, mat_from_ypr, quat_from_mat, rows
+from fusion.stewart_output import PoseBlend, published_pose, t3
 from fusion.strapdown import Strapdown
-
-
-@pytest.mark.parametrize(
-    "mat",
-    [
-        mat_from_ypr(0.3, -0.2, 0.1),
-        mat_from_rotvec((math.pi - 1e-3, 0.0, 0.0)),
-        mat_from_rotvec((0.0, math.pi - 1e-3, 0.0)),
-        mat_from_rotvec((0.0, 0.0, math.pi - 1e-3)),
-        mat_from_rotvec((0.5, -2.5, 1.5)),
-    ],
-)
-def test_quat_of_is_quat_from_mat_on_scalars(mat: np.ndarray) -> None:
-    q = quat_of(*mat.ravel().tolist())
-    assert q[0] >= 0.0
-    assert_allclose(q, quat_from_mat(mat), atol=1e-12)
 
 
 def test_blend_holds_corrections_back_and_lets_them_decay() -> None:
@@ -73,10 +52,13 @@ def test_published_pose_is_the_nominal_body_less_the_blend(blending: bool) -> No
         )
     mat_Fn = frame.mat_Fn(lat, lon)
     pos, vel, q, ypr = published_pose(sd, frame, rows(mat_Fn), rows(mat_si.T), t3(origin_b), blend)
-    mat_Fb = mat_Fn @ mat_from_quat(np.array(q_nb))
-    mat_Fs = mat_from_rotvec(-blend.att) @ mat_Fb @ mat_si.T
+    # the reference is scipy's: quaternions (x, y, z, w), 3-1-2 angles as intrinsic "ZXY"
+    w, x, y, z = q_nb
+    mat_Fb = mat_Fn @ Rotation.from_quat([x, y, z, w]).as_matrix()
+    mat_Fs = Rotation.from_rotvec(-blend.att).as_matrix() @ mat_Fb @ mat_si.T
     want = frame.geodetic_to_F(lat, lon, h) + mat_Fb @ origin_b - blend.pos
     assert_allclose(pos, want, atol=1e-9)
     assert_allclose(vel, mat_Fn @ np.array([0.1, -0.2, 0.05]), atol=1e-12)
-    assert_allclose(mat_from_quat(np.array(q)), mat_Fs, atol=1e-12)
-    assert_allclose(ypr, np.degrees(ypr_from_mat(mat_Fs)), atol=1e-9)
+    assert q[0] >= 0.0
+    assert_allclose(Rotation.from_quat([*q[1:], q[0]]).as_matrix(), mat_Fs, atol=1e-12)
+    assert_allclose(ypr, Rotation.from_matrix(mat_Fs).as_euler("ZXY", degrees=True), atol=1e-9)
