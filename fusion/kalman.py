@@ -1,17 +1,16 @@
-"""Kalman filter steps as pure functions: Joseph-form correction, chi-square gates.
+"""Kalman filter steps as pure functions: prediction, the Joseph-form correction, chi-square gates.
 
-``correct`` takes the prior covariance and a residual z = h(nominal) - measured with
-z = H dx + v, v ~ N(0, R); it returns the error-state estimate, the posterior covariance and
-the normalised innovation squared (NIS), ready for gating and consistency checks.
+A correction is ``innovation`` then ``joseph``: for a prior covariance P and a residual
+z = h(nominal) - measured with z = H dx + v, v ~ N(0, R), they give the error-state estimate,
+the posterior covariance and the normalised innovation squared (NIS), ready for gating and
+consistency checks; ``InsFilter.update`` gates the blocks of S between the two.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-import scipy.linalg
 import scipy.stats
 from numpy.typing import NDArray
 
@@ -20,44 +19,10 @@ from fusion.jit import kernel
 Array = NDArray[np.float64]
 
 
-@dataclass(frozen=True, slots=True)
-class Correction:
-    dx: Array
-    P: Array
-    nis: float
-    S: Array
-
-
 @lru_cache(maxsize=256)
 def chi2_threshold(probability: float, dof: int) -> float:
     """Gate on the NIS: P(chi2(dof) <= threshold) = probability."""
     return float(scipy.stats.chi2.ppf(probability, dof))
-
-
-def innovation_covariance(P: Array, H: Array, R: Array) -> Array:
-    S: Array = H @ P @ H.T + R
-    return 0.5 * (S + S.T)
-
-
-def nis(z: Array, S: Array) -> float:
-    """z^T S^-1 z."""
-    c = scipy.linalg.cho_factor(S, check_finite=False)
-    return float(z @ scipy.linalg.cho_solve(c, z, check_finite=False))
-
-
-def correct(P: Array, z: Array, H: Array, R: Array) -> Correction:
-    """Kalman update in Joseph form: P+ = (I - K H) P (I - K H)^T + K R K^T."""
-    PHt = P @ H.T
-    S = H @ PHt + R
-    S = 0.5 * (S + S.T)
-    c = scipy.linalg.cho_factor(S, check_finite=False)
-    K = scipy.linalg.cho_solve(c, PHt.T, check_finite=False).T
-    Sinv_z = scipy.linalg.cho_solve(c, z, check_finite=False)
-    dx = PHt @ Sinv_z
-    IKH = np.eye(P.shape[0]) - K @ H
-    Pn = IKH @ P @ IKH.T + K @ R @ K.T
-    Pn = 0.5 * (Pn + Pn.T)
-    return Correction(dx=dx, P=Pn, nis=float(z @ Sinv_z), S=S)
 
 
 @kernel
@@ -77,9 +42,9 @@ def innovation(
 def joseph(
     P: Array, PHt: Array, S: Array, H: Array, R: Array, z: Array
 ) -> tuple[Array, Array, float]:
-    """The correction of ``correct`` from ``innovation``'s products, with S inverted directly
-    (S is at most a few tens of rows): dx, the Joseph-form posterior (symmetrised) and
-    z^T S^-1 z."""
+    """The correction from ``innovation``'s products, with S inverted directly (S is at most
+    a few tens of rows): dx = K z, K = P H^T S^-1; the Joseph-form posterior
+    P+ = (I - K H) P (I - K H)^T + K R K^T (symmetrised); and z^T S^-1 z."""
     Sinv = np.linalg.inv(0.5 * (S + S.T))
     K = PHt @ Sinv
     dx = K @ z

@@ -173,7 +173,7 @@ def test_error_model_kernels_match_their_source() -> None:
     _close(*_both(error_model.discretize_series, got, full, 0.05), rtol=1e-10, atol=1e-22)
 
 
-def test_kalman_kernels_match_their_source_and_correct() -> None:
+def test_kalman_kernels_match_their_source_and_a_cholesky_update() -> None:
     P = _spd(N_STATES, 1e-2)
     Phi = np.eye(N_STATES) + RNG.normal(scale=1e-3, size=(N_STATES, N_STATES))
     _close(*_both(kalman.predict, P, Phi, _spd(N_STATES, 1e-4)), rtol=1e-10)
@@ -193,9 +193,14 @@ def test_kalman_kernels_match_their_source_and_correct() -> None:
     dx_r, Pn_r, nis_r = kalman.joseph.py_func(P, PHt, S, H, R, z)  # type: ignore[attr-defined]
     _close((dx, Pn), (dx_r, Pn_r), rtol=1e-9, atol=1e-18)
     assert nis == pytest.approx(nis_r, rel=1e-10)
-    ref = kalman.correct(P, z, H, R)  # the Cholesky form of the same update
-    _close((dx, Pn), (ref.dx, ref.P), rtol=1e-7, atol=1e-15)
-    assert nis == pytest.approx(ref.nis, rel=1e-9)
+    # an independent reference: the same update through a Cholesky factor of S
+    Lc = np.linalg.cholesky(0.5 * (S + S.T))
+    K = np.linalg.solve(Lc.T, np.linalg.solve(Lc, PHt.T)).T
+    IKH = np.eye(N_STATES) - K @ H
+    Pn_ref = IKH @ P @ IKH.T + K @ R @ K.T
+    _close((dx, Pn), (K @ z, 0.5 * (Pn_ref + Pn_ref.T)), rtol=1e-7, atol=1e-15)
+    w = np.linalg.solve(Lc, z)
+    assert nis == pytest.approx(float(w @ w), rel=1e-9)
 
 
 def test_antenna_rows_match_their_source() -> None:

@@ -1,4 +1,5 @@
-"""Kalman steps: Joseph form equals the textbook update and stays symmetric; gates."""
+"""Kalman steps: ``innovation`` + ``joseph`` against the textbook update in numpy (stays
+symmetric and positive definite), the back-dated H; gates."""
 
 from __future__ import annotations
 
@@ -10,21 +11,43 @@ from numpy.testing import assert_allclose
 from fusion import kalman
 
 
-def test_joseph_update_matches_textbook_and_is_symmetric() -> None:
-    rng = np.random.default_rng(5)
+def _problem(seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
     A = rng.normal(size=(15, 15))
     P = A @ A.T + np.eye(15)
     H = rng.normal(size=(6, 15))
     R = np.diag(rng.uniform(0.1, 1.0, 6))
-    z = rng.normal(size=6)
-    c = kalman.correct(P, z, H, R)
-    S = H @ P @ H.T + R
-    K = P @ H.T @ np.linalg.inv(S)
-    assert_allclose(c.dx, K @ z, rtol=1e-10)
-    assert_allclose(c.P, (np.eye(15) - K @ H) @ P, rtol=1e-8, atol=1e-10)
-    assert_allclose(c.P, c.P.T, atol=0)
-    assert np.all(np.linalg.eigvalsh(c.P) > 0)
-    assert c.nis == pytest.approx(float(z @ np.linalg.solve(S, z)))
+    return P, H, R, rng.normal(size=6)
+
+
+def test_joseph_update_matches_textbook_and_is_symmetric() -> None:
+    P, H, R, z = _problem(5)
+    H2, PHt, S, finite = kalman.innovation(P, H, R, z, np.zeros((15, 15)), 0.0)
+    assert finite and H2 is H
+    dx, Pn, nis = kalman.joseph(P, PHt, S, H, R, z)
+    # the reference: the gain from a solve with S (not its inverse), the short-form posterior
+    S_ref = H @ P @ H.T + R
+    assert_allclose(S, S_ref, rtol=1e-12)
+    K = np.linalg.solve(S_ref, H @ P).T
+    assert_allclose(dx, K @ z, rtol=1e-10)
+    assert_allclose(Pn, (np.eye(15) - K @ H) @ P, rtol=1e-8, atol=1e-10)
+    assert_allclose(Pn, Pn.T, atol=0)
+    assert np.all(np.linalg.eigvalsh(Pn) > 0)
+    assert nis == pytest.approx(float(z @ np.linalg.solve(S_ref, z)), rel=1e-12)
+
+
+def test_innovation_back_dates_H_and_flags_non_finite_input() -> None:
+    P, H, R, z = _problem(6)
+    F = np.random.default_rng(7).normal(scale=1e-3, size=(15, 15))
+    Hb, PHt, S, finite = kalman.innovation(P, H, R, z, F, 0.2)
+    assert finite
+    assert_allclose(Hb, H - 0.2 * H @ F, rtol=1e-12)
+    assert_allclose(PHt, P @ Hb.T, rtol=1e-12)
+    assert_allclose(S, Hb @ P @ Hb.T + R, rtol=1e-12)
+    assert kalman.innovation(P, H, R, z, F, 1e-7)[0] is H  # below a microsecond: as it is
+    bad = z.copy()
+    bad[2] = np.nan
+    assert kalman.innovation(P, H, R, bad, F, 0.0)[3] is False
 
 
 def test_chi2_threshold() -> None:
