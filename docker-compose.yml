@@ -1,13 +1,37 @@
-# FeedNav with a Zenoh router; the simulator stands in for the sensors under the "sim" profile.
+# FeedNav without a single point of failure: a Zenoh router, a sensor gateway and two fusion
+# instances (a primary and a hot standby); the simulator stands in for the sensors under the
+# "sim" profile. Operations page: docs/operations.md.
 #
-#   docker compose up -d                  # router + service (real sensors per the config)
-#   docker compose --profile sim up -d    # ... plus the simulator on the service's loopback
+#   docker compose up -d                  # router + gateway + feednav-a (primary) + feednav-b (standby)
+#   docker compose --profile sim up -d    # ... plus the simulator on the gateway's loopback
 #
-# REST on http://127.0.0.1:8080, Zenoh router on tcp/127.0.0.1:7447 (user-password auth;
-# users and passwords in deploy/zenoh-users.txt: change them before use). Only the service
-# may publish the pose keys (deploy/zenoh-router.json5). Set FEEDNAV_API_KEY (e.g. in .env)
-# to allow PUT /config.
+# The gateway reads the sensors of the configuration (real ones: give it their addresses) and
+# puts every chunk on fast/feed/raw/<sensor>; both instances read those keys (--via-gateway),
+# both fuse, one publishes the poses at a time. REST: gateway http://127.0.0.1:8090,
+# feednav-a http://127.0.0.1:8080, feednav-b http://127.0.0.1:8081; Zenoh router on
+# tcp/127.0.0.1:7447 (user-password auth; users and passwords in deploy/zenoh-users.txt:
+# change them before use). The router's ACL (deploy/zenoh-router.json5) lets only the gateway
+# put raw sensor data and only the instances put poses. Set FEEDNAV_API_KEY (e.g. in .env) to
+# allow PUT /config.
 name: feednav
+
+x-feednav-instance: &instance
+  image: feednav:0.1.0
+  build: .
+  volumes:
+    - ./config/feednav.example.toml:/etc/feednav/feednav.toml:ro
+  depends_on:
+    zenohd:
+      condition: service_healthy
+  healthcheck:
+    test: ["CMD", "python", "-c", "import urllib.request as u; u.urlopen('http://127.0.0.1:8080/readyz', timeout=2)"]
+    interval: 5s
+    timeout: 3s
+    retries: 6
+    start_period: 10s
+  stop_signal: SIGTERM
+  stop_grace_period: 10s
+  restart: unless-stopped
 
 services:
   zenohd:
@@ -26,36 +50,57 @@ services:
       start_period: 5s
     restart: unless-stopped
 
-  feednav:
-    build: .
-    image: feednav:0.1.0
-    command: ["run", "--config", "/etc/feednav/feednav.toml"]
+  gateway:
+    <<: *instance
+    command: ["gateway", "--config", "/etc/feednav/feednav.toml"]
     environment:
       FEEDNAV_REST__HOST: "0.0.0.0"
       FEEDNAV_OUTPUT__MODE: "client"
       FEEDNAV_OUTPUT__LISTEN: "[]"
       FEEDNAV_OUTPUT__CONNECT: '["tcp/zenohd:7447"]'
+      FEEDNAV_OUTPUT__USERNAME: "gateway"
+      FEEDNAV_OUTPUT__INSTANCE: "gateway-1"
+      FEEDNAV_ZENOH_PASSWORD: "change-me-gateway"
+      FEEDNAV_CAPTURE__DIRECTORY: "/var/lib/feednav/captures"
+      FEEDNAV_API_KEY: "${FEEDNAV_API_KEY:-}"
+    volumes:
+      - ./config/feednav.example.toml:/etc/feednav/feednav.toml:ro
+      - gateway-captures:/var/lib/feednav/captures
+    ports:
+      - "127.0.0.1:8090:8080"
+
+  feednav-a:
+    <<: *instance
+    command: ["run", "--config", "/etc/feednav/feednav.toml", "--role", "primary", "--via-gateway"]
+    environment: &instance-env
+      FEEDNAV_REST__HOST: "0.0.0.0"
+      FEEDNAV_OUTPUT__MODE: "client"
+      FEEDNAV_OUTPUT__LISTEN: "[]"
+      FEEDNAV_OUTPUT__CONNECT: '["tcp/zenohd:7447"]'
       FEEDNAV_OUTPUT__USERNAME: "feednav"
+      FEEDNAV_OUTPUT__INSTANCE: "feednav-a"
+      # the router drops a silent instance (and its publisher token) after 150 ms
+      FEEDNAV_OUTPUT__LEASE_MS: "150"
       FEEDNAV_ZENOH_PASSWORD: "change-me-feednav"
       FEEDNAV_CAPTURE__DIRECTORY: "/var/lib/feednav/captures"
       FEEDNAV_API_KEY: "${FEEDNAV_API_KEY:-}"
     volumes:
       - ./config/feednav.example.toml:/etc/feednav/feednav.toml:ro
-      - feednav-captures:/var/lib/feednav/captures
+      - feednav-a-captures:/var/lib/feednav/captures
     ports:
       - "127.0.0.1:8080:8080"
-    depends_on:
-      zenohd:
-        condition: service_healthy
-    healthcheck:
-      test: ["CMD", "python", "-c", "import urllib.request as u; u.urlopen('http://127.0.0.1:8080/readyz', timeout=2)"]
-      interval: 5s
-      timeout: 3s
-      retries: 6
-      start_period: 10s
-    stop_signal: SIGTERM
-    stop_grace_period: 10s
-    restart: unless-stopped
+
+  feednav-b:
+    <<: *instance
+    command: ["run", "--config", "/etc/feednav/feednav.toml", "--role", "standby", "--via-gateway"]
+    environment:
+      <<: *instance-env
+      FEEDNAV_OUTPUT__INSTANCE: "feednav-b"
+    volumes:
+      - ./config/feednav.example.toml:/etc/feednav/feednav.toml:ro
+      - feednav-b-captures:/var/lib/feednav/captures
+    ports:
+      - "127.0.0.1:8081:8080"
 
   simulator:
     profiles: ["sim"]
@@ -63,14 +108,16 @@ services:
     build: .
     entrypoint: ["python", "-m", "simulator.live"]
     command: ["--scenario", "paper", "--config", "/etc/feednav/feednav.toml"]
-    # share the service's network namespace: the default loopback layout works unchanged
-    network_mode: "service:feednav"
+    # share the gateway's network namespace: the default loopback layout works unchanged
+    network_mode: "service:gateway"
     volumes:
       - ./config/feednav.example.toml:/etc/feednav/feednav.toml:ro
     depends_on:
-      feednav:
+      gateway:
         condition: service_started
     restart: "no"
 
 volumes:
-  feednav-captures:
+  gateway-captures:
+  feednav-a-captures:
+  feednav-b-captures:

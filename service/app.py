@@ -16,7 +16,6 @@ import asyncio
 import contextlib
 import gc
 import logging
-import signal
 import time
 from collections import deque
 from collections.abc import Callable
@@ -53,11 +52,15 @@ from service.settings import (
     restart_needed,
     save_config,
 )
+from service.signals import install_stop_signals
 from service.stats import Histogram
+
+__all__ = ["Service", "install_stop_signals"]
 
 log = logging.getLogger("feednav.service")
 
 LIVE_SECTIONS = ("filter", "geometry")
+CATCH_UP_S = 0.5  # a takeover publishes the poses of this last while it waited, if unseen
 
 
 class RateMeter:
@@ -126,6 +129,9 @@ class Service:
         self.capture: CaptureWriter | None = None
         self.http: HttpServer | None = None
         self.last_pose: dict[str, dict[str, Any]] = {}
+        # a pair's instance: its last poses, published or not (a takeover's catch-up)
+        self.recent_poses: dict[str, deque[tuple[float, bytes]]] = {}
+        self.takeover_catch_up: dict[str, int] = {}
         self.meters: dict[str, RateMeter] = {}
         self.started_at = time.time()
         self._ready = False
@@ -255,12 +261,17 @@ class Service:
             self.failover.on_liveliness(key, present, now)
 
     def _on_claim(self) -> None:
-        """Just became the pair's publisher: our newest pose of each body at once, unless the
-        previous publisher already put that one (or a newer)."""
-        for body, p in self.last_pose.items():
+        """Just became the pair's publisher: at once, the poses of the last
+        ``CATCH_UP_S`` that the previous publisher did not put (newer than the last one seen
+        from it; the newest alone when none was seen), in order: a takeover loses none."""
+        for body, recent in self.recent_poses.items():
             seen = self.bus.seen_t.get(body)
-            if seen is None or float(p["t"]) > seen:
-                self.bus.publish_pose(body, pose_json(p))
+            todo = [(t, b) for t, b in recent if seen is None or t > seen]
+            if seen is None:
+                todo = todo[-1:]
+            for _, payload in todo:
+                self.bus.publish_pose(body, payload)
+            self.takeover_catch_up[body] = len(todo)
 
     def _ppm_for_instrument(self) -> float | None:
         if self._last_weather is None:
@@ -274,7 +285,14 @@ class Service:
             return
         p = pose_payload(e, seq, instance=self.instance)
         self.last_pose[e.body] = p
-        self.bus.publish_pose(e.body, pose_json(p))
+        payload = pose_json(p)
+        if self.failover is not None:
+            recent = self.recent_poses.get(e.body)
+            if recent is None:
+                n = max(1, int(CATCH_UP_S * self.running.output.pose_rate_hz))
+                recent = self.recent_poses[e.body] = deque(maxlen=n)
+            recent.append((float(e.t), payload))
+        self.bus.publish_pose(e.body, payload)
         age = self.pose_age.get(e.body)
         if age is not None:
             # host time at publication less the pose's time: IMU smoothing + queue + fusion
@@ -407,7 +425,11 @@ class Service:
             uptime_s=now - self.started_at,
             role=self.role,
             publishing=self.bus.publishing,
-            failover=self.failover.as_dict() if self.failover is not None else {},
+            failover=(
+                {**self.failover.as_dict(), "catch_up": dict(self.takeover_catch_up)}
+                if self.failover is not None
+                else {}
+            ),
             navigators=navs,
             sensors=sensors,
             zenoh=self.bus.info(),
@@ -539,18 +561,3 @@ class Service:
                 await stop.wait()
         finally:
             await self.shutdown()
-
-
-def install_stop_signals(stop: asyncio.Event) -> Callable[[], None]:
-    """SIGINT/SIGTERM set ``stop``; returns the function that removes the handlers."""
-    loop = asyncio.get_running_loop()
-    sigs = (signal.SIGINT, signal.SIGTERM)
-    for sig in sigs:
-        loop.add_signal_handler(sig, stop.set)
-
-    def remove() -> None:
-        for sig in sigs:
-            with contextlib.suppress(Exception):
-                loop.remove_signal_handler(sig)
-
-    return remove

@@ -9,7 +9,7 @@ observations the live driver produced.
 from __future__ import annotations
 
 from collections.abc import Iterable
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 from adapters.actuators import ActuatorDecoder
 from adapters.geocom import GeoComCaptureDecoder
@@ -26,7 +26,9 @@ from api_schema.config import (
     TotalStationSensor,
     WeatherSensor,
 )
-from service.pipeline import Sample
+
+if TYPE_CHECKING:  # (types only: a gateway decodes without the navigators)
+    from service.pipeline import Sample
 
 ZENOH_ACTUATORS_STREAM = "actuators@zenoh"
 # an IMU sending faster than this times its configured rate has the excess dropped (over_rate)

@@ -211,6 +211,10 @@ class Failover:
                 return
             self.election.publisher_token(parsed[1], parsed[0], present, now)
         self.step(now)
+        if self.election.vacated_at is not None:
+            # decide the takeover when its confirmation ends, not at the next tick
+            with contextlib.suppress(RuntimeError):
+                asyncio.get_running_loop().call_later(self.election.confirm_s + 1e-4, self.step)
 
     def set_ready(self, ready: bool) -> None:
         now = time.monotonic()

@@ -17,9 +17,12 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from fusion.types import NavEstimate
-from service.pipeline import Pipeline, PoseDecimator, Sample
+
+if TYPE_CHECKING:  # (types only: a gateway imports the metrics without the navigators)
+    from service.pipeline import Pipeline, PoseDecimator, Sample
 
 SLOWEST_KEPT = 5
 EstimateSink = Callable[[NavEstimate, int | None], None]

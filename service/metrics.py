@@ -39,6 +39,18 @@ class ServiceCollector(Collector):
         f = self._fusion()
         yield GaugeMetricFamily("feednav_ready", "1 while the service is ready", value=h.ready)
         yield GaugeMetricFamily("feednav_uptime_seconds", "seconds since start", value=h.uptime_s)
+        yield GaugeMetricFamily(
+            "feednav_publishing",
+            "1 while this process puts the poses on Zenoh (a pair's active instance)",
+            value=h.publishing,
+        )
+        takeovers = h.failover.get("takeovers")
+        if isinstance(takeovers, int):
+            yield CounterMetricFamily(
+                "feednav_failover_takeovers",
+                "seats taken over from a lost publisher",
+                value=takeovers,
+            )
 
         conn = GaugeMetricFamily("feednav_sensor_connected", "transport up", labels=["sensor"])
         frames = CounterMetricFamily("feednav_sensor_frames", "decoded frames", labels=["sensor"])

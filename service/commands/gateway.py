@@ -13,7 +13,6 @@ import asyncio
 import logging
 import sys
 
-from service.app import install_stop_signals
 from service.gateway import Gateway
 from service.settings import (
     ConfigError,
@@ -22,6 +21,7 @@ from service.settings import (
     load_config,
     resolve_api_key,
 )
+from service.signals import install_stop_signals
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

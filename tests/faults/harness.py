@@ -102,6 +102,8 @@ class ServiceProcess:
             "WARNING",
             *self.extra_args,
         ]
+        if getattr(self, "_log", None) is not None:
+            self._log.close()  # a restart (after kill9)
         self._log = self.log_path.open("wb")
         self.proc = subprocess.Popen(
             cmd,

@@ -109,3 +109,24 @@ def test_not_ready_never_claims_and_stopping_yields() -> None:
     d = e.as_dict()
     assert d["state"] == "standby" and d["claims"] == 1 and d["yields"] == 1
     assert [ev["what"] for ev in d["events"]][-1].startswith("yield")
+
+
+def test_metrics_say_whether_the_instance_publishes() -> None:
+    from api_schema.health import Health
+    from service.fusion_task import FusionStats
+    from service.metrics import Metrics
+
+    h = Health(
+        t=1.0,
+        instance="fn-b",
+        ready=True,
+        uptime_s=3.0,
+        role="standby",
+        publishing=False,
+        failover={"state": "standby", "takeovers": 2},
+        navigators=[],
+        sensors=[],
+    )
+    text = Metrics(lambda: h, FusionStats).render()[0].decode()
+    assert "feednav_publishing 0.0" in text
+    assert "feednav_failover_takeovers_total 2.0" in text
