@@ -5,10 +5,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from fusion import earth
 from fusion.error_model import ImuErrorSpec, initial_covariance
-from fusion.ins_filter import InsFilter, InsFilterConfig
+from fusion.ins_filter import InsFilter, InsFilterConfig, block_nis
 from fusion.measurements import AntennaPositions, PointPosition
 from fusion.rotation import quat_from_mat
 from fusion.types import ImuSample
@@ -133,3 +134,31 @@ def test_point_position_model_pulls_towards_measurement() -> None:
     _ = (p, Ci)
     pa = tr.frame.geodetic_to_F(f.lat, f.lon, f.h)
     assert np.max(np.abs(pa - tr.imu_pose(np.array([t]))[0][0])) < 0.003
+
+
+def test_block_nis_is_the_solve_of_each_block() -> None:
+    """The closed-form 1- to 3-row NIS against ``np.linalg.solve`` on each block; inf where
+    a block is not positive definite, NaN for a longer block (``_block_nis`` solves those)."""
+    rng = np.random.default_rng(31)
+    bounds = np.array([[0, 1], [1, 3], [3, 6], [6, 10], [10, 13]], dtype=np.int64)
+    for _ in range(50):
+        A = rng.normal(size=(13, 13)) * rng.uniform(1e-3, 1.0, 13)
+        S = A @ A.T + np.diag(rng.uniform(1e-6, 1e-3, 13))
+        z = rng.normal(scale=0.01, size=13)
+        got = block_nis(S, z, bounds)
+        for k, (i0, i1) in enumerate(bounds):
+            if i1 - i0 > 3:
+                assert math.isnan(got[k])
+            else:
+                zb = z[i0:i1]
+                want = float(zb @ np.linalg.solve(S[i0:i1, i0:i1], zb))
+                assert got[k] == pytest.approx(want, rel=1e-9)
+    z3 = np.array([0.1, -0.2, 0.3])
+    one = np.array([[0, 1]], dtype=np.int64)
+    two = np.array([[0, 2]], dtype=np.int64)
+    three = np.array([[0, 3]], dtype=np.int64)
+    assert block_nis(np.array([[-1.0]]), z3[:1], one)[0] == math.inf
+    assert block_nis(np.array([[1.0, 2.0], [2.0, 1.0]]), z3[:2], two)[0] == math.inf  # det < 0
+    assert block_nis(-np.eye(2), z3[:2], two)[0] == math.inf  # det > 0, negative definite
+    for d in ([-1.0, -1.0, 1.0], [1.0, -1.0, -1.0], [-1.0, 1.0, -1.0]):  # det > 0, indefinite
+        assert block_nis(np.diag(d), z3, three)[0] == math.inf, d
