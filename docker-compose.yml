@@ -79,8 +79,8 @@ services:
       FEEDNAV_OUTPUT__CONNECT: '["tcp/zenohd:7447"]'
       FEEDNAV_OUTPUT__USERNAME: "feednav"
       FEEDNAV_OUTPUT__INSTANCE: "feednav-a"
-      # the router drops a silent instance (and its publisher token) after 150 ms
-      FEEDNAV_OUTPUT__LEASE_MS: "150"
+      # the router drops a silent instance (and its publisher token) after 100 ms
+      FEEDNAV_OUTPUT__LEASE_MS: "100"
       FEEDNAV_ZENOH_PASSWORD: "change-me-feednav"
       FEEDNAV_CAPTURE__DIRECTORY: "/var/lib/feednav/captures"
       FEEDNAV_API_KEY: "${FEEDNAV_API_KEY:-}"

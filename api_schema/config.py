@@ -337,8 +337,9 @@ class ZenohOutput(Strict):
         10000,
         ge=100,
         le=600000,
-        description="Zenoh lease announced by this session: silent this long, it is gone and "
-        "its liveliness tokens with it (a pair's partition takeover; about 150 for 200 ms)",
+        description="Zenoh lease announced by this session, ms: silent this long, it is gone "
+        "and its liveliness tokens with it (a failover pair: 100, a hung or cut-off publisher "
+        "then loses its seat within about 0.1 s)",
     )
 
 

@@ -3,7 +3,7 @@
 A static plant; a Zenoh router (a real router session, in this process: it can be stopped
 and started again on its port); ``feednav gateway`` reading the plant; two fusion instances
 ``feednav run --via-gateway --role primary`` and ``--role standby`` (Zenoh clients of the
-router, lease 150 ms); an outside subscriber (a client of the router) that keeps every pose
+router, lease 100 ms); an outside subscriber (a client of the router) that keeps every pose
 with its receive time; and a watcher polling both instances' ``/health``.
 
 The tests run in order on one rig:
@@ -12,11 +12,15 @@ The tests run in order on one rig:
    so (their sensors lose the gateway, the bodies go ``invalid`` as soon as the IMU is gone:
    the IMU comes through the same gateway, so there is nothing to coast on and no
    ``ins_only`` phase), publish nothing wrong, and recover by themselves;
-2. ``kill -9`` the primary: the standby publishes; the subscriber's largest gap between poses
-   and the position step across the handover are measured (bounds: 200 ms, 1 mm);
-3. the old primary restarted: it waits as the standby, and no pose of it ever reaches the
-   subscriber; then it is stopped: nothing changes for the subscriber;
-4. the captures: the instance decoded the gateway's records, in order; its replay gives the
+2. ``kill -9`` the primary: the standby publishes; the subscriber's wait for it and the
+   position step across the handover are measured (bounds: 200 ms, 1 mm), and no pose is
+   lost (the new publisher puts at once the poses the old one did not);
+3. the old primary restarted: it waits as the standby, and no pose of it reaches the
+   subscriber;
+4. the publisher frozen (SIGSTOP: alive, silent, as behind a cut cable): its lease runs out,
+   the standby takes over; thawed, it finds the seat taken and never publishes beside it;
+5. the standby stopped: nothing changes for the subscriber;
+6. the captures: the instance decoded the gateway's records, in order; its replay gives the
    poses the subscriber got from it.
 
 Figures are printed (``-s``) and written to ``failover-figures.json`` in the test's tmp dir.
@@ -28,6 +32,7 @@ import itertools
 import json
 import math
 import random
+import signal
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -52,6 +57,7 @@ pytestmark = pytest.mark.slow
 
 HANDOVER_GAP_S = 0.2
 HANDOVER_STEP_M = 0.001
+COLD_STANDBY_STEP_M = 0.005
 LEASE_MS = 100
 RETRY = "{period_init_ms: 100, period_max_ms: 500, period_increase_factor: 2}"
 BODIES = ("cabin", "stewart")
@@ -413,14 +419,16 @@ def test_kill_9_primary_standby_takes_over(rig: Rig) -> None:
         assert fig[body]["modes"][1] in fl.VALID_MODES, fig
 
 
-def test_restarted_instance_waits_and_stopping_the_standby_changes_nothing(rig: Rig) -> None:
+def test_restarted_instance_waits_as_the_standby(rig: Rig) -> None:
     killed = rig.figures["killed"]
     ka = next(k for k in ("a", "b") if rig.cfgs[k].output.instance == killed)
     kb = "b" if ka == "a" else "a"
-    a, b = killed, rig.cfgs[kb].output.instance
+    b = rig.cfgs[kb].output.instance
     pa = instance(rig.cfgs[ka], rig.tmp / f"{ka}2", "primary" if ka == "a" else "standby")
     t0 = time.time()
     pa.start(60.0)
+    rig.inst[ka].stop()  # the killed one's log and HTTP client
+    rig.inst[ka] = pa
     wait_for(lambda: pa.health()["failover"].get("connected"), 10.0, 0.1, "restarted: connected")
     h0 = pa.health()
     time.sleep(SETTLE_S[h0["role"]] + 0.7)  # well past its settle time
@@ -429,17 +437,73 @@ def test_restarted_instance_waits_and_stopping_the_standby_changes_nothing(rig: 
     assert h["failover"]["publisher"]["instance"] == b
     for body in BODIES:
         got = {p.get("instance") for p in rig.sub.between(body, t0)}
-        assert got == {b}, got  # never two publishers: none of a's
-    # stop the standby (now the restarted primary): nothing changes for the subscriber
+        assert got == {b}, got  # never two publishers: none of the restarted one's
+
+
+def test_publisher_cut_off_loses_its_seat_and_stays_quiet_when_back(rig: Rig) -> None:
+    """SIGSTOP: the publisher alive but silent (a partition, a hung host): its lease runs out
+    at the router, the standby takes over; SIGCONT: it finds the seat taken and stands by."""
+    kb, ka = rig.active()
+    a, b = rig.cfgs[ka].output.instance, rig.cfgs[kb].output.instance
+    proc = rig.inst[kb].proc
+    assert proc is not None
+    t_stop = time.time()
+    proc.send_signal(signal.SIGSTOP)
+    try:
+        wait_for(lambda: a in rig.publisher(since=t_stop), 3.0, 0.02, "the standby publishes")
+        time.sleep(max(0.0, t_stop + 1.5 - time.time()))
+    finally:
+        t_cont = time.time()
+        proc.send_signal(signal.SIGCONT)
+    time.sleep(2.0)
+    fig: dict[str, Any] = {"stopped_s": round(t_cont - t_stop, 2)}
+    for body in BODIES:
+        poses = rig.sub.between(body, t_stop - 1.0)
+        names = [p.get("instance") for p in poses]
+        first = names.index(a)
+        # once the new publisher is on, nothing of the old one: not after SIGCONT either
+        assert set(names[first:]) == {a}, names
+        assert set(names[:first]) == {b}, names
+        fig[body] = {
+            "stopped_to_first_new_s": round(poses[first]["_rx"] - t_stop, 4),
+            "gap_t_s": round(poses[first]["t"] - poses[first - 1]["t"], 4),
+            "step_m": math.dist(
+                [poses[first]["position"][k] for k in "xyz"],
+                [poses[first - 1]["position"][k] for k in "xyz"],
+            ),
+        }
+    h = rig.inst[kb].health()
+    assert not h["publishing"] and h["failover"]["state"] == "standby", h["failover"]
+    assert h["failover"]["publisher"]["instance"] == a
+    fig["returned_failover"] = h["failover"]
+    rig.figures["sigstop"] = fig
+    rig.save()
+    for body in BODIES:
+        assert fig[body]["stopped_to_first_new_s"] <= LEASE_MS / 1000 + HANDOVER_GAP_S, fig
+        # the new publisher here was restarted a few seconds ago: its filter started later
+        # than the old one's and agrees with it to a few mm, not to the µm of two instances
+        # that started together (reported; docs/operations.md)
+        assert fig[body]["step_m"] <= COLD_STANDBY_STEP_M, fig
+
+
+def test_stopping_the_standby_changes_nothing(rig: Rig) -> None:
+    kp, ks = rig.active()
+    pub = rig.cfgs[kp].output.instance
     t1 = time.time()
-    assert pa.stop() == 0
+    assert rig.inst[ks].stop() == 0
     time.sleep(1.0)
+    gaps = {}
     for body in BODIES:
         poses = rig.sub.between(body, t1 - 0.5)
-        assert {p.get("instance") for p in poses} == {b}
+        assert {p.get("instance") for p in poses} == {pub}
         rx = [p["_rx"] for p in poses]
-        assert max(y - x for x, y in itertools.pairwise(rx)) <= 0.1
-    assert a not in rig.publisher()
+        gaps[body] = round(max(y - x for x, y in itertools.pairwise(rx)), 4)
+        ts = [p["t"] for p in poses]
+        assert max(y - x for x, y in itertools.pairwise(ts)) <= 0.05  # none missing
+    rig.figures["standby_stopped_max_gap_rx_s"] = gaps
+    rig.save()
+    h = rig.inst[kp].health()
+    assert h["publishing"] and h["failover"]["publisher"]["instance"] == pub
 
 
 def test_captures_hold_the_gateways_records_and_replay_to_the_live_poses(rig: Rig) -> None:
