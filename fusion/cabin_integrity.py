@@ -12,9 +12,10 @@ Three tests, each on a window of epochs:
   square: a mean past ``gm_chi2`` (27, the chi-square(3) point at 1e-5, about three sigma
   per axis) names the antenna with the bias it holds. The antenna is excluded, its states go
   back to their prior, and after the hold the gate, no longer fooled, judges its fixes.
-* **The IMU's biases**: an estimate past ``bias_sigmas`` (4) of its data sheet (turn-on
-  and instability together), which a mounting error of the IMU shows as (the antennas give
-  the cabin's tilt, gravity the IMU's: they differ by the mounting error, about bias / g).
+* **The IMU's biases** (``check_bias``): the accelerometer bias estimate against the spread
+  the filter's own model allows it (sqrt(prior - posterior variance)), which a mounting
+  error of the IMU breaks (the antennas give the cabin's tilt, gravity the IMU's: they
+  differ by the mounting error); the pitch and roll sigmas then carry the disagreement.
 * **The filter as a whole**: the mean NIS per degree of freedom of the accepted antennas
   over ``CabinNavigatorConfig.nees_window`` epochs. Past ``inflate_nis`` the published
   sigmas are multiplied by the square root of that mean (a filter the innovations contradict
@@ -47,12 +48,16 @@ class CabinIntegrity:
     gm_chi2: float = 27.0
     inflate_nis: float = 1.5
     hold_s: float = 60.0
-    bias_sigmas: float = 4.0
+    bias_sigmas: float = 5.0
     sources: SourceIntegrity = field(default_factory=lambda: SourceIntegrity(window=200))
     _q: dict[str, deque[float]] = field(default_factory=dict)
     _bias: dict[str, tuple[float, float, float]] = field(default_factory=dict)
     _scale: float = 1.0
     _nis_mean: float | None = None
+    _tilt: float = 0.0
+    _accel_bias: Array = field(default_factory=lambda: np.zeros(3))
+    _bias_sigma0: float = 0.0
+    _bias_t: float | None = None
 
     def __post_init__(self) -> None:
         self.sources.hold_s = self.hold_s
@@ -116,30 +121,46 @@ class CabinIntegrity:
             )
         return tuple(out)
 
-    def imu_problems(
-        self, accel_bias: Array, sigma_accel: float, gyro_bias: Array, sigma_gyro: float
-    ) -> tuple[str, ...]:
-        """The IMU's bias estimates against ``bias_sigmas`` times their specification: an
-        accelerometer bias far past its data sheet is what a mounting error (the antennas'
-        attitude against gravity: about bias / g rad) or a failing unit looks like."""
-        k = self.bias_sigmas
-        out: list[str] = []
-        if np.any(np.abs(accel_bias) > k * sigma_accel):
-            ug = accel_bias / 9.80665e-6
-            tilt = math.degrees(float(np.hypot(accel_bias[0], accel_bias[1])) / 9.80665)
-            out.append(
-                f"cabin IMU: accelerometer bias estimate ({ug[0]:+.0f}, {ug[1]:+.0f}, "
-                f"{ug[2]:+.0f}) ug, past {k:.0f} sigma of its specification "
-                f"({sigma_accel / 9.80665e-6:.0f} ug): its mounting (rotation_deg) may be "
-                f"about {tilt:.3f} deg off, or the unit out of specification"
-            )
-        if np.any(np.abs(gyro_bias) > k * sigma_gyro):
-            dh = np.degrees(gyro_bias) * 3600.0
-            out.append(
-                f"cabin IMU: gyro bias estimate ({dh[0]:+.4f}, {dh[1]:+.4f}, {dh[2]:+.4f}) "
-                f"deg/h, past {k:.0f} sigma of its specification"
-            )
-        return tuple(out)
+    def check_bias(
+        self, accel_bias: Array, var_post: Array, sigma0: float, mat_nb: Array, t: float
+    ) -> None:
+        """Test the accelerometer bias estimate against what the filter's own model allows
+        it to be: E[b_hat^2] = sigma0^2 - P on each axis (the prior less what is left), so a
+        consistent estimate stays within a few sqrt(sigma0^2 - P). Past ``bias_sigmas`` of
+        that, and past 1.5 sigma0 in size, the antennas' tilt and gravity's disagree by more
+        than the IMU may: a mounting error (about |b_hat horizontal| / g) or a failing unit.
+        The published pitch and roll sigmas then carry three times that disagreement (the
+        share of it the states did not take up is not observable) until it has been gone
+        for ``hold_s``."""
+        spread = np.sqrt(np.maximum(sigma0 * sigma0 - var_post, (0.05 * sigma0) ** 2))
+        z = np.abs(accel_bias) / spread
+        bad = bool(np.any((z > self.bias_sigmas) & (np.abs(accel_bias) > 1.5 * sigma0)))
+        if bad:
+            b_n = mat_nb @ accel_bias
+            self._tilt = math.hypot(float(b_n[0]), float(b_n[1])) / 9.80665
+            self._accel_bias = accel_bias.copy()
+            self._bias_sigma0 = sigma0
+            self._bias_t = t
+        elif self._bias_t is not None and t - self._bias_t > self.hold_s:
+            self._tilt, self._bias_t = 0.0, None
+
+    @property
+    def tilt_floor_rad(self) -> float:
+        """The pitch and roll sigma floor while the IMU's bias test has a finding (0: none)."""
+        return 3.0 * self._tilt
+
+    def imu_problems(self) -> tuple[str, ...]:
+        if self._bias_t is None:
+            return ()
+        ug = self._accel_bias / 9.80665e-6
+        return (
+            f"cabin IMU: accelerometer bias estimate ({ug[0]:+.0f}, {ug[1]:+.0f}, "
+            f"{ug[2]:+.0f}) ug, past {self.bias_sigmas:.0f} sigma of what the filter allows "
+            f"it (data sheet {self._bias_sigma0 / 9.80665e-6:.0f} ug): the antennas' tilt and "
+            f"gravity's differ by at least {math.degrees(self._tilt):.3f} deg, its mounting "
+            "(rotation_deg) may be off or the unit out of specification; pitch and roll "
+            "sigmas widened",
+        )
 
     def detail(self) -> dict[str, str]:
         out = {

@@ -116,6 +116,8 @@ class CabinNavigator:
         # antennas a start from the baselines left out, held out until this time; then
         # gated like the others (the first updates after a start gate nothing: P is wide)
         self._held_out: dict[str, float] = {}
+        sp = cfg.imu_spec
+        self._bias_sigma0 = math.hypot(sp.accel_bias_init, sp.accel_bias_sigma)
         self._integrity = CabinIntegrity(gm_window=max(20, round(10.0 * cfg.gnss_rate_hz)))
         self._align_buf: list[ImuSample] = []
         self._recent: deque[ImuSample] = deque(
@@ -385,6 +387,8 @@ class CabinNavigator:
             if n in self._levers_i and n in r.accepted:
                 self._nis.append(v / 3.0)
         integ.add_nis(r.nis, [n for n in ep if n in self._levers_i], t)
+        if r.applied and self._aligned_t is not None:
+            integ.check_bias(f.accel_bias, np.diag(f.P)[12:15], self._bias_sigma0, f.mat_nb, t)
         if gm and r.applied:
             x = f.aug_x
             est = {n: x[j - N_STATES : j - N_STATES + 3] for n, (j, _) in gm.items()}
@@ -437,6 +441,9 @@ class CabinNavigator:
         self._sig_pos = (float(sp[0]), float(sp[1]), float(sp[2]))
         mat_nc = f.mat_nb @ self._mat_ic
         sy = k * np.sqrt(np.square(sigma_ypr(f.P[0:3, 0:3], mat_nc)) + fa**2) / DEG
+        tilt = self._integrity.tilt_floor_rad / DEG
+        if tilt > 0.0:  # gravity and the antennas disagree on the tilt (see cabin_integrity)
+            sy[1], sy[2] = math.hypot(sy[1], tilt), math.hypot(sy[2], tilt)
         self._sig_att_deg = (float(sy[0]), float(sy[1]), float(sy[2]))
         self._p_version = f.p_version
 
@@ -576,13 +583,7 @@ class CabinNavigator:
         ) + self._integrity.problems(t)
         detail.update(self._integrity.detail())
         if f is not None and self._aligned_t is not None:
-            sp = f.spec
-            problems += self._integrity.imu_problems(
-                f.accel_bias,
-                math.hypot(sp.accel_bias_init, sp.accel_bias_sigma),
-                f.gyro_bias,
-                math.hypot(sp.gyro_bias_init, sp.gyro_bias_sigma),
-            )
+            problems += self._integrity.imu_problems()
             ug = f.accel_bias / 9.80665e-6
             detail["accel_bias_ug"] = f"{ug[0]:+.0f},{ug[1]:+.0f},{ug[2]:+.0f}"
         return NavStatus(

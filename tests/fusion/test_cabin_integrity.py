@@ -72,3 +72,20 @@ def test_an_inconsistent_filter_gets_wider_sigmas_and_a_problem() -> None:
     w.extend([4.0] * 50)
     assert math.isclose(ci.whole(w), 2.0)
     assert any("4.0 times their expected variance" in p for p in ci.problems(0.0))
+
+
+def test_a_bias_estimate_the_model_does_not_allow_widens_the_tilt_sigmas() -> None:
+    ci = CabinIntegrity()
+    s0 = 141e-6 * 9.80665
+    eye = np.eye(3)
+    # an estimate inside what the filter learnt (prior 141 ug, posterior 120 ug): nothing
+    ci.check_bias(np.array([1.5 * s0, 0.0, 0.0]), np.full(3, (0.85 * s0) ** 2), s0, eye, 1.0)
+    assert ci.tilt_floor_rad == 0.0 and ci.imu_problems() == ()
+    # 600 ug where it could learn only about 74 ug of spread: a mounting error
+    b = np.array([0.0, -600e-6 * 9.80665, 0.0])
+    ci.check_bias(b, np.full(3, (0.85 * s0) ** 2), s0, eye, 2.0)
+    assert math.isclose(ci.tilt_floor_rad, 3.0 * 600e-6, rel_tol=1e-3)
+    (p,) = ci.imu_problems()
+    assert p.startswith("cabin IMU: accelerometer bias estimate (+0, -600, +0) ug")
+    ci.check_bias(np.zeros(3), np.full(3, (0.85 * s0) ** 2), s0, eye, 2.0 + ci.hold_s + 1.0)
+    assert ci.tilt_floor_rad == 0.0 and ci.imu_problems() == ()
