@@ -60,7 +60,7 @@ __all__ = ["Service", "install_stop_signals"]
 log = logging.getLogger("feednav.service")
 
 LIVE_SECTIONS = ("filter", "geometry")
-CATCH_UP_S = 0.5  # a takeover publishes the poses of this last while it waited, if unseen
+CATCH_UP_S = 2.0  # a takeover publishes the poses of this last while it waited, if unseen
 
 
 class RateMeter:
@@ -132,6 +132,7 @@ class Service:
         # a pair's instance: its last poses, published or not (a takeover's catch-up)
         self.recent_poses: dict[str, deque[tuple[float, bytes]]] = {}
         self.takeover_catch_up: dict[str, int] = {}
+        self.pose_floor_t: dict[str, float] = {}
         self.meters: dict[str, RateMeter] = {}
         self.started_at = time.time()
         self._ready = False
@@ -269,9 +270,22 @@ class Service:
             todo = [(t, b) for t, b in recent if seen is None or t > seen]
             if seen is None:
                 todo = todo[-1:]
+            else:
+                # and never back in time on the pose key: while this instance is behind the
+                # previous publisher, its older poses are not put
+                self.pose_floor_t[body] = seen
             for _, payload in todo:
                 self.bus.publish_pose(body, payload)
             self.takeover_catch_up[body] = len(todo)
+
+    def _publish(self, body: str, t: float, payload: bytes) -> None:
+        floor = self.pose_floor_t.get(body)
+        if floor is not None:
+            if t <= floor:
+                self.bus.remember_pose(body, payload)  # (queries, REST) but not put
+                return
+            del self.pose_floor_t[body]
+        self.bus.publish_pose(body, payload)
 
     def _ppm_for_instrument(self) -> float | None:
         if self._last_weather is None:
@@ -292,7 +306,7 @@ class Service:
                 n = max(1, int(CATCH_UP_S * self.running.output.pose_rate_hz))
                 recent = self.recent_poses[e.body] = deque(maxlen=n)
             recent.append((float(e.t), payload))
-        self.bus.publish_pose(e.body, payload)
+        self._publish(e.body, float(e.t), payload)
         age = self.pose_age.get(e.body)
         if age is not None:
             # host time at publication less the pose's time: IMU smoothing + queue + fusion
@@ -314,7 +328,7 @@ class Service:
                     continue
                 p = {**last, "mode": Mode.INVALID.value}
                 self.last_pose[body] = p
-                self.bus.publish_pose(body, pose_json(p))
+                self._publish(body, float(p["t"]), pose_json(p))
                 self.watchdog_publications += 1
 
     async def _health_loop(self) -> None:

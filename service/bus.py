@@ -421,6 +421,10 @@ class ZenohBus:
             except Exception as err:  # the querier may be gone
                 self.last_error = f"reply: {err}"
 
+    def remember_pose(self, body: str, payload: bytes) -> None:
+        """The last pose of ``body`` for queries, not put."""
+        self._last[body] = payload
+
     def publish_pose(self, body: str, payload: bytes) -> None:
         self._last[body] = payload
         pub = self._publishers.get(body)

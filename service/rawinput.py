@@ -6,7 +6,9 @@ A chunk that arrives in order is passed on at once; one that arrives after a gap
 until the missing ones arrive, for at most ``hold_s``; those still missing then are counted
 ``lost`` and the held ones passed on. A chunk that arrives after its place was given up is
 passed on at once (counted ``late``): the decoders cope with the odd late frame, and no
-sensor byte is thrown away. ``RawInput`` is one ``zenoh:`` sensor's account for ``/health``.
+sensor byte is thrown away. The first chunks of a gateway newly seen are held ``hold_s`` too,
+so that the order starts from the smallest one that came (not from whichever came first).
+``RawInput`` is one ``zenoh:`` sensor's account for ``/health``.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from dataclasses import dataclass, field
 from api_schema.raw import RawChunk
 
 RawSink = Callable[[str, RawChunk, float], None]  # (stream, chunk, local receive time)
-HOLD_S = 0.02
+HOLD_S = 0.05
 _M = 0xFFFFFFFF
 _KEEP_GATEWAYS = 8
 
@@ -32,6 +34,7 @@ class _Gateway:
     expect: int
     held: dict[int, tuple[str, RawChunk, float]] = field(default_factory=dict)
     since: float | None = None  # when the current gap began to hold chunks
+    starting: bool = False  # newly seen: everything held until hold_s has passed
 
 
 class Resequencer:
@@ -56,7 +59,14 @@ class Resequencer:
             if len(self._gw) >= _KEEP_GATEWAYS:
                 oldest = next(iter(self._gw))
                 self._flush(self._gw.pop(oldest))
-            g = self._gw[c.gateway] = _Gateway(c.order)
+            # a new gateway: hold what comes for hold_s, then start from the smallest order
+            g = self._gw[c.gateway] = _Gateway(c.order, starting=True, since=now)
+        if g.starting:
+            if _after(g.expect, c.order):
+                g.expect = c.order
+            g.held[c.order] = (stream, c, now)
+            self.held += 1
+            return
         if c.order == g.expect:
             g.expect = (g.expect + 1) & _M
             self.sink(stream, c, now)
@@ -94,6 +104,9 @@ class Resequencer:
     def expire(self, now: float) -> None:
         """Give up the gaps held for ``hold_s``: count them lost, pass the held chunks on."""
         for g in self._gw.values():
+            if g.starting and g.since is not None and now - g.since >= self.hold_s:
+                g.starting = False
+                self._release(g)
             while g.since is not None and now - g.since >= self.hold_s and g.held:
                 nxt = min(g.held, key=lambda k: (k - g.expect) & _M)
                 self.lost += (nxt - g.expect) & _M

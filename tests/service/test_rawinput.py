@@ -26,19 +26,40 @@ def chunk(order: int, gateway: int = 1, data: bytes = b"") -> RawChunk:
     return RawChunk(100.0 + order, "rx", order, data or str(order).encode(), gateway, order)
 
 
+def started(out: list[int], first: int, hold_s: float = 0.02) -> Resequencer:
+    """A resequencer past the start-up hold of gateway 1, whose first chunk was ``first``."""
+    rs = Resequencer(lambda s, c, t: out.append(c.order), hold_s=hold_s)
+    rs.feed("s", chunk(first), -1.0)
+    rs.expire(-1.0 + hold_s)
+    assert out == [first]
+    return rs
+
+
+def test_resequencer_starts_from_the_smallest_order_that_came() -> None:
+    out: list[int] = []
+    rs = Resequencer(lambda s, c, t: out.append(c.order), hold_s=0.05)
+    for k, now in ((41, 0.0), (39, 0.01), (40, 0.02), (43, 0.03)):
+        rs.feed("s", chunk(k), now)
+    assert out == [] and rs.deadline() == 0.05
+    rs.expire(0.05)
+    # 42 never came: given up once 43 has waited hold_s
+    assert out == [39, 40, 41]
+    rs.expire(0.08)
+    assert out == [39, 40, 41, 43] and rs.lost == 1
+
+
 def test_resequencer_restores_the_gateway_order() -> None:
     out: list[int] = []
-    rs = Resequencer(lambda s, c, t: out.append(c.order), hold_s=0.02)
+    rs = started(out, 9)
     for k, now in ((10, 0.0), (12, 0.001), (11, 0.002), (13, 0.003), (15, 0.004), (14, 0.005)):
         rs.feed("s", chunk(k), now)
-    assert out == [10, 11, 12, 13, 14, 15]
-    assert rs.deadline() is None and rs.held == 2 and rs.lost == 0
+    assert out == [9, 10, 11, 12, 13, 14, 15]
+    assert rs.deadline() is None and rs.lost == 0
 
 
 def test_resequencer_gives_a_lost_chunk_up_after_hold_s() -> None:
     out: list[int] = []
-    rs = Resequencer(lambda s, c, t: out.append(c.order), hold_s=0.02)
-    rs.feed("s", chunk(0), 0.0)
+    rs = started(out, 0)
     rs.feed("s", chunk(2), 0.001)
     rs.feed("s", chunk(3), 0.002)
     assert out == [0]
@@ -54,17 +75,21 @@ def test_resequencer_gives_a_lost_chunk_up_after_hold_s() -> None:
 
 def test_resequencer_keeps_gateways_apart_and_passes_others_through() -> None:
     out: list[tuple[int, int]] = []
-    rs = Resequencer(lambda s, c, t: out.append((c.gateway, c.order)))
+    rs = Resequencer(lambda s, c, t: out.append((c.gateway, c.order)), hold_s=0.02)
     rs.feed("s", chunk(5, gateway=1), 0.0)
-    rs.feed("s", chunk(0, gateway=2), 0.0)  # a restarted gateway: its own counter
-    rs.feed("s", chunk(6, gateway=1), 0.0)
-    rs.feed("s", RawChunk(1.0, "rx", -1, b"x"), 0.0)  # not a gateway's
-    assert out == [(1, 5), (2, 0), (1, 6), (-1, 0)]
-    wrap = Resequencer(lambda s, c, t: out.append((c.gateway, c.order)))
-    out.clear()
-    for k in (0xFFFFFFFE, 0, 0xFFFFFFFF, 1):
-        wrap.feed("s", chunk(k), 0.0)
-    assert [o for _, o in out] == [0xFFFFFFFE, 0xFFFFFFFF, 0, 1]
+    rs.feed("s", chunk(0, gateway=2), 0.01)  # a restarted gateway: its own counter
+    rs.feed("s", RawChunk(1.0, "rx", -1, b"x"), 0.01)  # not a gateway's: at once
+    assert out == [(-1, 0)]
+    rs.expire(0.02)
+    assert out == [(-1, 0), (1, 5)]
+    rs.feed("s", chunk(6, gateway=1), 0.025)
+    rs.expire(0.031)
+    assert out == [(-1, 0), (1, 5), (1, 6), (2, 0)]
+    wrap: list[int] = []
+    rw = started(wrap, 0xFFFFFFFE)
+    for k in (0, 0xFFFFFFFF, 1):
+        rw.feed("s", chunk(k), 0.0)
+    assert wrap == [0xFFFFFFFE, 0xFFFFFFFF, 0, 1]
 
 
 def test_raw_input_counts_lost_chunks_and_gateway_restarts() -> None:
