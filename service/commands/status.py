@@ -68,6 +68,15 @@ def describe(h: Health, ready: bool) -> list[str]:
     lines = [
         f"{h.instance}: {'READY' if ready else 'NOT READY'}, up {_duration(h.uptime_s)}",
     ]
+    if h.role in ("primary", "standby"):
+        pub = h.failover.get("publisher")
+        who = pub.get("instance") if isinstance(pub, dict) else None
+        lines[0] += (
+            f"; {h.role}, {'PUBLISHING' if h.publishing else 'standing by'}"
+            f" (publisher {who or 'none seen'})"
+        )
+    elif h.role == "gateway":
+        lines[0] += "; gateway"
     for n in h.navigators:
         since = _duration(h.t - n.mode_since) if n.mode_since is not None else "?"
         sources = ",".join(n.sources) or "none"

@@ -130,3 +130,23 @@ def test_metrics_say_whether_the_instance_publishes() -> None:
     text = Metrics(lambda: h, FusionStats).render()[0].decode()
     assert "feednav_publishing 0.0" in text
     assert "feednav_failover_takeovers_total 2.0" in text
+
+
+def test_status_says_the_role_and_who_publishes() -> None:
+    from api_schema.health import Health
+    from service.commands.status import describe
+
+    h = Health(
+        t=10.0,
+        instance="fn-b",
+        ready=True,
+        uptime_s=3.0,
+        role="standby",
+        publishing=False,
+        failover={"state": "standby", "publisher": {"instance": "fn-a", "term": 1}},
+        navigators=[],
+        sensors=[],
+    )
+    assert describe(h, True)[0].endswith("; standby, standing by (publisher fn-a)")
+    single = h.model_copy(update={"role": "single", "publishing": True})
+    assert "publisher" not in describe(single, True)[0]
