@@ -21,7 +21,7 @@ The tests run in order on one rig:
    the standby takes over; thawed, it finds the seat taken and never publishes beside it;
 5. the standby stopped: nothing changes for the subscriber;
 6. the captures: the instance decoded the gateway's records, in order; its replay gives the
-   poses the subscriber got from it.
+   poses the subscriber got from it, and the gateway's capture replays to the same poses.
 
 Figures are printed (``-s``) and written to ``failover-figures.json`` in the test's tmp dir.
 """
@@ -58,7 +58,6 @@ pytestmark = pytest.mark.slow
 
 HANDOVER_GAP_S = 0.2
 HANDOVER_STEP_M = 0.001
-COLD_STANDBY_STEP_M = 0.005
 LEASE_MS = 100
 RETRY = "{period_init_ms: 100, period_max_ms: 500, period_increase_factor: 2}"
 BODIES = ("cabin", "stewart")
@@ -494,8 +493,9 @@ def test_publisher_cut_off_loses_its_seat_and_stays_quiet_when_back(rig: Rig) ->
         assert fig[body]["stopped_to_first_new_s"] <= LEASE_MS / 1000 + HANDOVER_GAP_S, fig
         # the new publisher here was restarted a few seconds ago: its filter started later
         # than the old one's and agrees with it to a few mm, not to the µm of two instances
-        # that started together (reported; docs/operations.md)
-        assert fig[body]["step_m"] <= COLD_STANDBY_STEP_M, fig
+        # that started together (reported; docs/operations.md): held to twice the body's
+        # accuracy requirement
+        assert fig[body]["step_m"] <= 2 * fl.ACCURACY_M[body], fig
 
 
 def test_stopping_the_standby_changes_nothing(rig: Rig) -> None:
@@ -552,3 +552,12 @@ def test_captures_hold_the_gateways_records_and_replay_to_the_live_poses(rig: Ri
         q = live[round(p["t"], 6)]
         assert all(abs(p["position"][k] - q["position"][k]) < 1e-9 for k in "xyz")
         assert p["mode"] == q["mode"]
+    # and the gateway's capture (the same records, under its own header: udp/tcp transports)
+    # replays to the very same poses
+    gw_head = rig.tmp / "gw-head.jsonl"
+    with gw_caps[0].open("rb") as f, gw_head.open("wb") as g:
+        for _ in range(n + 1):
+            g.write(f.readline())
+    assert replay_capture(gw_head, rig.tmp / "replay-gw").records == n
+    gw_published = (rig.tmp / "replay-gw" / "published.jsonl").read_bytes()
+    assert gw_published == (out / "published.jsonl").read_bytes() and gw_published
