@@ -90,6 +90,11 @@ class LineFramer:
             return line[s:]
         return line
 
+    def idle(self) -> bool:
+        """No partial line is buffered and none is being discarded: a chunk that is one
+        whole line is that line (``feed``'s first path)."""
+        return not self._buf and not self._discarding
+
     def pending(self) -> int:
         """Return the number of buffered bytes not yet part of a line."""
         return len(self._buf)

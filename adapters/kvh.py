@@ -24,7 +24,11 @@ import math
 import struct
 import zlib
 from collections import deque
+from collections.abc import Sequence
 
+import numpy as np
+
+from adapters.columns import ColumnBuilder
 from adapters.stats import DecoderStats
 from fusion.types import ImuSample, Vec3
 
@@ -40,6 +44,22 @@ G0 = 9.80665
 _BODY = struct.Struct(">4s6fBBh")
 _UNPACK = _BODY.unpack_from
 _CRC = struct.Struct(">I")
+# the frame as a numpy record, for a block of frames read at once (feed_block)
+_FRAME_DTYPE = np.dtype(
+    [
+        ("head", ">u4"),
+        ("v", ">f4", (6,)),
+        ("status", "u1"),
+        ("seq", "u1"),
+        ("temp", ">i2"),
+        ("crc", ">u4"),
+    ]
+)
+assert _FRAME_DTYPE.itemsize == 36
+_HEADER_U32 = int.from_bytes(HEADER, "big")
+# blocks shorter than this go record by record (numpy's fixed cost per call)
+MIN_BLOCK = 8
+_IMU_SAMPLES = ColumnBuilder(ImuSample)
 
 
 def _make_crc_table() -> list[int]:
@@ -364,6 +384,159 @@ class KvhDecoder:
                 out += self._q
                 self._q = []
         del buf[:pos]
+        return out
+
+    def feed_block(self, datas: Sequence[bytes], t_rxs: Sequence[float]) -> list[list[ImuSample]]:
+        """``[self.feed(d, t) for d, t in zip(datas, t_rxs)]``, a block's frames read at once.
+
+        When every chunk is one 36-byte frame (a capture of datagrams), the block is read
+        column-wise: ``numpy.frombuffer`` on the joined bytes gives the headers, values,
+        status and sequence numbers; the range, finiteness and status checks are array
+        operations; the CRCs are checked on one bit-reversed copy of the block; the samples
+        of the frames that follow their predecessor (the usual case) are built together
+        (:class:`adapters.columns.ColumnBuilder`). What only the sequence, the token bucket
+        and the clock decide stays frame by frame, and any other frame (a gap, a hold, a
+        value refused, a broken frame, a partial one in the buffer) goes through
+        :meth:`feed` in its turn, so the result, the counters and the state after it are
+        what one call per chunk gives.
+        """
+        n = len(datas)
+        joined = b"".join(datas)
+        if n < MIN_BLOCK or len(joined) != FRAME_LEN * n:
+            return [self.feed(d, t) for d, t in zip(datas, t_rxs, strict=True)]
+        if len(t_rxs) != n:
+            raise ValueError("feed_block: one receive time per chunk")
+        a = np.frombuffer(joined, _FRAME_DTYPE)
+        v = a["v"].astype(np.float64)
+        # _decode's checks of the values, in arrays: finite, in range, all valid
+        clean = (
+            np.isfinite(v).all(axis=1)
+            & (np.abs(v[:, :3]) <= self.max_dtheta).all(axis=1)
+            & (np.abs(v[:, 3:]) <= self.max_dvel).all(axis=1)
+            & ((a["status"] & STATUS_ALL_VALID) == STATUS_ALL_VALID)
+        ).tolist()
+        mv = memoryview(joined.translate(_BITREV))  # for _crc_ok on each frame in place
+        zcrc = _zcrc
+        good = [
+            h and zcrc(mv[k : k + FRAME_LEN]) == 0xFFFFFFFF
+            for h, k in zip(
+                (a["head"] == _HEADER_U32).tolist(),
+                range(0, FRAME_LEN * n, FRAME_LEN),
+                strict=True,
+            )
+        ]
+        seqs = a["seq"].tolist()
+        cols = v.T.tolist()
+        dth = list(zip(cols[0], cols[1], cols[2], strict=True))
+        dvel = list(zip(cols[3], cols[4], cols[5], strict=True))
+
+        out: list[list[ImuSample]] = [[] for _ in range(n)]
+        stats = self.stats
+        clock = self.clock
+        date = clock.date
+        rate = self.rate_hz
+        mrf = self.max_rate_factor
+        # the state the usual case reads and writes, kept in locals between the frames that
+        # go through feed (written back before, read again after)
+        last_seq, last_rx, count = self._last_seq, self._last_rx, self._n
+        tokens, tokens_t = self._tokens, self._tokens_t
+        pend_i: list[int] = []  # frames of the usual case, their samples not built yet
+        pend_t: list[float] = []
+        pend_seq: list[int] = []
+        fast_since = 0  # frames of the usual case since the state was last written back
+
+        def build() -> None:
+            k = len(pend_i)
+            objs = _IMU_SAMPLES.build(
+                k,
+                t=pend_t,
+                dt=self.dt,
+                dtheta=[dth[i] for i in pend_i],
+                dvel=[dvel[i] for i in pend_i],
+                seq=pend_seq,
+                valid=True,
+                gap=0,
+                sensor=self.sensor,
+                bridged=False,
+            )
+            for i, s in zip(pend_i, objs, strict=True):
+                out[i] = [s]
+            self._prev = objs[-1]
+            stats.frames += k
+            stats.last_t = pend_t[-1]
+            pend_i.clear()
+            pend_t.clear()
+            pend_seq.clear()
+
+        for i in range(n):
+            t_rx = t_rxs[i]
+            if (
+                good[i]
+                and clean[i]
+                and last_seq is not None
+                and last_rx is not None
+                and not self._buf
+                and not self._held
+                and (seqs[i] - last_seq) % SEQ_MOD == 1
+                and (t_rx - last_rx) * rate <= _LONG_SILENCE
+            ):
+                # the usual case: the next frame, its values good (feed's whole-frame path,
+                # _decode with steps == 1, no hold)
+                if mrf is not None:
+                    if tokens_t is None:
+                        new_tokens, new_t = tokens, t_rx
+                    elif t_rx > tokens_t:
+                        refill = (t_rx - tokens_t) * rate * mrf  # as _decode rounds it
+                        new_tokens = tokens + refill
+                        cap = self._bucket_cap
+                        if refill > cap:
+                            cap = refill if refill < self._stall_cap else self._stall_cap
+                        elif refill < 0.5 * mrf and tokens > cap:
+                            cap = tokens
+                        new_tokens = new_tokens if new_tokens < cap else cap
+                        new_t = t_rx
+                    else:
+                        new_tokens, new_t = tokens, tokens_t
+                    if new_tokens >= 1.0:
+                        tokens, tokens_t = new_tokens - 1.0, new_t
+                        fast = True
+                    else:
+                        fast = False  # over rate: feed counts it
+                else:
+                    fast = True
+                if fast:
+                    seq = seqs[i]
+                    last_seq = seq
+                    last_rx = t_rx
+                    count += 1
+                    resets = clock.resets
+                    t = date(count, t_rx)
+                    if clock.resets != resets:
+                        stats.flag("clock_reset")
+                    pend_i.append(i)
+                    pend_t.append(t)
+                    pend_seq.append(seq)
+                    fast_since += 1
+                    continue
+            # any other frame: through feed, with the state written back first
+            if fast_since:
+                stats.bytes += FRAME_LEN * fast_since
+                self._in_junk = False
+                fast_since = 0
+            self._last_seq, self._last_rx, self._n = last_seq, last_rx, count
+            self._tokens, self._tokens_t = tokens, tokens_t
+            if pend_i:
+                build()
+            out[i] = self.feed(datas[i], t_rx)
+            last_seq, last_rx, count = self._last_seq, self._last_rx, self._n
+            tokens, tokens_t = self._tokens, self._tokens_t
+        if fast_since:
+            stats.bytes += FRAME_LEN * fast_since
+            self._in_junk = False
+        self._last_seq, self._last_rx, self._n = last_seq, last_rx, count
+        self._tokens, self._tokens_t = tokens, tokens_t
+        if pend_i:
+            build()
         return out
 
     def _decode(self, frame: bytes, t_rx: float) -> ImuSample | None:

@@ -20,6 +20,7 @@ from __future__ import annotations
 import datetime as _dt
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -31,6 +32,7 @@ from adapters.nmea_fields import (
     Sentence,
     check_frame,
     checksum,
+    parse_block,
     parse_fast,
     parse_line,
     parse_pynmeagps,
@@ -60,6 +62,8 @@ __all__ = [
 ]
 
 MAX_SENTENCE = 512
+# blocks shorter than this go record by record (the table's fixed cost per block)
+MIN_BLOCK = 8
 # NMEA 0183 talkers of GNSS receivers (GPS, GLONASS, Galileo, BeiDou both ways, QZSS,
 # NavIC, combined); the epoch decoder refuses fixes from any other talker.
 GNSS_TALKERS = frozenset({"GP", "GL", "GA", "GB", "BD", "GQ", "GI", "GN"})
@@ -418,6 +422,42 @@ class NmeaDecoder:
                 continue
             stats.frames += 1
             self._add(s, t_rx, out)
+        return out
+
+    def feed_block(self, datas: Sequence[bytes], t_rxs: Sequence[float]) -> list[list[GnssFix]]:
+        """``[self.feed(d, t) for d, t in zip(datas, t_rxs)]``, the sentences read by table.
+
+        A chunk that is one whole ``\r\n``-terminated sentence (a datagram, as captured)
+        while the framer holds nothing is read with the block's others by
+        :func:`adapters.nmea_fields.parse_block`; the epochs are assembled from those
+        sentences in the chunks' order as ``feed`` does. Any other chunk, and a sentence
+        the table leaves out, goes through ``feed`` in its turn.
+        """
+        n = len(datas)
+        if n < MIN_BLOCK or not self.fast or len(t_rxs) != n:
+            return [self.feed(d, t) for d, t in zip(datas, t_rxs, strict=True)]
+        max_len = self.framer.max_len
+        lines = [
+            d[:-2] if d.endswith(b"\r\n") and d.find(b"\n") == len(d) - 1 else b"" for d in datas
+        ]
+        sentences = parse_block(lines)
+        framer = self.framer
+        stats = self.stats
+        out: list[list[GnssFix]] = []
+        idle = framer.idle()  # (only feed changes it)
+        for d, t_rx, line, s in zip(datas, t_rxs, lines, sentences, strict=True):
+            if s is None or len(line) > max_len or not idle:
+                out.append(self.feed(d, t_rx))
+                idle = framer.idle()
+                continue
+            stats.bytes += len(d)
+            fixes: list[GnssFix] = []
+            if s.talker not in GNSS_TALKERS:
+                stats.drop("talker")
+            else:
+                stats.frames += 1
+                self._add(s, t_rx, fixes)
+            out.append(fixes)
         return out
 
     def flush(self) -> list[GnssFix]:

@@ -10,10 +10,11 @@ Run: .venv/bin/python bench/bench_replay.py [--scenario paper] [--seed 0] [--wor
    BLAS threads 1), three times: the whole layout, the cabin alone (its IMU and antennas),
    the Stewart platform alone (its IMU, total stations, weather, encoders; without the
    cabin's estimates its chain has no cabin pose), and a baseline in the same run: reading
-   and decoding every record with no navigator ("decode"). Speed = capture span / wall
-   time, and span / CPU time of the child (the figure that holds on a busy machine). Each
-   variant runs ``--repeat`` times, interleaved with the others; the best run is reported,
-   with the median and every run's CPU seconds beside it. The
+   and decoding every record with no navigator ("decode", in blocks as replay does;
+   "decode_records", one ``DecoderBank.feed`` per record as live, on request). Speed =
+   capture span / wall time, and span / CPU time of the child (the figure that holds on a
+   busy machine). Each variant runs ``--repeat`` times, interleaved with the others; the
+   best run is reported, with the median and every run's CPU seconds beside it. The
    child imports the code and loads the compiled kernels (``fusion.warmup.warm_up``, about
    0.8 s from the cache) before the clock starts.
 
@@ -59,8 +60,8 @@ def child(capture: str, variant: str, cpu: int) -> dict[str, Any]:
 
     warm_up()  # the compiled kernels load from their cache before the clock, as imports do
 
-    if variant == "decode":
-        return decode_only(capture, cpu)
+    if variant in ("decode", "decode_records"):
+        return decode_only(capture, cpu, variant)
     cfg = _variant_config(CaptureReader.open(capture).config, variant)
     with tempfile.TemporaryDirectory() as out:
         c0 = time.process_time()
@@ -84,10 +85,15 @@ def child(capture: str, variant: str, cpu: int) -> dict[str, Any]:
     }
 
 
-def decode_only(capture: str, cpu: int) -> dict[str, Any]:
-    """The baseline: read the capture and decode every record, no navigators."""
+def decode_only(capture: str, cpu: int, variant: str = "decode") -> dict[str, Any]:
+    """The baseline: read the capture and decode every record, no navigators: in blocks as
+    replay does (``decode``), or one record at a time through ``DecoderBank.feed`` as live
+    (``decode_records``)."""
+    from itertools import islice
+
     from service.capture import CaptureReader
     from service.decoders import DecoderBank
+    from service.replay import DECODE_RECORDS, decode_block
     from service.settings import validate_config
 
     reader = CaptureReader.open(capture)
@@ -96,17 +102,26 @@ def decode_only(capture: str, cpu: int) -> dict[str, Any]:
     w0 = time.perf_counter()
     n = samples = 0
     t_first = t_last = None
-    for rec in reader.records():
-        n += 1
-        if t_first is None:
-            t_first = rec.t
-        t_last = rec.t
-        samples += len(bank.feed(rec.stream, rec.dir, rec.data, rec.t))
+    if variant == "decode":
+        records = reader.records()
+        while block := list(islice(records, DECODE_RECORDS)):
+            n += len(block)
+            if t_first is None:
+                t_first = block[0].t
+            t_last = block[-1].t
+            samples += len(decode_block(bank, block))
+    else:
+        for rec in reader.records():
+            n += 1
+            if t_first is None:
+                t_first = rec.t
+            t_last = rec.t
+            samples += len(bank.feed(rec.stream, rec.dir, rec.data, rec.t))
     wall = time.perf_counter() - w0
     cpu_s = time.process_time() - c0
     span = (t_last or 0.0) - (t_first or 0.0)
     return {
-        "variant": "decode",
+        "variant": variant,
         "cpu": cpu,
         "span_s": span,
         "wall_s": wall,

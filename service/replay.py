@@ -24,10 +24,10 @@ from typing import Any, TextIO
 
 from api_schema.config import FeedNavConfig
 from fusion.types import NavEstimate
-from service.capture import CaptureReader
+from service.capture import CaptureReader, CaptureRecord
 from service.decoders import DecoderBank
 from service.messages import pose_bytes
-from service.pipeline import Pipeline, PoseDecimator
+from service.pipeline import Pipeline, PoseDecimator, Sample
 from service.settings import validate_config
 
 Progress = Callable[[float, float], None]
@@ -35,6 +35,7 @@ DESIGN_COLUMNS = ("t", "x", "y", "z", "yaw", "pitch", "roll")
 SIGMA_COLUMNS = ("sx", "sy", "sz", "syaw", "spitch", "sroll")
 CSV_HEADER = (*DESIGN_COLUMNS, *SIGMA_COLUMNS, "mode")
 BLOCK_RECORDS = 512
+DECODE_RECORDS = 4 * BLOCK_RECORDS
 
 
 @dataclass
@@ -77,6 +78,53 @@ def csv_row(e: NavEstimate) -> list[float | str]:
     ]
 
 
+def decode_block(bank: DecoderBank, block: list[CaptureRecord]) -> list[Sample]:
+    """``bank.feed`` of every record of ``block``, the samples in the records' order
+    (:func:`decode_records`' lists joined)."""
+    return [s for o in decode_records(bank, block) for s in o]
+
+
+def decode_records(bank: DecoderBank, block: list[CaptureRecord]) -> list[list[Sample]]:
+    """``bank.feed`` of every record of ``block``: one list of samples per record.
+
+    Each stream's received records of the block go to its decoder's ``feed_block`` at once
+    (the IMU's and the GNSS receivers': they read their records column-wise), the others
+    record by record through ``bank.feed``. The decoders are independent of each other, so
+    decoding one stream's records ahead of another's changes nothing; each record's samples
+    are those it completed. A ``feed_block`` that raises (a bug: decoders count what they
+    refuse) loses its block's samples, counted once as ``decoder_error``.
+    """
+    groups: dict[str, list[int]] = {}
+    for i, rec in enumerate(block):
+        g = groups.get(rec.stream)
+        if g is None:
+            groups[rec.stream] = [i]
+        else:
+            g.append(i)
+    outs: list[list[Sample]] = [_NONE] * len(block)
+    feed = bank.feed
+    for stream, idx in groups.items():
+        dec = bank.decoders.get(stream)
+        feed_block = getattr(dec, "feed_block", None)
+        if feed_block is None or dec is None:
+            for i in idx:
+                rec = block[i]
+                outs[i] = feed(stream, rec.dir, rec.data, rec.t)
+            continue
+        rx = [i for i in idx if block[i].dir == "rx"]  # bank.feed gives nothing for the rest
+        try:
+            got = feed_block([block[i].data for i in rx], [block[i].t for i in rx])
+        except Exception:
+            dec.stats.drop("decoder_error")
+            continue
+        for i, o in zip(rx, got, strict=True):
+            outs[i] = o
+    return outs
+
+
+_NONE: list[Sample] = []  # (never appended to)
+
+
 def replay_capture(
     capture: str | Path,
     out_dir: str | Path,
@@ -112,47 +160,52 @@ def replay_capture(
     t_last = 0.0
     wall0 = time.perf_counter()
     last_progress = 0.0
-    decode, fuse, take = bank.feed, pipeline.feed, decimator.take
+    decode, fuse, take = decode_records, pipeline.feed, decimator.take
     estimates, published = res.estimates, res.published
     n_records = n_samples = 0
     t_check = -math.inf
     try:
         with pub_path.open("wb") as pub:
             records = reader.records()
-            while True:
-                # a block of records is decoded, then its samples fused, in file order as
-                # one by one would: each stage's code and data stay in the CPU's caches
-                # (about 17 % less CPU on the paper capture than alternating every record)
-                block = list(islice(records, BLOCK_RECORDS))
-                if not block:
-                    break
-                n_records += len(block)
-                t = block[-1].t
-                if t_first is None:
-                    t_first = block[0].t
-                    total = max(0.0, (t_end or t_first) - t_first)
-                t_last = t
-                samples = [s for rec in block for s in decode(rec.stream, rec.dir, rec.data, rec.t)]
-                n_samples += len(samples)
-                for s in samples:
-                    for e in fuse(s):
-                        body = e.body
-                        estimates[body] = estimates.get(body, 0) + 1
-                        wr = writers.get(body)
-                        if wr is not None:
-                            wr.writerow(csv_row(e))
-                        seq = take(e)
-                        if seq is not None:
-                            published[body] = published.get(body, 0) + 1
-                            pub.write(pose_bytes(e, seq) + b"\n")
-                if t >= t_check:
-                    t_check = t + 1.0
-                    _note_problems(pipeline, res.problems, t - t_first)
-                if progress is not None:
-                    done = t - t_first
-                    if done - last_progress > total / 200:
-                        last_progress = done
-                        progress(min(max(done, 0.0), total), total)
+            # a block of records is decoded, then its samples fused, in file order as one
+            # by one would: each stage's code and data stay in the CPU's caches (about 17 %
+            # less CPU on the paper capture than alternating every record). The decoders
+            # read DECODE_RECORDS records at a time (each stream's at once, column-wise:
+            # longer columns cost less per record), the navigators take them
+            # BLOCK_RECORDS at a time: the 1 s problem check below asks the navigators'
+            # status() between two such blocks, and status() may change their state, so
+            # the fused blocks stay the size they always were (the output depends on it)
+            while chunk := list(islice(records, DECODE_RECORDS)):
+                outs = decode(bank, chunk)
+                for k in range(0, len(chunk), BLOCK_RECORDS):
+                    block = chunk[k : k + BLOCK_RECORDS]
+                    n_records += len(block)
+                    t = block[-1].t
+                    if t_first is None:
+                        t_first = block[0].t
+                        total = max(0.0, (t_end or t_first) - t_first)
+                    t_last = t
+                    samples = [s for o in outs[k : k + BLOCK_RECORDS] for s in o]
+                    n_samples += len(samples)
+                    for s in samples:
+                        for e in fuse(s):
+                            body = e.body
+                            estimates[body] = estimates.get(body, 0) + 1
+                            wr = writers.get(body)
+                            if wr is not None:
+                                wr.writerow(csv_row(e))
+                            seq = take(e)
+                            if seq is not None:
+                                published[body] = published.get(body, 0) + 1
+                                pub.write(pose_bytes(e, seq) + b"\n")
+                    if t >= t_check:
+                        t_check = t + 1.0
+                        _note_problems(pipeline, res.problems, t - t_first)
+                    if progress is not None:
+                        done = t - t_first
+                        if done - last_progress > total / 200:
+                            last_progress = done
+                            progress(min(max(done, 0.0), total), total)
     finally:
         res.records, res.samples = n_records, n_samples
         for fh in files.values():

@@ -5,14 +5,18 @@ from __future__ import annotations
 
 import csv
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import pytest
 
 from adapters.kvh import encode_frame
 from api_schema.defaults import default_config
 from fusion.types import Mode, NavEstimate
-from service.capture import CaptureWriter
-from service.replay import CSV_HEADER, csv_row, replay_capture
+from service.capture import CaptureReader, CaptureWriter
+from service.decoders import DecoderBank
+from service.replay import CSV_HEADER, csv_row, decode_block, decode_records, replay_capture
+from service.settings import validate_config
 from simulator.evaluate import load_estimates, load_trajectory
 
 HEADER = "t,x,y,z,yaw,pitch,roll,sx,sy,sz,syaw,spitch,sroll,mode"
@@ -85,3 +89,65 @@ def test_replay_writes_the_header(tmp_path: Path) -> None:
     for body in ("cabin", "stewart"):
         lines = (tmp_path / "out" / f"est_{body}.csv").read_text().splitlines()
         assert lines[0] == HEADER
+
+
+SHORT = """
+base = "paper"
+name = "short-replay"
+description = "A 25 s cut of the paper scenario: every sensor, for the block decoding"
+[source]
+duration_s = 15.0
+[phases]
+align_s = 10.0
+changing_s = 10.0
+[slew]
+from_az_deg = 328.0
+from_za_deg = 11.0
+start_s = 2.0
+end_s = 12.0
+"""
+
+
+@pytest.fixture(scope="module")
+def short_capture(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from simulator.emit import simulate
+
+    d = tmp_path_factory.mktemp("short-replay")
+    (d / "short.toml").write_text(SHORT)
+    simulate(str(d / "short.toml"), d / "sim", seed=2)
+    return d / "sim" / "capture.jsonl"
+
+
+def test_block_decoding_gives_the_samples_and_counts_of_record_by_record(
+    short_capture: Path,
+) -> None:
+    reader = CaptureReader.open(short_capture)
+    cfg = validate_config(reader.config, "test")
+    recs = list(reader.records())
+    one, blk = DecoderBank(cfg), DecoderBank(cfg)
+    want = [one.feed(r.stream, r.dir, r.data, r.t) for r in recs]
+    got: list[list[Any]] = []
+    for k in range(0, len(recs), 700):
+        got += decode_records(blk, recs[k : k + 700])
+    assert got == want
+    assert decode_block(DecoderBank(cfg), recs[:700]) == [s for o in want[:700] for s in o]
+    kinds = {type(s).__name__ for o in got for s in o}
+    assert {"ImuSample", "GnssFix", "TsObservation", "WeatherSample", "ActuatorSample"} <= kinds
+    for name, dec in one.decoders.items():
+        assert blk.decoders[name].stats.as_dict() == dec.stats.as_dict(), name
+
+
+def test_replay_output_does_not_depend_on_the_decoding_block(
+    short_capture: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import service.replay as replay
+
+    a = replay_capture(short_capture, tmp_path / "a")
+    monkeypatch.setattr(replay, "DECODE_RECORDS", replay.BLOCK_RECORDS)
+    b = replay_capture(short_capture, tmp_path / "b")
+    monkeypatch.setattr(replay, "DECODE_RECORDS", 3 * replay.BLOCK_RECORDS)
+    c = replay_capture(short_capture, tmp_path / "c")
+    assert a.estimates == b.estimates == c.estimates and sum(a.published.values()) > 100
+    for f in ("est_cabin.csv", "est_stewart.csv", "published.jsonl"):
+        data = (tmp_path / "a" / f).read_bytes()
+        assert data == (tmp_path / "b" / f).read_bytes() == (tmp_path / "c" / f).read_bytes(), f
