@@ -11,7 +11,7 @@ Run: .venv/bin/python bench/bench_replay.py [--scenario paper] [--seed 0] [--wor
    the Stewart platform alone (its IMU, total stations, weather, encoders; without the
    cabin's estimates its chain has no cabin pose), and a baseline in the same run: reading
    and decoding every record with no navigator ("decode", in blocks as replay does;
-   "decode_records", one ``DecoderBank.feed`` per record as live, on request). Speed =
+   "decode_records", one ``DecoderBank.feed`` per record as live). Speed =
    capture span / wall time, and span / CPU time of the child (the figure that holds on a
    busy machine). Each variant runs ``--repeat`` times, interleaved with the others; the
    best run is reported, with the median and every run's CPU seconds beside it. The
@@ -167,7 +167,7 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--work", help="directory with (or for) capture.jsonl")
     ap.add_argument("--cpu", type=int, default=None, help="CPU to pin the replay to")
-    ap.add_argument("--variants", default="all,cabin,stewart,decode")
+    ap.add_argument("--variants", default="all,cabin,stewart,decode,decode_records")
     ap.add_argument(
         "--repeat",
         type=int,
