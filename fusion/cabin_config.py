@@ -66,5 +66,10 @@ class CabinNavigatorConfig:
     # estimates only on the publication grid (fusion.output_grid; the service's pose rate)
     output_rate_hz: float | None = None
     max_gap_s: float = 0.05  # IMU gaps up to this are bridged with the next sample's rates
+    # a longer gap opens the covariance by what the cabin may do unseen: its speed (the
+    # source change's 0.4 m/s with margin), acceleration and turn rate over the gap
+    gap_speed_mps: float = 0.5
+    gap_accel_mps2: float = 0.2
+    gap_rate_deg_s: float = 0.5
     smoother: bool = False  # record for smoothed() (replays; memory grows with the run)
     body: str = "cabin"

@@ -48,6 +48,7 @@ from fusion.measurements import AntennaPositions, GnssVelocity, MeasurementModel
 from fusion.output_grid import OutputGrid
 from fusion.rotation import QuatT, quat_from_mat
 from fusion.smoother import RtsRecorder, rts_smooth
+from fusion.stewart_imu import floor_position
 from fusion.types import GnssFix, ImuSample, Mode, NavEstimate, NavStatus, SourceCounters
 
 Array = NDArray[np.float64]
@@ -150,6 +151,7 @@ class CabinNavigator:
         self.last_state: CabinState | None = None
         self._imu_gaps = 0
         self._imu_bridged = 0
+        self._imu_gap_s = 0.0  # the longest IMU gap the filter was opened for
         self._gnss_reordered = 0  # fixes that came after a newer one of their antenna
         self._segments: list[tuple[InsFilter, RtsRecorder]] = []
         self._src: tuple[str, ...] = ()
@@ -190,12 +192,15 @@ class CabinNavigator:
                     dtheta=(a[0] * k, a[1] * k, a[2] * k),
                     dvel=(v[0] * k, v[1] * k, v[2] * k),
                 )
+        gap_s = 0.0 if self._t_imu is None else s.t - s.dt - self._t_imu
         self._t_imu = s.t
         self._recent.append(s)
         f = self.filt
         if f is None:
             self._align_step(s)
             return None
+        if gap_s > self.cfg.max_gap_s:
+            self._open_after_gap(f, gap_s, s.t - s.dt)
         f.propagate(s)
         if s.t >= self._next_still and self._still is not None:
             self._next_still = s.t + self.cfg.align_update_interval_s
@@ -212,6 +217,30 @@ class CabinNavigator:
         est = self.build_estimate(snap)
         self._last = est
         return est
+
+    def _open_after_gap(self, f: InsFilter, gap_s: float, t_resume: float) -> None:
+        """No IMU for ``gap_s`` (a link down, a gateway restarted): the strapdown integrated
+        nothing meanwhile. Carry the position on with the velocity and widen the covariance
+        by what the cabin may have done unseen (``gap_speed_mps``, ``gap_accel_mps2``,
+        ``gap_rate_deg_s`` over the gap), so that the antennas take it back at once."""
+        self._imu_gap_s = max(self._imu_gap_s, gap_s)
+        sd = f.sd
+        rm, rn = earth.radii(sd.lat)
+        sd.lat += sd.vn * gap_s / (rm + sd.h)
+        sd.lon += sd.ve * gap_s / ((rn + sd.h) * math.cos(sd.lat))
+        sd.h += sd.vu * gap_s
+        cfg = self.cfg
+        dp = cfg.gap_speed_mps * gap_s
+        dv = cfg.gap_accel_mps2 * gap_s
+        da = math.radians(cfg.gap_rate_deg_s) * gap_s
+        floor_position(f, np.full(3, dp * dp), dv * dv, da * da)
+        self._sig_due = -math.inf  # publish the widened sigmas from this sample on
+        self._nis.clear()  # the first epochs after the gap are no test of consistency
+        # the state is at the resumption now: no fix of the gap can be applied at its time
+        # (they are refused as too old), the history starts again here
+        sd.t = t_resume
+        f.history.clear()
+        f.history.push((sd.t, sd.lat, sd.lon, sd.h, sd.ve, sd.vn, sd.vu, *sd.q))
 
     def _align_step(self, s: ImuSample) -> None:
         if self._align_t0 is None:
@@ -564,6 +593,7 @@ class CabinNavigator:
             "antennas_lost": ",".join(lost),
             "imu_gaps": str(self._imu_gaps),
             "imu_bridged": str(self._imu_bridged),
+            "imu_gap_max_s": f"{self._imu_gap_s:.2f}",
             "gnss_reordered": str(self._gnss_reordered),
         }
         groups: dict[str, list[str]] = {}

@@ -115,9 +115,10 @@ def floor_position(f: InsFilter, var_m2: Array, var_vel: float = 0.0, var_att: f
     scale = np.array([(rm + sd.h) ** 2, ((rn + sd.h) * math.cos(sd.lat)) ** 2, 1.0])
     # states 6, 7, 8 are dL, dlambda, dh; var_m2 is E, N, U
     want = np.array([var_m2[1], var_m2[0], var_m2[2]]) / scale
-    add = np.zeros(15)
+    add = np.zeros(f.n_states)
     add[6:9] = np.maximum(want - np.diag(f.P)[6:9], 0.0)
     add[3:6] = np.maximum(var_vel - np.diag(f.P)[3:6], 0.0)
     add[0:3] = np.maximum(var_att - np.diag(f.P)[0:3], 0.0)
     if np.any(add > 0.0):
         f.P = f.P + np.diag(add)
+        f.p_version += 1

@@ -272,3 +272,25 @@ def test_an_antenna_lever_arm_5_cm_wrong_is_refused_and_named(nominal) -> None:
     sel = np.array([e.mode == Mode.GNSS_INS for e in out])
     _, dp, _ = fs.errors(sc.truth, out)
     assert np.all(_rms(dp[sel][-2000:]) < 0.015)  # within the requirement on the other five
+
+
+def test_a_long_imu_gap_opens_the_filter_and_the_antennas_take_it_back() -> None:
+    """Five seconds without IMU frames (a link down): the pose after the gap is covered by
+    its sigma, and the antennas bring the filter back without a reset."""
+    sc = fs.make(110.0, seed=7, rate_hz=100.0)
+    t0 = sc.truth.t[0]
+    ev = [
+        (ta, e) for ta, e in sc.events if not (isinstance(e, ImuSample) and 70.0 <= e.t - t0 < 75.0)
+    ]
+    nav, out = _run(dataclasses.replace(sc, events=ev))
+    t, dp, _ = fs.errors(sc.truth, out)
+    rel = t - t0
+    sp = np.array([e.sigma_pos_m for e in out])
+    after = (rel >= 75.0) & (rel < 77.0)
+    assert after.any()
+    assert np.all(np.abs(dp[after]) < 3.0 * sp[after] + 1e-3)
+    late = rel > 80.0
+    assert np.all(np.abs(dp[late]) < 0.015)
+    assert all(out[i].mode == Mode.GNSS_INS for i in np.flatnonzero(late))
+    st = nav.status()
+    assert st.resets == 0 and float(st.detail["imu_gap_max_s"]) > 4.9
