@@ -26,20 +26,20 @@ from fusion.rotation import QuatT, Vec3T, mat_from_quat_t, mat_vec_t, quat_mult_
 
 _OM = earth.OMEGA_IE
 
+# (latitude, longitude, height, V_E, V_N, V_U): the kernels' position and velocity
+NavT = tuple[float, float, float, float, float, float]
+# (R_M + h, R_N + h, gravity, tan L, sin L, cos L, Earth rate) at the cached position
+EarthT = tuple[float, float, float, float, float, float, float]
+
 
 class Strapdown:
     """Nominal SINS state (mutable scalars) and its update from one pair of increments."""
 
     __slots__ = (
-        "_cL",
         "_cache_h",
         "_cache_lat",
-        "_g",
+        "_earth",
         "_om",
-        "_rmh",
-        "_rnh",
-        "_sL",
-        "_tL",
         "dth_prev",
         "dv_prev",
         "h",
@@ -76,15 +76,9 @@ class Strapdown:
     def _refresh(self) -> None:
         lat, h = self.lat, self.h
         rm, rn = earth.radii(lat)
-        self._rmh, self._rnh = rm + h, rn + h
-        self._sL, self._cL = math.sin(lat), math.cos(lat)
-        self._tL = self._sL / self._cL
-        self._g = earth.gravity(lat, h)
+        sL, cL = math.sin(lat), math.cos(lat)
+        self._earth: EarthT = (rm + h, rn + h, earth.gravity(lat, h), sL / cL, sL, cL, self._om)
         self._cache_lat, self._cache_h = lat, h
-
-    def earth_terms(self) -> tuple[float, float, float, float]:
-        """(R_M + h, R_N + h, gravity, tan L) at the cached position."""
-        return self._rmh, self._rnh, self._g, self._tL
 
     def step(self, dth: Vec3T, dv: Vec3T, dt: float) -> Vec3T:
         """Advance by one interval of length ``dt``; returns the specific-force increment in n.
@@ -101,31 +95,19 @@ class Strapdown:
         if abs(self.lat - self._cache_lat) > 1e-8 or abs(self.h - self._cache_h) > 0.05:
             self._refresh()
         p = self.dth_prev
-        (self.lat, self.lon, self.h, self.ve, self.vn, self.vu, self.q, f, dth_c, dv_c) = (
-            biased_step_kernel(
-                self.lat,
-                self.lon,
-                self.h,
-                self.ve,
-                self.vn,
-                self.vu,
-                self.q,
-                _ZERO3 if p is None else p,
-                _ZERO3 if p is None else self.dv_prev,
-                dth,
-                dv,
-                gyro_bias,
-                accel_bias,
-                dt,
-                self._rmh,
-                self._rnh,
-                self._g,
-                self._tL,
-                self._sL,
-                self._cL,
-                self._om,
-            )
+        nav, self.q, f, dth_c, dv_c = biased_step_kernel(
+            (self.lat, self.lon, self.h, self.ve, self.vn, self.vu),
+            self.q,
+            _ZERO3 if p is None else p,
+            _ZERO3 if p is None else self.dv_prev,
+            dth,
+            dv,
+            gyro_bias,
+            accel_bias,
+            dt,
+            self._earth,
         )
+        self.lat, self.lon, self.h, self.ve, self.vn, self.vu = nav
         self.dth_prev = dth_c
         self.dv_prev = dv_c
         self.t += dt
@@ -137,12 +119,7 @@ _ZERO3: Vec3T = (0.0, 0.0, 0.0)
 
 @kernel
 def biased_step_kernel(
-    lat: float,
-    lon: float,
-    h: float,
-    ve: float,
-    vn: float,
-    vu: float,
+    nav: NavT,
     q: QuatT,
     dth_prev: Vec3T,
     dv_prev: Vec3T,
@@ -151,51 +128,34 @@ def biased_step_kernel(
     bg: Vec3T,
     ba: Vec3T,
     dt: float,
-    rmh: float,
-    rnh: float,
-    g: float,
-    tL: float,
-    sL: float,
-    cL: float,
-    om: float,
-) -> tuple[float, float, float, float, float, float, QuatT, Vec3T, Vec3T, Vec3T]:
+    terms: EarthT,
+) -> tuple[NavT, QuatT, Vec3T, Vec3T, Vec3T]:
     """``step_kernel`` on the increments less the biases times ``dt``; also returns the
     corrected increments (the next interval's ``dth_prev``, ``dv_prev``)."""
     a = (dth[0] - bg[0] * dt, dth[1] - bg[1] * dt, dth[2] - bg[2] * dt)
     v = (dv[0] - ba[0] * dt, dv[1] - ba[1] * dt, dv[2] - ba[2] * dt)
-    la, lo, hh, e, n, u, qn, f = step_kernel(
-        lat, lon, h, ve, vn, vu, q, dth_prev, dv_prev, a, v, dt, rmh, rnh, g, tL, sL, cL, om
-    )
-    return la, lo, hh, e, n, u, qn, f, a, v
+    nav2, qn, f = step_kernel(nav, q, dth_prev, dv_prev, a, v, dt, terms)
+    return nav2, qn, f, a, v
 
 
 @kernel
 def step_kernel(
-    lat: float,
-    lon: float,
-    h: float,
-    ve: float,
-    vn: float,
-    vu: float,
+    nav: NavT,
     q: QuatT,
     dth_prev: Vec3T,
     dv_prev: Vec3T,
     dth: Vec3T,
     dv: Vec3T,
     dt: float,
-    rmh: float,
-    rnh: float,
-    g: float,
-    tL: float,
-    sL: float,
-    cL: float,
-    om: float,
-) -> tuple[float, float, float, float, float, float, QuatT, Vec3T]:
-    """One strapdown interval (the module docstring's equations) on plain scalars.
+    terms: EarthT,
+) -> tuple[NavT, QuatT, Vec3T]:
+    """One strapdown interval (the module docstring's equations) on tuples of floats.
 
-    Returns latitude, longitude, height, V_E, V_N, V_U, q_nb and the specific-force
-    increment in n. ``dth_prev``/``dv_prev`` are zero on the first interval.
+    Returns the new position and velocity, q_nb and the specific-force increment in n.
+    ``dth_prev``/``dv_prev`` are zero on the first interval.
     """
+    lat, lon, h, ve, vn, vu = nav
+    rmh, rnh, g, tL, sL, cL, om = terms
     # rates in n
     wie_n, wie_u = om * cL, om * sL
     wen_e, wen_n, wen_u = -vn / rmh, ve / rnh, ve * tL / rnh
@@ -245,13 +205,4 @@ def step_kernel(
     z2 = zx * zx + zy * zy + zz * zz
     ls = -(0.5 - z2 / 48.0)
     qn = quat_unit_t(quat_mult_t((1.0 - z2 / 8.0, ls * zx, ls * zy, ls * zz), t))
-    return (
-        lat2,
-        lon2,
-        h2,
-        ve2,
-        vn2,
-        vu2,
-        qn,
-        (fx, fy, fz),
-    )
+    return (lat2, lon2, h2, ve2, vn2, vu2), qn, (fx, fy, fz)

@@ -115,14 +115,17 @@ def test_jit_imports_no_kernel_module() -> None:
     assert {m for m in imported if m.startswith("fusion")} <= {"fusion.warmup"}, imported
 
 
+NAV = (0.45, 1.86, 1050.0, 0.2, -0.1, 0.01)
+EARTH = (6.36e6, 6.38e6, 9.79, 0.48, 0.44, 0.9, 7.29e-5)
+
+
 def test_strapdown_kernel_matches_its_source() -> None:
     q = tuple(float(v) for v in quat_from_ypr(0.3, -0.1, 0.05))
     for _ in range(20):
         dth = tuple(float(v) for v in RNG.normal(scale=1e-3, size=3))
         dv = tuple(float(v) for v in RNG.normal(scale=0.05, size=3))
         prev = tuple(float(v) for v in RNG.normal(scale=1e-3, size=3))
-        args = (0.45, 1.86, 1050.0, 0.2, -0.1, 0.01, q, prev, prev, dth, dv, 0.005)
-        args += (6.36e6, 6.38e6, 9.79, 0.48, 0.44, 0.9, 7.29e-5)
+        args = (NAV, q, prev, prev, dth, dv, 0.005, EARTH)
         got, ref = _both(strapdown.step_kernel, *args)
         _close(got, ref, rtol=1e-13)
 
@@ -132,26 +135,21 @@ def test_biased_step_is_the_step_of_the_corrected_increments() -> None:
     dth, dv = (1e-4, -2e-4, 3e-5), (0.01, -0.02, 0.049)
     bg, ba, dt = (1e-6, 2e-6, -3e-6), (1e-4, -2e-4, 5e-5), 0.005
     prev = (1e-4, 1e-4, 0.0)
-    earth_terms = (6.36e6, 6.38e6, 9.79, 0.48, 0.44, 0.9, 7.29e-5)
-    got = strapdown.biased_step_kernel(
-        0.45, 1.86, 1050.0, 0.2, -0.1, 0.01, q, prev, prev, dth, dv, bg, ba, dt, *earth_terms
-    )
+    got = strapdown.biased_step_kernel(NAV, q, prev, prev, dth, dv, bg, ba, dt, EARTH)
     a = tuple(x - b * dt for x, b in zip(dth, bg, strict=True))
     v = tuple(x - b * dt for x, b in zip(dv, ba, strict=True))
-    ref = strapdown.step_kernel(
-        0.45, 1.86, 1050.0, 0.2, -0.1, 0.01, q, prev, prev, a, v, dt, *earth_terms
-    )
-    assert got[:8] == ref and got[8] == a and got[9] == v
+    ref = strapdown.step_kernel(NAV, q, prev, prev, a, v, dt, EARTH)
+    assert got[:3] == ref and got[3] == a and got[4] == v
 
 
 def test_small_rotation_branch_of_the_strapdown_kernel() -> None:
     """Below 1e-5 rad the quaternion of the rotation vector uses its series."""
     z = (0.0, 0.0, 0.0)
+    nav = (*NAV[:3], 0.0, 0.0, 0.0)
     got = strapdown.step_kernel(
-        0.45, 1.86, 1050.0, 0.0, 0.0, 0.0, (1.0, 0.0, 0.0, 0.0), z, z, (1e-7, 0.0, 0.0), z,
-        0.005, 6.36e6, 6.38e6, 9.79, 0.48, 0.44, 0.9, 0.0,
-    )  # fmt: skip
-    qw, qx, _, _ = got[6]
+        nav, (1.0, 0.0, 0.0, 0.0), z, z, (1e-7, 0.0, 0.0), z, 0.005, (*EARTH[:6], 0.0)
+    )
+    qw, qx, _, _ = got[1]
     assert qx == pytest.approx(0.5e-7, rel=1e-9) and qw == pytest.approx(1.0, abs=1e-14)
 
 
