@@ -95,7 +95,7 @@ class Strapdown:
         if abs(self.lat - self._cache_lat) > 1e-8 or abs(self.h - self._cache_h) > 0.05:
             self._refresh()
         p = self.dth_prev
-        nav, self.q, f, dth_c, dv_c = biased_step_kernel(
+        nav, self.q, f, dth_c, dv_c = step_kernel(
             (self.lat, self.lon, self.h, self.ve, self.vn, self.vu),
             self.q,
             _ZERO3 if p is None else p,
@@ -118,7 +118,7 @@ _ZERO3: Vec3T = (0.0, 0.0, 0.0)
 
 
 @kernel
-def biased_step_kernel(
+def step_kernel(
     nav: NavT,
     q: QuatT,
     dth_prev: Vec3T,
@@ -130,38 +130,20 @@ def biased_step_kernel(
     dt: float,
     terms: EarthT,
 ) -> tuple[NavT, QuatT, Vec3T, Vec3T, Vec3T]:
-    """``step_kernel`` on the increments less the biases times ``dt``; also returns the
-    corrected increments (the next interval's ``dth_prev``, ``dv_prev``)."""
-    a = (dth[0] - bg[0] * dt, dth[1] - bg[1] * dt, dth[2] - bg[2] * dt)
-    v = (dv[0] - ba[0] * dt, dv[1] - ba[1] * dt, dv[2] - ba[2] * dt)
-    nav2, qn, f = step_kernel(nav, q, dth_prev, dv_prev, a, v, dt, terms)
-    return nav2, qn, f, a, v
+    """One strapdown interval (the module docstring's equations) on tuples of floats, from
+    the increments less the biases ``bg``, ``ba`` times ``dt``.
 
-
-@kernel
-def step_kernel(
-    nav: NavT,
-    q: QuatT,
-    dth_prev: Vec3T,
-    dv_prev: Vec3T,
-    dth: Vec3T,
-    dv: Vec3T,
-    dt: float,
-    terms: EarthT,
-) -> tuple[NavT, QuatT, Vec3T]:
-    """One strapdown interval (the module docstring's equations) on tuples of floats.
-
-    Returns the new position and velocity, q_nb and the specific-force increment in n.
-    ``dth_prev``/``dv_prev`` are zero on the first interval.
+    Returns the new position and velocity, q_nb, the specific-force increment in n and the
+    corrected increments (the next interval's ``dth_prev``, ``dv_prev``: zero on the first).
     """
+    ax, ay, az = dth[0] - bg[0] * dt, dth[1] - bg[1] * dt, dth[2] - bg[2] * dt
+    bx, by, bz = dv[0] - ba[0] * dt, dv[1] - ba[1] * dt, dv[2] - ba[2] * dt
     lat, lon, h, ve, vn, vu = nav
     rmh, rnh, g, tL, sL, cL, om = terms
     # rates in n
     wie_n, wie_u = om * cL, om * sL
     wen_e, wen_n, wen_u = -vn / rmh, ve / rnh, ve * tL / rnh
     zx, zy, zz = wen_e * dt, (wie_n + wen_n) * dt, (wie_u + wen_u) * dt
-    ax, ay, az = dth
-    bx, by, bz = dv
     px, py, pz = dth_prev
     ux, uy, uz = dv_prev
     # coning (one-plus-previous) rotation vector
@@ -205,4 +187,4 @@ def step_kernel(
     z2 = zx * zx + zy * zy + zz * zz
     ls = -(0.5 - z2 / 48.0)
     qn = quat_unit_t(quat_mult_t((1.0 - z2 / 8.0, ls * zx, ls * zy, ls * zz), t))
-    return (lat2, lon2, h2, ve2, vn2, vu2), qn, (fx, fy, fz)
+    return (lat2, lon2, h2, ve2, vn2, vu2), qn, (fx, fy, fz), (ax, ay, az), (bx, by, bz)

@@ -34,7 +34,7 @@ def warm_up() -> float:
     z3, q = (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0)
     terms = (6.4e6, 6.4e6, 9.8, 0.4, 0.4, 0.9, 7.3e-5)
     nav = (0.4, 1.8, 1e3, 0.0, 0.0, 0.0)
-    strapdown.biased_step_kernel(nav, q, z3, z3, z3, z3, z3, z3, 0.005, terms)
+    strapdown.step_kernel(nav, q, z3, z3, z3, z3, z3, z3, 0.005, terms)
     eye3 = np.eye(3)
     F = error_model.system_matrix_kernel(
         0.4, 6.4e6, 6.4e6, 9.8, 0.0, 0.0, 0.0, 0.0, 0.0, 9.8, eye3, -1e-4, -1e-4

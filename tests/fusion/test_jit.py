@@ -58,7 +58,7 @@ def test_warm_up_compiles_every_kernel() -> None:
     assert 0.0 < took <= time.perf_counter() - t0  # it reports the time it took
     if jit.COMPILED:
         for k in (
-            strapdown.biased_step_kernel,
+            strapdown.step_kernel,
             error_model.system_matrix_kernel,
             error_model.discretize_series,
             error_model.propagate_covariance,
@@ -125,7 +125,8 @@ def test_strapdown_kernel_matches_its_source() -> None:
         dth = tuple(float(v) for v in RNG.normal(scale=1e-3, size=3))
         dv = tuple(float(v) for v in RNG.normal(scale=0.05, size=3))
         prev = tuple(float(v) for v in RNG.normal(scale=1e-3, size=3))
-        args = (NAV, q, prev, prev, dth, dv, 0.005, EARTH)
+        bias = tuple(float(v) for v in RNG.normal(scale=1e-5, size=3))
+        args = (NAV, q, prev, prev, dth, dv, bias, bias, 0.005, EARTH)
         got, ref = _both(strapdown.step_kernel, *args)
         _close(got, ref, rtol=1e-13)
 
@@ -134,12 +135,12 @@ def test_biased_step_is_the_step_of_the_corrected_increments() -> None:
     q = tuple(float(v) for v in quat_from_ypr(0.3, -0.1, 0.05))
     dth, dv = (1e-4, -2e-4, 3e-5), (0.01, -0.02, 0.049)
     bg, ba, dt = (1e-6, 2e-6, -3e-6), (1e-4, -2e-4, 5e-5), 0.005
-    prev = (1e-4, 1e-4, 0.0)
-    got = strapdown.biased_step_kernel(NAV, q, prev, prev, dth, dv, bg, ba, dt, EARTH)
+    prev, z = (1e-4, 1e-4, 0.0), (0.0, 0.0, 0.0)
+    got = strapdown.step_kernel(NAV, q, prev, prev, dth, dv, bg, ba, dt, EARTH)
     a = tuple(x - b * dt for x, b in zip(dth, bg, strict=True))
     v = tuple(x - b * dt for x, b in zip(dv, ba, strict=True))
-    ref = strapdown.step_kernel(NAV, q, prev, prev, a, v, dt, EARTH)
-    assert got[:3] == ref and got[3] == a and got[4] == v
+    ref = strapdown.step_kernel(NAV, q, prev, prev, a, v, z, z, dt, EARTH)
+    assert got == ref and got[3] == a and got[4] == v
 
 
 def test_small_rotation_branch_of_the_strapdown_kernel() -> None:
@@ -147,7 +148,7 @@ def test_small_rotation_branch_of_the_strapdown_kernel() -> None:
     z = (0.0, 0.0, 0.0)
     nav = (*NAV[:3], 0.0, 0.0, 0.0)
     got = strapdown.step_kernel(
-        nav, (1.0, 0.0, 0.0, 0.0), z, z, (1e-7, 0.0, 0.0), z, 0.005, (*EARTH[:6], 0.0)
+        nav, (1.0, 0.0, 0.0, 0.0), z, z, (1e-7, 0.0, 0.0), z, z, z, 0.005, (*EARTH[:6], 0.0)
     )
     qw, qx, _, _ = got[1]
     assert qx == pytest.approx(0.5e-7, rel=1e-9) and qw == pytest.approx(1.0, abs=1e-14)
