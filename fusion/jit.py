@@ -38,15 +38,3 @@ def kernel(fn: Fn) -> Fn:
         setattr(fn, "py_func", fn)  # noqa: B010 - the attribute numba's dispatchers carry
         return fn
     return cast(Fn, _numba.njit(cache=True, nogil=True)(fn))
-
-
-def warm_up() -> float:
-    """``fusion.warmup.warm_up``, kept only while ``service.app`` calls it here: the one
-    import from this module back up to the kernels. Call ``fusion.warmup.warm_up``."""
-    from fusion.warmup import warm_up as run
-
-    return run()
-
-
-if __name__ == "__main__":  # the README's older spelling of ``python -m fusion.warmup``
-    print(f"fusion kernels ready in {warm_up():.1f} s (compiled: {COMPILED})")

@@ -27,7 +27,7 @@ from api_schema.health import Health, NavigatorHealth, SensorHealth
 from api_schema.keys import Keys
 from api_schema.pose import Pose
 from api_schema.raw import RawChunk
-from fusion import jit
+from fusion import jit, warmup
 from fusion.types import Mode, NavEstimate, NavStatus, WeatherSample
 from service.bus import ZenohBus
 from service.capture import CaptureWriter, capture_name
@@ -514,7 +514,7 @@ class Service:
         await self.http.start()
         # the numerical kernels compile (first run of a checkout) or load from their cache
         # before any sample needs them; the HTTP server answers meanwhile
-        took = await asyncio.to_thread(jit.warm_up)
+        took = await asyncio.to_thread(warmup.warm_up)
         log.info("fusion kernels ready in %.1f s (compiled: %s)", took, jit.COMPILED)
         self._tasks.append(asyncio.create_task(self.fusion.run(), name="fusion"))
         # sensors first: the navigators align while a client still waits for its router

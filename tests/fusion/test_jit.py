@@ -111,8 +111,7 @@ def test_jit_imports_no_kernel_module() -> None:
     imported = {n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)} | {
         a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names
     }
-    # the one exception until service.app calls fusion.warmup (jit.warm_up forwards to it)
-    assert {m for m in imported if m.startswith("fusion")} <= {"fusion.warmup"}, imported
+    assert not {m for m in imported if m.startswith("fusion")}, imported
 
 
 NAV = (0.45, 1.86, 1050.0, 0.2, -0.1, 0.01)
