@@ -123,9 +123,9 @@ class StationTiming:
         lim = self.cfg.timing_problem_s
         for st in self.cfg.stations:
             r, a = self.cal[st.name]["range"], self.cal[st.name]["angles"]
-            # from 100 updates on (about 15 s of distances): the first fits of a moving
-            # platform swing by a few sigma and are no finding
-            if r.updates >= 100 and abs(r.x) > max(3.0 * r.sigma, lim):
+            # a finding needs the delay known to 20 ms: the first fits of a moving platform
+            # swing by a few of their sigmas (28 ms) and are none
+            if r.updates >= 30 and r.sigma < 0.02 and abs(r.x) > max(3.0 * r.sigma, lim):
                 out.append(
                     f"{st.name}: distances measured {1e3 * (st.instrument_delay_s + r.x):.0f} ms "
                     f"before they were reported, configured instrument_delay_s "
@@ -133,7 +133,7 @@ class StationTiming:
                     f"± {1e3 * r.sigma:.1f} ms)"
                 )
             xa = self.offset(a, "angles")
-            if a.updates >= 100 and abs(xa) > max(3.0 * a.sigma, lim):
+            if a.updates >= 30 and a.sigma < 0.02 and abs(xa) > max(3.0 * a.sigma, lim):
                 out.append(
                     f"{st.name}: angles measured {1e3 * xa:.0f} ms before the call, not at it "
                     f"(calibrated online, ± {1e3 * a.sigma:.1f} ms)"

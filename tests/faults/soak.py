@@ -159,6 +159,9 @@ def run_soak(
             time.sleep(max(0.0, sample_s - (time.monotonic() - now)))
         cpu1, _ = proc_sample(pid)
         wall = time.monotonic() - t0
+        # the modes while the plant still streams: once it stops, /health honestly says
+        # invalid (no estimate for the watchdog's time)
+        live = svc.health()
         sim.stop()
         time.sleep(1.0)  # let the service drain its sockets and queue
         h = svc.health()
@@ -190,7 +193,7 @@ def run_soak(
         cpu_share=(cpu1 - cpu0) / wall,
         rss_slope_mb_per_h=slope,
         rss_growth_mb=float(rss[half][-1] - rss[half][0]) if half.any() else 0.0,
-        modes={n["body"]: n["mode"] for n in h["navigators"]},
+        modes={n["body"]: n["mode"] for n in live["navigators"]},
         fusion=dict(h.get("fusion", {})),
         ts_used={s["name"]: s["used"] for s in h["sensors"] if s["kind"] == "total_station"},
     )

@@ -30,9 +30,9 @@ def test_sigmas_widen_with_speed_and_a_wrong_delay_is_a_problem() -> None:
     assert att[0] > 0.001 and att[1] == 0.001  # horizontal motion: yaw only
     assert tm.problems() == []
     r = tm["ts3"]["range"]
-    r.x, r.P, r.updates = 0.29, 0.005**2, 99
-    assert tm.problems() == []  # the first fits of a moving platform are no finding
-    r.updates = 100
+    r.x, r.P, r.updates = 0.29, 0.028**2, 40
+    assert tm.problems() == []  # a fit not yet known to 20 ms is no finding
+    r.P = 0.005**2
     (p,) = tm.problems()
     st3 = next(s for s in cfg.stations if s.name == "ts3")
     assert (
