@@ -60,6 +60,11 @@ PLAN: dict[str, tuple[list[str], list[str], str]] = {
         ["--sim-s", "60", "--live-s", "20"],
         "replay per CPU second, pose age (service helper's view)",
     ),
+    "bench_steps.py": (
+        [],
+        ["--records", "60000"],
+        "CPU of each live-path step per sample kind (decode, navigators, pose)",
+    ),
     "bench_stream.py": ([], ["--seconds", "5"], "operator stream cost"),
     "bench_supervisor_udp.py": ([], ["1000", "5"], "UDP supervisor throughput"),
     "stewart_sim.py": (
