@@ -375,6 +375,12 @@ class InsFilter:
         if self._acc_dt >= self._cov_int:
             self.flush()
 
+    def restart_history(self) -> None:
+        """Forget the nominal history: it starts again at the current state (after the
+        state was moved by hand, e.g. carried over an IMU gap)."""
+        self.history.clear()
+        self._push_history()
+
     def _push_history(self) -> None:
         sd = self.sd
         q = sd.q

@@ -239,8 +239,7 @@ class CabinNavigator:
         # the state is at the resumption now: no fix of the gap can be applied at its time
         # (they are refused as too old), the history starts again here
         sd.t = t_resume
-        f.history.clear()
-        f.history.push((sd.t, sd.lat, sd.lon, sd.h, sd.ve, sd.vn, sd.vu, *sd.q))
+        f.restart_history()
 
     def _align_step(self, s: ImuSample) -> None:
         if self._align_t0 is None:
