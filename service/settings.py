@@ -246,7 +246,7 @@ def save_config(cfg: FeedNavConfig, path: str | Path, comments: bool = False) ->
     write_atomic(path, render_toml(cfg, comments=comments))
 
 
-# Meanings of the fields api_schema leaves without a description (TOML comments, README).
+# Meanings of the fields api_schema leaves undescribed (TOML comments, docs/configuration.md).
 FIELD_NOTES: dict[str, str] = {
     "site.origin_ecef_m": "ECEF position of the F frame's origin (reflector sphere centre), m",
     "site.name": "site name (reports only)",
@@ -475,7 +475,7 @@ def apply_overrides(cfg: FeedNavConfig, args: Any) -> FeedNavConfig:
     return validate_config(raw, "command line")
 
 
-# ---- reference table (README) ----
+# ---- reference table (docs/configuration.md) ----
 
 
 def _field_rows(model: type[BaseModel], prefix: str) -> list[tuple[str, str, str]]:

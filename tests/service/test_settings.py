@@ -137,10 +137,11 @@ def test_write_atomic_replaces_whole_and_leaves_no_temp(tmp_path: Path) -> None:
     assert [x.name for x in p.parent.iterdir()] == ["c.toml"]
 
 
-def test_readme_reference_table_is_current() -> None:
+def test_configuration_reference_table_is_current() -> None:
+    """docs/configuration.md holds every field of the schema, as rendered from it."""
     from service.settings import config_reference_markdown
 
-    text = (REPO / "README.md").read_text()
+    text = (REPO / "docs" / "configuration.md").read_text()
     a, b = "<!-- config-reference:start -->\n", "<!-- config-reference:end -->"
     assert text[text.index(a) + len(a) : text.index(b)] == config_reference_markdown()
 
