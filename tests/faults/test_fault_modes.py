@@ -6,11 +6,11 @@ for a few seconds, and checks what was published on Zenoh meanwhile (every pose 
 requirement or in a mode that says it is not valid), the mode changes and their timing, the
 counters in ``/health`` and ``/metrics``, and the recovery.
 
-Bounds stated here (and in the README): an IMU that falls silent turns its body's pose
-``invalid`` within ``IMU_SILENT_BOUND_S`` of its last frame (the service's watchdog:
-``max(filter.imu_timeout_s, 2 / pose_rate, 0.2 s)`` plus one pose period); GNSS silent for
-``filter.gnss_timeout_s`` (1 s) -> ``ins_only`` within ``GNSS_SILENT_BOUND_S``, back to
-``gnss_ins`` within ``RECOVER_BOUND_S`` of the first fix.
+Bounds stated here (and in docs/operations.md, "Reliability and security"): an IMU that falls
+silent turns its body's pose ``invalid`` within ``IMU_SILENT_BOUND_S`` of its last frame (the
+service's watchdog: ``max(filter.imu_timeout_s, 2 / pose_rate, 0.2 s)`` plus one pose period);
+GNSS silent for ``filter.gnss_timeout_s`` (1 s) -> ``ins_only`` within ``GNSS_SILENT_BOUND_S``,
+back to ``gnss_ins`` within ``RECOVER_BOUND_S`` of the first fix.
 
 The host clock: the service reads it for receive times only. A step of it shows as GNSS
 time tags (the receivers keep true UTC) jumping against the host by the step: tags ahead of
