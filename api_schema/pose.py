@@ -18,7 +18,7 @@ class Vector3(BaseModel):
 
 
 class Quaternion(BaseModel):
-    """Unit quaternion (w, x, y, z) of C_b^F."""
+    """Unit quaternion (w, x, y, z) of C_B^F."""
 
     model_config = ConfigDict(frozen=True)
     w: float
@@ -28,7 +28,7 @@ class Quaternion(BaseModel):
 
 
 class Attitude(BaseModel):
-    """3-1-2 Euler angles of C_b^F = Rz(yaw) Rx(pitch) Ry(roll), degrees."""
+    """3-1-2 Euler angles of C_B^F = Rz(yaw) Rx(pitch) Ry(roll), degrees."""
 
     model_config = ConfigDict(frozen=True)
     yaw: float

@@ -56,7 +56,7 @@ def published_cabin(path: str) -> list[NavEstimate]:
                     body="cabin",
                     pos_F=(p["x"], p["y"], p["z"]),
                     vel_F=(v["x"], v["y"], v["z"]),
-                    quat_Fb=(q["w"], q["x"], q["y"], q["z"]),
+                    quat_FB=(q["w"], q["x"], q["y"], q["z"]),
                     ypr_deg=(a["yaw"], a["pitch"], a["roll"]),
                     sigma_pos_m=(sp["x"], sp["y"], sp["z"]),
                     sigma_att_deg=(sa["yaw"], sa["pitch"], sa["roll"]),
@@ -84,11 +84,11 @@ def events(
     rate = float(imu.rate_hz)
     k0, t_end = streams._grid(ta, rate, ta, tb)
     edges = np.concatenate([[t_end[0] - 1.0 / rate], t_end])
-    mat_bi = att.mat_from_ypr(np.radians(np.asarray(imu.mounting.rotation_deg, dtype=float)))
+    mat_Bi = att.mat_from_ypr(np.radians(np.asarray(imu.mounting.rotation_deg, dtype=float)))
     dth, dv = imu_increments(
         truth.stewart,
         edges,
-        mat_bi,
+        mat_Bi,
         np.asarray(imu.mounting.lever_arm_m, dtype=float),
         EarthF(truth.origin_ecef),
     )
@@ -200,7 +200,7 @@ def events(
             body="cabin",
             pos_F=tuple(float(x) for x in p_est),  # type: ignore[arg-type]
             vel_F=tuple(float(x) for x in st.vel[i]),  # type: ignore[arg-type]
-            quat_Fb=tuple(float(x) for x in qq),  # type: ignore[arg-type]
+            quat_FB=tuple(float(x) for x in qq),  # type: ignore[arg-type]
             ypr_deg=tuple(math.degrees(x) for x in ypr_from_mat(mm)),  # type: ignore[arg-type]
             sigma_pos_m=(cab_pos_m,) * 3,
             sigma_att_deg=(cab_att_deg,) * 3,
@@ -264,7 +264,7 @@ def main() -> int:
     ep = np.array([e.pos_F for e in out]) - pos
     ea = np.empty((t.size, 3))
     for i, e in enumerate(out):
-        y1 = np.array(ypr_from_mat(mat_from_quat(np.array(e.quat_Fb))))
+        y1 = np.array(ypr_from_mat(mat_from_quat(np.array(e.quat_FB))))
         y0 = np.array(ypr_from_mat(mats[i]))
         ea[i] = np.degrees((y1 - y0 + math.pi) % (2 * math.pi) - math.pi)
     modes = np.array([str(e.mode) for e in out])

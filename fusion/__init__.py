@@ -11,17 +11,26 @@ Frames
         the 15-state error filter (paper eq. 7).
     c   the feed-cabin body: x right, y forward, z up, origin at the cabin reference point.
     s   the Stewart moving platform: same axes, origin at the platform reference point.
-    i   an IMU's sensor frame; each IMU has a configured rotation mat_bi and lever arm to its
-        body.
+    base the Stewart base under the A-B rotator, spelled out (``mat_c_base``, ``pos_base_s``).
+    B   either body, c or s, in code that serves both (the simulator, a published pose).
+    i   an IMU's sensor frame, the frame the strapdown mechanization and the error filter
+        carry (textbooks call it b; here b would read as "body", which c and s are). Each
+        IMU has a configured rotation to its body, mat_ci or mat_si (mat_Bi), and a lever
+        arm in that body; the navigators turn these into lever arms in i (``levers_i``,
+        ``origin_i``, ``prism_i``).
+    I   inertial space; it appears only in angular rates: omega_Ie the Earth's rate
+        (``earth.OMEGA_IE``), omega_Ii_i the IMU's rate, what its gyros measure.
 
 Naming
     ``vec_a`` is a vector resolved in frame a; ``mat_ab`` takes vectors in b to a
-    (vec_a = mat_ab @ vec_b). Positions carry their point: ``pos_F_antenna``.
+    (vec_a = mat_ab @ vec_b; quat_ab likewise, C_b^a in equations). Positions carry their point:
+    ``pos_F_antenna``. So the mechanization's attitude is ``quat_ni``/``mat_ni`` (C_i^n), a
+    published pose's is ``quat_FB``, the cabin's ``mat_Fc``.
 
 Attitude
-    mat_Fb = Rz(yaw) @ Rx(pitch) @ Ry(roll) (3-1-2 with ENU and right-forward-up bodies), yaw
+    mat_FB = Rz(yaw) @ Rx(pitch) @ Ry(roll) (3-1-2 with ENU and right-forward-up bodies), yaw
     positive counter-clockwise seen from above. Quaternions are (w, x, y, z), scalar first,
-    of mat_Fb (or mat_nb for navigation states).
+    of mat_FB (or mat_ni for navigation states).
 
 Units
     SI inside (m, s, rad, m/s, m/s^2); degrees only at the edges (configuration, API, reports).

@@ -3,10 +3,10 @@ and fine alignment by the 15-state filter on a static or swaying base.
 
 Fine alignment runs the strapdown from the coarse attitude and feeds it zero velocity and a
 fixed position, each with a noise that covers the sway of the base, so the filter estimates
-the misalignment (paper eq. 3: C_b^n = [I + (phi x)] C_b^n') and tracks slow tilts: the
+the misalignment (paper eq. 3: C_i^n = [I + (phi x)] C_i^n') and tracks slow tilts: the
 result is the attitude *at the end* of the window, not an average over it. Yaw comes from
 gyrocompassing (the Earth rate's horizontal component): its accuracy is limited by the east
-gyro bias, sigma_yaw ~ eps_E / (omega_ie cos L) (``ImuErrorSpec.gyrocompass_yaw_sigma``).
+gyro bias, sigma_yaw ~ eps_E / (omega_Ie cos L) (``ImuErrorSpec.gyrocompass_yaw_sigma``).
 """
 
 from __future__ import annotations
@@ -35,32 +35,32 @@ from fusion.types import ImuSample
 Array = NDArray[np.float64]
 
 
-def coarse_align_double_vector(f_b: Array, w_b: Array, lat: float, h: float = 0.0) -> Array:
-    """C_b^n from the mean specific force and angular rate of a still sensor (eqs. 1-2).
+def coarse_align_double_vector(f_i: Array, w_i: Array, lat: float, h: float = 0.0) -> Array:
+    """C_i^n from the mean specific force and angular rate of a still sensor (eqs. 1-2).
 
-    Uses g^b = -f^b and omega_ie^b = omega_ib^b; the result is re-orthonormalised.
+    Uses g^i = -f^i and omega_Ie^i = omega_Ii^i; the result is re-orthonormalised.
     """
     g = earth.gravity(lat, h)
     g_n = np.array([0.0, 0.0, -g])
     w_n = earth.earth_rate_n(lat)
-    g_b = -np.asarray(f_b, dtype=float)
-    w_b = np.asarray(w_b, dtype=float)
+    g_i = -np.asarray(f_i, dtype=float)
+    w_i = np.asarray(w_i, dtype=float)
     Mn = np.vstack([g_n, w_n, np.cross(g_n, w_n)])
-    Mb = np.vstack([g_b, w_b, np.cross(g_b, w_b)])
-    return orthonormalize(np.linalg.solve(Mn, Mb))
+    Mi = np.vstack([g_i, w_i, np.cross(g_i, w_i)])
+    return orthonormalize(np.linalg.solve(Mn, Mi))
 
 
 def attitude_from_baselines(
-    vec_n: Sequence[Array], vec_b: Sequence[Array], weights: Sequence[float] | None = None
+    vec_n: Sequence[Array], vec_i: Sequence[Array], weights: Sequence[float] | None = None
 ) -> Array:
-    """Wahba's problem by SVD: the C_b^n minimising sum w |vec_n - C vec_b|^2.
+    """Wahba's problem by SVD: the C_i^n minimising sum w |vec_n - C vec_i|^2.
 
     With three or more non-collinear antennas this gives yaw, pitch and roll at once (the
     multi-antenna attitude of the paper).
     """
     w = np.ones(len(vec_n)) if weights is None else np.asarray(weights, dtype=float)
     B = np.zeros((3, 3))
-    for wi, a, b in zip(w, vec_n, vec_b, strict=True):
+    for wi, a, b in zip(w, vec_n, vec_i, strict=True):
         B += wi * np.outer(a, b)
     u, _, vt = np.linalg.svd(B)
     d = np.sign(np.linalg.det(u) * np.linalg.det(vt))
@@ -71,12 +71,12 @@ def attitude_from_baselines(
 def coarse_align_inertial(
     dtheta: Array, dvel: Array, dt: float, lat: float, h: float = 0.0, n_vectors: int = 20
 ) -> Array:
-    """C_b^n at the start of a window on a swaying base, by gravity in the inertial frame.
+    """C_i^n at the start of a window on a swaying base, by gravity in the inertial frame.
 
-    The body attitude relative to its own start (b0, frozen in inertial space) is integrated
-    from the gyros; the specific force integrated in b0 must equal -g integrated in the
+    The body attitude relative to its own start (i0, frozen in inertial space) is integrated
+    from the gyros; the specific force integrated in i0 must equal -g integrated in the
     start navigation frame n0 (which the Earth rate turns); Wahba's problem over
-    ``n_vectors`` instants of the window gives C_b0^n0 = C_b^n(start). Integration averages
+    ``n_vectors`` instants of the window gives C_i0^n0 = C_i^n(start). Integration averages
     the sway out where a mean of the raw specific force would not (Gu et al. 2008, cited by
     the seed paper).
     """
@@ -133,16 +133,16 @@ def coarse_align_inertial(
 
 def pose_from_antennas(
     fixes: Mapping[str, tuple[float, float, float, tuple[float, float, float], object]],
-    levers_b: Mapping[str, Array],
+    levers_i: Mapping[str, Array],
 ) -> tuple[Array, float, float, float, tuple[float, float, float] | None] | None:
-    """C_b^n and the sensor's geodetic position from three or more antennas of one epoch.
+    """C_i^n and the sensor's geodetic position from three or more antennas of one epoch.
 
-    ``fixes``: name -> (lat, lon, h, sigma ENU, velocity EN or None); ``levers_b``: antenna
-    lever arms in b. Wahba's problem on the baselines from the (sigma-weighted) centroid, so a
-    float antenna barely counts. Returns (C_nb, lat, lon, h, mean horizontal velocity as
+    ``fixes``: name -> (lat, lon, h, sigma ENU, velocity EN or None); ``levers_i``: antenna
+    lever arms in i. Wahba's problem on the baselines from the (sigma-weighted) centroid, so a
+    float antenna barely counts. Returns (C_ni, lat, lon, h, mean horizontal velocity as
     (ve, vn, 0) or None), or None when fewer than three antennas or a degenerate geometry.
     """
-    names = [n for n in fixes if n in levers_b]
+    names = [n for n in fixes if n in levers_i]
     if len(names) < 3:
         return None
     w = np.array([1.0 / max(fixes[n][3][0] * fixes[n][3][1], 1e-12) for n in names])
@@ -152,12 +152,12 @@ def pose_from_antennas(
     clat, clon, _ = earth.ecef_to_geodetic(cen)
     men = earth.mat_en(clat, clon)
     vec_n = (ecef - cen) @ men
-    lev = np.array([levers_b[n] for n in names])
+    lev = np.array([levers_i[n] for n in names])
     lc = w @ lev
-    vec_b = lev - lc
-    if np.linalg.matrix_rank(vec_b, tol=0.1) < 2:
+    vec_i = lev - lc
+    if np.linalg.matrix_rank(vec_i, tol=0.1) < 2:
         return None
-    C = attitude_from_baselines(list(vec_n), list(vec_b), list(w))
+    C = attitude_from_baselines(list(vec_n), list(vec_i), list(w))
     lat, lon, h = earth.ecef_to_geodetic(cen - men @ (C @ lc))
     vels = [v for n in names if isinstance(v := fixes[n][4], tuple)]
     vel = None
@@ -169,7 +169,7 @@ def pose_from_antennas(
 @dataclass(frozen=True, slots=True)
 class AlignmentResult:
     t: float
-    mat_nb: Array
+    mat_ni: Array
     ypr: tuple[float, float, float]  # rad
     sigma_ypr: tuple[float, float, float]  # rad
     gyro_bias: Array
@@ -177,13 +177,13 @@ class AlignmentResult:
     P: Array
 
 
-def sigma_ypr(P_phi: Array, mat_nb: Array) -> tuple[float, float, float]:
+def sigma_ypr(P_phi: Array, mat_ni: Array) -> tuple[float, float, float]:
     """1-sigma of yaw, pitch, roll from the misalignment covariance (small tilts)."""
-    Pb = mat_nb.T @ P_phi @ mat_nb
+    Pi = mat_ni.T @ P_phi @ mat_ni
     return (
         math.sqrt(max(float(P_phi[2, 2]), 0.0)),
-        math.sqrt(max(float(Pb[0, 0]), 0.0)),
-        math.sqrt(max(float(Pb[1, 1]), 0.0)),
+        math.sqrt(max(float(Pi[0, 0]), 0.0)),
+        math.sqrt(max(float(Pi[1, 1]), 0.0)),
     )
 
 
@@ -211,7 +211,7 @@ def align(
     cfg: FineAlignConfig | None = None,
     progress: Callable[[float, float], None] | None = None,
 ) -> AlignmentResult:
-    """Align from increments (t (N,) sample end times, dtheta/dvel (N, 3) in b) in [start, end].
+    """Align from increments (t (N,) sample end times, dtheta/dvel (N, 3) in i) in [start, end].
 
     Coarse double-vector alignment on the first ``coarse_s`` of the window, then the fine
     filter over the whole window; returns the attitude at ``end``.
@@ -267,12 +267,12 @@ def align(
         if progress is not None and k % 5000 == 0:
             progress(float(k), float(n))
     filt.flush()
-    C = mat_from_quat(filt.quat_nb)
+    C = mat_from_quat(filt.quat_ni)
     if progress is not None:
         progress(float(n), float(n))
     return AlignmentResult(
         t=float(t_l[-1]),
-        mat_nb=C,
+        mat_ni=C,
         ypr=ypr_from_mat(C),
         sigma_ypr=sigma_ypr(filt.P[0:3, 0:3], C),
         gyro_bias=filt.gyro_bias.copy(),

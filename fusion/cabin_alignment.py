@@ -52,10 +52,10 @@ def inertial_start(
     dt = float(np.median([b.dt for b in buf]))
     C0 = coarse_align_inertial(th, dv, dt, lat, h)
     # carry the start attitude to now with the gyros (the base sways)
-    Cb0b = np.eye(3)
+    Ci0i = np.eye(3)
     for b in buf:
-        Cb0b = Cb0b @ mat_from_quat(quat_from_rotvec_t(b.dtheta))
-    C = C0 @ Cb0b
+        Ci0i = Ci0i @ mat_from_quat(quat_from_rotvec_t(b.dtheta))
+    C = C0 @ Ci0i
     P0 = initial_covariance(
         cfg.imu_spec,
         (2.0 * DEG, 2.0 * DEG, 20.0 * DEG),

@@ -34,7 +34,7 @@ from fusion.types import Mode, NavEstimate
 Array = NDArray[np.float64]
 DEG = math.pi / 180.0
 
-# (t, mode, lat, lon, h, ve, vn, vu, q_ni, omega_ib_i, q_Fn, sigma_pos, sigma_att, sources,
+# (t, mode, lat, lon, h, ve, vn, vu, q_ni, omega_Ii_i, q_Fn, sigma_pos, sigma_att, sources,
 #  last accepted antenna time): an estimate time's state, see CabinNavigator._tick
 CabinState = tuple[
     float,
@@ -119,7 +119,7 @@ class CabinPoseBuilder:
             body=self.body,
             pos_F=pos,
             vel_F=vel,
-            quat_Fb=q_Fc,
+            quat_FB=q_Fc,
             ypr_deg=ypr_deg,
             sigma_pos_m=sig_pos,
             sigma_att_deg=sig_att,
@@ -163,7 +163,7 @@ class CabinPoseBuilder:
             body=self.body,
             pos_F=(float(pos[0]), float(pos[1]), float(pos[2])),
             vel_F=(float(vel[0]), float(vel[1]), float(vel[2])),
-            quat_Fb=(float(q[0]), float(q[1]), float(q[2]), float(q[3])),
+            quat_FB=(float(q[0]), float(q[1]), float(q[2]), float(q[3])),
             ypr_deg=(float(ypr[0]), float(ypr[1]), float(ypr[2])),
             sigma_pos_m=(float(sp[0]), float(sp[1]), float(sp[2])),
             sigma_att_deg=(float(sa[0]), float(sa[1]), float(sa[2])),
@@ -179,7 +179,7 @@ def cabin_point(
     q_ic: QuatT,
     origin_i: Vec3T,
     pos_imu_F: Vec3T,
-    omega_ib_i: Vec3T,
+    omega_Ii_i: Vec3T,
     vel_n: Vec3T,
 ) -> tuple[Vec3T, Vec3T, QuatT, Vec3T]:
     """Position, velocity (F), q_Fc (w >= 0) and yaw/pitch/roll (deg) of the cabin point
@@ -196,7 +196,7 @@ def cabin_point(
         pz + c20 * ox + c21 * oy + c22 * oz,
     )
     # velocity of the cabin point: V^n (rotated to F) + omega x arm
-    wx, wy, wz = omega_ib_i
+    wx, wy, wz = omega_Ii_i
     rx, ry, rz = mat_vec_t(c, (wy * oz - wz * oy, wz * ox - wx * oz, wx * oy - wy * ox))
     vr = rotate(q_Fn, vel_n)
     vel = (vr[0] + rx, vr[1] + ry, vr[2] + rz)

@@ -122,7 +122,7 @@ class CabinIntegrity:
         return tuple(out)
 
     def check_bias(
-        self, accel_bias: Array, var_post: Array, sigma0: float, mat_nb: Array, t: float
+        self, accel_bias: Array, var_post: Array, sigma0: float, mat_ni: Array, t: float
     ) -> None:
         """Test the accelerometer bias estimate against what the filter's own model allows
         it to be: E[b_hat^2] = sigma0^2 - P on each axis (the prior less what is left), so a
@@ -136,7 +136,7 @@ class CabinIntegrity:
         z = np.abs(accel_bias) / spread
         bad = bool(np.any((z > self.bias_sigmas) & (np.abs(accel_bias) > 1.5 * sigma0)))
         if bad:
-            b_n = mat_nb @ accel_bias
+            b_n = mat_ni @ accel_bias
             self._tilt = math.hypot(float(b_n[0]), float(b_n[1])) / 9.80665
             self._accel_bias = accel_bias.copy()
             self._bias_sigma0 = sigma0

@@ -2,7 +2,7 @@
 
 State order (paper eq. 7), all errors defined as computed minus true except the attitude:
 
-    0-2   phi_E, phi_N, phi_U   misalignment, rad: C_b^n(true) = (I + phi x) C_b^n(computed)
+    0-2   phi_E, phi_N, phi_U   misalignment, rad: C_i^n(true) = (I + phi x) C_i^n(computed)
     3-5   dV_E, dV_N, dV_U      velocity error, m/s
     6-8   dL, dlambda, dh       position error, rad, rad, m
     9-11  eps_x,y,z             gyro bias residual (true minus estimated) in the sensor frame, rad/s
@@ -94,13 +94,13 @@ def system_matrix(
     h: float,
     vel_n: Array,
     f_n: Array,
-    mat_nb: Array,
+    mat_ni: Array,
     spec: ImuErrorSpec,
 ) -> Array:
     """Continuous-time F (15x15) of the error model, evaluated on the nominal trajectory.
 
     Blocks as in PSINS (Yan Gongmin): Maa = -(w_in x), Mav, Map = M1 + M2, Mva = (f^n x),
-    Mvv = (V x) Mav - ((w_ie + w_in) x), Mvp = (V x)(2 M1 + M2) + gravity gradient,
+    Mvv = (V x) Mav - ((w_Ie + w_in) x), Mvp = (V x)(2 M1 + M2) + gravity gradient,
     Mpv, Mpp; biases as first-order Gauss-Markov.
     """
     rm, rn = earth.radii(lat)
@@ -115,7 +115,7 @@ def system_matrix(
         float(f_n[0]),
         float(f_n[1]),
         float(f_n[2]),
-        np.ascontiguousarray(mat_nb, dtype=np.float64),
+        np.ascontiguousarray(mat_ni, dtype=np.float64),
         -1.0 / spec.gyro_bias_tau,
         -1.0 / spec.accel_bias_tau,
     )
@@ -133,17 +133,17 @@ def system_matrix_kernel(
     fx: float,
     fy: float,
     fz: float,
-    mat_nb: Array,
+    mat_ni: Array,
     gb: float,
     ab: float,
 ) -> Array:
-    """``system_matrix`` on scalars: R_M + h, R_N + h, gravity, V^n, f^n, C_b^n and the bias
+    """``system_matrix`` on scalars: R_M + h, R_N + h, gravity, V^n, f^n, C_i^n and the bias
     decay rates -1/tau (gyro, accelerometer)."""
     sl, cl = math.sin(lat), math.cos(lat)
     tl, secl = sl / cl, 1.0 / cl
     wie = OMEGA_IE
     wx, wy, wz = -vn / rmh, wie * cl + ve / rnh, wie * sl + ve * tl / rnh  # w_in
-    ux, uy, uz = wx, wy + wie * cl, wz + wie * sl  # w_ie + w_in
+    ux, uy, uz = wx, wy + wie * cl, wz + wie * sl  # w_Ie + w_in
     F = np.zeros((N_STATES, N_STATES))
     # phi row
     F[0, 1], F[0, 2] = wz, -wy
@@ -158,7 +158,7 @@ def system_matrix_kernel(
     F[1, 8] = -ve / rnh2
     F[2, 6] = wie * cl + ve * secl * secl / rnh
     F[2, 8] = -ve * tl / rnh2
-    F[0:3, 9:12] = -mat_nb
+    F[0:3, 9:12] = -mat_ni
     # dV row
     F[3, 1], F[3, 2] = -fz, fy
     F[4, 0], F[4, 2] = fz, -fx
@@ -174,7 +174,7 @@ def system_matrix_kernel(
     M[2, 2] = -ve * tl / rnh2
     F[3:6, 6:9] = sv @ M
     F[5, 8] += 2.0 * g / math.sqrt(rmh * rnh)
-    F[3:6, 12:15] = mat_nb
+    F[3:6, 12:15] = mat_ni
     # position row
     F[6, 4] = 1.0 / rmh
     F[7, 3] = secl / rnh
@@ -198,7 +198,7 @@ def propagate_covariance(
     g: float,
     vel_n: tuple[float, float, float],
     f_n: tuple[float, float, float],
-    mat_nb: Array,
+    mat_ni: Array,
     decay: tuple[float, float],
     Qc: Array,
     dt: float,
@@ -207,7 +207,7 @@ def propagate_covariance(
     ``kalman.predict``); returns P, F and Phi. ``decay``: -1/tau of the gyro and accelerometer
     biases."""
     F = system_matrix_kernel(
-        lat, rmh, rnh, g, vel_n[0], vel_n[1], vel_n[2], f_n[0], f_n[1], f_n[2], mat_nb,
+        lat, rmh, rnh, g, vel_n[0], vel_n[1], vel_n[2], f_n[0], f_n[1], f_n[2], mat_ni,
         decay[0], decay[1],
     )  # fmt: skip
     Phi, Qd = discretize_series(F, Qc, dt)

@@ -3,16 +3,16 @@
 Use it like this (the cabin and the Stewart navigators both do)::
 
     f = InsFilter(InsFilterConfig(spec=ImuErrorSpec.from_datasheet()),
-                  t0, lat, lon, h, vel_n=(0, 0, 0), quat_nb=q, P0=P0)
-    for s in imu_samples:                 # ImuSample in the IMU sensor frame b
+                  t0, lat, lon, h, vel_n=(0, 0, 0), quat_ni=q, P0=P0)
+    for s in imu_samples:                 # ImuSample in the IMU sensor frame i
         f.propagate(s)                    # strapdown at IMU rate (cheap scalar code)
         if have_measurement:
             r = f.update(t_meas, model)   # model.evaluate(NominalState) -> Measurement | None
             r.accepted, r.rejected, r.nis # per block (e.g. per antenna) names and NIS
 
 State: the nominal SINS (``lat``, ``lon``, ``h`` geodetic rad/rad/m, ``vel_n`` ENU m/s,
-``quat_nb`` (w, x, y, z) of C_b^n, b = IMU sensor frame), the estimated gyro and accelerometer
-biases in b (rad/s, m/s^2), and the 15x15 error covariance ``P`` in the state order of
+``quat_ni`` (w, x, y, z) of C_i^n, i = IMU sensor frame), the estimated gyro and accelerometer
+biases in i (rad/s, m/s^2), and the 15x15 error covariance ``P`` in the state order of
 ``fusion.error_model`` (phi ENU, dV ENU, dL dlambda dh, eps xyz, nabla xyz).
 
 * ``propagate(s)``: one strapdown step with the bias-corrected increments (``dt`` from the
@@ -185,7 +185,7 @@ class InsFilter:
         lon: float,
         h: float,
         vel_n: tuple[float, float, float] | Array,
-        quat_nb: tuple[float, float, float, float] | Array,
+        quat_ni: tuple[float, float, float, float] | Array,
         P0: Array,
         gyro_bias: Array | None = None,
         accel_bias: Array | None = None,
@@ -208,7 +208,7 @@ class InsFilter:
         self.gate_rejections: dict[str, int] = defaultdict(int)
         self.skipped_samples = 0
         self.resets = 0
-        self._init(t, lat, lon, h, vel_n, quat_nb, P0, gyro_bias, accel_bias)
+        self._init(t, lat, lon, h, vel_n, quat_ni, P0, gyro_bias, accel_bias)
 
     def _init(
         self,
@@ -217,13 +217,13 @@ class InsFilter:
         lon: float,
         h: float,
         vel_n: tuple[float, float, float] | Array,
-        quat_nb: tuple[float, float, float, float] | Array,
+        quat_ni: tuple[float, float, float, float] | Array,
         P0: Array,
         gyro_bias: Array | None,
         accel_bias: Array | None,
     ) -> None:
         v = (float(vel_n[0]), float(vel_n[1]), float(vel_n[2]))
-        q = tuple(float(c) for c in quat_nb)
+        q = tuple(float(c) for c in quat_ni)
         n = math.sqrt(sum(c * c for c in q))
         self.sd = Strapdown(t, lat, lon, h, v, (q[0] / n, q[1] / n, q[2] / n, q[3] / n))
         P = np.array(P0, dtype=float)
@@ -276,20 +276,20 @@ class InsFilter:
         return np.array([self.sd.ve, self.sd.vn, self.sd.vu])
 
     @property
-    def quat_nb(self) -> Array:
+    def quat_ni(self) -> Array:
         return np.array(self.sd.q)
 
     @property
-    def mat_nb(self) -> Array:
+    def mat_ni(self) -> Array:
         return mat_from_quat(self.sd.q)
 
     @property
-    def omega_ib_b(self) -> Array:
-        return np.array(self.omega_ib_t)
+    def omega_Ii_i(self) -> Array:
+        return np.array(self.omega_Ii_t)
 
     @property
-    def omega_ib_t(self) -> tuple[float, float, float]:
-        """The latest bias-corrected angular rate in b, rad/s, as a tuple."""
+    def omega_Ii_t(self) -> tuple[float, float, float]:
+        """The latest bias-corrected angular rate in i, rad/s, as a tuple."""
         d, dt = self._last_dth, self._last_dt
         return (d[0] / dt, d[1] / dt, d[2] / dt)
 
@@ -303,11 +303,11 @@ class InsFilter:
             lon=sd.lon,
             h=sd.h,
             vel_n=np.array([sd.ve, sd.vn, sd.vu]),
-            quat_nb=q,
-            mat_nb=mat_from_quat(q),
+            quat_ni=q,
+            mat_ni=mat_from_quat(q),
             gyro_bias=self.gyro_bias.copy(),
             accel_bias=self.accel_bias.copy(),
-            omega_ib_b=np.array(self.omega_ib_t),
+            omega_Ii_i=np.array(self.omega_Ii_t),
         )
 
     def state_at(self, t: float) -> NominalState | None:
@@ -328,11 +328,11 @@ class InsFilter:
                 lon=sd.lon + sd.ve * dt / ((rn + sd.h) * math.cos(sd.lat)),
                 h=sd.h + sd.vu * dt,
                 vel_n=st.vel_n,
-                quat_nb=st.quat_nb,
-                mat_nb=st.mat_nb,
+                quat_ni=st.quat_ni,
+                mat_ni=st.mat_ni,
                 gyro_bias=st.gyro_bias,
                 accel_bias=st.accel_bias,
-                omega_ib_b=st.omega_ib_b,
+                omega_Ii_i=st.omega_Ii_i,
             )
         e = self.history.lookup(t)
         if e is None:
@@ -344,11 +344,11 @@ class InsFilter:
             lon=e[2],
             h=e[3],
             vel_n=np.array(e[4:7]),
-            quat_nb=q,
-            mat_nb=mat_from_quat(q),
+            quat_ni=q,
+            mat_ni=mat_from_quat(q),
             gyro_bias=self.gyro_bias.copy(),
             accel_bias=self.accel_bias.copy(),
-            omega_ib_b=np.array(self.omega_ib_t),
+            omega_Ii_i=np.array(self.omega_Ii_t),
         )
 
     # -- propagation --------------------------------------------------------------------
@@ -408,7 +408,7 @@ class InsFilter:
             earth.gravity(sd.lat, sd.h),
             (sd.ve, sd.vn, sd.vu),
             (a[0] / T, a[1] / T, a[2] / T),
-            self.mat_nb,
+            self.mat_ni,
             self._decay,
             self._Qc,
             T,
@@ -545,14 +545,14 @@ class InsFilter:
         lon: float,
         h: float,
         vel_n: tuple[float, float, float] | Array,
-        quat_nb: tuple[float, float, float, float] | Array,
+        quat_ni: tuple[float, float, float, float] | Array,
         P0: Array,
         gyro_bias: Array | None = None,
         accel_bias: Array | None = None,
     ) -> None:
         self.resets += 1
         self.recorder = None  # a smoothing segment ends at a reset
-        self._init(t, lat, lon, h, vel_n, quat_nb, P0, gyro_bias, accel_bias)
+        self._init(t, lat, lon, h, vel_n, quat_ni, P0, gyro_bias, accel_bias)
 
     def reset_aug(self, idx: slice) -> None:
         """Augmented states ``idx`` (0 = the first after the 15) back to their prior: zero

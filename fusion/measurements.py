@@ -31,7 +31,7 @@ Array = NDArray[np.float64]
 class NominalState:
     """The SINS nominal state handed to measurement models.
 
-    ``quat_nb``/``mat_nb`` take the IMU sensor frame b to local ENU n; ``omega_ib_b`` is the
+    ``quat_ni``/``mat_ni`` take the IMU sensor frame i to local ENU n; ``omega_Ii_i`` is the
     latest bias-corrected angular rate (rad/s) for lever-arm velocities.
     """
 
@@ -40,11 +40,11 @@ class NominalState:
     lon: float
     h: float
     vel_n: Array
-    quat_nb: Array
-    mat_nb: Array
+    quat_ni: Array
+    mat_ni: Array
     gyro_bias: Array
     accel_bias: Array
-    omega_ib_b: Array
+    omega_Ii_i: Array
 
     def pos_ecef(self) -> Array:
         return earth.geodetic_to_ecef(self.lat, self.lon, self.h)
@@ -84,11 +84,11 @@ class MeasurementModel(Protocol):
 
 
 def _point_enu_residual(
-    state: NominalState, lever_b: Array, meas_ecef: Array
+    state: NominalState, lever_i: Array, meas_ecef: Array
 ) -> tuple[Array, Array]:
     """Residual (ENU m) of a body point against an ECEF measurement, and its 3x15 H."""
     men = state.mat_en()
-    arm_n = state.mat_nb @ lever_b
+    arm_n = state.mat_ni @ lever_i
     pred = state.pos_ecef() + men @ arm_n
     z = men.T @ (pred - meas_ecef)
     H = np.zeros((3, N_STATES))
@@ -99,14 +99,14 @@ def _point_enu_residual(
 
 @dataclass
 class AntennaPositions:
-    """GNSS antenna positions of one epoch, each with its lever arm in the sensor frame b.
+    """GNSS antenna positions of one epoch, each with its lever arm in the sensor frame i.
 
-    ``fixes``: antenna name -> (lat, lon, h, sigma_enu (3,) in m). ``levers_b``: name -> lever
-    arm from the IMU to the antenna phase centre in b, m.
+    ``fixes``: antenna name -> (lat, lon, h, sigma_enu (3,) in m). ``levers_i``: name -> lever
+    arm from the IMU to the antenna phase centre in i, m.
     """
 
     fixes: Mapping[str, tuple[float, float, float, Array | tuple[float, float, float]]]
-    levers_b: dict[str, Array]
+    levers_i: dict[str, Array]
     name: str = "gnss"
     velocity: GnssVelocity | None = None  # appended as two more rows (one block)
     # each antenna's time-correlated error as Gauss-Markov filter states (InsFilter's
@@ -116,7 +116,7 @@ class AntennaPositions:
     n_states: int = N_STATES
 
     def evaluate(self, state: NominalState) -> Measurement | None:
-        names = [n for n in self.fixes if n in self.levers_b]
+        names = [n for n in self.fixes if n in self.levers_i]
         if not names:
             return None
         fixes = [self.fixes[n] for n in names]
@@ -124,9 +124,9 @@ class AntennaPositions:
         extra = 0 if v is None else 2
         z, H, R = antenna_rows(
             np.array([f[:3] for f in fixes]),
-            np.array([self.levers_b[n] for n in names]),
+            np.array([self.levers_i[n] for n in names]),
             np.array([f[3] for f in fixes], dtype=np.float64).reshape(-1, 3),
-            state.mat_nb,
+            state.mat_ni,
             state.mat_en(),
             np.array(earth.geodetic_to_ecef_t(state.lat, state.lon, state.h)),
             state.mat_pos_m(),
@@ -169,9 +169,9 @@ def antenna_rows(
     ``extra_sigma`` in R.
 
     ``geo``: (k, 3) measured latitude, longitude (rad), height (m); ``lev``: (k, 3) lever arms
-    in b; ``sig``: (k, 3) the fixes' 1-sigma E, N, U (m); ``C``: C_b^n; ``men``:
+    in i; ``sig``: (k, 3) the fixes' 1-sigma E, N, U (m); ``C``: C_i^n; ``men``:
     ``earth.mat_en``; ``r_imu``: the IMU's ECEF position; ``mat_pos``:
-    ``NominalState.mat_pos_m``. Each antenna's rows are z = C_e^n^T (r_imu - r_meas) + C_b^n
+    ``NominalState.mat_pos_m``. Each antenna's rows are z = C_e^n^T (r_imu - r_meas) + C_i^n
     lever, H = [skew(arm) 0 mat_pos 0 0].
     """
     k = geo.shape[0]
@@ -200,10 +200,10 @@ def antenna_rows(
 
 @dataclass
 class GnssVelocity:
-    """Horizontal velocity (east, north) of an antenna, m/s, with its lever arm in b."""
+    """Horizontal velocity (east, north) of an antenna, m/s, with its lever arm in i."""
 
     vel_en: tuple[float, float]
-    lever_b: Array
+    lever_i: Array
     sigma: float
     name: str = "gnss_vel"
 
@@ -212,12 +212,12 @@ class GnssVelocity:
         return Measurement(z=z, H=H, R=np.eye(2) * self.sigma**2, blocks=((self.name, 0, 2),))
 
     def rows(self, state: NominalState) -> tuple[Array, Array]:
-        """Residual (2,) and H (2, 15): V_EN + C (omega_nb x lever) - measured."""
+        """Residual (2,) and H (2, 15): V_EN + C (omega_ni x lever) - measured."""
         return velocity_rows(
-            state.mat_nb,
-            np.asarray(state.omega_ib_b, dtype=np.float64),
+            state.mat_ni,
+            np.asarray(state.omega_Ii_i, dtype=np.float64),
             state.lat,
-            np.asarray(self.lever_b, dtype=np.float64),
+            np.asarray(self.lever_i, dtype=np.float64),
             np.asarray(state.vel_n, dtype=np.float64),
             float(self.vel_en[0]),
             float(self.vel_en[1]),
@@ -226,17 +226,17 @@ class GnssVelocity:
 
 @kernel
 def velocity_rows(
-    C: Array, omega_ib_b: Array, lat: float, lever_b: Array, vel_n: Array, ve: float, vn: float
+    C: Array, omega_Ii_i: Array, lat: float, lever_i: Array, vel_n: Array, ve: float, vn: float
 ) -> tuple[Array, Array]:
     """``GnssVelocity.rows``: the east and north residuals of an antenna's velocity (V_E, V_N
-    measured ``ve``, ``vn``) and their H rows, for C = C_b^n and the body rate omega_ib^b."""
-    w_ie = OMEGA_IE
+    measured ``ve``, ``vn``) and their H rows, for C = C_i^n and the IMU rate omega_Ii^i."""
+    w_Ie = OMEGA_IE
     cl, sl = math.cos(lat), math.sin(lat)
-    # omega_nb^b = omega_ib^b - C^T omega_ie^n (transport rate neglected at cabin speeds)
-    wx = omega_ib_b[0] - C[1, 0] * (w_ie * cl) - C[2, 0] * (w_ie * sl)
-    wy = omega_ib_b[1] - C[1, 1] * (w_ie * cl) - C[2, 1] * (w_ie * sl)
-    wz = omega_ib_b[2] - C[1, 2] * (w_ie * cl) - C[2, 2] * (w_ie * sl)
-    lx, ly, lz = lever_b[0], lever_b[1], lever_b[2]
+    # omega_ni^i = omega_Ii^i - C^T omega_Ie^n (transport rate neglected at cabin speeds)
+    wx = omega_Ii_i[0] - C[1, 0] * (w_Ie * cl) - C[2, 0] * (w_Ie * sl)
+    wy = omega_Ii_i[1] - C[1, 1] * (w_Ie * cl) - C[2, 1] * (w_Ie * sl)
+    wz = omega_Ii_i[2] - C[1, 2] * (w_Ie * cl) - C[2, 2] * (w_Ie * sl)
+    lx, ly, lz = lever_i[0], lever_i[1], lever_i[2]
     cx, cy, cz = wy * lz - wz * ly, wz * lx - wx * lz, wx * ly - wy * lx
     ax = C[0, 0] * cx + C[0, 1] * cy + C[0, 2] * cz
     ay = C[1, 0] * cx + C[1, 1] * cy + C[1, 2] * cz
@@ -255,37 +255,37 @@ def velocity_rows(
 
 @dataclass
 class PointPosition:
-    """Position of a point of the body (lever arm in b) measured in ECEF with a 3x3 ENU
+    """Position of a point of the body (lever arm in i) measured in ECEF with a 3x3 ENU
     covariance (for example a total-station prism)."""
 
-    lever_b: Array
+    lever_i: Array
     pos_ecef: Array
     cov_enu: Array
     name: str = "point"
 
     def evaluate(self, state: NominalState) -> Measurement | None:
-        z, H = _point_enu_residual(state, self.lever_b, self.pos_ecef)
+        z, H = _point_enu_residual(state, self.lever_i, self.pos_ecef)
         return Measurement(z=z, H=H, R=self.cov_enu, blocks=((self.name, 0, 3),))
 
 
 @dataclass
 class PoseMeasurement:
-    """A full pose: a body point's ECEF position and the sensor attitude mat_nb.
+    """A full pose: a body point's ECEF position and the sensor attitude mat_ni.
 
-    ``mat_nb_meas`` is the measured C_b^n at that point; ``cov`` is 6x6 over (ENU position m,
+    ``mat_ni_meas`` is the measured C_i^n at that point; ``cov`` is 6x6 over (ENU position m,
     attitude misalignment rad in n).
     """
 
-    lever_b: Array
+    lever_i: Array
     pos_ecef: Array
-    mat_nb_meas: Array
+    mat_ni_meas: Array
     cov: Array
     name: str = "pose"
 
     def evaluate(self, state: NominalState) -> Measurement | None:
-        zp, Hp = _point_enu_residual(state, self.lever_b, self.pos_ecef)
+        zp, Hp = _point_enu_residual(state, self.lever_i, self.pos_ecef)
         # C_meas = (I + phi x) C_nom  ->  phi = vee(C_meas C_nom^T - I); residual = -phi
-        E = self.mat_nb_meas @ state.mat_nb.T
+        E = self.mat_ni_meas @ state.mat_ni.T
         phi = 0.5 * np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
         Ha = np.zeros((3, N_STATES))
         Ha[:, PHI] = -np.eye(3)

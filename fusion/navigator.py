@@ -416,7 +416,7 @@ class CabinNavigator:
                 self._nis.append(v / 3.0)
         integ.add_nis(r.nis, [n for n in ep if n in self._levers_i], t)
         if r.applied and self._aligned_t is not None:
-            integ.check_bias(f.accel_bias, np.diag(f.P)[12:15], self._bias_sigma0, f.mat_nb, t)
+            integ.check_bias(f.accel_bias, np.diag(f.P)[12:15], self._bias_sigma0, f.mat_ni, t)
         if gm and r.applied:
             x = f.aug_x
             est = {n: x[j - N_STATES : j - N_STATES + 3] for n, (j, _) in gm.items()}
@@ -467,7 +467,7 @@ class CabinNavigator:
         k = self._integrity.whole(self._nis)  # > 1 while the innovations say P is too small
         sp = k * np.sqrt(f.sigma_pos_m() ** 2 + fp**2)
         self._sig_pos = (float(sp[0]), float(sp[1]), float(sp[2]))
-        mat_nc = f.mat_nb @ self._mat_ic
+        mat_nc = f.mat_ni @ self._mat_ic
         sy = k * np.sqrt(np.square(sigma_ypr(f.P[0:3, 0:3], mat_nc)) + fa**2) / DEG
         tilt = self._integrity.tilt_floor_rad / DEG
         if tilt > 0.0:  # gravity and the antennas disagree on the tilt (see cabin_integrity)
@@ -530,7 +530,7 @@ class CabinNavigator:
             sd.vn,
             sd.vu,
             sd.q,
-            f.omega_ib_t,
+            f.omega_Ii_t,
             self._q_Fn,
             self._sig_pos,
             self._sig_att_deg,
@@ -558,7 +558,7 @@ class CabinNavigator:
             for s in rts_smooth(rec, P_last):
                 floors = self._floors()
                 out.append(
-                    self._poses.pose(s.t, s.lat, s.lon, s.h, s.vel_n, s.quat_nb, s.P, floors)
+                    self._poses.pose(s.t, s.lat, s.lon, s.h, s.vel_n, s.quat_ni, s.P, floors)
                 )
         return out
 

@@ -67,7 +67,7 @@ class SmoothedState:
     lon: float
     h: float
     vel_n: Array
-    quat_nb: Array
+    quat_ni: Array
     gyro_bias: Array
     accel_bias: Array
     P: Array
@@ -129,7 +129,7 @@ def rts_smooth(rec: RtsRecorder, P_last: Array | None = None) -> list[SmoothedSt
             lon=x[1],
             h=x[2],
             vel_n=np.array(x[3:6]),
-            quat_nb=np.array(x[6:10]),
+            quat_ni=np.array(x[6:10]),
             gyro_bias=np.array(x[10:13]),
             accel_bias=np.array(x[13:16]),
             P=Ps.copy(),

@@ -335,18 +335,18 @@ def chain_pose(
     if not fk.ok:
         return None
     a, b = ab_rad
-    pos_cb, mat_cb = ab_transform(ab, a, b)
-    pos_cs = pos_cb + mat_cb @ fk.pos_base_s
-    mat_cs = mat_cb @ fk.mat_base_s
+    pos_c_base, mat_c_base = ab_transform(ab, a, b)
+    pos_cs = pos_c_base + mat_c_base @ fk.pos_base_s
+    mat_cs = mat_c_base @ fk.mat_base_s
     pos_F = pos_F_c + mat_Fc @ pos_cs
     mat_Fs = mat_Fc @ mat_cs
     # internal error (dpos_c, psi_c) from the rotator angles and the Stewart pose
     j_ab = ab_jacobian(ab, a, b, pos_cs)
     cov_int = ab_sigma_rad**2 * (j_ab @ j_ab.T)
-    rot6_cb = np.zeros((6, 6))
-    rot6_cb[0:3, 0:3] = mat_cb
-    rot6_cb[3:6, 3:6] = mat_cb
-    cov_int += rot6_cb @ fk.cov @ rot6_cb.T
+    rot6_c_base = np.zeros((6, 6))
+    rot6_c_base[0:3, 0:3] = mat_c_base
+    rot6_c_base[3:6, 3:6] = mat_c_base
+    cov_int += rot6_c_base @ fk.cov @ rot6_c_base.T
     rot6 = np.zeros((6, 6))
     rot6[0:3, 0:3] = mat_Fc
     rot6[3:6, 3:6] = mat_Fc
@@ -368,9 +368,9 @@ def legs_for_pose(
     mat_Fs: Array,
 ) -> Array:
     """The leg lengths that put the platform at a pose in F (for a simulator or a planner)."""
-    pos_cb, mat_cb = ab_transform(ab, *ab_rad)
+    pos_c_base, mat_c_base = ab_transform(ab, *ab_rad)
     pos_c_s = mat_Fc.T @ (pos_F_s - pos_F_c)
     mat_cs = mat_Fc.T @ mat_Fs
-    pos_base_s = mat_cb.T @ (pos_c_s - pos_cb)
-    mat_base_s = mat_cb.T @ mat_cs
+    pos_base_s = mat_c_base.T @ (pos_c_s - pos_c_base)
+    mat_base_s = mat_c_base.T @ mat_cs
     return inverse_kinematics(stewart, pos_base_s, mat_base_s)

@@ -49,11 +49,11 @@ class ChainAiding:
     """Encoders + cabin estimates -> Stewart pose measurements, with the TS calibration."""
 
     def __init__(
-        self, cfg: StewartNavigatorConfig, frame: FastFrame, origin_b: Array, mat_si: Array
+        self, cfg: StewartNavigatorConfig, frame: FastFrame, origin_i: Array, mat_si: Array
     ) -> None:
         self.cfg = cfg
         self.frame = frame
-        self._origin_b = origin_b
+        self._origin_i = origin_i
         self._mat_si = mat_si
         # cabin estimates (t, estimate or None, state, build): built only when used
         self.cabin: deque[CabinEntry] = deque(maxlen=64)
@@ -125,7 +125,7 @@ class ChainAiding:
             return None
         dt = a.t - e.t
         pos_c = np.asarray(e.pos_F, dtype=float) + dt * np.asarray(e.vel_F, dtype=float)
-        mat_c = mat_from_quat(np.asarray(e.quat_Fb, dtype=float))
+        mat_c = mat_from_quat(np.asarray(e.quat_FB, dtype=float))
         sp = np.asarray(e.sigma_pos_m, dtype=float)
         sa = np.radians(np.asarray(e.sigma_att_deg, dtype=float))
         if not (np.all(np.isfinite(sp)) and np.all(np.isfinite(sa))):
@@ -223,9 +223,9 @@ class ChainAiding:
         rot6[0:3, 0:3] = mat_nF
         rot6[3:6, 3:6] = mat_nF
         model = PoseMeasurement(
-            lever_b=self._origin_b,
+            lever_i=self._origin_i,
             pos_ecef=self.frame.F_to_ecef(pos_meas),
-            mat_nb_meas=mat_nF @ cp.mat_Fs @ self._mat_si,
+            mat_ni_meas=mat_nF @ cp.mat_Fs @ self._mat_si,
             cov=rot6 @ cov @ rot6.T,
             name="chain",
         )

@@ -36,8 +36,8 @@ class PlatformImu:
         self.mat_si = mat_from_ypr(y, p, r)  # sensor frame i -> body s
         self.lever_s = np.asarray(cfg.imu_lever_s, dtype=float)
         # the body origin and the prisms as lever arms from the IMU, in the sensor frame
-        self.origin_b = self.mat_si.T @ (-self.lever_s)
-        self.prism_b = {
+        self.origin_i = self.mat_si.T @ (-self.lever_s)
+        self.prism_i = {
             k: self.mat_si.T @ (np.asarray(v, dtype=float) - self.lever_s)
             for k, v in cfg.prisms_s.items()
         }
@@ -54,22 +54,22 @@ class PlatformImu:
         sig_vel_mps: float,
     ) -> InsFilter:
         """A filter at ``t`` on a pose of the body origin in F (1-sigma: per axis)."""
-        mat_Fb = mat_Fs @ self.mat_si
+        mat_Fi = mat_Fs @ self.mat_si
         pos_imu_F = pos_F + mat_Fs @ self.lever_s
         lat, lon, h = self.frame.F_to_geodetic(pos_imu_F)
         mat_nF = self.frame.mat_Fn(lat, lon).T
         sa = math.radians(sig_att_deg)
         P0 = initial_covariance(fcfg.spec, (sa, sa, sa), sig_vel_mps, sig_pos_m, lat, h)
-        return InsFilter(fcfg, t, lat, lon, h, mat_nF @ vel_F, quat_from_mat(mat_nF @ mat_Fb), P0)
+        return InsFilter(fcfg, t, lat, lon, h, mat_nF @ vel_F, quat_from_mat(mat_nF @ mat_Fi), P0)
 
     def nominal_body(self, f: InsFilter, mat_Fn: Array) -> tuple[Array, Array, Array]:
         """(pos_F, mat_Fs, vel_F) of the body origin from the filter's nominal state;
         ``mat_Fn`` at its position."""
         sd = f.sd
-        mat_Fb = mat_Fn @ mat_from_quat(sd.q)
+        mat_Fi = mat_Fn @ mat_from_quat(sd.q)
         pos_imu = np.array(self.frame.geodetic_to_F_t(sd.lat, sd.lon, sd.h))
         vel_F = mat_Fn @ np.array((sd.ve, sd.vn, sd.vu))
-        return pos_imu + mat_Fb @ self.origin_b, mat_Fb @ self.mat_si.T, vel_F
+        return pos_imu + mat_Fi @ self.origin_i, mat_Fi @ self.mat_si.T, vel_F
 
     def origin_at(self, f: InsFilter, t: float, mat_Fn: Array | None) -> Array | None:
         """The body origin in F from the filter's nominal state at a (recent) time; mat_Fn
@@ -79,7 +79,7 @@ class PlatformImu:
             return None
         mat_Fn = mat_Fn if mat_Fn is not None else self.frame.mat_Fn(st.lat, st.lon)
         pos_imu = np.array(self.frame.geodetic_to_F_t(st.lat, st.lon, st.h))
-        return np.asarray(pos_imu + mat_Fn @ (st.mat_nb @ self.origin_b), dtype=float)
+        return np.asarray(pos_imu + mat_Fn @ (st.mat_ni @ self.origin_i), dtype=float)
 
     def sigmas(self, f: InsFilter, var_corr: Array | None) -> tuple[Vec3, Vec3]:
         """1-sigma position (E, N, U, m) of the IMU, widened by the variances ``var_corr``
@@ -89,19 +89,19 @@ class PlatformImu:
         if var_corr is not None:
             sp = np.sqrt(sp**2 + var_corr)
         return (float(sp[0]), float(sp[1]), float(sp[2])), body_attitude_sigmas_deg(
-            f.P, f.mat_nb, self.mat_si
+            f.P, f.mat_ni, self.mat_si
         )
 
 
 @kernel
-def body_attitude_sigmas_deg(P: Array, mat_nb: Array, mat_si: Array) -> Vec3:
+def body_attitude_sigmas_deg(P: Array, mat_ni: Array, mat_si: Array) -> Vec3:
     """1-sigma attitude (yaw about z, pitch about x, roll about y; deg) of the body whose
-    axes are C_n^s = C_b^n C_s^i^T, from the misalignment block of ``P``: the diagonal of
+    axes are C_n^s = C_i^n C_s^i^T, from the misalignment block of ``P``: the diagonal of
     C^T P_phi C."""
     var = np.zeros(3)
     p_phi = np.ascontiguousarray(P[0:3, 0:3])
     for j in range(3):
-        c = mat_nb @ np.ascontiguousarray(mat_si[j, :])  # column j of C_b^n C_s^i^T
+        c = mat_ni @ np.ascontiguousarray(mat_si[j, :])  # column j of C_i^n C_s^i^T
         var[j] = c @ (p_phi @ c)
     d = np.degrees(np.sqrt(np.maximum(var, 0.0)))
     return (d[2], d[0], d[1])

@@ -77,7 +77,7 @@ class StewartNavigator:
         self.stations = self.ts.stations
         self.imu = PlatformImu(cfg, self.frame)
         self._mat_si = self.imu.mat_si  # sensor frame i -> body s
-        self._origin_b = self.imu.origin_b  # the body origin from the IMU, in i
+        self._origin_i = self.imu.origin_i  # the body origin from the IMU, in i
         self._filter_cfg = InsFilterConfig(
             spec=cfg.imu_spec,
             gate_probability=cfg.gate_probability,
@@ -93,7 +93,7 @@ class StewartNavigator:
         self.counters["weather"] = SourceCounters()
         self._t_imu: float | None = None
         self._t_init: float | None = None
-        self.chain = ChainAiding(cfg, self.frame, self._origin_b, self._mat_si)
+        self.chain = ChainAiding(cfg, self.frame, self._origin_i, self._mat_si)
         self._t_chain_last = -math.inf
         self._chain_att_only = True
         self._blend = PoseBlend(cfg.blend_window_s, cfg.blend_tau_s)
@@ -111,7 +111,7 @@ class StewartNavigator:
         self._mat_Fn = np.eye(3)
         self._mat_Fn_t = rows(self._mat_Fn)
         self._si_T_t = rows(self._mat_si.T)
-        self._origin_t = t3(self._origin_b)
+        self._origin_t = t3(self._origin_i)
         self._sig_key: tuple[object, Vec3 | None, Vec3 | None] = (None, None, None)
         self.resets = 0
         self.imu_gaps = 0
@@ -260,7 +260,7 @@ class StewartNavigator:
         model = self.ts.model(
             o,
             st,
-            self.imu.prism_b[st.prism],
+            self.imu.prism_i[st.prism],
             use_angles=part == "angles",
             use_range=part == "range",
             sigma_time_s=math.sqrt(var_t),
@@ -610,7 +610,7 @@ class StewartNavigator:
             body="stewart",
             pos_F=pos,
             vel_F=vel,
-            quat_Fb=q,
+            quat_FB=q,
             ypr_deg=ypr_deg,
             sigma_pos_m=sigp or (math.nan,) * 3,
             sigma_att_deg=siga or (math.nan,) * 3,

@@ -106,7 +106,7 @@ _IDENTITY: Rows = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 
 @kernel
 def body_pose(
-    q_nb: Quat,
+    q_ni: Quat,
     pos_imu_F: Vec3,
     vel_n: Vec3,
     mat_Fn_t: Rows,
@@ -118,15 +118,15 @@ def body_pose(
 ) -> tuple[Vec3, Vec3, Quat, Vec3]:
     """``published_pose`` on scalars: the IMU's position in F, V^n, the blend's position and
     (when ``blending``) the rotation that takes its attitude part back out."""
-    w, x, y, z = q_nb
-    mat_Fb = mat_mul_t(
-        mat_Fn_t, mat_from_quat_scaled_t(q_nb, 2.0 / (w * w + x * x + y * y + z * z))
+    w, x, y, z = q_ni
+    mat_Fi = mat_mul_t(
+        mat_Fn_t, mat_from_quat_scaled_t(q_ni, 2.0 / (w * w + x * x + y * y + z * z))
     )
     px, py, pz = pos_imu_F
-    ax, ay, az = mat_vec_t(mat_Fb, origin_t)
+    ax, ay, az = mat_vec_t(mat_Fi, origin_t)
     pos = (px + ax - blend_pos[0], py + ay - blend_pos[1], pz + az - blend_pos[2])
     vel = mat_vec_t(mat_Fn_t, vel_n)
-    m = mat_mul_t(mat_Fb, si_T_t)  # mat_Fs = mat_Fb mat_si^T
+    m = mat_mul_t(mat_Fi, si_T_t)  # mat_Fs = mat_Fi mat_si^T
     if blending:
         m = mat_mul_t(blend_rot, m)
     yaw, pitch, roll = ypr_from_mat_t(m)

@@ -111,12 +111,12 @@ class TsAiding:
         self,
         o: TsObservation,
         st: Station,
-        lever_b: Array,
+        lever_i: Array,
         use_angles: bool = True,
         use_range: bool = True,
         sigma_time_s: float | None = None,
     ) -> TsObservationModel:
-        """The measurement of a screened observation of ``st`` on a prism at ``lever_b``
+        """The measurement of a screened observation of ``st`` on a prism at ``lever_i``
         (its angles, its distance or both; timed to ``sigma_time_s``, None: the station's)."""
         scale = self.cfg.reduced_accuracy_scale if o.rc in REDUCED_RC else 1.0
         ppm_sigma = 0.0
@@ -126,7 +126,7 @@ class TsAiding:
         return TsObservationModel(
             frame=self.frame,
             station=st,
-            lever_b=lever_b,
+            lever_i=lever_i,
             hz_rad=o.hz_rad,
             v_rad=o.v_rad,
             slope_reported_m=o.slope_m,

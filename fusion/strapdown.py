@@ -1,15 +1,15 @@
 """Strapdown update from increments (paper eqs. 4-6, 13-14), in scalar Python for speed.
 
-Per IMU interval h with delta angle dθ_k and delta velocity dv_k (sensor frame b):
+Per IMU interval h with delta angle dθ_k and delta velocity dv_k (sensor frame i):
 
 * coning, one-plus-previous-sample form: φ_k = dθ_k + (1/12) dθ_{k-1} × dθ_k. On classical
   coning of half-angle a and rate Ω its residual drift is a² Ω⁵ h⁴ / 60 (the uncorrected sum
   drifts a² Ω³ h² / 12);
-* sculling and rotation compensation: dv_b = dv_k + ½ dθ_k × dv_k
+* sculling and rotation compensation: dv_i = dv_k + ½ dθ_k × dv_k
   + (1/12)(dθ_{k-1} × dv_k + dv_{k-1} × dθ_k);
-* velocity: dV^n = [I - ½ (ζ×)] C_b^n dv_b + (g^n - (2 ω_ie^n + ω_en^n) × V^n) h,
+* velocity: dV^n = [I - ½ (ζ×)] C_i^n dv_i + (g^n - (2 ω_Ie^n + ω_en^n) × V^n) h,
   ζ = ω_in^n h (n-frame rotation over the interval);
-* attitude: q_nb ← q(-ζ) ⊗ q_nb ⊗ q(φ_k);
+* attitude: q_ni ← q(-ζ) ⊗ q_ni ⊗ q(φ_k);
 * position: L̇ = V_N/(R_M+h), λ̇ = V_E sec L/(R_N+h), ḣ = V_U with the interval's mean velocity.
 
 The Earth quantities (radii, gravity) are cached and refreshed when the position moves by more
@@ -59,14 +59,14 @@ class Strapdown:
         lon: float,
         h: float,
         vel_n: Vec3T,
-        q_nb: QuatT,
+        q_ni: QuatT,
         earth_rate: float = _OM,
     ) -> None:
         self._om = earth_rate
         self.t = t
         self.lat, self.lon, self.h = lat, lon, h
         self.ve, self.vn, self.vu = vel_n
-        self.q = q_nb
+        self.q = q_ni
         self.dth_prev: Vec3T | None = None
         self.dv_prev: Vec3T = (0.0, 0.0, 0.0)
         self._cache_lat = math.inf
@@ -90,7 +90,7 @@ class Strapdown:
     def step_biased(
         self, dth: Vec3T, dv: Vec3T, gyro_bias: Vec3T, accel_bias: Vec3T, dt: float
     ) -> tuple[Vec3T, Vec3T]:
-        """``step`` with the increments less ``bias * dt`` first (rad/s, m/s^2 in b); returns
+        """``step`` with the increments less ``bias * dt`` first (rad/s, m/s^2 in i); returns
         the corrected angle increment and the specific-force increment in n."""
         if abs(self.lat - self._cache_lat) > 1e-8 or abs(self.h - self._cache_h) > 0.05:
             self._refresh()
@@ -133,7 +133,7 @@ def step_kernel(
     """One strapdown interval (the module docstring's equations) on tuples of floats, from
     the increments less the biases ``bg``, ``ba`` times ``dt``.
 
-    Returns the new position and velocity, q_nb, the specific-force increment in n and the
+    Returns the new position and velocity, q_ni, the specific-force increment in n and the
     corrected increments (the next interval's ``dth_prev``, ``dv_prev``: zero on the first).
     """
     ax, ay, az = dth[0] - bg[0] * dt, dth[1] - bg[1] * dt, dth[2] - bg[2] * dt
@@ -155,14 +155,14 @@ def step_kernel(
     sx = bx + 0.5 * (ay * bz - az * by) + c12 * (py * bz - pz * by + uy * az - uz * ay)
     sy = by + 0.5 * (az * bx - ax * bz) + c12 * (pz * bx - px * bz + uz * ax - ux * az)
     sz = bz + 0.5 * (ax * by - ay * bx) + c12 * (px * by - py * bx + ux * ay - uy * ax)
-    # C_b^n dv_b
+    # C_i^n dv_i
     fx, fy, fz = mat_vec_t(mat_from_quat_t(q), (sx, sy, sz))
     fx, fy, fz = (
         fx - 0.5 * (zy * fz - zz * fy),
         fy - 0.5 * (zz * fx - zx * fz),
         fz - 0.5 * (zx * fy - zy * fx),
     )
-    # Coriolis and gravity: (2 w_ie + w_en) x V
+    # Coriolis and gravity: (2 w_Ie + w_en) x V
     wx, wy, wz = wen_e, 2.0 * wie_n + wen_n, 2.0 * wie_u + wen_u
     cx = wy * vu - wz * vn
     cy = wz * ve - wx * vu

@@ -189,14 +189,14 @@ class TsObservationModel:
     """One station's observation of its prism as a filter measurement (``fusion.measurements``).
 
     Blocks ``<station>.angles`` (Hz, V) and ``<station>.range`` (atmosphere-corrected slope
-    distance), each gated on its own. ``lever_b`` is the prism from the IMU in the sensor frame.
+    distance), each gated on its own. ``lever_i`` is the prism from the IMU in the sensor frame.
     ``ppm_atm`` None (no weather) widens the range noise by ``ppm_sigma`` ppm;
     the station's ``sigma_time_s`` (reply latency jitter) smears a moving prism into R.
     """
 
     frame: FastFrame
     station: Station
-    lever_b: Array
+    lever_i: Array
     hz_rad: float
     v_rad: float
     slope_reported_m: float
@@ -215,7 +215,7 @@ class TsObservationModel:
 
     def evaluate(self, state: NominalState) -> Measurement | None:
         men = state.mat_en()
-        arm_n = state.mat_nb @ self.lever_b
+        arm_n = state.mat_ni @ self.lever_i
         prism_F = self.frame.ecef_to_F(state.pos_ecef() + men @ arm_n)
         r = residual(
             self.station,

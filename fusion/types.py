@@ -122,17 +122,17 @@ class ActuatorSample:
 class NavEstimate:
     """A body's pose at time ``t`` in F (the thing the service publishes).
 
-    ``quat_Fb`` is (w, x, y, z) of mat_Fb; ``ypr_deg`` the 3-1-2 yaw, pitch, roll of DESIGN
-    §2; ``sigma_pos_m`` and ``sigma_att_deg`` 1-sigma per axis (x, y, z) and (yaw, pitch,
-    roll); ``sources`` the aiding sensors used within the last aiding window;
-    ``aiding_age_s`` the age of the newest accepted aiding measurement (None: never).
+    ``quat_FB`` is (w, x, y, z) of mat_FB (B the pose's body, c or s); ``ypr_deg`` the 3-1-2
+    yaw, pitch, roll of DESIGN §2; ``sigma_pos_m`` and ``sigma_att_deg`` 1-sigma per axis
+    (x, y, z) and (yaw, pitch, roll); ``sources`` the aiding sensors used within the last
+    aiding window; ``aiding_age_s`` the age of the newest accepted aiding measurement (None: never).
     """
 
     t: float
     body: str
     pos_F: Vec3
     vel_F: Vec3
-    quat_Fb: Quat
+    quat_FB: Quat
     ypr_deg: Vec3
     sigma_pos_m: Vec3
     sigma_att_deg: Vec3

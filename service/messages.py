@@ -26,7 +26,7 @@ def pose_payload(
     ``instance`` (the publishing instance) is added last when given (replay has none)."""
     px, py, pz = e.pos_F
     vx, vy, vz = e.vel_F
-    qw, qx, qy, qz = e.quat_Fb
+    qw, qx, qy, qz = e.quat_FB
     yaw, pitch, roll = e.ypr_deg
     sx, sy, sz = e.sigma_pos_m
     sya, sp, sr = e.sigma_att_deg
@@ -67,7 +67,7 @@ def pose_bytes(e: NavEstimate, seq: int, mode: str | None = None) -> bytes:
         return pose_json(pose_payload(e, seq, mode))  # NaN / Infinity as json writes them
     px, py, pz = e.pos_F
     vx, vy, vz = e.vel_F
-    qw, qx, qy, qz = e.quat_Fb
+    qw, qx, qy, qz = e.quat_FB
     yaw, pitch, roll = e.ypr_deg
     sx, sy, sz = e.sigma_pos_m
     sya, sp, sr = e.sigma_att_deg

@@ -1,6 +1,6 @@
 """Vectorised 3-1-2 attitude algebra for trajectories (N samples at a time).
 
-``mat_from_ypr`` is DESIGN §2's mat_Fb = Rz(yaw) Rx(pitch) Ry(roll); ``body_rate`` and
+``mat_from_ypr`` is DESIGN §2's mat_FB = Rz(yaw) Rx(pitch) Ry(roll); ``body_rate`` and
 ``body_rate_dot`` give omega (and its derivative) of the body relative to its parent,
 resolved in the body, from the angles and their first two time derivatives.
 """

@@ -1,10 +1,10 @@
 """Error-free IMU increments from a truth trajectory.
 
-An IMU at lever arm ``l`` (body frame) with rotation ``mat_bi`` on its body measures, in its
+An IMU at lever arm ``l`` (body frame) with rotation ``mat_Bi`` on its body measures, in its
 own frame i, the angular rate relative to inertial space and the specific force:
 
-    omega_ib^b = omega_Fb^b + mat_bF Omega_F             (F is fixed to the Earth)
-    f^b        = mat_bF (a_F + 2 Omega_F x v_F - g_F)    (of the IMU's point)
+    omega_Ii^i = omega_FB^B + mat_BF Omega_F             (F is fixed to the Earth)
+    f^i        = mat_BF (a_F + 2 Omega_F x v_F - g_F)    (of the IMU's point)
 
 with g the WGS84 normal gravity (Somigliana, height term) along the ellipsoid normal at the
 point. Increments are Simpson integrals of these exact rates over each sample interval, so
@@ -86,18 +86,18 @@ class EarthF:
 
 
 def imu_rates(
-    traj: Trajectory, t: Array, mat_bi: Array, lever_b: Array, earth_F: EarthF
+    traj: Trajectory, t: Array, mat_Bi: Array, lever_B: Array, earth_F: EarthF
 ) -> tuple[Array, Array]:
     """(omega_ib^i, f^i) at times t, in the IMU frame."""
-    w_i, f_i, _ = _rates(traj, t, mat_bi, lever_b, earth_F)
+    w_i, f_i, _ = _rates(traj, t, mat_Bi, lever_B, earth_F)
     return w_i, f_i
 
 
 def _rates(
     traj: Trajectory,
     t: Array,
-    mat_bi: Array,
-    lever_b: Array,
+    mat_Bi: Array,
+    lever_B: Array,
     earth_F: EarthF,
     vib: list[Array] | None = None,
 ) -> tuple[Array, Array, BodyState]:
@@ -105,20 +105,20 @@ def _rates(
     mat = st.mat
     w = att.body_rate(st.ypr, st.ypr_d)
     wd = att.body_rate_dot(st.ypr, st.ypr_d, st.ypr_dd)
-    lever = np.broadcast_to(lever_b, w.shape)
+    lever = np.broadcast_to(lever_B, w.shape)
     r_i = st.pos + np.einsum("nij,nj->ni", mat, lever)
     v_i = st.vel + np.einsum("nij,nj->ni", mat, np.cross(w, lever))
-    a_b = np.cross(wd, lever) + np.cross(w, np.cross(w, lever))
-    a_i = st.acc + np.einsum("nij,nj->ni", mat, a_b)
+    a_B = np.cross(wd, lever) + np.cross(w, np.cross(w, lever))
+    a_i = st.acc + np.einsum("nij,nj->ni", mat, a_B)
     om = earth_F.omega_F
     f_F = a_i + 2.0 * np.cross(np.broadcast_to(om, v_i.shape), v_i) - earth_F.gravity_F(r_i)
-    w_ib = w + np.einsum("nji,j->ni", mat, om)
-    f_b = np.einsum("nji,nj->ni", mat, f_F)
-    return w_ib @ mat_bi, f_b @ mat_bi, st  # mat_ib @ x == x @ mat_bi
+    w_IB = w + np.einsum("nji,j->ni", mat, om)
+    f_B = np.einsum("nji,nj->ni", mat, f_F)
+    return w_IB @ mat_Bi, f_B @ mat_Bi, st  # mat_iB @ x == x @ mat_Bi
 
 
 def _vibration_correction(
-    vib: list[Array], h: Array, st_mid: BodyState, mat_bi: Array, lever_b: Array
+    vib: list[Array], h: Array, st_mid: BodyState, mat_Bi: Array, lever_B: Array
 ) -> tuple[Array, Array]:
     """Exact minus Simpson integral of the vibration's linear part over each interval
     (``vib``: the vibration and its two derivatives at the edges and midpoints, interleaved;
@@ -130,17 +130,17 @@ def _vibration_correction(
     ypr, mat = st_mid.ypr, st_mid.mat
     # omega = E(ypr) ypr_d is linear in ypr_d (and so is its derivative in ypr_dd, less
     # products with the slow rates)
-    dth_b = att.body_rate(ypr, d1[:, 3:])
-    lever = np.broadcast_to(lever_b, dth_b.shape)
-    dv_b = np.einsum("nji,nj->ni", mat, d2[:, :3]) + np.cross(att.body_rate(ypr, d2[:, 3:]), lever)
-    return dth_b @ mat_bi, dv_b @ mat_bi
+    dth_B = att.body_rate(ypr, d1[:, 3:])
+    lever = np.broadcast_to(lever_B, dth_B.shape)
+    dv_B = np.einsum("nji,nj->ni", mat, d2[:, :3]) + np.cross(att.body_rate(ypr, d2[:, 3:]), lever)
+    return dth_B @ mat_Bi, dv_B @ mat_Bi
 
 
 def imu_increments(
     traj: Trajectory,
     t_edges: Array,
-    mat_bi: Array,
-    lever_b: Array,
+    mat_Bi: Array,
+    lever_B: Array,
     earth_F: EarthF,
     chunk: int = 20000,
     exact_vibration: bool = True,
@@ -158,7 +158,7 @@ def imu_increments(
         tt[0::2], tt[1::2] = e, mid
         exact = bool(traj.vibration) and exact_vibration
         vib = traj.vibration_eval(tt) if exact else None
-        w, f, st = _rates(traj, tt, mat_bi, lever_b, earth_F, vib)
+        w, f, st = _rates(traj, tt, mat_Bi, lever_B, earth_F, vib)
         h = np.diff(e)[:, None] / 6.0
         dth[i : i + e.size - 1] = h * (w[0:-1:2] + 4.0 * w[1::2] + w[2::2])
         dv[i : i + e.size - 1] = h * (f[0:-1:2] + 4.0 * f[1::2] + f[2::2])
@@ -172,7 +172,7 @@ def imu_increments(
                 st.ypr_d[1::2],
                 st.ypr_dd[1::2],
             )
-            cth, cv = _vibration_correction(vib, h, st_mid, mat_bi, lever_b)
+            cth, cv = _vibration_correction(vib, h, st_mid, mat_Bi, lever_B)
             dth[i : i + e.size - 1] += cth
             dv[i : i + e.size - 1] += cv
     return dth, dv

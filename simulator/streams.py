@@ -85,9 +85,9 @@ def imu_chunk(
     pp = dict(p, rate_hz=rate)
     body = truth.cabin if s.body == "cabin" else truth.stewart
     edges = np.concatenate([[t_end[0] - 1.0 / rate], t_end])
-    mat_bi = att.mat_from_ypr(np.radians(np.asarray(s.mounting.rotation_deg, dtype=float)))
+    mat_Bi = att.mat_from_ypr(np.radians(np.asarray(s.mounting.rotation_deg, dtype=float)))
     lever = np.asarray(s.mounting.lever_arm_m, dtype=float)
-    dth, dv = imu_increments(body, edges, mat_bi, lever, EarthF(truth.origin_ecef))
+    dth, dv = imu_increments(body, edges, mat_Bi, lever, EarthF(truth.origin_ecef))
     m = sensors.imu_model(rng_for(seed, s.name, k0), t_end, dth, dv, pp, errors)
     temp = int(p.get("temp_c", 25))
     g, a, keep, t_rx = m.dtheta.tolist(), m.dvel.tolist(), m.keep, m.t_rx

@@ -198,11 +198,11 @@ class Plant:
         self.imu_inc: dict[str, tuple[np.ndarray, np.ndarray, float]] = {}
         for s in cfg.sensors:
             if isinstance(s, ImuSensor):
-                mat_Fb = tr.mat_Fc if s.body == "cabin" else tr.mat_Fs
-                pos_b = tr.pos_c if s.body == "cabin" else tr.pos_s
-                mat_bi = mat_from_ypr(*(math.radians(a) for a in s.mounting.rotation_deg))
-                mat_iF = (mat_Fb @ mat_bi).T
-                pos_i = pos_b + mat_Fb @ np.asarray(s.mounting.lever_arm_m)
+                mat_FB = tr.mat_Fc if s.body == "cabin" else tr.mat_Fs
+                pos_B = tr.pos_c if s.body == "cabin" else tr.pos_s
+                mat_Bi = mat_from_ypr(*(math.radians(a) for a in s.mounting.rotation_deg))
+                mat_iF = (mat_FB @ mat_Bi).T
+                pos_i = pos_B + mat_FB @ np.asarray(s.mounting.lever_arm_m)
                 g_F = earth.gravity_F(pos_i[None, :])[0]
                 omega = mat_iF @ earth.omega_F
                 f = mat_iF @ (-g_F)

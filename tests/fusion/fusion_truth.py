@@ -2,7 +2,7 @@
 
 The body (c frame) follows pos_F(t) = p0 + v0 t + sum A sin(2 pi f t + ph) and 3-1-2 angles
 with sinusoidal sway; the IMU (frame i, rotation mat_ci, lever arm in c) measures the integral
-of omega_ib^i and of the specific force over each interval (3-point Gauss-Legendre), Earth
+of omega_Ii^i and of the specific force over each interval (3-point Gauss-Legendre), Earth
 rotation and normal gravity included, so an error-free strapdown must reproduce the truth.
 """
 

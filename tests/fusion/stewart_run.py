@@ -97,7 +97,7 @@ def run(
     ep = np.array([e.pos_F for e in ests]) - pos
     ea = []
     for i, e in enumerate(ests):
-        m = mat_from_quat(np.array(e.quat_Fb))
+        m = mat_from_quat(np.array(e.quat_FB))
         d = m @ mat[i].T  # small rotation in F: yaw ~ about z, pitch/roll about body x, y
         rv = 0.5 * np.array([d[2, 1] - d[1, 2], d[0, 2] - d[2, 0], d[1, 0] - d[0, 1]])
         rb = mat[i].T @ rv

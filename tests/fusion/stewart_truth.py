@@ -136,12 +136,12 @@ class Truth:
         p_p, m_p = self._imu_point(tk + h)
         vel = (p_p - p_m) / (2 * h)
         acc = (p_p - 2 * p_0 + p_m) / h**2
-        w_ie_F = FRAME.mat_Fe @ np.array([0.0, 0.0, OMEGA_IE])
+        w_Ie_F = FRAME.mat_Fe @ np.array([0.0, 0.0, OMEGA_IE])
         g_F = self._gravity_F(p_0)
-        f_F = acc + 2 * np.cross(w_ie_F[None, :], vel) - g_F
-        f_b = np.einsum("kji,kj->ki", m_0, f_F)
+        f_F = acc + 2 * np.cross(w_Ie_F[None, :], vel) - g_F
+        f_i = np.einsum("kji,kj->ki", m_0, f_F)
         dm = np.einsum("kji,kjl->kil", m_m, m_p)  # m_m^T m_p, a rotation of ~1e-5 rad
-        w_fb = (
+        w_Fi = (
             0.5
             * np.stack(
                 [dm[:, 2, 1] - dm[:, 1, 2], dm[:, 0, 2] - dm[:, 2, 0], dm[:, 1, 0] - dm[:, 0, 1]],
@@ -149,15 +149,15 @@ class Truth:
             )
             / (2 * h)
         )
-        w_b = w_fb + np.einsum("kji,j->ki", m_0, w_ie_F)
+        w_i = w_Fi + np.einsum("kji,j->ki", m_0, w_Ie_F)
         rng = np.random.default_rng(11)
         arw = math.radians(0.001) / 60.0  # rad/sqrt(s)
         vrw = 10e-6 * 9.80665  # m/s/sqrt(s)
         out = []
         for i in range(n):
             a, m, b = 2 * i, 2 * i + 1, 2 * i + 2
-            dth = dt / 6 * (w_b[a] + 4 * w_b[m] + w_b[b]) + arw * math.sqrt(dt) * rng.normal(size=3)
-            dv = dt / 6 * (f_b[a] + 4 * f_b[m] + f_b[b]) + vrw * math.sqrt(dt) * rng.normal(size=3)
+            dth = dt / 6 * (w_i[a] + 4 * w_i[m] + w_i[b]) + arw * math.sqrt(dt) * rng.normal(size=3)
+            dv = dt / 6 * (f_i[a] + 4 * f_i[m] + f_i[b]) + vrw * math.sqrt(dt) * rng.normal(size=3)
             out.append(
                 ImuSample(
                     float(T0 + tk[b]),
@@ -286,7 +286,7 @@ class Truth:
                     body="cabin",
                     pos_F=_t3(pos[k] + ep),
                     vel_F=_t3(vel[k]),
-                    quat_Fb=(float(q4[0]), float(q4[1]), float(q4[2]), float(q4[3])),
+                    quat_FB=(float(q4[0]), float(q4[1]), float(q4[2]), float(q4[3])),
                     ypr_deg=ypr,  # type: ignore[arg-type]
                     sigma_pos_m=(sig_p, sig_p, sig_p),
                     sigma_att_deg=(sig_a, sig_a, sig_a),

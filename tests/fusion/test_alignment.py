@@ -32,9 +32,9 @@ PSINS = (
 def test_double_vector_on_exact_static_data() -> None:
     lat = math.radians(25.65)
     C = mat_from_ypr(math.radians(123.0), math.radians(2.0), math.radians(-4.0))
-    f_b = C.T @ np.array([0, 0, earth.gravity(lat, 1000.0)])
-    w_b = C.T @ earth.earth_rate_n(lat)
-    assert_allclose(coarse_align_double_vector(f_b, w_b, lat, 1000.0), C, atol=1e-12)
+    f_i = C.T @ np.array([0, 0, earth.gravity(lat, 1000.0)])
+    w_i = C.T @ earth.earth_rate_n(lat)
+    assert_allclose(coarse_align_double_vector(f_i, w_i, lat, 1000.0), C, atol=1e-12)
 
 
 def test_attitude_from_baselines_exact() -> None:
@@ -71,7 +71,7 @@ def test_fine_alignment_on_swaying_base_reaches_gyrocompass_accuracy() -> None:
     assert np.max(np.abs(rotvec_from_mat(C0 @ Ct[0].T))) < math.radians(1.0)
     res = align(tr.t, dth, dv, lat, lon, h, 0.0, 600.0, FineAlignConfig(spec=spec))
     _, Ce = tr.imu_pose(np.array([600.0]))
-    err = np.array(ypr_from_mat(res.mat_nb)) - np.array(ypr_from_mat(Ce[0]))
+    err = np.array(ypr_from_mat(res.mat_ni)) - np.array(ypr_from_mat(Ce[0]))
     yaw_limit = spec.gyrocompass_yaw_sigma(lat, 600.0)
     assert abs(err[0]) < 3 * max(res.sigma_ypr[0], yaw_limit)
     assert np.all(np.abs(err[1:]) < 3 * np.array(res.sigma_ypr[1:]))

@@ -66,7 +66,7 @@ def test_scalar_estimate_and_numpy_pose_agree() -> None:
     pose = builder.pose(5.0, lat, lon, h, vel_n, q_ni, np.zeros((15, 15)), zero)
     assert est.sigma_pos_m == sig and est.sources == ("a",) and est.aiding_age_s == 0.5
     assert_allclose(est.pos_F, pose.pos_F, atol=1e-9)
-    assert_allclose(est.quat_Fb, pose.quat_Fb, atol=1e-12)
+    assert_allclose(est.quat_FB, pose.quat_FB, atol=1e-12)
     assert_allclose(est.ypr_deg, pose.ypr_deg, atol=1e-9)
     # the cabin point moves with the rotation: V + mat_Fi (omega x arm)
     mat_Fi = frame.mat_Fn(lat, lon) @ mat_from_quat(q_ni)

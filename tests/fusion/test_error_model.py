@@ -64,13 +64,13 @@ def test_series_and_van_loan_agree_on_the_sins_model() -> None:
     assert np.max(np.abs((Q1 - Q2) / np.outer(dq, dq))) < 1e-2
 
 
-def _propagate(x: dict, steps: int, dt: float, w_b: tuple, f_b: tuple) -> Strapdown:
+def _propagate(x: dict, steps: int, dt: float, w_i: tuple, f_i: tuple) -> Strapdown:
     sd = Strapdown(0.0, x["lat"], x["lon"], x["h"], x["v"], x["q"])
     gb, ab = x["gb"], x["ab"]
     for _ in range(steps):
         sd.step(
-            tuple((w_b[i] - gb[i]) * dt for i in range(3)),  # type: ignore[arg-type]
-            tuple((f_b[i] - ab[i]) * dt for i in range(3)),  # type: ignore[arg-type]
+            tuple((w_i[i] - gb[i]) * dt for i in range(3)),  # type: ignore[arg-type]
+            tuple((f_i[i] - ab[i]) * dt for i in range(3)),  # type: ignore[arg-type]
             dt,
         )
     return sd
@@ -82,8 +82,8 @@ def test_system_matrix_matches_the_strapdown() -> None:
     lat, lon, h = math.radians(25.65), math.radians(106.86), 1200.0
     q = tuple(float(c) for c in quat_from_ypr(0.7, 0.05, -0.08))
     v = (3.0, -2.0, 0.4)
-    w_b = (0.01, -0.02, 0.015)
-    f_b = (0.3, 0.5, 9.8)
+    w_i = (0.01, -0.02, 0.015)
+    f_i = (0.3, 0.5, 9.8)
     dt, steps = 0.005, 400
     nominal = {"lat": lat, "lon": lon, "h": h, "v": v, "q": q, "gb": (0, 0, 0), "ab": (0, 0, 0)}
     dx = np.array(
@@ -113,8 +113,8 @@ def test_system_matrix_matches_the_strapdown() -> None:
     pert["lat"], pert["lon"], pert["h"] = lat + dx[6], lon + dx[7], h + dx[8]
     pert["gb"] = tuple(-dx[9:12])
     pert["ab"] = tuple(-dx[12:15])
-    a = _propagate(nominal, steps, dt, w_b, f_b)
-    b = _propagate(pert, steps, dt, w_b, f_b)
+    a = _propagate(nominal, steps, dt, w_i, f_i)
+    b = _propagate(pert, steps, dt, w_i, f_i)
     Ca, Cb = mat_from_quat(a.q), mat_from_quat(b.q)
     E = Ca @ Cb.T  # = I + phi x
     got = np.concatenate(
@@ -133,7 +133,7 @@ def test_system_matrix_matches_the_strapdown() -> None:
         vm = np.array([sd.ve, sd.vn, sd.vu])
         latm, hm = sd.lat, sd.h
         for _ in range(20):
-            f_acc += sd.step(tuple(x * dt for x in w_b), tuple(x * dt for x in f_b), dt)  # type: ignore[arg-type]
+            f_acc += sd.step(tuple(x * dt for x in w_i), tuple(x * dt for x in f_i), dt)  # type: ignore[arg-type]
         F = system_matrix(latm, hm, vm, f_acc / 0.1, Cm, spec)
         Phi = discretize_van_loan(F, np.zeros((15, 15)), 0.1)[0] @ Phi
     pred = (Phi @ dx)[0:9]

@@ -86,7 +86,7 @@ def test_delayed_measurement_equals_timely_one() -> None:
     assert np.max(np.abs(pa - pT[0])) < 0.003
     assert np.max(np.abs(pb - pT[0])) < 0.003
     assert np.max(np.abs(pa - pb)) < 0.001
-    qa, qb = timely.quat_nb, late.quat_nb
+    qa, qb = timely.quat_ni, late.quat_ni
     assert 2 * math.degrees(math.acos(min(1.0, abs(float(qa @ qb))))) < 0.005
 
 
@@ -122,12 +122,12 @@ def test_point_position_model_pulls_towards_measurement() -> None:
         f.propagate(_sample(tr, k))
     t = float(tr.t[49])
     p = tr.point_F(np.array([t]), np.zeros(3))[0]
-    lever_b = -np.zeros(3)
+    lever_i = -np.zeros(3)
     _, Ci = tr.imu_pose(np.array([t]))
     r = f.update(
         t,
         PointPosition(
-            lever_b, tr.frame.F_to_ecef(tr.imu_pose(np.array([t]))[0][0]), np.eye(3) * 1e-6
+            lever_i, tr.frame.F_to_ecef(tr.imu_pose(np.array([t]))[0][0]), np.eye(3) * 1e-6
         ),
     )
     assert r.applied

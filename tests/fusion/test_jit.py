@@ -222,17 +222,17 @@ def test_antenna_rows_match_their_source() -> None:
 
 def test_velocity_rows_are_the_lever_arm_velocity() -> None:
     C = mat_from_quat(quat_from_ypr(0.7, 0.05, -0.02))
-    w_ib = np.array([1e-3, -2e-3, 5e-4])
+    w_Ii = np.array([1e-3, -2e-3, 5e-4])
     lever = np.array([3.0, -2.0, 1.5])
     vel = np.array([0.02, -0.01, 0.003])
     lat = 0.4495
-    z, H = measurements.velocity_rows(C, w_ib, lat, lever, vel, 0.01, 0.02)
-    w_ie_n = np.array([0.0, math.cos(lat), math.sin(lat)]) * 7.292115e-5
-    arm = C @ np.cross(w_ib - C.T @ w_ie_n, lever)
+    z, H = measurements.velocity_rows(C, w_Ii, lat, lever, vel, 0.01, 0.02)
+    w_Ie_n = np.array([0.0, math.cos(lat), math.sin(lat)]) * 7.292115e-5
+    arm = C @ np.cross(w_Ii - C.T @ w_Ie_n, lever)
     _close(z, (vel + arm)[:2] - [0.01, 0.02], rtol=1e-12)
     assert H[0, 3] == H[1, 4] == 1.0
     _close(H[:2, 0:3], np.array([[0, -arm[2], arm[1]], [arm[2], 0, -arm[0]]]), rtol=1e-12)
-    _close((z, H), measurements.velocity_rows.py_func(C, w_ib, lat, lever, vel, 0.01, 0.02))  # type: ignore[attr-defined]
+    _close((z, H), measurements.velocity_rows.py_func(C, w_Ii, lat, lever, vel, 0.01, 0.02))  # type: ignore[attr-defined]
 
 
 def _kernels() -> list[object]:

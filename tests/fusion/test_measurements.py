@@ -41,7 +41,7 @@ def _kernel(lat: float, lon: float, h: float, C: np.ndarray, geo, lev, sig, extr
 
 def test_antenna_rows_are_the_enu_residuals_and_their_jacobian() -> None:
     rng = np.random.default_rng(21)
-    C = Rotation.from_euler("ZXY", [0.7, 0.02, -0.01]).as_matrix()  # C_b^n
+    C = Rotation.from_euler("ZXY", [0.7, 0.02, -0.01]).as_matrix()  # C_i^n
     lev = rng.normal(scale=3.0, size=(6, 3))
     geo = np.column_stack(
         [

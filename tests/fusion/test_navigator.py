@@ -133,7 +133,7 @@ def _nees_run(sc: fs.Scenario, cfg: CabinNavigatorConfig, every_s: float) -> Arr
         st = f.state()
         p_true, C_true = tr.imu_pose(np.array([e.t - tr.t[0] + 0.01]))
         p_est = tr.frame.geodetic_to_F(st.lat, st.lon, st.h)
-        C_est = tr.frame.mat_Fn(st.lat, st.lon) @ st.mat_nb
+        C_est = tr.frame.mat_Fn(st.lat, st.lon) @ st.mat_ni
         E = C_true[0] @ C_est.T
         phi = 0.5 * np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
         err = np.concatenate([phi, p_est - p_true[0]])

@@ -96,9 +96,9 @@ def test_chain_legs_for_pose_round_trip_and_covariance_by_monte_carlo() -> None:
     pos_c = np.array([10.0, -20.0, 160.0])
     mat_c = _rot(np.array([0.05, -0.1, 0.8]))
     ab = (math.radians(8.0), math.radians(-5.0))
-    pos_cb, mat_cb = ab_transform(AB, *ab)
-    pos_s_true = pos_c + mat_c @ (pos_cb + mat_cb @ (np.array(SP.home_s_in_base) + 0.05))
-    mat_s_true = mat_c @ mat_cb @ _rot(np.array([0.02, 0.03, -0.05]))
+    pos_c_base, mat_c_base = ab_transform(AB, *ab)
+    pos_s_true = pos_c + mat_c @ (pos_c_base + mat_c_base @ (np.array(SP.home_s_in_base) + 0.05))
+    mat_s_true = mat_c @ mat_c_base @ _rot(np.array([0.02, 0.03, -0.05]))
     legs = legs_for_pose(AB, SP, pos_c, mat_c, ab, pos_s_true, mat_s_true)
     cov_cab = np.diag([1e-4, 1e-4, 2e-4, 1e-7, 1e-7, 4e-7])
     sig_ab, sig_leg = math.radians(2.0 / 3600), 1e-3

@@ -26,9 +26,9 @@ def _started() -> tuple[PlatformImu, InsFilter]:
 def test_the_mounting_puts_the_prisms_and_the_origin_in_the_sensor_frame() -> None:
     imu, _ = _started()
     lever = np.asarray(CFG.imu_lever_s)
-    assert_allclose(imu.mat_si @ imu.origin_b + lever, 0.0, atol=1e-15)
+    assert_allclose(imu.mat_si @ imu.origin_i + lever, 0.0, atol=1e-15)
     for k, p in CFG.prisms_s.items():
-        assert_allclose(imu.mat_si @ imu.prism_b[k] + lever, p, atol=1e-15)
+        assert_allclose(imu.mat_si @ imu.prism_i[k] + lever, p, atol=1e-15)
 
 
 def test_the_started_filter_gives_the_body_pose_back() -> None:

@@ -40,10 +40,10 @@ def test_blend_holds_corrections_back_and_lets_them_decay() -> None:
 def test_published_pose_is_the_nominal_body_less_the_blend(blending: bool) -> None:
     frame = FastFrame()
     lat, lon, h = frame.lat0 + 1e-6, frame.lon0 - 2e-6, frame.h0 - 160.0
-    q_nb = tuple(quat_from_mat(mat_from_ypr(1.2, 0.1, -0.05)).tolist())
-    sd = Strapdown(0.0, lat, lon, h, (0.1, -0.2, 0.05), q_nb)  # type: ignore[arg-type]
+    q_ni = tuple(quat_from_mat(mat_from_ypr(1.2, 0.1, -0.05)).tolist())
+    sd = Strapdown(0.0, lat, lon, h, (0.1, -0.2, 0.05), q_ni)  # type: ignore[arg-type]
     mat_si = mat_from_ypr(math.pi / 2, 0.0, 0.0)
-    origin_b = np.array([0.1, -0.3, 0.4])
+    origin_i = np.array([0.1, -0.3, 0.4])
     blend = PoseBlend(1.0, 0.1)
     if blending:
         blend.add(
@@ -51,12 +51,12 @@ def test_published_pose_is_the_nominal_body_less_the_blend(blending: bool) -> No
             (np.array([0.003, -0.001, 0.002]), mat_from_rotvec((1e-3, -2e-3, 5e-4)), np.zeros(3)),
         )
     mat_Fn = frame.mat_Fn(lat, lon)
-    pos, vel, q, ypr = published_pose(sd, frame, rows(mat_Fn), rows(mat_si.T), t3(origin_b), blend)
+    pos, vel, q, ypr = published_pose(sd, frame, rows(mat_Fn), rows(mat_si.T), t3(origin_i), blend)
     # the reference is scipy's: quaternions (x, y, z, w), 3-1-2 angles as intrinsic "ZXY"
-    w, x, y, z = q_nb
-    mat_Fb = mat_Fn @ Rotation.from_quat([x, y, z, w]).as_matrix()
-    mat_Fs = Rotation.from_rotvec(-blend.att).as_matrix() @ mat_Fb @ mat_si.T
-    want = frame.geodetic_to_F(lat, lon, h) + mat_Fb @ origin_b - blend.pos
+    w, x, y, z = q_ni
+    mat_Fi = mat_Fn @ Rotation.from_quat([x, y, z, w]).as_matrix()
+    mat_Fs = Rotation.from_rotvec(-blend.att).as_matrix() @ mat_Fi @ mat_si.T
+    want = frame.geodetic_to_F(lat, lon, h) + mat_Fi @ origin_i - blend.pos
     assert_allclose(pos, want, atol=1e-9)
     assert_allclose(vel, mat_Fn @ np.array([0.1, -0.2, 0.05]), atol=1e-12)
     assert q[0] >= 0.0

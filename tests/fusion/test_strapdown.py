@@ -78,10 +78,10 @@ def _stationary(bias_gyro: np.ndarray, bias_acc: np.ndarray, T: float, dt: float
     lat, lon, h = math.radians(25.65), math.radians(106.86), 1138.0
     q = quat_from_ypr(0.0, 0.0, 0.0)
     C = mat_from_quat(q)
-    w_b = C.T @ earth.earth_rate_n(lat)
-    f_b = C.T @ np.array([0.0, 0.0, earth.gravity(lat, h)])
-    dth = tuple((w_b + bias_gyro) * dt)
-    dv = tuple((f_b + bias_acc) * dt)
+    w_i = C.T @ earth.earth_rate_n(lat)
+    f_i = C.T @ np.array([0.0, 0.0, earth.gravity(lat, h)])
+    dth = tuple((w_i + bias_gyro) * dt)
+    dv = tuple((f_i + bias_acc) * dt)
     sd = Strapdown(0.0, lat, lon, h, (0.0, 0.0, 0.0), tuple(q))  # type: ignore[arg-type]
     rm, rn = earth.radii(lat)
     out = []

@@ -25,7 +25,7 @@ def estimate(body: str, t: float) -> NavEstimate:
         body=body,
         pos_F=(0.5, -0.25, 160.5),
         vel_F=(0.0, 0.0, 0.0),
-        quat_Fb=(1.0, 0.0, 0.0, 0.0),
+        quat_FB=(1.0, 0.0, 0.0, 0.0),
         ypr_deg=(0.0, 0.0, 0.0),
         sigma_pos_m=(0.01, 0.01, 0.01),
         sigma_att_deg=(0.05, 0.05, 0.05),

@@ -40,8 +40,8 @@ def test_align_capture_of_kvh_frames(tmp_path: Path, capsys: pytest.CaptureFixtu
     rate = imu.rate_hz
     lat, _, h = earth.ecef_to_geodetic(np.array(cfg.site.origin_ecef_m))
     C = mat_from_ypr(math.radians(40.0), math.radians(1.5), math.radians(-0.7))
-    w_b = C.T @ earth.earth_rate_n(lat)
-    f_b = C.T @ np.array([0.0, 0.0, earth.gravity(lat, h)])
+    w_i = C.T @ earth.earth_rate_n(lat)
+    f_i = C.T @ np.array([0.0, 0.0, earth.gravity(lat, h)])
     rng = np.random.default_rng(0)
     p = tmp_path / "cap.jsonl"
     w = CaptureWriter(p, cfg.model_dump(mode="json"), fsync=False)
@@ -49,8 +49,8 @@ def test_align_capture_of_kvh_frames(tmp_path: Path, capsys: pytest.CaptureFixtu
     n = int(300 * rate)
     arw = 0.001 * math.pi / 180 / 60
     for k in range(n):
-        dth = w_b / rate + rng.normal(0, arw / math.sqrt(rate), 3)
-        dv = f_b / rate + rng.normal(0, 1e-5 / math.sqrt(rate), 3)
+        dth = w_i / rate + rng.normal(0, arw / math.sqrt(rate), 3)
+        dv = f_i / rate + rng.normal(0, 1e-5 / math.sqrt(rate), 3)
         w.write(t0 + (k + 1) / rate, "imu_cabin", "rx", encode_frame(tuple(dth), tuple(dv), k))
     w.close()
     rc = main(["align", str(p), "--start", "0", "--end", "299", "--json", "--gyro-bias", "0.01"])

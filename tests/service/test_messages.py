@@ -16,7 +16,7 @@ def _estimate() -> NavEstimate:
         body="cabin",
         pos_F=(-7.705397669223458, -21.15, -160.09605880855997),
         vel_F=(1e-17, -0.0, 3.0),
-        quat_Fb=(0.99, -0.065, 0.023, -0.0018),
+        quat_FB=(0.99, -0.065, 0.023, -0.0018),
         ypr_deg=(-0.0383, -7.47, 2.63),
         sigma_pos_m=(0.001, math.nan, math.inf),
         sigma_att_deg=(0.01, 0.02, -math.inf),

@@ -28,7 +28,7 @@ def _estimate(t: float, mode: Mode) -> NavEstimate:
         body="stewart",
         pos_F=(1.5, -2.25, -150.125),
         vel_F=(0.0, 0.0, 0.0),
-        quat_Fb=(1.0, 0.0, 0.0, 0.0),
+        quat_FB=(1.0, 0.0, 0.0, 0.0),
         ypr_deg=(179.99, -0.5, 0.25),
         sigma_pos_m=(0.001, 0.002, 0.003),
         sigma_att_deg=(0.01, 0.02, 0.03),

@@ -235,17 +235,17 @@ def test_consecutive_increments_differ_in_field_not_in_paper(
 def test_vibration_increments_are_exact(field: FeedSupportTruth) -> None:
     ef = EarthF(field.origin_ecef)
     lever = np.array([0.5, 0.3, 0.2])
-    mat_bi = att.mat_from_ypr(np.radians([30.0, 2.0, -1.0]))
+    mat_Bi = att.mat_from_ypr(np.radians([30.0, 2.0, -1.0]))
     t0 = field.scn.t_start + 80.0
     n, m = 400, 32
     edges = t0 + np.arange(n + 1) / 200.0
     fine = t0 + np.arange(n * m + 1) / (200.0 * m)
-    a, b = imu_increments(field.cabin, fine, mat_bi, lever, ef, exact_vibration=False)
+    a, b = imu_increments(field.cabin, fine, mat_Bi, lever, ef, exact_vibration=False)
     ref_th, ref_v = a.reshape(n, m, 3).sum(1), b.reshape(n, m, 3).sum(1)
-    dth, dv = imu_increments(field.cabin, edges, mat_bi, lever, ef)
+    dth, dv = imu_increments(field.cabin, edges, mat_Bi, lever, ef)
     assert np.abs(dth - ref_th).max() < 2e-11 and np.abs(dv - ref_v).max() < 1e-8
     # Simpson alone is 0.2 % high at 50 Hz: the analytic part is what makes it exact
-    _, sv = imu_increments(field.cabin, edges, mat_bi, lever, ef, exact_vibration=False)
+    _, sv = imu_increments(field.cabin, edges, mat_Bi, lever, ef, exact_vibration=False)
     assert np.abs(sv - ref_v).max() > 1e-6
 
 

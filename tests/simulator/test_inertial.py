@@ -30,11 +30,11 @@ def _strapdown(
         th, dvk = dth[k], dv[k]
         coning = np.cross(prev_th, th) / 12.0
         scul = (np.cross(prev_th, dvk) + np.cross(prev_v, th)) / 12.0
-        dv_b = dvk + 0.5 * np.cross(th, dvk) + scul
+        dv_i = dvk + 0.5 * np.cross(th, dvk) + scul
         c_mid = rot_e_half @ c
         r_mid = r + 0.5 * v * dt
         g = ef.gravity_F(r_mid[None])[0]
-        v_new = v + c_mid @ dv_b + (g - 2.0 * np.cross(om, v)) * dt
+        v_new = v + c_mid @ dv_i + (g - 2.0 * np.cross(om, v)) * dt
         r = r + 0.5 * (v + v_new) * dt
         v = v_new
         c = rot_e @ c @ att.rotvec_to_mat(th + coning)
@@ -54,15 +54,15 @@ def _check(
     ef = EarthF(truth.origin_ecef)
     rate = 200.0
     edges = t0 + np.arange(int(seconds * rate) + 1) / rate
-    mat_bi = att.mat_from_ypr(np.radians(np.array(rot_deg)))
-    dth, dv = imu_increments(traj, edges, mat_bi, lever, ef)
+    mat_Bi = att.mat_from_ypr(np.radians(np.array(rot_deg)))
+    dth, dv = imu_increments(traj, edges, mat_Bi, lever, ef)
     st = traj.state(edges)
     mat = st.mat
     w = att.body_rate(st.ypr, st.ypr_d)
     # the IMU's own point and frame
     r_i = st.pos + np.einsum("nij,j->ni", mat, lever)
     v_i = st.vel + np.einsum("nij,nj->ni", mat, np.cross(w, lever))
-    c_i = mat @ mat_bi
+    c_i = mat @ mat_Bi
     pos, mats = _strapdown(c_i[0], v_i[0], r_i[0], dth, dv, 1.0 / rate, ef)
     dpos = float(np.max(np.linalg.norm(pos - r_i[1:], axis=1)))
     dang = float(
