@@ -162,10 +162,14 @@ class Pipeline:
                 est[e.body] = est.get(e.body, 0) + 1
         self._n += 1
         if self._n % self.status_every == 1:
-            self._refresh_status()
+            self.refresh_status()
         return out
 
-    def _refresh_status(self) -> None:
+    def refresh_status(self) -> None:
+        """Ask the navigators' status() (it may update their state: the mode on IMU silence,
+        cached sigmas and sources) and keep it in ``statuses``. ``feed`` calls this every
+        ``status_every`` samples, live and in replay alike; nothing else should call
+        status() while samples are still to come, or a replay no longer reproduces live."""
         for body, nav in (("cabin", self.cabin), ("stewart", self.stewart)):
             if nav is None:
                 continue

@@ -23,19 +23,20 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from api_schema.config import FeedNavConfig
-from fusion.types import NavEstimate
+from fusion.types import NavEstimate, NavStatus
 from service.capture import CaptureReader, CaptureRecord
 from service.decoders import DecoderBank
 from service.messages import pose_bytes
-from service.pipeline import Pipeline, PoseDecimator, Sample
+from service.pipeline import BODIES, Pipeline, PoseDecimator, Sample
 from service.settings import validate_config
 
 Progress = Callable[[float, float], None]
 DESIGN_COLUMNS = ("t", "x", "y", "z", "yaw", "pitch", "roll")
 SIGMA_COLUMNS = ("sx", "sy", "sz", "syaw", "spitch", "sroll")
 CSV_HEADER = (*DESIGN_COLUMNS, *SIGMA_COLUMNS, "mode")
-BLOCK_RECORDS = 512
-DECODE_RECORDS = 4 * BLOCK_RECORDS
+# records read, decoded and fused at a time (the output does not depend on it)
+DECODE_RECORDS = 2048
+BLOCK_RECORDS = 512  # the fused block before the output stopped depending on it (a size)
 
 
 @dataclass
@@ -164,6 +165,7 @@ def replay_capture(
     estimates, published = res.estimates, res.published
     n_records = n_samples = 0
     t_check = -math.inf
+    statuses = pipeline.statuses  # (updated in place by the pipeline)
     try:
         with pub_path.open("wb") as pub:
             records = reader.records()
@@ -171,21 +173,18 @@ def replay_capture(
             # by one would: each stage's code and data stay in the CPU's caches (about 17 %
             # less CPU on the paper capture than alternating every record). The decoders
             # read DECODE_RECORDS records at a time (each stream's at once, column-wise:
-            # longer columns cost less per record), the navigators take them
-            # BLOCK_RECORDS at a time: the 1 s problem check below asks the navigators'
-            # status() between two such blocks, and status() may change their state, so
-            # the fused blocks stay the size they always were (the output depends on it)
-            while chunk := list(islice(records, DECODE_RECORDS)):
-                outs = decode(bank, chunk)
-                for k in range(0, len(chunk), BLOCK_RECORDS):
-                    block = chunk[k : k + BLOCK_RECORDS]
-                    n_records += len(block)
-                    t = block[-1].t
-                    if t_first is None:
-                        t_first = block[0].t
-                        total = max(0.0, (t_end or t_first) - t_first)
-                    t_last = t
-                    samples = [s for o in outs[k : k + BLOCK_RECORDS] for s in o]
+            # longer columns cost less per record). The output does not depend on the
+            # block: the navigators' status() (which may update their state) is asked only
+            # by the pipeline, every ``Pipeline.status_every`` samples as live, and the 1 s
+            # problem check reads those statuses after the record whose capture time
+            # reaches the next second
+            while block := list(islice(records, DECODE_RECORDS)):
+                outs = decode(bank, block)
+                n_records += len(block)
+                if t_first is None:
+                    t_first = block[0].t
+                    total = max(0.0, (t_end or t_first) - t_first)
+                for rec, samples in zip(block, outs, strict=True):
                     n_samples += len(samples)
                     for s in samples:
                         for e in fuse(s):
@@ -198,14 +197,15 @@ def replay_capture(
                             if seq is not None:
                                 published[body] = published.get(body, 0) + 1
                                 pub.write(pose_bytes(e, seq) + b"\n")
-                    if t >= t_check:
-                        t_check = t + 1.0
-                        _note_problems(pipeline, res.problems, t - t_first)
-                    if progress is not None:
-                        done = t - t_first
-                        if done - last_progress > total / 200:
-                            last_progress = done
-                            progress(min(max(done, 0.0), total), total)
+                    if rec.t >= t_check:
+                        t_check = rec.t + 1.0
+                        _note_problems(statuses, res.problems, rec.t - t_first)
+                t_last = block[-1].t
+                if progress is not None:
+                    done = t_last - t_first
+                    if done - last_progress > total / 200:
+                        last_progress = done
+                        progress(min(max(done, 0.0), total), total)
     finally:
         res.records, res.samples = n_records, n_samples
         for fh in files.values():
@@ -215,18 +215,16 @@ def replay_capture(
     res.wall_s = time.perf_counter() - wall0
     res.span_s = (t_last - t_first) if t_first is not None else 0.0
     res.skipped = dict(reader.skipped)
+    pipeline.refresh_status()  # the end of the capture: after its last estimate
     res.navigator_errors = dict(pipeline.stats.errors)
-    for body in ("cabin", "stewart"):
-        nav = pipeline.cabin if body == "cabin" else pipeline.stewart
-        if nav is not None:
-            st = nav.status()
-            res.final_status[body] = {
-                "mode": str(st.mode),
-                "resets": st.resets,
-                "last_reset_reason": st.last_reset_reason,
-                "problems": list(st.problems),
-                "detail": dict(st.detail),
-            }
+    for body, st in statuses.items():
+        res.final_status[body] = {
+            "mode": str(st.mode),
+            "resets": st.resets,
+            "last_reset_reason": st.last_reset_reason,
+            "problems": list(st.problems),
+            "detail": dict(st.detail),
+        }
     for name, dec in bank.decoders.items():
         if dec.stats.dropped:
             res.decoder_drops[name] = dict(dec.stats.dropped)
@@ -237,13 +235,17 @@ def replay_capture(
 _NUMBER = re.compile(r"[-+]?\d+(?:\.\d+)?")
 
 
-def _note_problems(pipeline: Pipeline, seen: dict[str, dict[str, Any]], t_rel: float) -> None:
-    """Record the navigators' current problems, numbers masked, with when they were seen."""
-    for body in ("cabin", "stewart"):
-        nav = pipeline.cabin if body == "cabin" else pipeline.stewart
-        if nav is None:
+def _note_problems(
+    statuses: dict[str, NavStatus], seen: dict[str, dict[str, Any]], t_rel: float
+) -> None:
+    """Record the navigators' problems as of the pipeline's last status refresh, numbers
+    masked, with when they were seen (no status() call here: it may change a navigator's
+    state, and the pipeline asks for it at the same samples as live)."""
+    for body in BODIES:
+        st = statuses.get(body)
+        if st is None:
             continue
-        for p in nav.status().problems:
+        for p in st.problems:
             key = f"{body}: " + _NUMBER.sub("#", p)
             e = seen.get(key)
             if e is None:

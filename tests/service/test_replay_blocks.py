@@ -1,0 +1,181 @@
+"""Replay reproduces live, whatever the block of records it reads at a time.
+
+A short paper and a short field capture are replayed with blocks of 1, 64, 512 and 4096
+records: the trajectories, the published poses and replay.json are the same bytes, and the
+navigators' status() (which may update their state) is asked at the same samples each time:
+those of a live run, where ``DecoderBank.feed`` decodes each record as it arrives and the
+``FusionTask`` feeds the samples one by one. The live run's estimates are replay's rows.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import csv
+import io
+import json
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+import service.replay as replay
+from fusion.navigator import CabinNavigator
+from fusion.stewart_navigator import StewartNavigator
+from fusion.types import NavEstimate
+from service.capture import CaptureReader
+from service.decoders import DecoderBank
+from service.fusion_task import FusionTask
+from service.messages import pose_bytes
+from service.pipeline import Pipeline, PoseDecimator
+from service.settings import validate_config
+
+BLOCKS = (1, 64, 512, 4096)
+OUTPUTS = ("est_cabin.csv", "est_stewart.csv", "published.jsonl")
+
+# 45 s: a 20 s alignment prelude, a 16 s source change, then tracking; every sensor
+SHORT = """
+base = "{base}"
+name = "short-{base}"
+description = "A 45 s cut of the {base} scenario, for the replay block sizes"
+[source]
+duration_s = 25.0
+[phases]
+align_s = 20.0
+changing_s = 20.0
+[slew]
+from_az_deg = 328.0
+from_za_deg = 11.0
+start_s = 2.0
+end_s = 18.0
+fit_max_speed = false
+"""
+
+
+@pytest.fixture(scope="module", params=["paper", "field"])
+def capture(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from simulator.emit import simulate
+
+    base = request.param
+    d = tmp_path_factory.mktemp(f"blocks-{base}")
+    (d / "short.toml").write_text(SHORT.format(base=base))
+    simulate(str(d / "short.toml"), d / "sim", seed=3)
+    return d / "sim" / "capture.jsonl"
+
+
+class StatusCalls:
+    """Where in the sample stream the navigators' status() is called: (navigator, the
+    number of samples the pipeline had been given so far)."""
+
+    def __init__(self, monkeypatch: pytest.MonkeyPatch) -> None:
+        self.fed = 0
+        self.calls: list[tuple[str, int]] = []
+        feed, cabin_status, stewart_status = (
+            Pipeline.feed,
+            CabinNavigator.status,
+            StewartNavigator.status,
+        )
+
+        def counting_feed(pipeline: Pipeline, s: Any) -> list[NavEstimate]:
+            self.fed += 1
+            return feed(pipeline, s)
+
+        def cabin(nav: CabinNavigator, now: float | None = None) -> Any:
+            self.calls.append(("cabin", self.fed))
+            return cabin_status(nav, now)
+
+        def stewart(nav: StewartNavigator) -> Any:
+            self.calls.append(("stewart", self.fed))
+            return stewart_status(nav)
+
+        monkeypatch.setattr(Pipeline, "feed", counting_feed)
+        monkeypatch.setattr(CabinNavigator, "status", cabin)
+        monkeypatch.setattr(StewartNavigator, "status", stewart)
+
+    def take(self) -> list[tuple[str, int]]:
+        out, self.calls, self.fed = self.calls, [], 0
+        return out
+
+
+def _replay_json(path: Path) -> dict[str, Any]:
+    d: dict[str, Any] = json.loads(path.read_text())
+    for k in ("wall_s", "speedup", "files"):  # the clock and the output directory
+        d.pop(k)
+    return d
+
+
+def _live(capture: Path) -> tuple[dict[str, bytes], list[tuple[NavEstimate, int | None]]]:
+    """The live path over the capture's records in their order: ``DecoderBank.feed`` per
+    record (as ``FeedNavService.chunk``), the samples through a ``FusionTask``; the rows
+    replay would write of its estimates, and the estimates with their publication seq."""
+    reader = CaptureReader.open(capture)
+    cfg = validate_config(reader.config, "test")
+    bank = DecoderBank(cfg)
+    got: list[tuple[NavEstimate, int | None]] = []
+    task = FusionTask(
+        Pipeline.from_config(cfg),
+        PoseDecimator(cfg.output.pose_rate_hz),
+        sink=lambda e, seq: got.append((e, seq)),
+        queue_size=1 << 30,
+    )
+
+    def samples() -> Iterator[Any]:
+        for r in reader.records():
+            yield from bank.feed(r.stream, r.dir, r.data, r.t)
+
+    async def run() -> None:
+        runner = asyncio.ensure_future(task.run())
+        for i, s in enumerate(samples()):
+            task.submit("test", s)
+            if i % 1000 == 999:  # the task takes them in steps, as it does live
+                await asyncio.sleep(0)
+        while task.queued:
+            await asyncio.sleep(0)
+        task.stop()
+        await runner
+
+    asyncio.run(run())
+    rows: dict[str, io.StringIO] = {}
+    writers: dict[str, Any] = {}
+    for body in ("cabin", "stewart"):
+        rows[body] = io.StringIO(newline="")
+        writers[body] = csv.writer(rows[body])
+        writers[body].writerow(replay.CSV_HEADER)
+    for e, _ in got:
+        writers[e.body].writerow(replay.csv_row(e))
+    files = {f"est_{b}.csv": rows[b].getvalue().encode() for b in rows}
+    files["published.jsonl"] = b"".join(
+        pose_bytes(e, seq) + b"\n" for e, seq in got if seq is not None
+    )
+    return files, got
+
+
+def test_replay_is_live_for_every_block_size(
+    capture: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    calls = StatusCalls(monkeypatch)
+    live, got = _live(capture)
+    live_calls = calls.take()
+    assert sum(1 for _, seq in got if seq is not None) > 500
+    assert {e.body for e, _ in got} == {"cabin", "stewart"}
+    assert len(live_calls) > 20
+    first: dict[str, bytes] | None = None
+    first_json: dict[str, Any] | None = None
+    for block in BLOCKS:
+        monkeypatch.setattr(replay, "DECODE_RECORDS", block)
+        out = tmp_path / f"b{block}"
+        replay.replay_capture(capture, out)
+        # during the capture, status() only where live asked for it; once more at its end
+        replay_calls = calls.take()
+        n_navs = 2
+        assert replay_calls[:-n_navs] == live_calls, block
+        data = {f: (out / f).read_bytes() for f in OUTPUTS}
+        js = _replay_json(out / "replay.json")
+        if first is None:
+            first, first_json = data, js
+            for f in OUTPUTS:
+                assert data[f] == live[f], f
+        else:
+            for f in OUTPUTS:
+                assert data[f] == first[f], (block, f)
+            assert js == first_json, block
