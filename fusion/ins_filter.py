@@ -16,7 +16,7 @@ biases in i (rad/s, m/s^2), and the 15x15 error covariance ``P`` in the state or
 ``fusion.error_model`` (phi ENU, dV ENU, dL dlambda dh, eps xyz, nabla xyz).
 
 * ``propagate(s)``: one strapdown step with the bias-corrected increments (``dt`` from the
-  sample; a sample with ``valid=False`` or a non-positive ``dt`` is skipped and counted). The
+  sample; a sample with ``valid=False`` or a non-positive ``dt`` is skipped). The
   error-state transition is accumulated and the covariance is propagated every
   ``cov_interval_s`` (second-order series discretisation on the interval's mean specific force)
   and always before an update; ``flush()`` forces it.
@@ -206,7 +206,6 @@ class InsFilter:
         self._aug_var = np.square(np.asarray(cfg.aug_sigma, dtype=float))
         self.recorder: RtsRecorder | None = None
         self.gate_rejections: dict[str, int] = defaultdict(int)
-        self.skipped_samples = 0
         self.resets = 0
         self._init(t, lat, lon, h, vel_n, quat_ni, P0, gyro_bias, accel_bias)
 
@@ -244,7 +243,6 @@ class InsFilter:
         self._ba = _vec3(self.accel_bias)
         self._acc_dt = 0.0
         self._acc_f = [0.0, 0.0, 0.0]
-        self._acc_w = [0.0, 0.0, 0.0]
         self._last_dth: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._last_dt = 1.0
         self.F_last: Array = np.zeros((self.n_states, self.n_states))
@@ -355,7 +353,6 @@ class InsFilter:
     def propagate(self, s: ImuSample) -> None:
         dt = s.dt
         if not s.valid or not (0.0 < dt <= self._max_dt):
-            self.skipped_samples += 1
             return
         sd = self.sd
         dth, f = sd.step_biased(s.dtheta, s.dvel, self._bg, self._ba, dt)

@@ -141,11 +141,6 @@ def inverse_kinematics(params: StewartParams, pos_base_s: Array, mat_base_s: Arr
     return leg_lengths(params.b, params.p, _f64(pos_base_s), _f64(mat_base_s))
 
 
-def leg_jacobian(params: StewartParams, pos_base_s: Array, mat_base_s: Array) -> Array:
-    """6x6 d(legs)/d(dpos, phi) at a pose (rows [u_i, (mat p_i) x u_i])."""
-    return leg_jacobian_kernel(params.b, params.p, _f64(pos_base_s), _f64(mat_base_s))
-
-
 def _f64(a: Array) -> Array:
     return np.ascontiguousarray(a, dtype=np.float64)
 
@@ -160,7 +155,7 @@ def leg_lengths(b: Array, p: Array, pos: Array, mat: Array) -> Array:
 
 @kernel
 def leg_jacobian_kernel(b: Array, p: Array, pos: Array, mat: Array) -> Array:
-    """``leg_jacobian`` on the joint arrays."""
+    """6x6 d(legs)/d(dpos, phi) at a pose (rows [u_i, (mat p_i) x u_i]), on the joint arrays."""
     arm = p @ mat.T
     legs = pos.reshape((1, 3)) + arm - b
     u = legs / np.sqrt((legs * legs).sum(axis=1)).reshape((-1, 1))

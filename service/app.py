@@ -144,7 +144,6 @@ class Service:
         self.gc_watch = GcWatch()
         self.pose_age: dict[str, Histogram] = {"cabin": Histogram(), "stewart": Histogram()}
         self.problems: list[str] = []
-        self.config_generation = 0
         self._last_weather: tuple[float, float, float] | None = None
 
     # ---- ServiceView ----
@@ -210,7 +209,6 @@ class Service:
             self.pipeline = Pipeline.from_config(self.running)
             self.fusion.pipeline = self.pipeline
         self._cfg = new
-        self.config_generation += 1
         return {
             "changed": sections,
             "applied": live,
@@ -453,6 +451,7 @@ class Service:
                 "processed": fs.processed,
                 "queued": self.fusion.queued,
                 "dropped": dict(fs.dropped),
+                "sink_errors": fs.sink_errors,
                 "steps": fs.steps,
                 "longest_step_s": fs.longest_step_s,
                 "longest_step_cpu_s": fs.longest_step_cpu_s,

@@ -210,7 +210,6 @@ class ZenohBus:
         self.queries = 0
         self.actuator_msgs = 0
         self.put_errors = 0
-        self.opened_at: float | None = None
 
     @property
     def is_open(self) -> bool:
@@ -238,7 +237,6 @@ class ZenohBus:
         self.session = session
         self.last_error = None
         await asyncio.to_thread(self._declare, session)
-        self.opened_at = time.time()
         return True
 
     def _declare(self, s: zenoh.Session) -> None:

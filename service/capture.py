@@ -36,7 +36,6 @@ class CaptureStats:
     bytes: int = 0
     fsyncs: int = 0
     errors: int = 0
-    last_fsync: float | None = None
 
 
 def capture_name(instance: str, now: float | None = None) -> str:
@@ -168,7 +167,6 @@ class CaptureWriter:
         try:
             os.fsync(fd)
             self.stats.fsyncs += 1
-            self.stats.last_fsync = time.time()
         except OSError:
             self.stats.errors += 1
 

@@ -47,7 +47,6 @@ class FusionStats:
     steps: int = 0
     longest_step_s: float = 0.0
     longest_step_cpu_s: float = 0.0
-    last_step_s: float = 0.0
     # the SLOWEST_KEPT slowest samples: (CPU s, kind, sample time), a min-heap
     slowest: list[tuple[float, str, float]] = field(default_factory=list)
 
@@ -79,7 +78,6 @@ class FusionStats:
 
     def observe(self, dt: float, cpu_s: float = 0.0) -> None:
         self.steps += 1
-        self.last_step_s = dt
         self.step_sum_s += dt
         if dt > self.longest_step_s:
             self.longest_step_s = dt

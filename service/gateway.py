@@ -75,7 +75,6 @@ class RawBus:
         self.put_errors = 0
         self.attempts = 0
         self.last_error: str | None = None
-        self.opened_at: float | None = None
 
     @property
     def is_open(self) -> bool:
@@ -100,7 +99,6 @@ class RawBus:
         await asyncio.to_thread(self._declare, session)
         self.session = session
         self.last_error = None
-        self.opened_at = time.time()
         return True
 
     def _declare(self, s: zenoh.Session) -> None:

@@ -132,7 +132,6 @@ class Trajectory:
         ]
         self.vibration = list(vibration or [])
         self.perturbations = list(perturbations) + self.vibration
-        self.t_min, self.t_max = float(t_grid[0]), float(t_grid[-1])
 
     def _pert(self, t: Array, up_to: int, vib: list[Array] | None = None) -> list[Array]:
         out = [np.zeros((t.size, 6)) for _ in range(up_to + 1)]

@@ -85,14 +85,6 @@ class EarthF:
         return np.asarray(self.mat_Fe @ m_en, dtype=float)
 
 
-def imu_rates(
-    traj: Trajectory, t: Array, mat_Bi: Array, lever_B: Array, earth_F: EarthF
-) -> tuple[Array, Array]:
-    """(omega_ib^i, f^i) at times t, in the IMU frame."""
-    w_i, f_i, _ = _rates(traj, t, mat_Bi, lever_B, earth_F)
-    return w_i, f_i
-
-
 def _rates(
     traj: Trajectory,
     t: Array,

@@ -123,7 +123,6 @@ class Instrument:
         self.pending = self.clock.next()
         self.ppm_set = 0.0
         self.locked = False
-        self.measuring = False
         self.turn = 0.004  # instrument's own reply time to a simple command, s
         self.tracking = str(p["mode"]) == "tracking"
         self.t0 = t0
@@ -267,7 +266,6 @@ class Instrument:
             self.locked = True
             return reply(t + 0.3, RC_OK)
         if rpc == 2008:
-            self.measuring = True
             return reply(t + self.turn, RC_OK)
         if rpc == 6021:  # MOT_ReadLockStatus
             return reply(t + self.turn, RC_OK, (1 if self.locked and not self.lost(t) else 0,))
