@@ -18,20 +18,18 @@ import gc
 import logging
 import time
 from collections import deque
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from api_schema.config import FeedNavConfig, Sensor
 from api_schema.health import Health, NavigatorHealth, SensorHealth
-from api_schema.keys import Keys
 from api_schema.pose import Pose
 from api_schema.raw import RawChunk
 from fusion import jit, warmup
-from fusion.types import Mode, NavEstimate, NavStatus, WeatherSample
+from fusion.types import Mode, NavEstimate, NavStatus
+from service.base import ServiceBase, sensor_problem
 from service.bus import ZenohBus
-from service.capture import CaptureWriter, capture_name
-from service.decoders import ZENOH_ACTUATORS_STREAM, DecoderBank
+from service.decoders import ZENOH_ACTUATORS_STREAM
 from service.failover import Failover
 from service.fusion_task import FusionTask
 from service.gcwatch import GcWatch
@@ -47,10 +45,8 @@ from service.messages import (
 from service.metrics import Metrics
 from service.pipeline import Pipeline, PoseDecimator
 from service.settings import (
-    changed_sections,
     redacted,
     restart_needed,
-    save_config,
 )
 from service.signals import install_stop_signals
 from service.stats import Histogram
@@ -89,7 +85,7 @@ class RateMeter:
         return sum(n for _, n in self._t) / self.window_s
 
 
-class Service:
+class Service(ServiceBase):
     """The running FeedNav service (implements service.api.ServiceView)."""
 
     def __init__(
@@ -100,19 +96,11 @@ class Service:
         api_key: str | None = None,
         pipeline: Pipeline | None = None,
     ) -> None:
-        self._cfg = cfg
-        self.running = cfg  # what this process runs; PUT /config may change _cfg for later
-        self.config_path = Path(config_path) if config_path is not None else None
-        self._api_key = api_key
-        self.instance = cfg.output.instance
-        self.keys = Keys(cfg.output.key_prefix)
-        self.bank = DecoderBank(cfg)
+        super().__init__(cfg, config_path, api_key)
         self.pipeline = pipeline if pipeline is not None else Pipeline.from_config(cfg)
         self.decimator = PoseDecimator(cfg.output.pose_rate_hz)
         self.fusion = FusionTask(self.pipeline, self.decimator, sink=self._on_estimate)
-        self.links = SensorLinks(
-            cfg, self.bank, self._link_chunk, self._samples, self._ppm_for_instrument
-        )
+        self.links = SensorLinks(cfg, self.bank, self._link_chunk, self._samples, self._ppm)
         self.role = cfg.output.role
         self.failover: Failover | None = None
         self.bus = ZenohBus(
@@ -126,35 +114,20 @@ class Service:
         if self.role != "single":
             self.failover = Failover(self.bus, self.role, self.instance, self._on_claim)
         self.metrics_ = Metrics(self.health, lambda: self.fusion.stats, self._histograms)
-        self.capture: CaptureWriter | None = None
-        self.http: HttpServer | None = None
         self.last_pose: dict[str, dict[str, Any]] = {}
         # a pair's instance: its last poses, published or not (a takeover's catch-up)
         self.recent_poses: dict[str, deque[tuple[float, bytes]]] = {}
         self.takeover_catch_up: dict[str, int] = {}
         self.pose_floor_t: dict[str, float] = {}
         self.meters: dict[str, RateMeter] = {}
-        self.started_at = time.time()
-        self._ready = False
-        self._stopping = False
-        self._tasks: list[asyncio.Task[Any]] = []
         self.watchdog_s = max(cfg.filter.imu_timeout_s, 2.0 / cfg.output.pose_rate_hz, 0.2)
         self.watchdog_publications = 0
         self.loop_lag = Histogram()
         self.gc_watch = GcWatch()
         self.pose_age: dict[str, Histogram] = {"cabin": Histogram(), "stewart": Histogram()}
         self.problems: list[str] = []
-        self._last_weather: tuple[float, float, float] | None = None
 
     # ---- ServiceView ----
-
-    @property
-    def config(self) -> FeedNavConfig:
-        return self._cfg
-
-    @property
-    def api_key(self) -> str | None:
-        return self._api_key
 
     @property
     def ready(self) -> bool:
@@ -180,9 +153,6 @@ class Service:
             )
         return out
 
-    def metrics(self) -> tuple[bytes, str]:
-        return self.metrics_.render()
-
     def snapshot(self) -> dict[str, Any]:
         return {
             "t": time.time(),
@@ -193,11 +163,7 @@ class Service:
 
     async def apply_config(self, new: FeedNavConfig) -> dict[str, Any]:
         """Persist ``new`` (atomic), then switch to it; the live sections take effect now."""
-        sections = changed_sections(self._cfg, new)
-        persisted = None
-        if self.config_path is not None and sections:
-            await asyncio.to_thread(save_config, new, self.config_path, True)
-            persisted = str(self.config_path)
+        sections, persisted = await self._persist(new)
         live = [s for s in sections if s in LIVE_SECTIONS]
         if live:
             # navigators restart from alignment with the new tuning and geometry; the
@@ -240,10 +206,7 @@ class Service:
         m.record(time.time() if t is None else t, len(samples))
         for s in samples:
             self.fusion.submit(stream, s)
-        if stream in self.links.weather_streams and samples:
-            w = samples[-1]
-            if isinstance(w, WeatherSample):
-                self._last_weather = (w.temp_c, w.pressure_hpa, w.humidity_pct)
+        self._note_weather(stream, samples)
 
     def _on_zenoh_actuators(self, data: bytes, t: float) -> None:
         self.chunk(ZENOH_ACTUATORS_STREAM, "rx", data, t)
@@ -284,13 +247,6 @@ class Service:
                 return
             del self.pose_floor_t[body]
         self.bus.publish_pose(body, payload)
-
-    def _ppm_for_instrument(self) -> float | None:
-        if self._last_weather is None:
-            return None
-        from fusion.atmosphere import ppm_tm30
-
-        return ppm_tm30(*self._last_weather)
 
     def _on_estimate(self, e: NavEstimate, seq: int | None) -> None:
         if seq is None:
@@ -336,11 +292,6 @@ class Service:
             h = self.health()
             self.bus.publish_health(h.model_dump_json().encode())
 
-    async def _capture_sync_loop(self, cap: CaptureWriter) -> None:
-        while True:
-            await asyncio.sleep(cap.flush_interval_s)
-            await asyncio.to_thread(cap.sync)
-
     # ---- health ----
 
     def _sensor_health(self, s: Sensor, statuses: dict[str, NavStatus], now: float) -> SensorHealth:
@@ -359,15 +310,7 @@ class Service:
         age = None if meter is None or meter.last is None else max(0.0, now - meter.last)
         nominal = getattr(s, "rate_hz", None)
         connected = bool(link.get("connected", False))
-        problem = None
-        if not connected:
-            problem = str(link.get("last_error") or "not connected")
-        elif age is None:
-            problem = "no samples yet"
-        else:
-            limit = 10.0 if s.kind == "total_station" or not nominal else max(3.0 / nominal, 1.0)
-            if age > limit:
-                problem = f"silent for {age:.1f} s"
+        problem = sensor_problem(s.kind, nominal, connected, age, link.get("last_error"))
         dropped = dict(st.dropped) if st is not None else {}
         queue_drops = self.fusion.stats.dropped.get(s.name)
         if queue_drops:
@@ -491,24 +434,10 @@ class Service:
 
     # ---- lifecycle ----
 
-    @property
-    def http_port(self) -> int | None:
-        return self.http.port if self.http is not None else None
-
-    @property
-    def rest_url(self) -> str:
-        host = self.running.rest.host
-        return f"http://{host}:{self.http_port or self.running.rest.port}"
-
     async def start(self, stop: asyncio.Event) -> bool:
         """Bring everything up; False if ``stop`` came first."""
         cfg = self.running
-        if cfg.capture.enabled:
-            path = Path(cfg.capture.directory) / capture_name(self.instance)
-            self.capture = CaptureWriter(
-                path, redacted(cfg), cfg.capture.flush_interval_s, cfg.capture.fsync
-            )
-            self._tasks.append(asyncio.create_task(self._capture_sync_loop(self.capture)))
+        self._start_capture()
         self.http = HttpServer(self, cfg.rest)
         await self.http.start()
         # the numerical kernels compile (first run of a checkout) or load from their cache
@@ -549,28 +478,5 @@ class Service:
             await self.bus.set_ready(False, self.instance)
         await self.links.stop()
         self.fusion.stop()
-        for t in self._tasks:
-            t.cancel()
-        for t in self._tasks:
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await t
-        self._tasks.clear()
-        await self.bus.close()
-        if self.http is not None:
-            await self.http.stop()
-        if self.capture is not None:
-            await asyncio.to_thread(self.capture.close)
+        await self._stop_tasks_and_outputs(self.bus.close)
         self.gc_watch.uninstall()
-
-    async def run(
-        self,
-        stop: asyncio.Event,
-        on_started: Callable[[Service], None] | None = None,
-    ) -> None:
-        try:
-            if await self.start(stop):
-                if on_started is not None:
-                    on_started(self)
-                await stop.wait()
-        finally:
-            await self.shutdown()

@@ -125,6 +125,45 @@ async def open_session(
             delay = min(5.0, delay * 2) * (0.8 + 0.4 * random.random())
 
 
+def session_info(out: ZenohOutput, is_open: bool, **fields: object) -> dict[str, object]:
+    """A bus's ``info()`` for /health: ``out``'s endpoints, then ``fields``."""
+    return {
+        "mode": out.mode,
+        "open": is_open,
+        "listen": list(out.listen),
+        "connect": list(out.connect),
+        "key_prefix": out.key_prefix,
+        **fields,
+    }
+
+
+def add_session_ids(d: dict[str, object], s: zenoh.Session | None) -> None:
+    """Add an open session's own id and its routers' and peers' counts to ``d``."""
+    if s is None:
+        return
+    try:
+        d["zid"] = str(s.info.zid())
+        d["routers"] = len(s.info.routers_zid())
+        d["peers"] = len(s.info.peers_zid())
+    except Exception as err:
+        d["last_error"] = str(err)
+
+
+async def close_session(s: zenoh.Session, declared: list[Any], forget: Callable[[], None]) -> None:
+    """In a worker thread: undeclare ``declared`` (None entries skipped, errors ignored),
+    ``forget`` them, close ``s``."""
+
+    def _close() -> None:
+        for obj in declared:
+            if obj is not None:
+                with contextlib.suppress(Exception):
+                    obj.undeclare()
+        forget()
+        s.close()  # type: ignore[no-untyped-call]
+
+    await asyncio.to_thread(_close)
+
+
 class RawBatcher:
     """Raw chunks from Zenoh's threads to the loop: one wake-up per batch, order kept."""
 
@@ -465,22 +504,19 @@ class ZenohBus:
 
     def info(self) -> dict[str, object]:
         s = self.session
-        d: dict[str, object] = {
-            "mode": self.out.mode,
-            "open": self.is_open,
-            "listen": list(self.out.listen),
-            "connect": list(self.out.connect),
-            "key_prefix": self.out.key_prefix,
-            "published": dict(self.published),
-            "health_published": self.health_published,
-            "queries": self.queries,
-            "actuator_messages": self.actuator_msgs,
-            "put_errors": self.put_errors,
-            "open_attempts": self.attempts,
-            "liveliness": self._token is not None,
-            "last_error": self.last_error,
-            "publishing": self.publishing,
-        }
+        d = session_info(
+            self.out,
+            self.is_open,
+            published=dict(self.published),
+            health_published=self.health_published,
+            queries=self.queries,
+            actuator_messages=self.actuator_msgs,
+            put_errors=self.put_errors,
+            open_attempts=self.attempts,
+            liveliness=self._token is not None,
+            last_error=self.last_error,
+            publishing=self.publishing,
+        )
         if self.raw_inputs:
             d["raw_inputs"] = len(self.raw_inputs)
             d["raw_not_from_gateway"] = self.raw_bad
@@ -490,13 +526,7 @@ class ZenohBus:
         if self.paired:
             d["seen_publishers"] = dict(self.seen_instance)
             d["foreign_poses_while_publishing"] = self.foreign_while_publishing
-        if s is not None and not self._closing:
-            try:
-                d["zid"] = str(s.info.zid())
-                d["routers"] = len(s.info.routers_zid())
-                d["peers"] = len(s.info.peers_zid())
-            except Exception as err:
-                d["last_error"] = str(err)
+        add_session_ids(d, None if self._closing else s)
         return d
 
     async def close(self) -> None:
@@ -506,19 +536,7 @@ class ZenohBus:
         if s is None:
             return
 
-        def _close() -> None:
-            for obj in [
-                self._token,
-                self._subscriber,
-                *self._subscribers,
-                *self._queryables,
-                self._health_pub,
-                self._instance_health_pub,
-                *self._publishers.values(),
-            ]:
-                if obj is not None:
-                    with contextlib.suppress(Exception):
-                        obj.undeclare()
+        def forget() -> None:
             self._token = None
             self._subscriber = None
             self._subscribers.clear()
@@ -526,6 +544,14 @@ class ZenohBus:
             self._queryables.clear()
             self._publishers.clear()
             self._health_pub = None
-            s.close()  # type: ignore[no-untyped-call]
 
-        await asyncio.to_thread(_close)
+        declared = [
+            self._token,
+            self._subscriber,
+            *self._subscribers,
+            *self._queryables,
+            self._health_pub,
+            self._instance_health_pub,
+            *self._publishers.values(),
+        ]
+        await close_session(s, declared, forget)

@@ -35,15 +35,13 @@ from api_schema.health import Health, SensorHealth
 from api_schema.keys import Keys
 from api_schema.pose import Pose
 from api_schema.raw import encode_raw
-from fusion.types import WeatherSample
-from service.bus import open_session, zenoh_config
-from service.capture import CaptureWriter, capture_name
-from service.decoders import DecoderBank
+from service.base import ServiceBase, sensor_problem
+from service.bus import add_session_ids, close_session, open_session, session_info, zenoh_config
 from service.fusion_task import FusionStats
 from service.http import HttpServer
 from service.links import SensorLinks
 from service.metrics import Metrics
-from service.settings import changed_sections, redacted, restart_needed, save_config
+from service.settings import redacted, restart_needed
 
 log = logging.getLogger("feednav.gateway")
 
@@ -131,28 +129,18 @@ class RawBus:
             self.last_error = f"put: {err}"
 
     def info(self) -> dict[str, object]:
-        d: dict[str, object] = {
-            "mode": self.out.mode,
-            "open": self.is_open,
-            "listen": list(self.out.listen),
-            "connect": list(self.out.connect),
-            "key_prefix": self.out.key_prefix,
-            "gateway_id": self.gateway_id,
-            "raw_published": dict(self.published),
-            "unpublished": self.unpublished,
-            "put_errors": self.put_errors,
-            "open_attempts": self.attempts,
-            "liveliness": self._token is not None,
-            "last_error": self.last_error,
-        }
-        s = self.session
-        if s is not None and not self._closing:
-            try:
-                d["zid"] = str(s.info.zid())
-                d["routers"] = len(s.info.routers_zid())
-                d["peers"] = len(s.info.peers_zid())
-            except Exception as err:
-                d["last_error"] = str(err)
+        d = session_info(
+            self.out,
+            self.is_open,
+            gateway_id=self.gateway_id,
+            raw_published=dict(self.published),
+            unpublished=self.unpublished,
+            put_errors=self.put_errors,
+            open_attempts=self.attempts,
+            liveliness=self._token is not None,
+            last_error=self.last_error,
+        )
+        add_session_ids(d, None if self._closing else self.session)
         return d
 
     async def close(self) -> None:
@@ -161,19 +149,14 @@ class RawBus:
         if s is None:
             return
 
-        def _close() -> None:
-            for obj in [self._token, *self._pubs.values()]:
-                if obj is not None:
-                    with contextlib.suppress(Exception):
-                        obj.undeclare()
+        def forget() -> None:
             self._token = None
             self._pubs.clear()
-            s.close()  # type: ignore[no-untyped-call]
 
-        await asyncio.to_thread(_close)
+        await close_session(s, [self._token, *self._pubs.values()], forget)
 
 
-class Gateway:
+class Gateway(ServiceBase):
     """The running gateway (implements service.api.ServiceView; no poses)."""
 
     def __init__(
@@ -183,33 +166,12 @@ class Gateway:
         config_path: str | Path | None = None,
         api_key: str | None = None,
     ) -> None:
-        self._cfg = cfg
-        self.running = cfg
-        self.config_path = Path(config_path) if config_path is not None else None
-        self._api_key = api_key
-        self.instance = cfg.output.instance
-        self.keys = Keys(cfg.output.key_prefix)
-        self.bank = DecoderBank(cfg)
+        super().__init__(cfg, config_path, api_key)
         self.links = SensorLinks(cfg, self.bank, self._chunk, self._samples, self._ppm)
         self.bus = RawBus(cfg.output, [s.name for s in self.links.sensors])
         self.metrics_ = Metrics(self.health, FusionStats)
-        self.capture: CaptureWriter | None = None
-        self.http: HttpServer | None = None
-        self.started_at = time.time()
-        self._ready = False
-        self._stopping = False
-        self._tasks: list[asyncio.Task[Any]] = []
-        self._last_weather: tuple[float, float, float] | None = None
 
     # ---- ServiceView
-
-    @property
-    def config(self) -> FeedNavConfig:
-        return self._cfg
-
-    @property
-    def api_key(self) -> str | None:
-        return self._api_key
 
     @property
     def ready(self) -> bool:
@@ -217,9 +179,6 @@ class Gateway:
 
     def pose(self, body: str) -> Pose | None:
         return None  # a gateway fuses nothing
-
-    def metrics(self) -> tuple[bytes, str]:
-        return self.metrics_.render()
 
     def snapshot(self) -> dict[str, Any]:
         return {
@@ -231,11 +190,7 @@ class Gateway:
 
     async def apply_config(self, new: FeedNavConfig) -> dict[str, Any]:
         """Persist ``new`` (atomic); everything a gateway runs takes effect at its restart."""
-        sections = changed_sections(self._cfg, new)
-        persisted = None
-        if self.config_path is not None and sections:
-            await asyncio.to_thread(save_config, new, self.config_path, True)
-            persisted = str(self.config_path)
+        sections, persisted = await self._persist(new)
         self._cfg = new
         return {
             "changed": sections,
@@ -252,17 +207,7 @@ class Gateway:
         self.bus.put(stream, t, direction, data)
 
     def _samples(self, stream: str, samples: list[Any]) -> None:
-        if stream in self.links.weather_streams and samples:
-            w = samples[-1]
-            if isinstance(w, WeatherSample):
-                self._last_weather = (w.temp_c, w.pressure_hpa, w.humidity_pct)
-
-    def _ppm(self) -> float | None:
-        if self._last_weather is None:
-            return None
-        from fusion.atmosphere import ppm_tm30
-
-        return ppm_tm30(*self._last_weather)
+        self._note_weather(stream, samples)
 
     # ---- health
 
@@ -271,15 +216,7 @@ class Gateway:
         connected = bool(link.get("connected", False))
         age = link.get("last_sample_age_s")
         nominal = getattr(s, "rate_hz", None)
-        problem = None
-        if not connected:
-            problem = str(link.get("last_error") or "not connected")
-        elif age is None:
-            problem = "no samples yet"
-        else:
-            limit = 10.0 if s.kind == "total_station" or not nominal else max(3.0 / nominal, 1.0)
-            if age > limit:
-                problem = f"silent for {age:.1f} s"
+        problem = sensor_problem(s.kind, nominal, connected, age, link.get("last_error"))
         dropped = dict(link.get("bad_frames") or {})
         detail = link.get("detail") or {}
         if detail.get("udp_overflow"):
@@ -324,24 +261,9 @@ class Gateway:
 
     # ---- lifecycle
 
-    @property
-    def rest_url(self) -> str:
-        port = self.http.port if self.http is not None else self.running.rest.port
-        return f"http://{self.running.rest.host}:{port}"
-
-    async def _capture_sync_loop(self, cap: CaptureWriter) -> None:
-        while True:
-            await asyncio.sleep(cap.flush_interval_s)
-            await asyncio.to_thread(cap.sync)
-
     async def start(self, stop: asyncio.Event) -> bool:
         cfg = self.running
-        if cfg.capture.enabled:
-            path = Path(cfg.capture.directory) / capture_name(self.instance)
-            self.capture = CaptureWriter(
-                path, redacted(cfg), cfg.capture.flush_interval_s, cfg.capture.fsync
-            )
-            self._tasks.append(asyncio.create_task(self._capture_sync_loop(self.capture)))
+        self._start_capture()
         self.http = HttpServer(self, cfg.rest)
         await self.http.start()
         opening = asyncio.create_task(self.bus.open(stop), name="zenoh-open")
@@ -363,23 +285,4 @@ class Gateway:
     async def shutdown(self) -> None:
         self._stopping = True
         await self.links.stop()
-        for t in self._tasks:
-            t.cancel()
-        for t in self._tasks:
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await t
-        self._tasks.clear()
-        await self.bus.close()
-        if self.http is not None:
-            await self.http.stop()
-        if self.capture is not None:
-            await asyncio.to_thread(self.capture.close)
-
-    async def run(self, stop: asyncio.Event, on_started: Any = None) -> None:
-        try:
-            if await self.start(stop):
-                if on_started is not None:
-                    on_started(self)
-                await stop.wait()
-        finally:
-            await self.shutdown()
+        await self._stop_tasks_and_outputs(self.bus.close)
