@@ -1,6 +1,7 @@
 """Replay speed of the simulated paper scenario, as a multiple of real time on one core.
 
 Run: .venv/bin/python bench/bench_replay.py [--scenario paper] [--seed 0] [--work DIR]
+     [--against DIR]  (DIR: another checkout, e.g. ``git archive REV | tar -x -C DIR``)
 
 1. ``simulator.emit.simulate`` writes the scenario's capture (two IMUs at 200 Hz, six GNSS
    at 20 Hz, six total stations, weather, encoders; the alignment prelude included), unless
@@ -17,6 +18,9 @@ Run: .venv/bin/python bench/bench_replay.py [--scenario paper] [--seed 0] [--wor
    best run is reported, with the median and every run's CPU seconds beside it. The
    child imports the code and loads the compiled kernels (``fusion.warmup.warm_up``, about
    0.8 s from the cache) before the clock starts.
+3. With ``--against DIR`` every run is repeated with the code of the checkout DIR, right
+   after this tree's, and each variant's CPU time is given as a ratio (this tree / DIR, of
+   the best runs and of the medians): the comparison that holds on a shared machine.
 
 The last line is a JSON object with every figure.
 """
@@ -136,14 +140,15 @@ def decode_only(capture: str, cpu: int, variant: str = "decode") -> dict[str, An
     }
 
 
-def run_child(capture: Path, variant: str, cpu: int) -> dict[str, Any]:
+def run_child(capture: Path, variant: str, cpu: int, tree: Path = ROOT) -> dict[str, Any]:
+    """One run of ``variant`` in a child, with the code of ``tree`` (a checkout)."""
     env = dict(os.environ)
     for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         env[k] = "1"
     r = subprocess.run(
         [
             sys.executable,
-            __file__,
+            str(tree / "bench" / "bench_replay.py"),
             "--child",
             variant,
             "--capture",
@@ -151,7 +156,7 @@ def run_child(capture: Path, variant: str, cpu: int) -> dict[str, Any]:
             "--cpu",
             str(cpu),
         ],
-        cwd=ROOT,
+        cwd=tree,
         env=env,
         capture_output=True,
         text=True,
@@ -175,6 +180,12 @@ def main() -> int:
         help="runs of each variant, interleaved; the best is reported (timeit's rule: the "
         "others are slower by what else the machine did), with the median beside it",
     )
+    ap.add_argument(
+        "--against",
+        help="another checkout (e.g. a git archive of an earlier commit): every variant also "
+        "runs with its code, interleaved with this tree's runs, and the CPU-time ratios "
+        "(this tree / that one, best and median) are printed",
+    )
     ap.add_argument("--child", help=argparse.SUPPRESS)
     ap.add_argument("--capture", help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -195,26 +206,44 @@ def main() -> int:
     took = f", simulated in {sim_s:.0f} s" if sim_s else ""
     print(f"capture {capture} ({size_mb:.0f} MB){took}")
     variants = args.variants.split(",")
-    runs: dict[str, list[dict[str, Any]]] = {v: [] for v in variants}
+    trees = {"": ROOT}
+    if args.against:
+        trees["against"] = Path(args.against).resolve()
+    runs: dict[tuple[str, str], list[dict[str, Any]]] = {
+        (tree, v): [] for v in variants for tree in trees
+    }
     for _ in range(max(1, args.repeat)):
         for v in variants:  # interleaved: a slow spell of the machine hits every variant
-            runs[v].append(run_child(capture, v, cpu))
+            for tree, path in trees.items():
+                runs[tree, v].append(run_child(capture, v, cpu, path))
     rows = []
-    for v in variants:
-        best = min(runs[v], key=lambda r: r["cpu_s"])
-        cpus = sorted(r["cpu_s"] for r in runs[v])
+    best_cpu: dict[tuple[str, str], tuple[float, float]] = {}
+    for (tree, v), vruns in runs.items():
+        best = min(vruns, key=lambda r: r["cpu_s"])
+        cpus = sorted(r["cpu_s"] for r in vruns)
         best["cpu_s_runs"] = cpus
         best["x_real_time_cpu_median"] = best["span_s"] / cpus[len(cpus) // 2]
+        best["tree"] = str(trees[tree])
+        best_cpu[tree, v] = (cpus[0], cpus[len(cpus) // 2])
         rows.append(best)
         r = best
+        name = f"{v} ({tree})" if tree else v
         print(
-            f"replay {v:8s}: {r['span_s']:.0f} s of capture in {r['wall_s']:.1f} s wall "
+            f"replay {name:8s}: {r['span_s']:.0f} s of capture in {r['wall_s']:.1f} s wall "
             f"({r['x_real_time_wall']:.0f}x real time), {r['cpu_s']:.1f} s CPU "
             f"({r['x_real_time_cpu']:.0f}x; median of {len(cpus)} runs "
             f"{r['x_real_time_cpu_median']:.0f}x, CPU s {', '.join(f'{c:.1f}' for c in cpus)}); "
             f"{r['records']} records, {r['samples']} samples, estimates {r['estimates']}",
             flush=True,
         )
+    ratios = {}
+    if args.against:
+        for v in variants:
+            (b, m), (b0, m0) = best_cpu["", v], best_cpu["against", v]
+            ratios[v] = {"best": b / b0, "median": m / m0}
+            print(
+                f"CPU time {v}: this tree / {args.against}: best {b / b0:.3f}, median {m / m0:.3f}"
+            )
     load = os.getloadavg()
     print(
         json.dumps(
@@ -225,6 +254,7 @@ def main() -> int:
                 "cpu_pinned": cpu,
                 "loadavg": load,
                 "results": rows,
+                "cpu_ratio_against": ratios,
             }
         )
     )
