@@ -9,10 +9,9 @@ the fusion instances (``feednav run --via-gateway``, or ``transport = "zenoh:<ke
 from __future__ import annotations
 
 import argparse
-import asyncio
 import logging
-import sys
 
+from service.commands.serving import check_only, refuse, serve_until_stopped, where
 from service.gateway import Gateway
 from service.settings import (
     ConfigError,
@@ -21,7 +20,6 @@ from service.settings import (
     load_config,
     resolve_api_key,
 )
-from service.signals import install_stop_signals
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -33,25 +31,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def describe(gw: Gateway) -> str:
     out = gw.config.output
-    where = ", ".join(out.listen) if out.listen else "(not listening)"
-    if out.connect:
-        where += "; connects to " + ", ".join(out.connect)
     return (
         f"FeedNav gateway {gw.instance}: REST {gw.rest_url}\n"
-        f"  Zenoh {out.mode} on {where}; {len(gw.links.sensors)} sensors on "
+        f"  Zenoh {out.mode} on {where(out)}; {len(gw.links.sensors)} sensors on "
         f"{gw.keys.raw('<sensor>')}\n"
         f"  capture: {gw.capture.path if gw.capture else 'off'}"
     )
-
-
-async def serve(gw: Gateway) -> int:
-    stop = asyncio.Event()
-    remove = install_stop_signals(stop)
-    try:
-        await gw.run(stop, on_started=lambda g: print(describe(g), flush=True))
-    finally:
-        remove()
-    return 0
 
 
 def main(args: argparse.Namespace) -> int:
@@ -59,16 +44,8 @@ def main(args: argparse.Namespace) -> int:
     try:
         cfg = apply_overrides(load_config(args.config), args)
     except ConfigError as err:
-        print(f"feednav: refusing configuration {err.source}:", file=sys.stderr)
-        for p in err.problems:
-            print(f"  {p}", file=sys.stderr)
-        return 2
-    if args.check:
-        print(f"{args.config}: valid ({len(cfg.sensors)} sensors)")
+        return refuse(err)
+    if check_only(args, cfg):
         return 0
     gw = Gateway(cfg, config_path=args.config, api_key=resolve_api_key(cfg))
-    try:
-        return asyncio.run(serve(gw))
-    except RuntimeError as err:
-        print(f"feednav: {err}", file=sys.stderr)
-        return 1
+    return serve_until_stopped(gw, describe)

@@ -8,13 +8,12 @@ of its configured transport, so a gateway and both instances can share one file.
 from __future__ import annotations
 
 import argparse
-import asyncio
 import logging
-import sys
 
 from api_schema.config import FeedNavConfig
 from api_schema.keys import Keys
-from service.app import Service, install_stop_signals
+from service.app import Service
+from service.commands.serving import check_only, refuse, serve_until_stopped, where
 from service.settings import (
     ConfigError,
     add_override_arguments,
@@ -55,26 +54,13 @@ def via_gateway(cfg: FeedNavConfig) -> FeedNavConfig:
 def describe(svc: Service) -> str:
     cfg = svc.config
     out = cfg.output
-    where = ", ".join(out.listen) if out.listen else "(not listening)"
-    if out.connect:
-        where += "; connects to " + ", ".join(out.connect)
     role = "" if svc.role == "single" else f" ({svc.role})"
     return (
         f"FeedNav {svc.instance}{role}: REST {svc.rest_url}  (docs {svc.rest_url}/docs)\n"
-        f"  Zenoh {out.mode} on {where}; poses on {svc.keys.cabin_pose}, "
+        f"  Zenoh {out.mode} on {where(out)}; poses on {svc.keys.cabin_pose}, "
         f"{svc.keys.stewart_pose} at {out.pose_rate_hz:g} Hz\n"
         f"  capture: {svc.capture.path if svc.capture else 'off'}"
     )
-
-
-async def serve(svc: Service) -> int:
-    stop = asyncio.Event()
-    remove = install_stop_signals(stop)
-    try:
-        await svc.run(stop, on_started=lambda s: print(describe(s), flush=True))
-    finally:
-        remove()
-    return 0
 
 
 def main(args: argparse.Namespace) -> int:
@@ -88,19 +74,11 @@ def main(args: argparse.Namespace) -> int:
         if getattr(args, "via_gateway", False):
             cfg = via_gateway(cfg)
     except ConfigError as err:
-        print(f"feednav: refusing configuration {err.source}:", file=sys.stderr)
-        for p in err.problems:
-            print(f"  {p}", file=sys.stderr)
-        return 2
-    if args.check:
-        print(f"{args.config}: valid ({len(cfg.sensors)} sensors)")
+        return refuse(err)
+    if check_only(args, cfg):
         return 0
     # with --via-gateway the running transports are not the file's: PUT /config applies
     # (filter, geometry) but is not written back over the file the gateway shares
     path = None if getattr(args, "via_gateway", False) else args.config
     svc = Service(cfg, config_path=path, api_key=resolve_api_key(cfg))
-    try:
-        return asyncio.run(serve(svc))
-    except RuntimeError as err:
-        print(f"feednav: {err}", file=sys.stderr)
-        return 1
+    return serve_until_stopped(svc, describe)
