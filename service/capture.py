@@ -51,6 +51,14 @@ def encode_record(t: float, stream: str, direction: str, data: bytes) -> bytes:
 # the names part of a line in the writer's layout: ,"stream":"S","dir":"D
 _WRITER_NAMES = re.compile(rb',"stream":"([A-Za-z0-9_.@:/+-]*)","dir":"([A-Za-z0-9_.@:/+-]*)')
 _DATA_KEY = b'","data":"'
+# a whole line in the writer's layout: the time, the names part (as above) and the data
+_WRITER_LINE = re.compile(
+    rb'^\{"t":((?:0|[1-9][0-9]*)(?:\.[0-9]+)?)'
+    rb'(,"stream":"[A-Za-z0-9_.@:/+-]*","dir":"[A-Za-z0-9_.@:/+-]*)'
+    rb'","data":"([A-Za-z0-9+/=]*)"\}\n',
+    re.MULTILINE,
+)
+BLOCK_BYTES = 1 << 18  # CaptureReader.blocks: bytes of lines read at a time
 _new_tuple = tuple.__new__
 _a2b = binascii.a2b_base64
 _RECORD_ERRORS = (ValueError, KeyError, TypeError, binascii.Error)
@@ -95,16 +103,26 @@ def _writer_layout(line: bytes, keys: dict[bytes, tuple[str, str]]) -> CaptureRe
         return None
     names = keys.get(line[i:j])
     if names is None:
-        m = _WRITER_NAMES.fullmatch(line, i, j)
-        if m is None:
+        try:
+            names = _names(line[i:j], keys)
+        except ValueError:
             return None
-        names = keys[line[i:j]] = (m[1].decode("ascii"), m[2].decode("ascii"))
     try:
         # strict: only base64 characters (so no quote), b64decode(validate=True)'s alphabet
         data = _a2b(line[j + 10 : -3], strict_mode=True)
     except binascii.Error:
         return None
     return _new_tuple(CaptureRecord, (float(num), names[0], names[1], data))
+
+
+def _names(part: bytes, keys: dict[bytes, tuple[str, str]]) -> tuple[str, str]:
+    """(stream, dir) of a ``,"stream":"S","dir":"D`` part, kept in ``keys``; ValueError if
+    it is not one."""
+    m = _WRITER_NAMES.fullmatch(part)
+    if m is None:
+        raise ValueError("not the writer's names")
+    names = keys[part] = (m[1].decode("ascii"), m[2].decode("ascii"))
+    return names
 
 
 class CaptureWriter:
@@ -219,19 +237,59 @@ class CaptureReader:
         self.skipped[reason] = self.skipped.get(reason, 0) + 1
 
     def records(self) -> Iterator[CaptureRecord]:
+        for block in self.blocks():
+            yield from block
+
+    def blocks(self, size: int = BLOCK_BYTES) -> Iterator[list[CaptureRecord]]:
+        """``records()`` in lists: the records of about ``size`` bytes of lines at a time.
+
+        A block whose every line is in the writer's layout is read with one regular
+        expression over its bytes (each line matched whole, the times converted and the
+        data decoded in one pass); a block with any other line is read line by line with
+        ``read_record``, so every line gives what it gives there.
+        """
         keys: dict[bytes, tuple[str, str]] = {}  # the ,"stream":..,"dir":.. parts met so far
-        read = read_record
         with self.path.open("rb") as f:
             f.readline()
-            for line in f:
-                out = read(line, keys)
-                if out is None:
-                    if not line.endswith(b"\n"):
-                        self._skip("torn_last_line")
-                        break
-                    self._skip("bad_record")
+            rest = b""
+            while chunk := f.read(size):
+                end = chunk.rfind(b"\n") + 1
+                if end == 0:
+                    rest += chunk
                     continue
-                yield out
+                buf = rest + chunk[:end] if rest else chunk[:end]
+                rest = chunk[end:]
+                yield self._block(buf, keys)
+            if rest:
+                # a line without its newline: read_record gives it no record
+                out = read_record(rest, keys)
+                if out is not None:  # (never: a torn line)
+                    yield [out]
+                else:
+                    self._skip("torn_last_line")
+
+    def _block(self, buf: bytes, keys: dict[bytes, tuple[str, str]]) -> list[CaptureRecord]:
+        """The records of ``buf``, whole lines (each with its newline)."""
+        found = _WRITER_LINE.findall(buf)
+        if len(found) == buf.count(b"\n"):  # every line matched: the writer's layout
+            try:
+                return [
+                    _new_tuple(
+                        CaptureRecord,
+                        (float(t), *(keys.get(n) or _names(n, keys)), _a2b(d, strict_mode=True)),
+                    )
+                    for t, n, d in found
+                ]
+            except ValueError:
+                pass  # (a data field that is not strict base64: the lines tell which)
+        out: list[CaptureRecord] = []
+        for line in buf[:-1].split(b"\n"):
+            rec = read_record(line + b"\n", keys)
+            if rec is None:
+                self._skip("bad_record")
+            else:
+                out.append(rec)
+        return out
 
     def size(self) -> int:
         return self.path.stat().st_size
