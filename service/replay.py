@@ -12,6 +12,7 @@ time, so a capture of a live run gives its published poses back).
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import re
@@ -79,6 +80,23 @@ def csv_row(e: NavEstimate) -> list[float | str]:
     ]
 
 
+def csv_line(e: NavEstimate) -> str:
+    """The line ``csv.writer`` (its default dialect) writes of ``csv_row(e)``: each float's
+    repr, the mode bare unless it holds a delimiter, quote or line break."""
+    mode = str(e.mode)
+    if _QUOTED.search(mode) is not None:
+        out = io.StringIO()
+        csv.writer(out).writerow(csv_row(e))
+        return out.getvalue()
+    nums = ",".join(
+        [repr(float(v)) for v in (e.t, *e.pos_F, *e.ypr_deg, *e.sigma_pos_m, *e.sigma_att_deg)]
+    )
+    return f"{nums},{mode}\r\n"
+
+
+_QUOTED = re.compile(r'[,"\r\n]')
+
+
 def decode_block(bank: DecoderBank, block: list[CaptureRecord]) -> list[Sample]:
     """``bank.feed`` of every record of ``block``, the samples in the records' order
     (:func:`decode_records`' lists joined)."""
@@ -144,14 +162,13 @@ def replay_capture(
     decimator = PoseDecimator(cfg.output.pose_rate_hz)
     res = ReplayResult()
     files: dict[str, TextIO] = {}
-    writers: dict[str, Any] = {}
+    rows: dict[str, list[str]] = {}  # each body's lines of the block, written at its end
     for body in ("cabin", "stewart"):
         p = out / f"est_{body}.csv"
         fh: TextIO = p.open("w", newline="", encoding="utf-8")
         files[body] = fh
-        writer = csv.writer(fh)
-        writer.writerow(CSV_HEADER)
-        writers[body] = writer
+        csv.writer(fh).writerow(CSV_HEADER)
+        rows[body] = []
         res.files[body] = str(p)
     pub_path = out / "published.jsonl"
     res.files["published"] = str(pub_path)
@@ -190,9 +207,9 @@ def replay_capture(
                         for e in fuse(s):
                             body = e.body
                             estimates[body] = estimates.get(body, 0) + 1
-                            wr = writers.get(body)
-                            if wr is not None:
-                                wr.writerow(csv_row(e))
+                            lines = rows.get(body)
+                            if lines is not None:
+                                lines.append(csv_line(e))
                             seq = take(e)
                             if seq is not None:
                                 published[body] = published.get(body, 0) + 1
@@ -200,6 +217,10 @@ def replay_capture(
                     if rec.t >= t_check:
                         t_check = rec.t + 1.0
                         _note_problems(statuses, res.problems, rec.t - t_first)
+                for body, lines in rows.items():
+                    if lines:
+                        files[body].write("".join(lines))
+                        lines.clear()
                 t_last = block[-1].t
                 if progress is not None:
                     done = t_last - t_first
@@ -208,7 +229,8 @@ def replay_capture(
                         progress(min(max(done, 0.0), total), total)
     finally:
         res.records, res.samples = n_records, n_samples
-        for fh in files.values():
+        for body, fh in files.items():
+            fh.write("".join(rows[body]))  # (a block cut short by an error)
             fh.close()
     if progress is not None:
         progress(total, total)

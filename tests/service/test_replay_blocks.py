@@ -179,3 +179,39 @@ def test_replay_is_live_for_every_block_size(
             for f in OUTPUTS:
                 assert data[f] == first[f], (block, f)
             assert js == first_json, block
+
+
+def test_csv_line_is_what_csv_writer_writes() -> None:
+    import math
+    import random
+
+    import numpy as np
+
+    from fusion.types import Mode
+
+    rng = random.Random(1)
+    odd = [0.0, -0.0, math.inf, -math.inf, math.nan, 1e-300, 5e-324, 1e22, 0.1 + 0.2]
+    buf = io.StringIO(newline="")
+    w = csv.writer(buf)
+
+    def v() -> float:
+        x = rng.choice(odd) if rng.random() < 0.2 else rng.uniform(-500.0, 500.0)
+        return np.float64(x) if rng.random() < 0.5 else x
+
+    for _ in range(300):
+        mode: Any = rng.choice([*Mode, "a,b", 'say "x"', "cr\r", ""])
+        e = NavEstimate(
+            t=1.58e9 + v(),
+            body="cabin",
+            pos_F=(v(), v(), v()),
+            vel_F=(0.0, 0.0, 0.0),
+            quat_FB=(1.0, 0.0, 0.0, 0.0),
+            ypr_deg=(v(), v(), v()),
+            sigma_pos_m=(v(), v(), v()),
+            sigma_att_deg=(v(), v(), v()),
+            mode=mode,
+        )
+        buf.seek(0)
+        buf.truncate()
+        w.writerow(replay.csv_row(e))
+        assert replay.csv_line(e) == buf.getvalue(), e
