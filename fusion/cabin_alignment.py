@@ -21,6 +21,7 @@ from fusion.alignment import coarse_align_inertial, pose_from_antennas
 from fusion.cabin_config import CabinNavigatorConfig
 from fusion.error_model import initial_covariance
 from fusion.gnss_epochs import Fix
+from fusion.ins_filter import FilterStart
 from fusion.measurements import FixedPosition, MeasurementModel, Stacked, ZeroVelocity
 from fusion.rotation import mat_from_quat, quat_from_mat, quat_from_rotvec_t
 from fusion.types import ImuSample
@@ -30,16 +31,10 @@ DEG = math.pi / 180.0
 
 
 @dataclass(frozen=True)
-class FilterStart:
-    """The initial nominal state (IMU sensor frame i in n) and error covariance of a filter."""
+class CabinStart(FilterStart):
+    """A filter start from the antennas, with those it left out (inconsistent baselines)."""
 
-    lat: float
-    lon: float
-    h: float
-    vel_n: tuple[float, float, float]
-    quat_ni: Array
-    P0: Array
-    excluded: tuple[str, ...] = ()  # antennas the start left out (inconsistent baselines)
+    excluded: tuple[str, ...] = ()
 
 
 def inertial_start(
@@ -117,14 +112,14 @@ def _attitude_sigma(
 
 def antenna_start(
     cfg: CabinNavigatorConfig, fixes: Mapping[str, Fix], levers_i: Mapping[str, Array]
-) -> FilterStart | None:
+) -> CabinStart | None:
     """The start from the antennas of one epoch (None with fewer than three usable).
 
     The baselines are fitted, and the fit's residuals tested against the fixes' sigmas
     (chi-square at ``gate_probability``, 3k - 6 degrees of freedom). With four or more
     antennas an inconsistent fit is refitted without each antenna in turn, and the best
     consistent one is kept: a wrong lever arm or a bad fix must not become the attitude. The
-    antennas left out are in ``FilterStart.excluded``.
+    antennas left out are in ``CabinStart.excluded``.
     """
     names = [n for n in fixes if n in levers_i]
     got = _fit(fixes, levers_i, names)
@@ -149,4 +144,4 @@ def antenna_start(
     vel = vel or (0.0, 0.0, 0.0)
     sa = _attitude_sigma(cfg, C, fixes, levers_i, names)
     P0 = initial_covariance(cfg.imu_spec, sa, sv, 0.05, lat, h)
-    return FilterStart(lat, lon, h, vel, quat_from_mat(C), P0, excluded)
+    return CabinStart(lat, lon, h, vel, quat_from_mat(C), P0, excluded=excluded)

@@ -58,7 +58,7 @@ from fusion.error_model import (
 from fusion.history import NominalHistory
 from fusion.jit import kernel
 from fusion.measurements import MeasurementModel, NominalState
-from fusion.rotation import mat_from_quat
+from fusion.rotation import QuatT, mat_from_quat, quat_rotate_small_t
 from fusion.smoother import RtsRecorder
 from fusion.strapdown import Strapdown
 from fusion.types import ImuSample
@@ -159,6 +159,21 @@ class InsFilterConfig:
     aug_sigma: tuple[float, ...] = ()
 
 
+@dataclass(frozen=True)
+class FilterStart:
+    """The initial nominal state (IMU sensor frame i in n), error covariance and biases (in i)
+    of a filter."""
+
+    lat: float
+    lon: float
+    h: float
+    vel_n: tuple[float, float, float] | Array
+    quat_ni: tuple[float, float, float, float] | Array
+    P0: Array
+    gyro_bias: Array | None = None
+    accel_bias: Array | None = None
+
+
 @dataclass(frozen=True, slots=True)
 class UpdateResult:
     """What one ``update`` did. ``nis`` maps block name to its NIS (accepted and rejected)."""
@@ -207,24 +222,14 @@ class InsFilter:
         self.recorder: RtsRecorder | None = None
         self.gate_rejections: dict[str, int] = defaultdict(int)
         self.resets = 0
-        self._init(t, lat, lon, h, vel_n, quat_ni, P0, gyro_bias, accel_bias)
+        self._init(t, FilterStart(lat, lon, h, vel_n, quat_ni, P0, gyro_bias, accel_bias))
 
-    def _init(
-        self,
-        t: float,
-        lat: float,
-        lon: float,
-        h: float,
-        vel_n: tuple[float, float, float] | Array,
-        quat_ni: tuple[float, float, float, float] | Array,
-        P0: Array,
-        gyro_bias: Array | None,
-        accel_bias: Array | None,
-    ) -> None:
+    def _init(self, t: float, st: FilterStart) -> None:
+        vel_n, P0, gyro_bias, accel_bias = st.vel_n, st.P0, st.gyro_bias, st.accel_bias
         v = (float(vel_n[0]), float(vel_n[1]), float(vel_n[2]))
-        q = tuple(float(c) for c in quat_ni)
+        q = tuple(float(c) for c in st.quat_ni)
         n = math.sqrt(sum(c * c for c in q))
-        self.sd = Strapdown(t, lat, lon, h, v, (q[0] / n, q[1] / n, q[2] / n, q[3] / n))
+        self.sd = Strapdown(t, st.lat, st.lon, st.h, v, (q[0] / n, q[1] / n, q[2] / n, q[3] / n))
         P = np.array(P0, dtype=float)
         if self.n_aug and P.shape[0] == N_STATES:
             # augmented states start at their steady variance, uncorrelated with the rest
@@ -294,15 +299,22 @@ class InsFilter:
     def state(self) -> NominalState:
         """The nominal state now."""
         sd = self.sd
-        q = np.array(sd.q)
+        return self._nominal(sd.t, sd.lat, sd.lon, sd.h, (sd.ve, sd.vn, sd.vu), sd.q)
+
+    def _nominal(
+        self, t: float, lat: float, lon: float, h: float, vel_n: tuple[float, ...], q: QuatT
+    ) -> NominalState:
+        """A nominal state of these position, velocity and attitude with the biases and the
+        angular rate now."""
+        quat = np.array(q)
         return NominalState(
-            t=sd.t,
-            lat=sd.lat,
-            lon=sd.lon,
-            h=sd.h,
-            vel_n=np.array([sd.ve, sd.vn, sd.vu]),
-            quat_ni=q,
-            mat_ni=mat_from_quat(q),
+            t=t,
+            lat=lat,
+            lon=lon,
+            h=h,
+            vel_n=np.array(vel_n),
+            quat_ni=quat,
+            mat_ni=mat_from_quat(quat),
             gyro_bias=self.gyro_bias.copy(),
             accel_bias=self.accel_bias.copy(),
             omega_Ii_i=np.array(self.omega_Ii_t),
@@ -315,39 +327,17 @@ class InsFilter:
             dt = t - sd.t
             if dt > self.cfg.max_dt_s:
                 return None
-            st = self.state()
             if dt <= 0.0:
-                return st
+                return self.state()
             # short extrapolation with the current velocity
             rm, rn = earth.radii(sd.lat)
-            return NominalState(
-                t=t,
-                lat=sd.lat + sd.vn * dt / (rm + sd.h),
-                lon=sd.lon + sd.ve * dt / ((rn + sd.h) * math.cos(sd.lat)),
-                h=sd.h + sd.vu * dt,
-                vel_n=st.vel_n,
-                quat_ni=st.quat_ni,
-                mat_ni=st.mat_ni,
-                gyro_bias=st.gyro_bias,
-                accel_bias=st.accel_bias,
-                omega_Ii_i=st.omega_Ii_i,
-            )
+            lat = sd.lat + sd.vn * dt / (rm + sd.h)
+            lon = sd.lon + sd.ve * dt / ((rn + sd.h) * math.cos(sd.lat))
+            return self._nominal(t, lat, lon, sd.h + sd.vu * dt, (sd.ve, sd.vn, sd.vu), sd.q)
         e = self.history.lookup(t)
         if e is None:
             return None
-        q = np.array(e[7:11])
-        return NominalState(
-            t=t,
-            lat=e[1],
-            lon=e[2],
-            h=e[3],
-            vel_n=np.array(e[4:7]),
-            quat_ni=q,
-            mat_ni=mat_from_quat(q),
-            gyro_bias=self.gyro_bias.copy(),
-            accel_bias=self.accel_bias.copy(),
-            omega_Ii_i=np.array(self.omega_Ii_t),
-        )
+        return self._nominal(t, e[1], e[2], e[3], e[4:7], (e[7], e[8], e[9], e[10]))
 
     # -- propagation --------------------------------------------------------------------
     def propagate(self, s: ImuSample) -> None:
@@ -501,14 +491,7 @@ class InsFilter:
         """Closed-loop correction: fold the error estimate into the nominal state."""
         sd = self.sd
         px, py, pz, dve, dvn, dvu, dlat, dlon, dh = dx[0:9].tolist()
-        qw, qx, qy, qz = sd.q
-        rw, rx, ry, rz = 1.0, 0.5 * px, 0.5 * py, 0.5 * pz
-        nw = rw * qw - rx * qx - ry * qy - rz * qz
-        nx = rw * qx + rx * qw + ry * qz - rz * qy
-        ny = rw * qy - rx * qz + ry * qw + rz * qx
-        nz = rw * qz + rx * qy - ry * qx + rz * qw
-        inv = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-        sd.q = (nw * inv, nx * inv, ny * inv, nz * inv)
+        sd.q = quat_rotate_small_t((px, py, pz), sd.q)
         sd.ve -= dve
         sd.vn -= dvn
         sd.vu -= dvu
@@ -535,21 +518,11 @@ class InsFilter:
         rec.epoch(self.sd.t, self._state_tuple(), self.P, np.eye(self.n_states))
 
     # -- misc ----------------------------------------------------------------------------
-    def reset(
-        self,
-        t: float,
-        lat: float,
-        lon: float,
-        h: float,
-        vel_n: tuple[float, float, float] | Array,
-        quat_ni: tuple[float, float, float, float] | Array,
-        P0: Array,
-        gyro_bias: Array | None = None,
-        accel_bias: Array | None = None,
-    ) -> None:
+    def reset(self, t: float, st: FilterStart) -> None:
+        """Start again from ``st`` at ``t`` (the gate's rejection counts kept)."""
         self.resets += 1
         self.recorder = None  # a smoothing segment ends at a reset
-        self._init(t, lat, lon, h, vel_n, quat_ni, P0, gyro_bias, accel_bias)
+        self._init(t, st)
 
     def reset_aug(self, idx: slice) -> None:
         """Augmented states ``idx`` (0 = the first after the 15) back to their prior: zero

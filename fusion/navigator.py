@@ -36,14 +36,14 @@ from numpy.typing import NDArray
 
 from fusion import earth
 from fusion.alignment import sigma_ypr
-from fusion.cabin_alignment import FilterStart, antenna_start, inertial_start
+from fusion.cabin_alignment import antenna_start, inertial_start
 from fusion.cabin_config import CabinNavigatorConfig
 from fusion.cabin_estimate import CabinPoseBuilder, CabinState, correlated_floors
 from fusion.cabin_integrity import CabinIntegrity
 from fusion.cabin_modes import aided_mode, divergence_reason
 from fusion.error_model import N_STATES
 from fusion.gnss_epochs import EpochQueue, Fix, GnssPolicy
-from fusion.ins_filter import InsFilter, InsFilterConfig
+from fusion.ins_filter import FilterStart, InsFilter, InsFilterConfig
 from fusion.measurements import AntennaPositions, GnssVelocity, MeasurementModel
 from fusion.output_grid import OutputGrid
 from fusion.rotation import QuatT, quat_from_mat
@@ -277,7 +277,7 @@ class CabinNavigator:
         if self.filt is None:
             self.filt = self._new_filter(t, st)
         else:
-            self.filt.reset(t, st.lat, st.lon, st.h, st.vel_n, st.quat_ni, st.P0)
+            self.filt.reset(t, st)
         self._held_out = {n: t + self.cfg.start_hold_s for n in st.excluded}
         if self.cfg.smoother:
             rec = RtsRecorder()
