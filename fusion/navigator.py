@@ -21,8 +21,9 @@ antenna rejected for ``reject_streak_s``, or a non-finite state) resets the filt
 antennas and is reported in ``status()``.
 
 Its parts: ``cabin_config`` (the configuration), ``cabin_alignment`` (where the filter
-starts), ``cabin_modes`` (the mode once aligned, the reset triggers), ``cabin_estimate`` (the
-estimates of the cabin point and their sigma floors).
+starts), ``cabin_antennas`` (each antenna's account, the sources, an epoch's measurement),
+``imu_gaps`` (frames lost, the IMU silent), ``cabin_modes`` (the mode once aligned, the reset
+triggers), ``cabin_estimate`` (the estimates of the cabin point and their sigma floors).
 """
 
 from __future__ import annotations
@@ -37,18 +38,18 @@ from numpy.typing import NDArray
 from fusion import earth
 from fusion.alignment import sigma_ypr
 from fusion.cabin_alignment import antenna_start, inertial_start
+from fusion.cabin_antennas import AntennaBook, correlated_errors, epoch_measurement
 from fusion.cabin_config import CabinNavigatorConfig
 from fusion.cabin_estimate import CabinPoseBuilder, CabinState, correlated_floors
 from fusion.cabin_integrity import CabinIntegrity
 from fusion.cabin_modes import aided_mode, divergence_reason
-from fusion.error_model import N_STATES
 from fusion.gnss_epochs import EpochQueue, Fix, GnssPolicy
+from fusion.imu_gaps import carry_over, held_rates
 from fusion.ins_filter import FilterStart, InsFilter, InsFilterConfig
-from fusion.measurements import AntennaPositions, GnssVelocity, MeasurementModel
+from fusion.measurements import MeasurementModel
 from fusion.output_grid import OutputGrid
 from fusion.rotation import QuatT, quat_from_mat
 from fusion.smoother import RtsRecorder, rts_smooth
-from fusion.stewart_imu import floor_position
 from fusion.types import GnssFix, ImuSample, Mode, NavEstimate, NavStatus, SourceCounters
 
 Array = NDArray[np.float64]
@@ -71,30 +72,19 @@ class CabinNavigator:
         o = mat_ic @ (-lever)
         self._origin_i = (float(o[0]), float(o[1]), float(o[2]))
         self._poses = CabinPoseBuilder(self.frame, mat_ic, self._origin_i, cfg.body)
-        # each antenna's time-correlated error: three Gauss-Markov states (E, N, U) after the
-        # 15 of the SINS, in the order of cfg.antennas_c
-        self._gm = (
-            cfg.gnss_error_model == "gauss_markov"
-            and bool(cfg.antennas_c)
-            and min(cfg.gnss_correlated_sigma_m) > 0.0
-        )
-        self._gm_index = (
-            {n: N_STATES + 3 * i for i, n in enumerate(cfg.antennas_c)} if self._gm else {}
-        )
-        sc = np.asarray(cfg.gnss_correlated_sigma_m, dtype=float)
-        self._gm_sigma = sc
-        self._gm_var = sc * sc
-        k = len(self._gm_index)
+        self._gm = correlated_errors(cfg)  # the antennas' Gauss-Markov states, if any
+        k = len(self._gm.index) if self._gm is not None else 0
         self._fcfg = InsFilterConfig(
             spec=cfg.imu_spec,
             gate_probability=cfg.gate_probability,
             cov_interval_s=cfg.cov_interval_s,
             history_s=cfg.latency_horizon_s + 0.1,
             aug_tau_s=(cfg.gnss_corr_time_s,) * (3 * k),
-            aug_sigma=tuple(float(x) for x in np.tile(sc, k)),
+            aug_sigma=tuple(float(x) for x in np.tile(cfg.gnss_correlated_sigma_m, k)),
         )
         self.filt: InsFilter | None = None
-        self.counters: dict[str, SourceCounters] = {n: SourceCounters() for n in cfg.antennas_c}
+        self._book = AntennaBook(cfg.antennas_c, cfg.gnss_timeout_s)
+        self.counters: dict[str, SourceCounters] = self._book.counters
         self.counters["imu"] = SourceCounters()
         self._epochs = EpochQueue(
             GnssPolicy(
@@ -107,16 +97,12 @@ class CabinNavigator:
                 latency_horizon_s=cfg.latency_horizon_s,
                 gnss_timeout_s=cfg.gnss_timeout_s,
                 nonfixed_sigma_scale=(
-                    math.sqrt(2.0 * cfg.gnss_corr_time_s * cfg.gnss_rate_hz) if self._gm else 1.0
+                    math.sqrt(2.0 * cfg.gnss_corr_time_s * cfg.gnss_rate_hz)
+                    if self._gm is not None
+                    else 1.0
                 ),
             )
         )
-        self._last_used_t: dict[str, float] = {}
-        self._refused_since: dict[str, float] = {}  # antenna: first of its current refusals
-        self._last_refused_t: dict[str, float] = {}
-        # antennas a start from the baselines left out, held out until this time; then
-        # gated like the others (the first updates after a start gate nothing: P is wide)
-        self._held_out: dict[str, float] = {}
         sp = cfg.imu_spec
         self._bias_sigma0 = math.hypot(sp.accel_bias_init, sp.accel_bias_sigma)
         self._integrity = CabinIntegrity(gm_window=max(20, round(10.0 * cfg.gnss_rate_hz)))
@@ -154,12 +140,8 @@ class CabinNavigator:
         self._imu_gap_s = 0.0  # the longest IMU gap the filter was opened for
         self._gnss_reordered = 0  # fixes that came after a newer one of their antenna
         self._segments: list[tuple[InsFilter, RtsRecorder]] = []
-        self._src: tuple[str, ...] = ()
         self._floor_names: tuple[str, ...] = ()
         self._floor: tuple[Array, Array] | None = None
-        self._src_valid_until = -math.inf
-        self._src_version = -1
-        self._used_version = 0
 
     # -- IMU ---------------------------------------------------------------------------
     def feed_imu(self, s: ImuSample) -> NavEstimate | None:
@@ -180,18 +162,8 @@ class CabinNavigator:
             self._imu_bridged += 1  # made by the decoder for a lost frame (interpolated)
         elif s.gap:
             self._imu_gaps += s.gap
-            k = 1 + s.gap
-            if k * s.dt <= self.cfg.max_gap_s:
-                # frames lost before this one and not bridged by the decoder: assume the
-                # rates held over the gap rather than lose the motion (time would advance
-                # without the travel)
-                a, v = s.dtheta, s.dvel
-                s = dataclasses.replace(
-                    s,
-                    dt=k * s.dt,
-                    dtheta=(a[0] * k, a[1] * k, a[2] * k),
-                    dvel=(v[0] * k, v[1] * k, v[2] * k),
-                )
+            if (1 + s.gap) * s.dt <= self.cfg.max_gap_s:
+                s = held_rates(s)  # lost frames the decoder did not bridge
         gap_s = 0.0 if self._t_imu is None else s.t - s.dt - self._t_imu
         self._t_imu = s.t
         self._recent.append(s)
@@ -219,27 +191,11 @@ class CabinNavigator:
         return est
 
     def _open_after_gap(self, f: InsFilter, gap_s: float, t_resume: float) -> None:
-        """No IMU for ``gap_s`` (a link down, a gateway restarted): the strapdown integrated
-        nothing meanwhile. Carry the position on with the velocity and widen the covariance
-        by what the cabin may have done unseen (``gap_speed_mps``, ``gap_accel_mps2``,
-        ``gap_rate_deg_s`` over the gap), so that the antennas take it back at once."""
+        """No IMU for ``gap_s``: the filter carried over it (``imu_gaps.carry_over``)."""
         self._imu_gap_s = max(self._imu_gap_s, gap_s)
-        sd = f.sd
-        rm, rn = earth.radii(sd.lat)
-        sd.lat += sd.vn * gap_s / (rm + sd.h)
-        sd.lon += sd.ve * gap_s / ((rn + sd.h) * math.cos(sd.lat))
-        sd.h += sd.vu * gap_s
-        cfg = self.cfg
-        dp = cfg.gap_speed_mps * gap_s
-        dv = cfg.gap_accel_mps2 * gap_s
-        da = math.radians(cfg.gap_rate_deg_s) * gap_s
-        floor_position(f, np.full(3, dp * dp), dv * dv, da * da)
+        carry_over(f, self.cfg, gap_s, t_resume)
         self._sig_due = -math.inf  # publish the widened sigmas from this sample on
         self._nis.clear()  # the first epochs after the gap are no test of consistency
-        # the state is at the resumption now: no fix of the gap can be applied at its time
-        # (they are refused as too old), the history starts again here
-        sd.t = t_resume
-        f.restart_history()
 
     def _align_step(self, s: ImuSample) -> None:
         if self._align_t0 is None:
@@ -278,7 +234,7 @@ class CabinNavigator:
             self.filt = self._new_filter(t, st)
         else:
             self.filt.reset(t, st)
-        self._held_out = {n: t + self.cfg.start_hold_s for n in st.excluded}
+        self._book.held_out = {n: t + self.cfg.start_hold_s for n in st.excluded}
         if self.cfg.smoother:
             rec = RtsRecorder()
             self.filt.attach_recorder(rec)
@@ -327,27 +283,14 @@ class CabinNavigator:
             self._apply_epoch(t, ep, t_now)
 
     def _apply_epoch(self, t: float, ep: dict[str, Fix], now: float) -> None:
-        cfg = self.cfg
+        book = self._book
         f = self.filt
         if f is None or self._need_init:
             if self._init_from_antennas(t, ep, now):
-                for n in ep:
-                    if n in self._held_out:
-                        continue
-                    self.counters[n].used += 1
-                    self.counters[n].last_t = t
-                    self._last_used_t[n] = t
-                    self._used_version += 1
-                self._used_version += 1
+                book.started(ep, t)
                 self._last_accept_t = t
             return
-        if self._held_out:
-            held = [n for n in ep if self._held_out.get(n, -math.inf) > t]
-            for n in held:
-                self.counters[n].rejected_gate += 1
-                self._refused_since.setdefault(n, t)
-                self._last_refused_t[n] = t
-            ep = {n: v for n, v in ep.items() if n not in held}
+        ep = book.without_held(ep, t)
         integ = self._integrity
         out = [n for n in ep if integ.excluded(n, t)]
         for n in out:
@@ -356,59 +299,16 @@ class CabinNavigator:
             ep = {n: v for n, v in ep.items() if n not in out}
         if not ep:
             return
-        gm = None
-        if self._gm:
-            # the filter carries the correlated part: R gets only what is left of each
-            # fix's sigma (a float fix's extra error counts as white)
-            floor = cfg.min_sigma_m * cfg.min_sigma_m
-            fixes = {
-                n: (v[0], v[1], v[2], np.sqrt(np.maximum(np.square(v[3]) - self._gm_var, floor)))
-                for n, v in ep.items()
-            }
-            x = f.aug_x
-            gm = {
-                n: (j, x[j - N_STATES : j - N_STATES + 3])
-                for n in ep
-                if (j := self._gm_index.get(n)) is not None
-            }
-        else:
-            fixes = {n: (v[0], v[1], v[2], v[3]) for n, v in ep.items()}
-        vel = None
-        ve = vn = 0.0
-        lever = None
-        k = 0
-        for n, fx in ep.items():
-            w = fx[4]
-            if w is not None and n in self._levers_i:
-                ve += w[0]
-                vn += w[1]
-                lever = self._levers_i[n] if lever is None else lever + self._levers_i[n]
-                k += 1
-        if k and lever is not None:
-            # one velocity for the epoch: the mean over the antennas, at their mean lever arm
-            vel = GnssVelocity((ve / k, vn / k), lever / k, cfg.gnss_velocity_sigma_mps)
-        r = f.update(
-            t,
-            AntennaPositions(fixes, self._levers_i, velocity=vel, gm=gm, n_states=f.n_states),
+        model, gm = epoch_measurement(
+            ep, self._levers_i, self._gm, f, self.cfg.gnss_velocity_sigma_mps
         )
+        r = f.update(t, model)
         if r.too_old:
             for n in ep:
                 self.counters[n].too_old += 1
             return
-        for n in r.accepted:
-            c = self.counters.get(n)
-            if c is not None:
-                c.used += 1
-                c.last_t = t
-                self._last_used_t[n] = t
-                self._used_version += 1
-                self._refused_since.pop(n, None)
-        for n in r.rejected:
-            c = self.counters.get(n)
-            if c is not None:
-                c.rejected_gate += 1
-                self._refused_since.setdefault(n, t)
-                self._last_refused_t[n] = t
+        book.accepted(r.accepted, t)
+        book.refused(r.rejected, t)
         for n, v in r.nis.items():
             # consistency of the filter with the antennas it used: one antenna refused by the
             # gate (a jump, multipath) says nothing about divergence and must not reset it
@@ -417,12 +317,10 @@ class CabinNavigator:
         integ.add_nis(r.nis, [n for n in ep if n in self._levers_i], t)
         if r.applied and self._aligned_t is not None:
             integ.check_bias(f.accel_bias, np.diag(f.P)[12:15], self._bias_sigma0, f.mat_ni, t)
-        if gm and r.applied:
-            x = f.aug_x
-            est = {n: x[j - N_STATES : j - N_STATES + 3] for n, (j, _) in gm.items()}
-            for n in integ.add_errors(est, self._gm_sigma, t):
-                j = self._gm_index[n] - N_STATES
-                f.reset_aug(slice(j, j + 3))
+        if gm and r.applied and self._gm is not None:
+            est = {n: x for n, (_, x) in self._gm.states(gm, f.aug_x).items()}
+            for n in integ.add_errors(est, self._gm.sigma, t):
+                self._gm.reset(f, n)
         if any(n in self._levers_i for n in r.accepted):
             self._last_accept_t = t
             self._reject_since = None
@@ -450,9 +348,9 @@ class CabinNavigator:
     # -- output ------------------------------------------------------------------------
     def _floors(self) -> tuple[Array, Array]:
         """Position (E, N, U) and attitude (yaw, pitch, roll) floors of the antennas in use."""
-        if self._gm:  # the filter's own covariance carries the correlated error
+        if self._gm is not None:  # the filter's own covariance carries the correlated error
             return (np.zeros(3), np.zeros(3))
-        names = self._src if self._src else self._floor_names
+        names = self._book.src if self._book.src else self._floor_names
         if names != self._floor_names or self._floor is None:
             self._floor_names = names
             self._floor = correlated_floors(
@@ -495,15 +393,6 @@ class CabinNavigator:
             self._mode = m
             self._mode_since = t
 
-    def _sources(self, t: float) -> tuple[str, ...]:
-        if t < self._src_valid_until and self._src_version == self._used_version:
-            return self._src
-        lim = t - self.cfg.gnss_timeout_s
-        self._src = tuple(sorted(n for n, v in self._last_used_t.items() if v >= lim))
-        self._src_valid_until = t + 0.05
-        self._src_version = self._used_version
-        return self._src
-
     def _tick(self) -> CabinState:
         """What every estimate time updates (sigmas every 0.1 s, mode, sources) and the state
         an estimate of it is built from (``build_estimate``); idempotent at one time."""
@@ -534,7 +423,7 @@ class CabinNavigator:
             self._q_Fn,
             self._sig_pos,
             self._sig_att_deg,
-            self._sources(t),
+            self._book.sources(t),
             self._last_accept_t,
         )
 
@@ -582,11 +471,7 @@ class CabinNavigator:
         t = self._t_imu
         if now is not None and (t is None or now - t > self.cfg.imu_timeout_s):
             mode = Mode.INVALID
-        lost = sorted(
-            n
-            for n in self._levers_i
-            if t is None or self._last_used_t.get(n, -math.inf) < t - self.cfg.gnss_timeout_s
-        )
+        lost = self._book.lost(t)
         detail = {
             "alignment": self._align_method or "waiting",
             "antennas_lost": ",".join(lost),
@@ -602,13 +487,8 @@ class CabinNavigator:
             if all(n in lost for n in names):
                 detail[f"group_{g}"] = "lost"
         f = self.filt
-        problems = tuple(
-            f"{n}: every fix refused by the innovation gate for {t - since:.0f} s while its "
-            "receiver reports (a wrong lever arm or a receiver fault)"
-            for n, since in sorted(self._refused_since.items())
-            if t is not None
-            and t - since > self.cfg.antenna_refused_problem_s
-            and t - self._last_refused_t.get(n, -math.inf) < 2.0
+        problems = self._book.refusal_problems(
+            t, self.cfg.antenna_refused_problem_s
         ) + self._integrity.problems(t)
         detail.update(self._integrity.detail())
         if f is not None and self._aligned_t is not None:
@@ -620,7 +500,7 @@ class CabinNavigator:
             problems=problems,
             mode=mode,
             mode_since=self._mode_since,
-            sources=self._sources(t) if t is not None else (),
+            sources=self._book.sources(t) if t is not None else (),
             counters=self.counters,
             resets=self._resets,
             last_reset_reason=self._reset_reason,
