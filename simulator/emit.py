@@ -181,23 +181,20 @@ def sensor_chunks(
     scn = truth.scn
     d = scn.data
     out: list[streams.Chunk] = []
+    w = streams.Window(truth, seed, ta, tb, errors)
     for s in cfg.sensors:
         if not s.enabled:
             continue
         if isinstance(s, ImuSensor):
-            out.append(streams.imu_chunk(truth, s, d["imu"], seed, ta, tb, errors))
+            out.append(streams.imu_chunk(w, s, d["imu"]))
         elif isinstance(s, GnssSensor):
-            out.append(
-                streams.gnss_chunk(
-                    truth, s, d["gnss"], seed, ta, tb, errors, gnss_silence(scn, s.name)
-                )
-            )
+            out.append(streams.gnss_chunk(w, s, d["gnss"], gnss_silence(scn, s.name)))
         elif isinstance(s, WeatherSensor):
-            out.append(streams.weather_chunk(truth, s, d["weather_sensor"], seed, ta, tb, errors))
+            out.append(streams.weather_chunk(w, s, d["weather_sensor"]))
         elif isinstance(s, ActuatorSensor):
-            out.append(streams.actuator_chunk(truth, s, d["actuators"], seed, ta, tb, errors))
+            out.append(streams.actuator_chunk(w, s, d["actuators"]))
         elif isinstance(s, TotalStationSensor) and with_ts:
-            out.append(streams.ts_dialogue(truth, s, d["ts"], seed, ta, tb, errors))
+            out.append(streams.ts_dialogue(w, s, d["ts"]))
         else:
             continue
         if progress is not None:

@@ -8,7 +8,7 @@ the Stewart platform. Error plots cover the whole run with the phases shaded.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -44,15 +44,33 @@ def _tracking(meta: dict[str, Any]) -> tuple[float, float]:
     return float(meta["t_begin"]), float(meta["t_end"])
 
 
+class _Quantity(NamedTuple):
+    """What a figure shows: its columns of the series, their names and units."""
+
+    what: str  # position | attitude
+    cols: slice
+    names: tuple[str, ...]
+    unit: str
+    error_unit: str
+    frame: str  # said in the title of the pose figure
+
+
+QUANTITIES = (
+    _Quantity("position", slice(0, 3), POS, "m", "mm", " (F)"),
+    _Quantity("attitude", slice(3, 6), ATT, "deg", "deg", ""),
+)
+
+
+def _finish(plt: Any, fig: Any, axes: Any, title: str, xlabel: str, path: Path) -> None:
+    axes[0].set_title(title)
+    axes[-1].set_xlabel(xlabel)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
 def _pose_figure(
-    path: Path,
-    title: str,
-    series: dict[str, Any],
-    cols: slice,
-    names: tuple[str, ...],
-    unit: str,
-    scale: float,
-    meta: dict[str, Any],
+    path: Path, title: str, series: dict[str, Any], q: _Quantity, meta: dict[str, Any]
 ) -> None:
     plt = _plt()
     a, b = _tracking(meta)
@@ -61,27 +79,17 @@ def _pose_figure(
     mt, me = (tt >= a) & (tt < b), (et >= a) & (et < b)
     fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
     for j, ax in enumerate(axes):
-        c = cols.start + j
-        ax.plot(tt[mt] - a, tv[mt, c] * scale, "r-", lw=1.2, label="truth")
-        ax.plot(et[me] - a, ev[me, c] * scale, "b-", lw=0.6, label="estimate")
-        ax.set_ylabel(f"{names[j]} ({unit})")
+        c = q.cols.start + j
+        ax.plot(tt[mt] - a, tv[mt, c], "r-", lw=1.2, label="truth")
+        ax.plot(et[me] - a, ev[me, c], "b-", lw=0.6, label="estimate")
+        ax.set_ylabel(f"{q.names[j]} ({q.unit})")
         ax.grid(alpha=0.3)
     axes[0].legend(loc="best", fontsize=8)
-    axes[0].set_title(title)
-    axes[-1].set_xlabel("time since tracking start (s)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    _finish(plt, fig, axes, title, "time since tracking start (s)", path)
 
 
 def _error_figure(
-    path: Path,
-    title: str,
-    series: dict[str, Any],
-    cols: slice,
-    names: tuple[str, ...],
-    unit: str,
-    meta: dict[str, Any],
+    path: Path, title: str, series: dict[str, Any], q: _Quantity, meta: dict[str, Any]
 ) -> None:
     plt = _plt()
     t, err = series["err"]
@@ -89,15 +97,12 @@ def _error_figure(
     fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
     for j, ax in enumerate(axes):
         _shade(ax, meta, t0)
-        ax.plot(t - t0, err[:, cols.start + j], "b-", lw=0.6)
+        ax.plot(t - t0, err[:, q.cols.start + j], "b-", lw=0.6)
         ax.axhline(0.0, color="k", lw=0.5)
-        ax.set_ylabel(f"{names[j]} error ({unit})")
+        ax.set_ylabel(f"{q.names[j]} error ({q.error_unit})")
         ax.grid(alpha=0.3)
-    axes[0].set_title(title + " (shaded: align / changing / tracking)")
-    axes[-1].set_xlabel("time since observation start (s)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    title += " (shaded: align / changing / tracking)"
+    _finish(plt, fig, axes, title, "time since observation start (s)", path)
 
 
 def _source_figure(path: Path, run: Path, meta: dict[str, Any]) -> None:
@@ -110,11 +115,8 @@ def _source_figure(path: Path, run: Path, meta: dict[str, Any]) -> None:
         ax.plot(data[:, 0] - t0, data[:, col], "r-")
         ax.set_ylabel(name)
         ax.grid(alpha=0.3)
-    axes[0].set_title(f"Source {meta['scenario']['source']['name']} seen from the sphere centre")
-    axes[-1].set_xlabel("time since observation start (s)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    title = f"Source {meta['scenario']['source']['name']} seen from the sphere centre"
+    _finish(plt, fig, axes, title, "time since observation start (s)", path)
 
 
 def draw_all(run: Path, meta: dict[str, Any], series: dict[str, Any]) -> list[str]:
@@ -126,21 +128,13 @@ def draw_all(run: Path, meta: dict[str, Any], series: dict[str, Any]) -> list[st
     )
     for body, first, label in specs:
         s = series[body]
-        n = first
-        p = run / f"fig{n:02d}_{body}_position.png"
-        _pose_figure(
-            p, f"{label}: position during tracking (F)", s, slice(0, 3), POS, "m", 1.0, meta
-        )
-        out.append(str(p))
-        p = run / f"fig{n + 1:02d}_{body}_attitude.png"
-        _pose_figure(p, f"{label}: attitude during tracking", s, slice(3, 6), ATT, "deg", 1.0, meta)
-        out.append(str(p))
-        p = run / f"fig{n + 2:02d}_{body}_position_error.png"
-        _error_figure(p, f"{label}: position error", s, slice(0, 3), POS, "mm", meta)
-        out.append(str(p))
-        p = run / f"fig{n + 3:02d}_{body}_attitude_error.png"
-        _error_figure(p, f"{label}: attitude error", s, slice(3, 6), ATT, "deg", meta)
-        out.append(str(p))
+        for k, q in enumerate(QUANTITIES):
+            p = run / f"fig{first + k:02d}_{body}_{q.what}.png"
+            _pose_figure(p, f"{label}: {q.what} during tracking{q.frame}", s, q, meta)
+            out.append(str(p))
+            p = run / f"fig{first + 2 + k:02d}_{body}_{q.what}_error.png"
+            _error_figure(p, f"{label}: {q.what} error", s, q, meta)
+            out.append(str(p))
         if body == "cabin":
             p = run / "fig08_source.png"
             _source_figure(p, run, meta)

@@ -68,17 +68,26 @@ def _grid(t0: float, rate: float, ta: float, tb: float) -> tuple[int, Array]:
     return k0, t0 + np.arange(k0, k1) / rate
 
 
-def imu_chunk(
-    truth: FeedSupportTruth,
-    s: ImuSensor,
-    p: dict[str, Any],
-    seed: int,
-    ta: float,
-    tb: float,
-    errors: bool = True,
-) -> Chunk:
+@dataclass(frozen=True)
+class Window:
+    """What a sensor's chunk is made over: the ``truth``, the run's ``seed``, the window
+    [``ta``, ``tb``) and whether the sensors err (``errors``; False: exact readings)."""
+
+    truth: FeedSupportTruth
+    seed: int
+    ta: float
+    tb: float
+    errors: bool = True
+
+    def grid(self, rate: float) -> tuple[int, Array]:
+        """The global sample grid of a sensor at ``rate`` in the window (see ``_grid``)."""
+        return _grid(self.truth.t_begin, rate, self.ta, self.tb)
+
+
+def imu_chunk(w: Window, s: ImuSensor, p: dict[str, Any]) -> Chunk:
+    truth, seed, errors = w.truth, w.seed, w.errors
     rate = float(s.rate_hz)
-    k0, t_end = _grid(truth.t_begin, rate, ta, tb)
+    k0, t_end = w.grid(rate)
     out = Chunk(s.name)
     if t_end.size == 0:
         return out
@@ -117,17 +126,11 @@ def _sort_by_time(c: Chunk) -> None:
 
 
 def gnss_chunk(
-    truth: FeedSupportTruth,
-    s: GnssSensor,
-    p: dict[str, Any],
-    seed: int,
-    ta: float,
-    tb: float,
-    errors: bool = True,
-    silent: list[tuple[float, float]] | None = None,
+    w: Window, s: GnssSensor, p: dict[str, Any], silent: list[tuple[float, float]] | None = None
 ) -> Chunk:
+    truth, seed, errors = w.truth, w.seed, w.errors
     rate = float(s.rate_hz)
-    k0, t = _grid(truth.t_begin, rate, ta, tb)
+    k0, t = w.grid(rate)
     out = Chunk(s.name)
     if t.size == 0:
         return out
@@ -137,9 +140,9 @@ def gnss_chunk(
     st = truth.cabin.state(t)
     mat = att.mat_from_ypr(ypr_c)
     ant = np.asarray(s.antenna_c_m, dtype=float)
-    w = att.body_rate(st.ypr, st.ypr_d)
+    omega = att.body_rate(st.ypr, st.ypr_d)
     pos = pos_c + mat @ ant
-    vel = st.vel + np.einsum("nij,nj->ni", mat, np.cross(w, ant))
+    vel = st.vel + np.einsum("nij,nj->ni", mat, np.cross(omega, ant))
     ef = EarthF(truth.origin_ecef)
     mat_Fn = ef.mat_Fn(pos)
     pos_meas = pos + np.einsum("nij,nj->ni", mat_Fn, e.err_enu)
@@ -208,56 +211,40 @@ def gnss_chunk(
     return out
 
 
-def weather_chunk(
-    truth: FeedSupportTruth,
-    s: WeatherSensor,
-    p: dict[str, Any],
-    seed: int,
-    ta: float,
-    tb: float,
-    errors: bool = True,
-) -> Chunk:
-    k0, t = _grid(truth.t_begin, float(s.rate_hz), ta, tb)
-    out = Chunk(s.name)
-    if t.size == 0:
-        return out
-    temp, pres, hum = truth.weather(t)
-    noise = sensors.weather_noise(rng_for(seed, s.name, k0), t.size, p, errors)
+def _received(name: str, t: Array, p: dict[str, Any], data: list[bytes]) -> Chunk:
+    """The readings ``data`` of the sample times ``t``, each received ``rx_delay_s`` later."""
     d = float(p["rx_delay_s"])
-    for i in range(t.size):
-        out.add(
-            float(t[i]) + d,
-            encode_wxt(
-                float(temp[i] + noise[i, 0]),
-                float(np.clip(hum[i] + noise[i, 2], 0.0, 100.0)),
-                float(pres[i] + noise[i, 1]),
-            ),
-        )
-    return out
+    return Chunk(name, [float(x) + d for x in t.tolist()], data)
 
 
-def actuator_chunk(
-    truth: FeedSupportTruth,
-    s: ActuatorSensor,
-    p: dict[str, Any],
-    seed: int,
-    ta: float,
-    tb: float,
-    errors: bool = True,
-) -> Chunk:
-    k0, t = _grid(truth.t_begin, float(s.rate_hz), ta, tb)
-    out = Chunk(s.name)
+def weather_chunk(w: Window, s: WeatherSensor, p: dict[str, Any]) -> Chunk:
+    k0, t = w.grid(float(s.rate_hz))
     if t.size == 0:
-        return out
-    ch = truth.chain(t)
+        return Chunk(s.name)
+    temp, pres, hum = w.truth.weather(t)
+    noise = sensors.weather_noise(rng_for(w.seed, s.name, k0), t.size, p, w.errors)
+    data = [
+        encode_wxt(
+            float(temp[i] + noise[i, 0]),
+            float(np.clip(hum[i] + noise[i, 2], 0.0, 100.0)),
+            float(pres[i] + noise[i, 1]),
+        )
+        for i in range(t.size)
+    ]
+    return _received(s.name, t, p, data)
+
+
+def actuator_chunk(w: Window, s: ActuatorSensor, p: dict[str, Any]) -> Chunk:
+    k0, t = w.grid(float(s.rate_hz))
+    if t.size == 0:
+        return Chunk(s.name)
+    ch = w.truth.chain(t)
     pp = dict(p, ab_sigma_arcsec=s.ab_sigma_arcsec, leg_sigma_mm=s.leg_sigma_mm)
-    n_ab, n_legs = sensors.encoder_noise(rng_for(seed, s.name, k0), t.size, pp, errors)
+    n_ab, n_legs = sensors.encoder_noise(rng_for(w.seed, s.name, k0), t.size, pp, w.errors)
     ab = (ch["ab"] + n_ab).tolist()
     legs = (ch["legs"] + n_legs).tolist()
-    d = float(p["rx_delay_s"])
-    for i in range(t.size):
-        out.add(float(t[i]) + d, encode_actuators(float(t[i]), ab[i], legs[i]))
-    return out
+    data = [encode_actuators(ti, ab[i], legs[i]) for i, ti in enumerate(t.tolist())]
+    return _received(s.name, t, p, data)
 
 
 # ---------------------------------------------------------------------------- total stations
@@ -303,18 +290,12 @@ def make_instrument(
 
 
 def ts_dialogue(
-    truth: FeedSupportTruth,
-    s: TotalStationSensor,
-    p: dict[str, Any],
-    seed: int,
-    ta: float,
-    tb: float,
-    errors: bool = True,
-    link_s: float = 0.0005,
+    w: Window, s: TotalStationSensor, p: dict[str, Any], link_s: float = 0.0005
 ) -> Chunk:
     """The dialogue of adapters.geocom_driver.GeoComDriver with an instrument, as a capture
     has it: the driver's own policy (``GeoComPolicy``) on simulated time."""
-    inst = make_instrument(truth, s, p, seed, ta, errors)
+    truth, ta, tb = w.truth, w.ta, w.tb
+    inst = make_instrument(truth, s, p, w.seed, ta, w.errors)
     out = Chunk(s.name)
     state = {"t": ta, "trid": 0}
     timeout = float(s.reply_timeout_s)

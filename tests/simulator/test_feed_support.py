@@ -11,7 +11,7 @@ from api_schema.config import ActuatorSensor
 from fusion.stewart import StewartParams, forward_kinematics
 from simulator import attitude as att
 from simulator.feed_support import FeedSupportTruth
-from simulator.streams import actuator_chunk
+from simulator.streams import Window, actuator_chunk
 
 
 def _times(truth: FeedSupportTruth, step: float = 0.5) -> np.ndarray:
@@ -103,7 +103,9 @@ def test_encoder_values_reproduce_the_stewart_pose(truth: FeedSupportTruth) -> N
     """Error-free encoders + true cabin pose -> forward kinematics -> the true Stewart pose."""
     s = ActuatorSensor(name="actuators", transport="udp://127.0.0.1:9")
     ta = truth.scn.t_start + 100.0
-    chunk = actuator_chunk(truth, s, truth.scn.data["actuators"], 0, ta, ta + 0.2, errors=False)
+    chunk = actuator_chunk(
+        Window(truth, 0, ta, ta + 0.2, errors=False), s, truth.scn.data["actuators"]
+    )
     dec = ActuatorDecoder()
     samples = [x for t, d in zip(chunk.t, chunk.data, strict=True) for x in dec.feed(d, t)]
     assert len(samples) == 10

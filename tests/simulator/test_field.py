@@ -23,7 +23,7 @@ from simulator.feed_support import ARCSEC, FeedSupportTruth, trapezoid7
 from simulator.inertial import EarthF, imu_increments
 from simulator.live import run_live
 from simulator.scenario import Scenario, available
-from simulator.streams import gnss_chunk, imu_chunk
+from simulator.streams import Window, gnss_chunk, imu_chunk
 
 IMU = ImuSensor(name="imu_cabin", body="cabin", transport="udp://127.0.0.1:9")
 GNSS = GnssSensor(name="gnss1", transport="udp://127.0.0.1:9", antenna_c_m=(6.5, 0.0, 0.5))
@@ -63,8 +63,8 @@ def test_imu_datagrams_arrive_after_their_successor_at_the_rate(
 ) -> None:
     p = dict(truth.scn.data["imu"], reorder_prob=0.005)
     ta = truth.scn.t_start + 60.0
-    ch = imu_chunk(truth, IMU, p, 7, ta, ta + 120.0)
-    ref = imu_chunk(truth, IMU, truth.scn.data["imu"], 7, ta, ta + 120.0)
+    ch = imu_chunk(Window(truth, 7, ta, ta + 120.0), IMU, p)
+    ref = imu_chunk(Window(truth, 7, ta, ta + 120.0), IMU, truth.scn.data["imu"])
     n = len(ref.t)
     assert n == 24000 and sorted(ch.data) == sorted(ref.data)  # the same frames, reordered
     assert np.all(np.diff(ch.t) >= 0)  # a chunk is in receive order
@@ -98,8 +98,8 @@ def _epochs(ch: list[tuple[float, bytes]]) -> list[tuple[float, str, str]]:
 def test_gnss_epochs_arrive_after_the_next_epoch_at_the_rate(truth: FeedSupportTruth) -> None:
     p = dict(truth.scn.data["gnss"], reorder_prob=0.005, drop_prob=0.0)
     ta = truth.scn.t_start
-    ch = gnss_chunk(truth, GNSS, p, 3, ta, ta + 600.0)
-    ref = gnss_chunk(truth, GNSS, dict(p, reorder_prob=0.0), 3, ta, ta + 600.0)
+    ch = gnss_chunk(Window(truth, 3, ta, ta + 600.0), GNSS, p)
+    ref = gnss_chunk(Window(truth, 3, ta, ta + 600.0), GNSS, dict(p, reorder_prob=0.0))
     assert sorted(ch.data) == sorted(ref.data) and np.all(np.diff(ch.t) >= 0)
     recs = _epochs(list(zip(ch.t, ch.data, strict=True)))
     # the three sentences of an epoch stay together, GGA GST RMC
@@ -123,7 +123,7 @@ def test_gnss_epochs_arrive_after_the_next_epoch_at_the_rate(truth: FeedSupportT
 def test_reordering_is_off_without_errors(truth: FeedSupportTruth) -> None:
     p = dict(truth.scn.data["imu"], reorder_prob=0.5)
     ta = truth.scn.t_start
-    ch = imu_chunk(truth, IMU, p, 1, ta, ta + 1.0, errors=False)
+    ch = imu_chunk(Window(truth, 1, ta, ta + 1.0, errors=False), IMU, p)
     seq = _unwrap([KvhDecoder(200.0, "i").feed(d, 0.0)[0].seq for d in ch.data])
     assert np.all(np.diff(seq) == 1)
 
@@ -223,7 +223,7 @@ def test_consecutive_increments_differ_in_field_not_in_paper(
 ) -> None:
     def spread(tr: FeedSupportTruth) -> float:
         ta = tr.scn.t_start + 300.0
-        ch = imu_chunk(tr, IMU, tr.scn.data["imu"], 1, ta, ta + 5.0)
+        ch = imu_chunk(Window(tr, 1, ta, ta + 5.0), IMU, tr.scn.data["imu"])
         dec = KvhDecoder(200.0, "imu")
         dv = np.array([x.dvel for t, d in zip(ch.t, ch.data, strict=True) for x in dec.feed(d, t)])
         return float(np.std(np.diff(dv, axis=0)))
@@ -266,9 +266,9 @@ def test_paper_output_unchanged(truth: FeedSupportTruth) -> None:
     tb = ta + 5.0
     for s in cfg.sensors:
         if isinstance(s, ImuSensor):
-            c = imu_chunk(truth, s, scn.data["imu"], 3, ta, tb)
+            c = imu_chunk(Window(truth, 3, ta, tb), s, scn.data["imu"])
         elif isinstance(s, GnssSensor):
-            c = gnss_chunk(truth, s, scn.data["gnss"], 3, ta, tb)
+            c = gnss_chunk(Window(truth, 3, ta, tb), s, scn.data["gnss"])
         else:
             continue
         for t, d in zip(c.t, c.data, strict=True):

@@ -14,7 +14,7 @@ from simulator import attitude as att
 from simulator.emit import scenario_config
 from simulator.feed_support import FeedSupportTruth
 from simulator.instrument import hz_v_slope
-from simulator.streams import make_instrument, ts_dialogue
+from simulator.streams import Window, make_instrument, ts_dialogue
 
 ARCSEC = math.pi / 180 / 3600
 
@@ -46,7 +46,7 @@ def _prism_F(truth: FeedSupportTruth, s: TotalStationSensor, t: np.ndarray) -> n
 def test_dialogue_is_the_drivers(truth: FeedSupportTruth) -> None:
     s = _station(truth)
     ta = truth.scn.t_start
-    ch = ts_dialogue(truth, s, truth.scn.data["ts"], 0, ta, ta + 60.0)
+    ch = ts_dialogue(Window(truth, 0, ta, ta + 60.0), s, truth.scn.data["ts"])
     assert ch.dirs is not None
     tx = [parse_request(d) for d, dr in zip(ch.data, ch.dirs, strict=True) if dr == "tx"]
     rx = [parse_reply(d) for d, dr in zip(ch.data, ch.dirs, strict=True) if dr == "rx"]
@@ -74,7 +74,7 @@ def test_error_free_observations_are_the_geometry_with_the_atmosphere(
     s = _station(truth)
     ta = truth.scn.t_start + 200
     p = dict(truth.scn.data["ts"], delay_jitter_s=0.0)
-    ch = ts_dialogue(truth, s, p, 0, ta, ta + 30.0, errors=False)
+    ch = ts_dialogue(Window(truth, 0, ta, ta + 30.0, errors=False), s, p)
     dec = _decoder(s)
     assert ch.dirs is not None
     obs = [o for t, d, dr in zip(ch.t, ch.data, ch.dirs, strict=True) for o in dec.feed(d, t, dr)]
@@ -145,7 +145,7 @@ def test_fog_loses_lock_and_the_driver_relocks(truth: FeedSupportTruth) -> None:
     s = _station(truth)
     ta = truth.scn.t_start
     p = dict(truth.scn.data["ts"], lost=[[20.0, 50.0]])
-    ch = ts_dialogue(truth, s, p, 0, ta, ta + 70.0)
+    ch = ts_dialogue(Window(truth, 0, ta, ta + 70.0), s, p)
     assert ch.dirs is not None
     dec = _decoder(s)
     obs = [o for t, d, dr in zip(ch.t, ch.data, ch.dirs, strict=True) for o in dec.feed(d, t, dr)]

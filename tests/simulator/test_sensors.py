@@ -16,7 +16,7 @@ from simulator import attitude as att
 from simulator import sensors
 from simulator.feed_support import FeedSupportTruth
 from simulator.inertial import EarthF
-from simulator.streams import gnss_chunk, imu_chunk, weather_chunk
+from simulator.streams import Window, gnss_chunk, imu_chunk, weather_chunk
 
 
 def _decode_gnss(
@@ -25,7 +25,7 @@ def _decode_gnss(
     """Fixes of one antenna and their ENU errors against the antenna's truth."""
     ant = (6.5 * math.cos(math.radians(60)), 6.5 * math.sin(math.radians(60)), 1.2)
     s = GnssSensor(name=name, transport="udp://127.0.0.1:9", antenna_c_m=ant)
-    ch = gnss_chunk(truth, s, p, seed, ta, tb)
+    ch = gnss_chunk(Window(truth, seed, ta, tb), s, p)
     dec = NmeaDecoder(name)
     fixes = [f for t, d in zip(ch.t, ch.data, strict=True) for f in dec.feed(d, t)]
     fixes += dec.flush()
@@ -122,7 +122,7 @@ def test_gnss_silence_intervals(truth: FeedSupportTruth) -> None:
     s = GnssSensor(name="g", transport="udp://127.0.0.1:9", antenna_c_m=(6.5, 0, 1.2))
     ta = truth.scn.t_start
     p = dict(truth.scn.data["gnss"], drop_prob=0.0)
-    ch = gnss_chunk(truth, s, p, 0, ta, ta + 20, silent=[(ta + 5, ta + 15)])
+    ch = gnss_chunk(Window(truth, 0, ta, ta + 20), s, p, silent=[(ta + 5, ta + 15)])
     assert len(ch.t) == 3 * 20 * 10
     assert not any(ta + 5.05 < t < ta + 15.0 for t in ch.t)
 
@@ -208,7 +208,7 @@ def test_imu_scale_factor_and_quantisation_keep_sums() -> None:
 def test_imu_stream_decodes_at_rate_with_sequence(truth: FeedSupportTruth) -> None:
     s = ImuSensor(name="imu", body="cabin", transport="udp://127.0.0.1:9")
     ta = truth.t_begin + 5.0
-    ch = imu_chunk(truth, s, truth.scn.data["imu"], 0, ta, ta + 2.0)
+    ch = imu_chunk(Window(truth, 0, ta, ta + 2.0), s, truth.scn.data["imu"])
     dec = KvhDecoder(200.0, "imu")
     out = [x for t, d in zip(ch.t, ch.data, strict=True) for x in dec.feed(d, t)]
     assert len(out) == 400 and sum(x.gap for x in out) == 0
@@ -219,7 +219,9 @@ def test_imu_stream_decodes_at_rate_with_sequence(truth: FeedSupportTruth) -> No
 
 def test_weather_1_hz_and_atmospheric_ppm_in_the_fast_range(truth: FeedSupportTruth) -> None:
     s = WeatherSensor(name="weather", transport="udp://127.0.0.1:9")
-    ch = weather_chunk(truth, s, truth.scn.data["weather_sensor"], 0, truth.t_begin, truth.t_end)
+    ch = weather_chunk(
+        Window(truth, 0, truth.t_begin, truth.t_end), s, truth.scn.data["weather_sensor"]
+    )
     dec = WxtDecoder("weather")
     out = [x for t, d in zip(ch.t, ch.data, strict=True) for x in dec.feed(d, t)]
     assert len(out) == round(truth.t_end - truth.t_begin)
