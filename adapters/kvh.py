@@ -592,28 +592,12 @@ class KvhDecoder:
             self.missing += gap
             self.stats.flag("gap")
             self.stats.flag("missing_frames", gap)
-        if not _isfinite(gx + gy + gz + ax + ay + az):  # float32s: no overflow
-            self.stats.drop("nan")
-            self._prev = None
-            return None
-        # abs(v) > m for finite v
-        m = self.max_dtheta
-        nm = -m
-        if gx > m or gx < nm or gy > m or gy < nm or gz > m or gz < nm:
-            self.stats.drop("gyro_range")
-            self._prev = None
-            return None
-        m = self.max_dvel
-        nm = -m
-        if ax > m or ax < nm or ay > m or ay < nm or az > m or az < nm:
-            self.stats.drop("accel_range")
+        why = self._refusal(gx, gy, gz, ax, ay, az, status)
+        if why is not None:
+            self.stats.drop(why)
             self._prev = None
             return None
         valid = (status & STATUS_ALL_VALID) == STATUS_ALL_VALID
-        if not valid and not self.keep_invalid:
-            self.stats.drop("status")
-            self._prev = None
-            return None
         clock = self.clock
         resets = clock.resets
         t = clock.date(self._n, t_rx)
@@ -627,23 +611,33 @@ class KvhDecoder:
         )
         return s
 
+    def _refusal(
+        self, gx: float, gy: float, gz: float, ax: float, ay: float, az: float, status: int
+    ) -> str | None:
+        """Why a frame of these values is dropped ("nan", "gyro_range", "accel_range",
+        "status"), None when it passes."""
+        if not _isfinite(gx + gy + gz + ax + ay + az):  # float32s: no overflow
+            return "nan"
+        # abs(v) > m for finite v
+        m = self.max_dtheta
+        nm = -m
+        if gx > m or gx < nm or gy > m or gy < nm or gz > m or gz < nm:
+            return "gyro_range"
+        m = self.max_dvel
+        nm = -m
+        if ax > m or ax < nm or ay > m or ay < nm or az > m or az < nm:
+            return "accel_range"
+        if (status & STATUS_ALL_VALID) != STATUS_ALL_VALID and not self.keep_invalid:
+            return "status"
+        return None
+
     # -------------------------------------------------------------------- re-sequencing
     def _checked(self, f: _Frame) -> _Frame | None:
         """``f`` if its values pass (as in :meth:`_decode`), else None (the drop counted)."""
         gx, gy, gz, ax, ay, az, status, _seq = f
-        if not _isfinite(gx + gy + gz + ax + ay + az):
-            self.stats.drop("nan")
-            return None
-        m = self.max_dtheta
-        if max(abs(gx), abs(gy), abs(gz)) > m:
-            self.stats.drop("gyro_range")
-            return None
-        m = self.max_dvel
-        if max(abs(ax), abs(ay), abs(az)) > m:
-            self.stats.drop("accel_range")
-            return None
-        if (status & STATUS_ALL_VALID) != STATUS_ALL_VALID and not self.keep_invalid:
-            self.stats.drop("status")
+        why = self._refusal(gx, gy, gz, ax, ay, az, status)
+        if why is not None:
+            self.stats.drop(why)
             return None
         return f
 

@@ -98,6 +98,13 @@ def _angle(value_deg: float, deg_digits: int, hemis: str) -> tuple[str, str]:
     return f"{deg:0{deg_digits}d}{whole:02d}.{frac:08d}", hemis[0] if value_deg >= 0 else hemis[1]
 
 
+def _position(lat_deg: float, lon_deg: float) -> tuple[str, str, str, str]:
+    """The latitude, N/S, longitude and E/W fields of a sentence."""
+    lat, ns = _angle(lat_deg, 2, "NS")
+    lon, ew = _angle(lon_deg, 3, "EW")
+    return lat, ns, lon, ew
+
+
 def encode_gga(
     t: float,
     lat_deg: float,
@@ -111,16 +118,11 @@ def encode_gga(
 ) -> bytes:
     """Return a GGA sentence (8 decimals of minutes, 4 of height) with checksum and CRLF."""
     _, hms = _split_time(t)
-    lat, ns = _angle(lat_deg, 2, "NS")
-    lon, ew = _angle(lon_deg, 3, "EW")
     return _sentence(
         [
             f"{talker}GGA",
             hms,
-            lat,
-            ns,
-            lon,
-            ew,
+            *_position(lat_deg, lon_deg),
             str(int(quality)),
             f"{int(n_sats):02d}",
             f"{hdop:.1f}",
@@ -167,17 +169,12 @@ def encode_rmc(
 ) -> bytes:
     """Return an RMC sentence (speed in knots with 3 decimals, course with 3)."""
     date, hms = _split_time(t)
-    lat, ns = _angle(lat_deg, 2, "NS")
-    lon, ew = _angle(lon_deg, 3, "EW")
     return _sentence(
         [
             f"{talker}RMC",
             hms,
             "A",
-            lat,
-            ns,
-            lon,
-            ew,
+            *_position(lat_deg, lon_deg),
             f"{speed_mps / KNOTS_TO_MPS:.3f}",
             f"{track_deg % 360.0:.3f}",
             date.strftime("%d%m%y"),

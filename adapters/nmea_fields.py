@@ -404,26 +404,27 @@ def _checksums_ok(text: bytes, lines: Sequence[bytes], given: Sequence[bytes]) -
     return [c == hexes[h] for c, h in zip(x, given, strict=True)]
 
 
-def _latlon_table(
-    lad: bytes, lam: bytes, ns: bytes, lod: bytes, lom: bytes, ew: bytes
-) -> tuple[float, float] | None:
-    """Signed degrees from the table's degree and minute fields (None: out of range)."""
+def _when_where(
+    hhmm: bytes, lad: bytes, lam: bytes, ns: bytes, lod: bytes, lom: bytes, ew: bytes
+) -> tuple[float, float, float] | None:
+    """The hour and minute's seconds of the day and the signed degrees of latitude and
+    longitude, from the table's fields (None: a time or position out of range)."""
+    base = _HHMM_B.get(hhmm)
+    if base is None:
+        return None
     lat = int(lad) + float(lam) / 60.0
     lon = int(lod) + float(lom) / 60.0
     if lat > 90.0 or lon > 180.0:
         return None
-    return (-lat if ns == b"S" else lat, -lon if ew == b"W" else lon)
+    return (base, -lat if ns == b"S" else lat, -lon if ew == b"W" else lon)
 
 
 def _gga(g: tuple[bytes, ...]) -> Sentence | None:
     tk, hhmm, ss, lad, lam, ns, lod, lom, ew, q, nsat, hdop, alt, sep, _ = g
-    base = _HHMM_B.get(hhmm)
-    if base is None:
+    tll = _when_where(hhmm, lad, lam, ns, lod, lom, ew)
+    if tll is None:
         return None
-    ll = _latlon_table(lad, lam, ns, lod, lom, ew)
-    if ll is None:
-        return None
-    lat, lon = ll
+    base, lat, lon = tll
     return Sentence(
         _talker(tk), "GGA", base + float(ss), None, lat, lon, float(alt), float(sep),
         int(q), int(nsat), float(hdop),
@@ -445,13 +446,10 @@ def _gst(g: tuple[bytes, ...]) -> Sentence | None:
 
 def _rmc(g: tuple[bytes, ...]) -> Sentence | None:
     tk, hhmm, ss, status, lad, lam, ns, lod, lom, ew, kn, track, ddmmyy, mode, _ = g
-    base = _HHMM_B.get(hhmm)
-    if base is None:
+    tll = _when_where(hhmm, lad, lam, ns, lod, lom, ew)
+    if tll is None:
         return None
-    ll = _latlon_table(lad, lam, ns, lod, lom, ew)
-    if ll is None:
-        return None
-    lat, lon = ll
+    base, lat, lon = tll
     try:
         date = _date_ddmmyy(ddmmyy.decode("ascii"))
     except ValueError:
