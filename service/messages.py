@@ -19,17 +19,18 @@ def _f(x: float) -> float | None:
     return x if math.isfinite(x) else None  # null: every JSON parser accepts it
 
 
+def _values(e: NavEstimate) -> tuple[float, ...]:
+    """The estimate's numbers in the message's order: position, velocity, quaternion,
+    attitude, sigma of position and of attitude."""
+    return (*e.pos_F, *e.vel_F, *e.quat_FB, *e.ypr_deg, *e.sigma_pos_m, *e.sigma_att_deg)
+
+
 def pose_payload(
     e: NavEstimate, seq: int, mode: str | None = None, instance: str | None = None
 ) -> dict[str, Any]:
     """The Pose message of an estimate as plain JSON data; ``mode`` overrides the estimate's;
     ``instance`` (the publishing instance) is added last when given (replay has none)."""
-    px, py, pz = e.pos_F
-    vx, vy, vz = e.vel_F
-    qw, qx, qy, qz = e.quat_FB
-    yaw, pitch, roll = e.ypr_deg
-    sx, sy, sz = e.sigma_pos_m
-    sya, sp, sr = e.sigma_att_deg
+    px, py, pz, vx, vy, vz, qw, qx, qy, qz, yaw, pitch, roll, sx, sy, sz, sya, sp, sr = _values(e)
     d: dict[str, Any] = {
         "body": e.body,
         "seq": seq,
@@ -65,12 +66,7 @@ def pose_bytes(e: NavEstimate, seq: int, mode: str | None = None) -> bytes:
     age = e.aiding_age_s
     if not math.isfinite(t) or (age is not None and not math.isfinite(float(age))):
         return pose_json(pose_payload(e, seq, mode))  # NaN / Infinity as json writes them
-    px, py, pz = e.pos_F
-    vx, vy, vz = e.vel_F
-    qw, qx, qy, qz = e.quat_FB
-    yaw, pitch, roll = e.ypr_deg
-    sx, sy, sz = e.sigma_pos_m
-    sya, sp, sr = e.sigma_att_deg
+    px, py, pz, vx, vy, vz, qw, qx, qy, qz, yaw, pitch, roll, sx, sy, sz, sya, sp, sr = _values(e)
     m = mode if mode is not None else Mode(e.mode).value
     n = _num
     return (

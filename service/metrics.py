@@ -23,7 +23,10 @@ from service.fusion_task import STEP_BUCKETS_S, FusionStats
 from service.stats import Histogram
 
 
-class ServiceCollector(Collector):
+class Metrics(Collector):
+    """The service's metrics, collected from ``health``, ``fusion`` and ``histograms`` at
+    each scrape, in a registry of their own (``render``)."""
+
     def __init__(
         self,
         health: Callable[[], Health],
@@ -33,6 +36,8 @@ class ServiceCollector(Collector):
         self._health = health
         self._fusion = fusion
         self._histograms = histograms
+        self.registry = CollectorRegistry(auto_describe=False)
+        self.registry.register(self)
 
     def collect(self) -> Iterator[Metric]:
         h = self._health()
@@ -171,17 +176,6 @@ class ServiceCollector(Collector):
                     fam = fams[metric] = HistogramMetricFamily(metric, doc, labels=list(labels))
                 fam.add_metric(list(labels.values()), hist.cumulative(), sum_value=hist.total)
             yield from fams.values()
-
-
-class Metrics:
-    def __init__(
-        self,
-        health: Callable[[], Health],
-        fusion: Callable[[], FusionStats],
-        histograms: Callable[[], dict[str, tuple[str, dict[str, str], Histogram]]] | None = None,
-    ) -> None:
-        self.registry = CollectorRegistry(auto_describe=False)
-        self.registry.register(ServiceCollector(health, fusion, histograms))
 
     def render(self) -> tuple[bytes, str]:
         return generate_latest(self.registry), CONTENT_TYPE_LATEST

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from typing import Any
+
+from api_schema.health import Health
 from service.failover import CONFIRM_S, SETTLE_S, Election
 
 
@@ -111,42 +114,35 @@ def test_not_ready_never_claims_and_stopping_yields() -> None:
     assert [ev["what"] for ev in d["events"]][-1].startswith("yield")
 
 
-def test_metrics_say_whether_the_instance_publishes() -> None:
-    from api_schema.health import Health
-    from service.fusion_task import FusionStats
-    from service.metrics import Metrics
-
-    h = Health(
-        t=1.0,
+def _standby_health(t: float, failover: dict[str, Any]) -> Health:
+    """The health of a ready standby instance fn-b with this account of the failover."""
+    return Health(
+        t=t,
         instance="fn-b",
         ready=True,
         uptime_s=3.0,
         role="standby",
         publishing=False,
-        failover={"state": "standby", "takeovers": 2},
+        failover=failover,
         navigators=[],
         sensors=[],
     )
+
+
+def test_metrics_say_whether_the_instance_publishes() -> None:
+    from service.fusion_task import FusionStats
+    from service.metrics import Metrics
+
+    h = _standby_health(1.0, {"state": "standby", "takeovers": 2})
     text = Metrics(lambda: h, FusionStats).render()[0].decode()
     assert "feednav_publishing 0.0" in text
     assert "feednav_failover_takeovers_total 2.0" in text
 
 
 def test_status_says_the_role_and_who_publishes() -> None:
-    from api_schema.health import Health
     from service.commands.status import describe
 
-    h = Health(
-        t=10.0,
-        instance="fn-b",
-        ready=True,
-        uptime_s=3.0,
-        role="standby",
-        publishing=False,
-        failover={"state": "standby", "publisher": {"instance": "fn-a", "term": 1}},
-        navigators=[],
-        sensors=[],
-    )
+    h = _standby_health(10.0, {"state": "standby", "publisher": {"instance": "fn-a", "term": 1}})
     assert describe(h, True)[0].endswith("; standby, standing by (publisher fn-a)")
     single = h.model_copy(update={"role": "single", "publishing": True})
     assert "publisher" not in describe(single, True)[0]
