@@ -413,5 +413,19 @@ function drawPlot(body) {
   }
 }
 
+// the body cards, made from the one template of index.html in front of it
+function makeCards() {
+  const tpl = $("#body-card-template");
+  for (const [body, title, plot] of [["cabin", "Feed cabin", "cabin"], ["stewart", "Stewart platform", "Stewart"]]) {
+    const card = tpl.content.firstElementChild.cloneNode(true);
+    card.id = `card-${body}`;
+    card.dataset.body = body;
+    $("h2", card).textContent = title;
+    $("canvas.plot", card).setAttribute("aria-label", `${plot} history plot`);
+    tpl.before(card);
+  }
+}
+
+makeCards();
 window.addEventListener("resize", () => { for (const b of BODIES) drawPlot(b); });
 connect();
