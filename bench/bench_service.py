@@ -36,7 +36,12 @@ import zenoh  # noqa: E402
 
 from api_schema.keys import Keys  # noqa: E402
 from service.replay import replay_capture  # noqa: E402
-from tests.service.netutil import free_port, free_port_block, zenoh_client_config  # noqa: E402
+from tests.service.netutil import (  # noqa: E402
+    free_port,
+    free_port_block,
+    start_demo,
+    zenoh_client_config,
+)
 
 
 def pct(xs: list[float], q: float) -> float:
@@ -83,31 +88,7 @@ def bench_replay(sim_s: float, work: Path) -> dict[str, Any]:
 
 def bench_live(live_s: float, work: Path) -> dict[str, Any]:
     zport = free_port()
-    env = {k: v for k, v in os.environ.items() if not k.startswith("FEEDNAV_")}
-    env["FEEDNAV_FILTER__FINE_ALIGN_S"] = "5"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "service.cli",
-            "demo",
-            "--workdir",
-            str(work / "demo"),
-            "--base-port",
-            str(free_port_block(40)),
-            "--http-port",
-            "0",
-            "--zenoh-listen",
-            f"tcp/127.0.0.1:{zport}",
-            "--status-interval",
-            "0",
-        ],
-        cwd=ROOT,
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
+    proc = start_demo(work / "demo", free_port_block(40), zport, ROOT)
     ages: dict[str, list[float]] = {"cabin": [], "stewart": []}
     lock = threading.Lock()
 

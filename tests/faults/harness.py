@@ -47,6 +47,22 @@ def fault_config(tmp: Path, **over: Any) -> FeedNavConfig:
     return FeedNavConfig.model_validate(raw)
 
 
+def cli_replay(capture: Path, out: Path, env: dict[str, str] | None = None) -> dict[str, Any]:
+    """``feednav replay capture --out out --quiet`` in a fresh process (the code on disk, not
+    what this process imported long ago); its summary. The replay must succeed."""
+    r = subprocess.run(
+        [sys.executable, "-m", "service.cli", "replay", str(capture), "--out", str(out), "--quiet"],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 0, r.stderr
+    summary: dict[str, Any] = json.loads(r.stdout)
+    return summary
+
+
 def wait_for(pred: Callable[[], Any], timeout: float, step: float = 0.1, what: str = "") -> Any:
     """Poll ``pred`` until it returns a truthy value; fail after ``timeout`` seconds."""
     deadline = time.monotonic() + timeout

@@ -11,8 +11,6 @@ from __future__ import annotations
 import base64
 import json
 import random
-import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -24,9 +22,9 @@ from service.capture import CaptureReader
 from service.settings import load_config
 from tests.faults.harness import (
     API_KEY,
-    ROOT,
     PoseListener,
     ServiceProcess,
+    cli_replay,
     fault_config,
     wait_for,
 )
@@ -76,15 +74,7 @@ def test_kill_9_mid_run_leaves_a_replayable_capture(tmp_path: Path) -> None:
     torn = tmp_path / "torn.jsonl"
     torn.write_bytes(raw if tail else raw + complete[-1][: len(complete[-1]) // 2])
     out = tmp_path / "replay"
-    r = subprocess.run(
-        [sys.executable, "-m", "service.cli", "replay", str(torn), "--out", str(out), "--quiet"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert r.returncode == 0, r.stderr
-    summary = json.loads(r.stdout)
+    summary = cli_replay(torn, out)
     assert summary["records"] == len(recs)
     assert summary["skipped"] == {"torn_last_line": 1}
     assert summary["estimates"].get("cabin", 0) > 0
@@ -160,15 +150,7 @@ def test_replay_of_a_capture_cut_anywhere(tmp_path: Path, junk: bytes) -> None:
     p = tmp_path / "cut.jsonl"
     p.write_bytes(cut)
     out = tmp_path / "out"
-    r = subprocess.run(
-        [sys.executable, "-m", "service.cli", "replay", str(p), "--out", str(out), "--quiet"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert r.returncode == 0, r.stderr
-    summary = json.loads(r.stdout)
+    summary = cli_replay(p, out)
     full_lines = cut.count(b"\n") - 1
     assert summary["records"] in (full_lines, full_lines - 1)
     assert set(summary["skipped"]) <= {"torn_last_line", "bad_record"}

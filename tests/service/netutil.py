@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import json
+import os
 import random
 import socket
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -65,3 +68,39 @@ def zenoh_client_config(endpoint: str) -> Any:
     conf.insert_json5("listen/endpoints", json.dumps([]))
     conf.insert_json5("scouting/multicast/enabled", "false")
     return conf
+
+
+def demo_env() -> dict[str, str]:
+    """The environment without FEEDNAV_ overrides, with a 5 s fine alignment (the default
+    60 s is too long for a test)."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("FEEDNAV_")}
+    env["FEEDNAV_FILTER__FINE_ALIGN_S"] = "5"
+    return env
+
+
+def start_demo(workdir: Path, base_port: int, zport: int, cwd: Path) -> subprocess.Popen[str]:
+    """``feednav demo`` in ``workdir`` on loopback (the plant's ports after ``base_port``,
+    Zenoh listening on ``zport``, HTTP on any free port), output and errors in one pipe."""
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "service.cli",
+            "demo",
+            "--workdir",
+            str(workdir),
+            "--base-port",
+            str(base_port),
+            "--http-port",
+            "0",
+            "--zenoh-listen",
+            f"tcp/127.0.0.1:{zport}",
+            "--status-interval",
+            "0",
+        ],
+        cwd=cwd,
+        env=demo_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )

@@ -11,13 +11,11 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import os
 import queue
 import re
 import signal
 import statistics
 import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -29,7 +27,14 @@ import zenoh
 
 from api_schema.keys import Keys
 from service.replay import read_published
-from tests.service.netutil import free_port, free_port_block, zenoh_client_config
+from tests.faults.harness import cli_replay
+from tests.service.netutil import (
+    demo_env,
+    free_port,
+    free_port_block,
+    start_demo,
+    zenoh_client_config,
+)
 
 REPO = Path(__file__).resolve().parents[2]
 KEYS = Keys()
@@ -81,31 +86,8 @@ def read_until(proc: subprocess.Popen[str], pattern: str, timeout: float) -> re.
 def test_demo_streams_poses_and_replay_reproduces_them(tmp_path: Path) -> None:
     zport = free_port()
     base = free_port_block(40)
-    env = {k: v for k, v in os.environ.items() if not k.startswith("FEEDNAV_")}
-    env["FEEDNAV_FILTER__FINE_ALIGN_S"] = "5"  # the default 60 s is too long for a test
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "service.cli",
-            "demo",
-            "--workdir",
-            str(tmp_path / "demo"),
-            "--base-port",
-            str(base),
-            "--http-port",
-            "0",
-            "--zenoh-listen",
-            f"tcp/127.0.0.1:{zport}",
-            "--status-interval",
-            "0",
-        ],
-        cwd=REPO,
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
+    env = demo_env()
+    proc = start_demo(tmp_path / "demo", base, zport, REPO)
     session = zenoh.open(zenoh_client_config(f"tcp/127.0.0.1:{zport}"))
     col = Collector()
     alive: queue.Queue[str] = queue.Queue()
@@ -168,25 +150,7 @@ def test_demo_streams_poses_and_replay_reproduces_them(tmp_path: Path) -> None:
     caps = list((tmp_path / "demo" / "captures").glob("*.jsonl"))
     assert len(caps) == 1
     # in a fresh process: the code the demo ran, not what this process imported long ago
-    r = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "service.cli",
-            "replay",
-            str(caps[0]),
-            "--out",
-            str(tmp_path / "replay"),
-            "--quiet",
-        ],
-        cwd=REPO,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert r.returncode == 0, r.stderr
-    res = json.loads(r.stdout)
+    res = cli_replay(caps[0], tmp_path / "replay", env)
     assert res["skipped"] in ({}, {"torn_last_line": 1})
     replayed = {(p["body"], p["seq"]): p for p in read_published(res["files"]["published"])}
     for body, poses in col.poses.items():
