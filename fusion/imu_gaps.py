@@ -1,4 +1,4 @@
-"""IMU gaps in the cabin navigator (a part of ``fusion.navigator``).
+"""IMU gaps in the navigators (``fusion.navigator``; the Stewart's uses ``held_rates`` too).
 
 Two kinds. A few frames lost before a sample, that the decoder did not bridge (``gap`` > 0
 and not ``bridged``): ``held_rates`` assumes the rates held over them, rather than lose the

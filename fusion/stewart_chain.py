@@ -60,6 +60,7 @@ class ChainAiding:
         self.act: ActuatorSample | None = None
         self.fk_warm: FkResult | None = None
         self.cab_pos_var = np.zeros(3)
+        self._init_chain: tuple[float, Array] | None = None  # start_state's first pose
         self.calib = np.zeros(3)
         self.calib_var = 0.0
         self.calib_t: float | None = None
@@ -112,6 +113,26 @@ class ChainAiding:
             if cab[i][0] <= t:
                 return self._cabin_est(i)
         return None
+
+    def start_state(
+        self, cp: ChainPose, ta: float, t: float
+    ) -> tuple[Array, Array, Array, float, float] | None:
+        """(position, mat_Fs, velocity in F, attitude and position 1-sigma in deg and m) to
+        start the filter at ``t`` from the chain pose ``cp`` at ``ta``, or None (not yet).
+        The velocity comes from two chain poses a few tenths of a second apart (the cabin's
+        slow error cancels); the cabin's own velocity misses the Stewart's motion in it."""
+        first = self._init_chain
+        if first is None or ta - first[0] > 1.0 or ta < first[0]:
+            self._init_chain = (ta, cp.pos_F)
+            return None
+        if ta - first[0] < self.cfg.init_vel_baseline_s:
+            return None
+        self._init_chain = None
+        vel_F = (cp.pos_F - first[1]) / (ta - first[0])
+        sa = np.degrees(np.sqrt(np.diag(cp.cov)[3:6])) + 0.01
+        sig_pos = float(np.sqrt(np.max(np.diag(cp.cov)[0:3] + self.cab_pos_var)))
+        pos_now = cp.pos_F + vel_F * (t - ta)  # the encoders are a little older than t
+        return pos_now, cp.mat_Fs, vel_F, float(np.max(sa)), sig_pos
 
     def pose(self, t_need: float | None = None) -> tuple[ChainPose, float] | None:
         """The chain's Stewart pose at the newest encoder time (None: no fresh inputs)."""
@@ -199,6 +220,12 @@ class ChainAiding:
         # on their three prisms) the chain's attitude is a weak pull, mostly on the yaw
         floor = self.cfg.chain_att_floor_ts_deg if ts_ok else self.cfg.chain_att_floor_deg
         cov[3:6, 3:6] += np.eye(3) * math.radians(floor) ** 2
+        if ts_ok:
+            # ... and correlated over cabin_error_tau_s: applied as white at chain_rate_ts_hz
+            # it would be averaged 2 tau f times too far (the variance of a Gauss-Markov
+            # error's mean over T is 2 tau sigma^2 / T), and pull the platform's tilt by a
+            # share of the cabin's (0.002 deg over a tracking run, with sigma 0.001 deg)
+            cov[3:6, 3:6] *= max(1.0, 2.0 * self.cfg.cabin_error_tau_s * self.cfg.chain_rate_ts_hz)
         pos_meas = cp.pos_F
         var_corr = np.zeros(3)
         if ts_ok:

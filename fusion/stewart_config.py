@@ -81,6 +81,10 @@ class StewartNavigatorConfig:
     weather_max_age_s: float = 600.0
     no_weather_ppm_sigma: float = 30.0
     chain_rate_ts_hz: float = 1.0
+    # how long the attitude error a motion leaves through the stations' timing is held in
+    # the published sigma: its variance fades with this time constant, the sigma with
+    # twice it (the error a 0.4 m/s slew left faded over about 150 s in the field runs)
+    ts_timing_attitude_memory_s: float = 60.0
     chain_rate_kinematic_hz: float = 10.0
     ts_settle_count: int = 12
     chain_att_floor_deg: float = 0.01

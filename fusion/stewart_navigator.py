@@ -20,7 +20,8 @@ switch makes it jump. A filter that rejects every aiding ``lockout_count`` times
 widens its covariance (counted as ``reopenings``) instead of coasting away.
 
 Parts: ``stewart_config``, ``stewart_ts`` (total stations, atmosphere), ``stewart_chain``,
-``stewart_imu`` (mounting, the body through the filter), ``stewart_modes``, ``stewart_output``.
+``stewart_imu`` (mounting, the body through the filter), ``stewart_modes``, ``stewart_output``,
+``stewart_ts_timing`` (the stations' timing), ``stewart_status`` (detail and problems).
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fusion.earth import FastFrame
+from fusion.imu_gaps import held_rates
 from fusion.ins_filter import InsFilter, InsFilterConfig, UpdateResult
 from fusion.measurements import MeasurementModel
 from fusion.output_grid import OutputGrid
@@ -43,8 +45,9 @@ from fusion.source_integrity import SourceIntegrity
 from fusion.stewart_chain import ChainAiding
 from fusion.stewart_config import StationConfig, StewartNavigatorConfig
 from fusion.stewart_imu import PlatformImu, floor_position
-from fusion.stewart_modes import fresh, next_mode, reopen_problem, sources, stations_used
+from fusion.stewart_modes import fresh, next_mode, sources, stations_used
 from fusion.stewart_output import PoseBlend, published_pose, t3
+from fusion.stewart_status import copy_counters, status_detail, status_problems
 from fusion.stewart_ts import TsAiding
 from fusion.stewart_ts_timing import StationTiming
 from fusion.ts_measurements import Station
@@ -102,7 +105,6 @@ class StewartNavigator:
         self._t_aid: float | None = None
         self._mode = Mode.INVALID
         self._mode_since: float | None = None
-        self._t_mode_change = -math.inf
         self._nis: deque[float] = deque(maxlen=200)
         self._last: NavEstimate | None = None
         self._t_other: float | None = None
@@ -121,7 +123,6 @@ class StewartNavigator:
         self._grid = OutputGrid(cfg.output_rate_hz)
         self.reopenings = 0
         self._reopen_t: deque[float] = deque(maxlen=64)
-        self._init_chain: tuple[float, Array] | None = None
         self._ts_accepted = 0
         self._nis_src: dict[str, deque[float]] = {}
         self._var_corr: Array | None = None
@@ -149,13 +150,7 @@ class StewartNavigator:
         elif s.gap > 0:
             # the missing frames' increments are lost and the decoder did not bridge them:
             # bridge them at this frame's rates
-            k = float(s.gap + 1)
-            s = replace(
-                s,
-                dt=s.dt * k,
-                dtheta=(s.dtheta[0] * k, s.dtheta[1] * k, s.dtheta[2] * k),
-                dvel=(s.dvel[0] * k, s.dvel[1] * k, s.dvel[2] * k),
-            )
+            s = held_rates(s)
             self.imu_gaps += s.gap
         self.filter.propagate(s)
         self._blend.decay(s.dt)
@@ -253,6 +248,9 @@ class StewartNavigator:
         s_obs = st.sigma_time_s if s_obs is None else s_obs
         if part == "angles":
             self.timing.note_angle_sigma(s_obs)
+            if self.filter is not None and self._mode == Mode.TS_INS:
+                sd = self.filter.sd
+                self.timing.note_motion(self._t_imu, (sd.ve, sd.vn, sd.vu))
         # the calibration's error is the same on consecutive measurements, not white: weigh
         # it as if ts_timing_corr_count measurements shared it
         k_cal = self.cfg.ts_timing_corr_count if self.cfg.calibrate_ts_timing else 0.0
@@ -332,42 +330,31 @@ class StewartNavigator:
             mode=self._mode,
             mode_since=self._mode_since,
             sources=self._sources(),
-            counters={k: _copy(v) for k, v in self.counters.items()},
+            counters=copy_counters(self.counters),
             resets=self.resets,
             last_reset_reason=self.last_reset_reason,
             nis_mean=nis,
             sigma_pos_m=sigp,
             sigma_att_deg=siga,
-            detail={
-                "ppm": "none" if self.ts.ppm is None else f"{self.ts.ppm:.1f}",
-                "weather": self.ts.weather_screen.last_reason or "ok",
-                "chain_calibration_mm": ",".join(f"{1e3 * v:.2f}" for v in self.chain.calib),
-                "stations_used": ",".join(
-                    stations_used(self.cfg, self.stations, self.counters, self._t_imu)
-                ),
-                "reopenings": str(self.reopenings),
-                **{
-                    f"nis.{k}": f"{math.fsum(v) / len(v):.2f}"
-                    for k, v in self._nis_src.items()
-                    if v
-                },
-                "imu_gaps": str(self.imu_gaps),
-                "imu_bridged": str(self.imu_bridged),
-                "imu_refused": str(self.imu_refused),
-                **self.timing.detail(),
-            },
-            problems=self._problems(),
+            detail=status_detail(
+                self.ts,
+                self.chain,
+                self.timing,
+                stations_used(self.cfg, self.stations, self.counters, self._t_imu),
+                self.reopenings,
+                self._nis_src,
+                (self.imu_gaps, self.imu_bridged, self.imu_refused),
+            ),
+            problems=status_problems(
+                self.cfg,
+                self.integrity,
+                self.chain,
+                self.timing,
+                self._reopen_t,
+                self._t_imu,
+                self.last_reset_reason,
+            ),
         )
-
-    def _problems(self) -> tuple[str, ...]:
-        out = list(self.integrity.problems(self._t_imu))
-        t = self._t_imu
-        if t is not None:
-            out += reopen_problem(self.cfg, self._reopen_t, t, self.last_reset_reason)
-            out += self.chain.calibration_problem(t)
-        if self.cfg.calibrate_ts_timing:
-            out += self.timing.problems()
-        return tuple(out)
 
     # ---------------------------------------------------------------------------- internals
     def _update(self, t: float, model: MeasurementModel) -> tuple[bool, bool] | None:
@@ -422,25 +409,13 @@ class StewartNavigator:
         if got is None or not self.chain.has_cabin():
             self._init_from_ts(s)
             return
-        cp, ta = got
-        # the velocity from two chain poses a few tenths of a second apart (the cabin's slow
-        # error cancels); the cabin's own velocity misses the Stewart's motion in the cabin
-        first = self._init_chain
-        if first is None or ta - first[0] > 1.0 or ta < first[0]:
-            self._init_chain = (ta, cp.pos_F)
+        start = self.chain.start_state(*got, s.t)
+        if start is None:
             return
-        if ta - first[0] < self.cfg.init_vel_baseline_s:
-            return
-        vel_F = (cp.pos_F - first[1]) / (ta - first[0])
-        sa = np.degrees(np.sqrt(np.diag(cp.cov)[3:6])) + 0.01
-        sig_pos = float(np.sqrt(np.max(np.diag(cp.cov)[0:3] + self.chain.cab_pos_var)))
-        pos_now = cp.pos_F + vel_F * (s.t - ta)  # the encoders are a little older than s.t
+        pos_now, mat_Fs, vel_F, sa, sig_pos = start
         sv = self.cfg.init_sigma_vel_mps
-        f = self.imu.start_filter(
-            self._filter_cfg, s.t, pos_now, cp.mat_Fs, vel_F, float(np.max(sa)), sig_pos, sv
-        )
+        f = self.imu.start_filter(self._filter_cfg, s.t, pos_now, mat_Fs, vel_F, sa, sig_pos, sv)
         self._start(s, f)
-        self._init_chain = None
 
     def _start(self, s: ImuSample, f: InsFilter) -> None:
         """Navigate with a filter started at ``s.t``."""
@@ -554,7 +529,6 @@ class StewartNavigator:
     def _set_mode(self, mode: Mode, t: float) -> None:
         self._mode = mode
         self._mode_since = t
-        self._t_mode_change = t
         self._src_cache = (-math.inf, ())
         self._blend.start(t)
 
@@ -583,7 +557,7 @@ class StewartNavigator:
             var = lag if var is None else var + lag
         out = self.imu.sigmas(f, var)
         if ts_in:
-            out = (out[0], self.timing.widen_attitude(out[1], vel))
+            out = (out[0], self.timing.widen_attitude(out[1]))
         self._sig_key = (f.P, out[0], out[1])
         return out
 
@@ -618,7 +592,3 @@ class StewartNavigator:
             sources=self._sources(),
             aiding_age_s=None if self._t_aid is None else self._t_imu - self._t_aid,
         )
-
-
-def _copy(c: SourceCounters) -> SourceCounters:
-    return SourceCounters(c.used, c.rejected_gate, c.refused_quality, c.too_old, c.last_t)

@@ -44,6 +44,8 @@ class StationTiming:
         pr = [np.asarray(v, dtype=float) for v in cfg.prisms_s.values()]
         gaps = [float(np.linalg.norm(a - b)) for i, a in enumerate(pr) for b in pr[i + 1 :]]
         self.prism_baseline = max(min((g for g in gaps if g > 0.05), default=1.0), 0.05)
+        self._att_var = (0.0, 0.0)  # note_motion: yaw, tilt (rad^2), held
+        self._t_motion = -math.inf
 
     def __getitem__(self, station: str) -> dict[str, TimeCalibrator]:
         return self.cal[station]
@@ -75,18 +77,32 @@ class StationTiming:
         s_c = math.sqrt(self.angle_time_sigma**2 + self.angle_var_mean() / n + self.common.sigma**2)
         return np.array([vel_n[0] * s_c, vel_n[1] * s_c, vel_n[2] * s_c]) ** 2
 
-    def widen_attitude(self, sig_att: Vec3, vel_n: tuple[float, float, float]) -> Vec3:
-        """The attitude sigmas widened by what the stations' timing calibrations leave: a
-        station dated ``d`` off sees its prism ``v d`` away (across its line of sight:
-        horizontally for Hz, vertically for V), the same error for tens of seconds, which
-        turns the platform by about ``v d / (2 L)`` with L the prisms' baseline (two outer
-        prisms, each on its own station, share the turn; only the part of the displacement
-        across the baseline turns it). Yaw takes the horizontal velocity, pitch and roll the
-        vertical."""
+    def note_motion(self, t: float, vel_n: tuple[float, float, float]) -> None:
+        """What the stations' timing calibrations leave in the attitude at velocity ``vel_n``
+        (see ``widen_attitude``), held with a memory: the error a motion leaves stays after
+        the platform slows and fades only as the stations see the attitude again, over
+        ``ts_timing_attitude_memory_s``. Called with each fresh pair of angles, so that it
+        moves with the data (replay and live alike)."""
         s_t = math.sqrt(self.angle_var_mean())
         lb = 2.0 * self.prism_baseline
-        yaw = math.degrees(math.hypot(vel_n[0], vel_n[1]) * s_t / lb)
-        tilt = math.degrees(abs(vel_n[2]) * s_t / lb)
+        yaw = math.hypot(vel_n[0], vel_n[1]) * s_t / lb
+        tilt = abs(vel_n[2]) * s_t / lb
+        fade = math.exp(-max(0.0, t - self._t_motion) / self.cfg.ts_timing_attitude_memory_s)
+        self._t_motion = t
+        self._att_var = (
+            max(yaw * yaw, self._att_var[0] * fade),
+            max(tilt * tilt, self._att_var[1] * fade),
+        )
+
+    def widen_attitude(self, sig_att: Vec3) -> Vec3:
+        """The attitude sigmas (yaw, pitch, roll, deg) widened by what the stations' timing
+        calibrations leave (``note_motion``): a station dated ``d`` off sees its prism
+        ``v d`` away (across its line of sight: horizontally for Hz, vertically for V), the
+        same error for tens of seconds, which turns the platform by about ``v d / (2 L)``
+        with L the prisms' baseline (two outer prisms, each on its own station, share the
+        turn; only the part of the displacement across the baseline turns it). Yaw takes the
+        horizontal velocity, pitch and roll the vertical."""
+        yaw, tilt = (math.degrees(math.sqrt(v)) for v in self._att_var)
         return (
             math.hypot(sig_att[0], yaw),
             math.hypot(sig_att[1], tilt),

@@ -49,5 +49,4 @@ _.silence
 _.resume
 
 # dead, in files another change is editing now: delete with that change
-_._t_mode_change  # fusion/stewart_navigator.py: written, never read
 _.StreamSink  # service/pipeline.py: an alias nothing uses

@@ -26,8 +26,15 @@ def test_sigmas_widen_with_speed_and_a_wrong_delay_is_a_problem() -> None:
     still = tm.position_lag_var((0.0, 0.0, 0.0))
     moving = tm.position_lag_var((0.4, 0.0, 0.0))
     assert np.all(still == 0.0) and moving[0] > 0.0 and moving[1] == 0.0
-    att = tm.widen_attitude((0.001, 0.001, 0.001), (0.4, 0.0, 0.0))
+    assert tm.widen_attitude((0.001, 0.001, 0.001)) == (0.001, 0.001, 0.001)  # at rest
+    tm.note_motion(100.0, (0.4, 0.0, 0.0))
+    att = tm.widen_attitude((0.001, 0.001, 0.001))
     assert att[0] > 0.001 and att[1] == 0.001  # horizontal motion: yaw only
+    # held after the platform stops, fading over ts_timing_attitude_memory_s
+    tau = cfg.ts_timing_attitude_memory_s
+    tm.note_motion(100.0 + tau, (0.0, 0.0, 0.0))
+    later = tm.widen_attitude((0.0, 0.0, 0.0))
+    assert np.isclose(later[0] ** 2, (att[0] ** 2 - 0.001**2) * np.exp(-1.0))
     assert tm.problems() == []
     r = tm["ts3"]["range"]
     r.x, r.P, r.updates = 0.29, 0.028**2, 40
