@@ -57,6 +57,7 @@ class StewartNavigatorConfig:
     # a calibrated timing this far (s) from the configured one is a problem in /health (the
     # DistTime envelope alone leaves up to about 60 ms, which the calibration takes up)
     timing_problem_s: float = 0.1
+    timing_problem_hold_s: float = 10.0  # a station's timing finding holds this long first
     # a station whose median NIS per degree of freedom over the last ``exclude_window``
     # measurements exceeds ``exclude_nis`` and ``exclude_ratio`` times the other stations'
     # is excluded for ``exclude_s`` (doubling on each repeat, up to 16 times)

@@ -279,6 +279,7 @@ class StewartNavigator:
                 rate = float(model.rates[k])
                 var = float(out.s_diag[k]) - rate * rate * (k_cal * cal.P + late * late)
                 cal.update(float(model.resid[k]), rate, var, t_nom - t_m)
+            self.timing.note_findings(st.name, self._t_imu)
         for name, v in out.nis.items():
             dof = _BLOCK_DOF.get(name.partition(".")[2], 1)
             self.integrity.add(st.name, v / dof, self._t_imu)

@@ -58,7 +58,7 @@ def status_problems(
         out += reopen_problem(cfg, reopen_t, t, last_reset_reason)
         out += chain.calibration_problem(t)
     if cfg.calibrate_ts_timing:
-        out += timing.problems()
+        out += timing.problems(t)
     return tuple(out)
 
 

@@ -45,6 +45,7 @@ class StationTiming:
         gaps = [float(np.linalg.norm(a - b)) for i, a in enumerate(pr) for b in pr[i + 1 :]]
         self.prism_baseline = max(min((g for g in gaps if g > 0.05), default=1.0), 0.05)
         self._att_var = (0.0, 0.0)  # note_motion: yaw, tilt (rad^2), held
+        self._since: dict[tuple[str, str], float] = {}  # note_findings: (station, part) -> t
         self._t_motion = -math.inf
 
     def __getitem__(self, station: str) -> dict[str, TimeCalibrator]:
@@ -127,7 +128,28 @@ class StationTiming:
             )
         return out
 
-    def problems(self) -> list[str]:
+    def note_findings(self, station: str, t: float) -> None:
+        """After a calibration of ``station`` updated at ``t``: when each of its parts
+        started to look like a finding (a delay known to 15 ms, from 30 updates on, more than
+        ``max(3 sigma, timing_problem_s)`` from the configured one), or that it stopped."""
+        lim = self.cfg.timing_problem_s
+        for part, cal in self.cal[station].items():
+            x = self.offset(cal, part)
+            # the first fits of a platform that hardly moves swing by a few of their sigmas
+            # (28 ms at 30 updates, 307 ms found for a clean 190 ms at 20 ms): a finding must
+            # also hold for timing_problem_hold_s
+            if cal.updates >= 30 and cal.sigma < 0.015 and abs(x) > max(3.0 * cal.sigma, lim):
+                self._since.setdefault((station, part), t)
+            else:
+                self._since.pop((station, part), None)
+
+    def _held(self, station: str, part: str, t: float | None) -> bool:
+        since = self._since.get((station, part))
+        return since is not None and t is not None and t - since >= self.cfg.timing_problem_hold_s
+
+    def problems(self, t: float | None) -> list[str]:
+        """The timing problems at ``t``: a common timing seen against the chain, and each
+        station's finding that has held for ``timing_problem_hold_s``."""
         out: list[str] = []
         if self.common.detected:
             out.append(
@@ -136,22 +158,18 @@ class StationTiming:
                 "against the kinematic chain (in the sigma along the velocity, not corrected): "
                 "check instrument_delay_s and timing"
             )
-        lim = self.cfg.timing_problem_s
         for st in self.cfg.stations:
             r, a = self.cal[st.name]["range"], self.cal[st.name]["angles"]
-            # a finding needs the delay known to 20 ms: the first fits of a moving platform
-            # swing by a few of their sigmas (28 ms) and are none
-            if r.updates >= 30 and r.sigma < 0.02 and abs(r.x) > max(3.0 * r.sigma, lim):
+            if self._held(st.name, "range", t):
                 out.append(
                     f"{st.name}: distances measured {1e3 * (st.instrument_delay_s + r.x):.0f} ms "
                     f"before they were reported, configured instrument_delay_s "
                     f"{1e3 * st.instrument_delay_s:.0f} ms (calibrated online, "
                     f"± {1e3 * r.sigma:.1f} ms)"
                 )
-            xa = self.offset(a, "angles")
-            if a.updates >= 30 and a.sigma < 0.02 and abs(xa) > max(3.0 * a.sigma, lim):
+            if self._held(st.name, "angles", t):
                 out.append(
-                    f"{st.name}: angles measured {1e3 * xa:.0f} ms before the call, not at it "
-                    f"(calibrated online, ± {1e3 * a.sigma:.1f} ms)"
+                    f"{st.name}: angles measured {1e3 * self.offset(a, 'angles'):.0f} ms before "
+                    f"the call, not at it (calibrated online, ± {1e3 * a.sigma:.1f} ms)"
                 )
         return out

@@ -35,12 +35,21 @@ def test_sigmas_widen_with_speed_and_a_wrong_delay_is_a_problem() -> None:
     tm.note_motion(100.0 + tau, (0.0, 0.0, 0.0))
     later = tm.widen_attitude((0.0, 0.0, 0.0))
     assert np.isclose(later[0] ** 2, (att[0] ** 2 - 0.001**2) * np.exp(-1.0))
-    assert tm.problems() == []
+    assert tm.problems(0.0) == []
     r = tm["ts3"]["range"]
     r.x, r.P, r.updates = 0.29, 0.028**2, 40
-    assert tm.problems() == []  # a fit not yet known to 20 ms is no finding
+    tm.note_findings("ts3", 10.0)
+    assert tm.problems(100.0) == []  # a fit not yet known to 20 ms is no finding
     r.P = 0.005**2
-    (p,) = tm.problems()
+    tm.note_findings("ts3", 20.0)
+    hold = cfg.timing_problem_hold_s
+    assert tm.problems(20.0 + 0.5 * hold) == []  # not held long enough yet
+    r.x = 0.0
+    tm.note_findings("ts3", 21.0)  # the fit came back: the clock starts again
+    r.x = 0.29
+    tm.note_findings("ts3", 22.0)
+    assert tm.problems(21.0 + hold) == []
+    (p,) = tm.problems(22.0 + hold)
     st3 = next(s for s in cfg.stations if s.name == "ts3")
     assert (
         p.startswith("ts3: distances measured")
