@@ -209,6 +209,7 @@ class ChainAiding:
         t_need: float,
         ts_ok: bool,
         filter_pos_at: Callable[[float], Array | None],
+        age_s: float = math.inf,
     ) -> ChainMeasurement | None:
         """The chain pose as a filter measurement (attitude only while total stations aid)."""
         got = self.pose(t_need)
@@ -222,10 +223,14 @@ class ChainAiding:
         cov[3:6, 3:6] += np.eye(3) * math.radians(floor) ** 2
         if ts_ok:
             # ... and correlated over cabin_error_tau_s: applied as white at chain_rate_ts_hz
-            # it would be averaged 2 tau f times too far (the variance of a Gauss-Markov
-            # error's mean over T is 2 tau sigma^2 / T), and pull the platform's tilt by a
-            # share of the cabin's (0.002 deg over a tracking run, with sigma 0.001 deg)
-            cov[3:6, 3:6] *= max(1.0, 2.0 * self.cfg.cabin_error_tau_s * self.cfg.chain_rate_ts_hz)
+            # it would be averaged up to 2 tau f times too far (the variance of a
+            # Gauss-Markov error's mean over T is 2 tau sigma^2 / T, not sigma^2 / (f T)),
+            # and pull the platform's tilt by a share of the cabin's (0.002 deg over a
+            # tracking run, with sigma 0.001 deg). A filter ``age_s`` old has averaged at
+            # most f age of them: a young one (a cold standby still aligning) takes the
+            # chain's attitude nearly as it is
+            f = self.cfg.chain_rate_ts_hz
+            cov[3:6, 3:6] *= max(1.0, min(2.0 * self.cfg.cabin_error_tau_s * f, f * age_s))
         pos_meas = cp.pos_F
         var_corr = np.zeros(3)
         if ts_ok:

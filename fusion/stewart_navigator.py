@@ -445,7 +445,8 @@ class StewartNavigator:
             self._var_corr = None
         c = self.counters["chain"]
         refused = self.chain.refused
-        m = self.chain.measurement(t, ts_ok, self._filter_pos_at)
+        age = t - self._t_init if self._t_init is not None else 0.0
+        m = self.chain.measurement(t, ts_ok, self._filter_pos_at, age)
         c.refused_quality += self.chain.refused - refused
         if m is None:
             return
