@@ -209,9 +209,10 @@ class ChainAiding:
         t_need: float,
         ts_ok: bool,
         filter_pos_at: Callable[[float], Array | None],
-        age_s: float = math.inf,
+        age_s: float,
     ) -> ChainMeasurement | None:
-        """The chain pose as a filter measurement (attitude only while total stations aid)."""
+        """The chain pose as a filter measurement (attitude only while total stations aid), for
+        a filter ``age_s`` old."""
         got = self.pose(t_need)
         if got is None:
             return None
