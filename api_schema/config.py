@@ -278,6 +278,15 @@ class FilterTuning(Strict):
     )
     max_sigma_position_m: float = Field(0.05, gt=0)
     max_sigma_attitude_deg: float = Field(0.5, gt=0)
+    gnss_ins_max_sigma_position_m: float = Field(
+        0.0075,
+        gt=0,
+        description="the cabin in gnss_ins or ins_only with a position sigma past this is "
+        "invalid (its 15 mm requirement at two sigma)",
+    )
+    gnss_ins_max_sigma_attitude_deg: float = Field(
+        0.05, gt=0, description="the same for its attitude (0.1 deg at two sigma)"
+    )
     ts_ins_max_sigma_position_m: float = Field(
         0.0015,
         gt=0,

@@ -40,6 +40,10 @@ class CabinNavigatorConfig:
     ins_only_limit_s: float = 60.0
     max_sigma_position_m: float = 0.05
     max_sigma_attitude_deg: float = 0.5
+    # a good mode (gnss_ins, ins_only) is a pose within the 15 mm, 0.1 deg requirement at
+    # two sigma; past these the cabin is invalid, however it is aided
+    good_max_sigma_position_m: float = 0.0075
+    good_max_sigma_attitude_deg: float = 0.05
     nees_window: int = 200
     default_sigma_enu_m: tuple[float, float, float] = (0.006, 0.006, 0.0085)
     min_sigma_m: float = 0.001

@@ -2,9 +2,9 @@
 
 ``aided_mode``: ``gnss_ins`` while an antenna was accepted within ``gnss_timeout_s``,
 ``ins_only`` coasting up to ``ins_only_limit_s``, ``invalid`` beyond that or with a sigma past
-its limit. ``divergence_reason``: a non-finite state, every antenna rejected for
-``reject_streak_s``, or a full window of normalised innovations far above their chi-square
-mean.
+its limit (the 15 mm, 0.1 deg requirement at two sigma). ``divergence_reason``: a non-finite
+state, every antenna rejected for ``reject_streak_s``, or a full window of normalised
+innovations far above their chi-square mean.
 """
 
 from __future__ import annotations
@@ -26,7 +26,12 @@ def aided_mode(
 ) -> Mode:
     """The mode at ``t`` of a navigator aligned at ``aligned_t``."""
     sp, sa = sigma_pos_m, sigma_att_deg
-    if max(sp) > cfg.max_sigma_position_m or max(sa) > cfg.max_sigma_attitude_deg:
+    lim_p = min(cfg.max_sigma_position_m, cfg.good_max_sigma_position_m)
+    lim_a = min(cfg.max_sigma_attitude_deg, cfg.good_max_sigma_attitude_deg)
+    if max(sp) > lim_p or max(sa) > lim_a:
+        # not a pose within the requirement at two sigma, however it is aided: after an IMU
+        # gap, say, while the first fixes draw the widened covariance in, a pose 20 mm off
+        # with a 25 mm sigma is honest about its sigma but no gnss_ins pose to steer by
         return Mode.INVALID
     if last_accept_t is not None and t - last_accept_t <= cfg.gnss_timeout_s:
         return Mode.GNSS_INS

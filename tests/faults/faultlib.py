@@ -247,9 +247,15 @@ def honest(p: dict[str, Any], plant: Plant, factor: float = 1.0) -> str | None:
     if np.max(np.abs(err)) > lim or abs(dyaw) > ACCURACY_DEG or max(map(abs, att)) > ACCURACY_DEG:
         return (
             f"{p['body']} {p['mode']} seq {p['seq']}: error {np.round(err * 1e3, 2)} mm, "
-            f"yaw {dyaw:.4f} deg, pitch/roll {att} deg"
+            f"yaw {dyaw:.4f} deg, pitch/roll {att} deg; sigma "
+            f"{[round(v * 1e3, 2) for v in _xyz(p['sigma_position'])]} mm, "
+            f"sources {p.get('sources')}, aiding age {p.get('aiding_age')}, t {p['t']:.3f}"
         )
     return None
+
+
+def _xyz(v: Any) -> list[float]:
+    return [float(v[k]) for k in ("x", "y", "z")] if isinstance(v, dict) else [float(x) for x in v]
 
 
 def dishonest(poses: list[dict[str, Any]], plant: Plant, factor: float = 1.0) -> list[str]:

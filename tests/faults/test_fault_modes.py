@@ -318,7 +318,7 @@ def test_imu_silent_gives_invalid_then_recovers(rig: Rig, name: str, body: str) 
     assert changes[1][0] - t_silent <= IMU_SILENT_BOUND_S, changes
     # invalid (or re-aligning) until it is aided again: never a stale pose in a valid mode
     after = [m for _, m in changes[1:]]
-    assert after[-1] in fl.VALID_MODES
+    assert after[-1] in fl.VALID_MODES, (changes, ctx)
     assert rig.svc.health()["fusion"]["watchdog_publications"] > 0
     rig.check_honest(t0)
 

@@ -28,6 +28,23 @@ def test_gnss_ins_then_ins_only_then_invalid() -> None:
     )
 
 
+def test_a_sigma_past_the_requirement_at_two_sigma_is_invalid() -> None:
+    """Aided a moment ago, but with a sigma the requirement does not hold at two sigma (the
+    first fixes after an IMU gap): invalid, not gnss_ins; just inside it: gnss_ins."""
+    t = 100.0
+    assert CFG.good_max_sigma_position_m < CFG.max_sigma_position_m
+    for k in range(3):
+        wide = [0.001, 0.001, 0.001]
+        wide[k] = 1.1 * CFG.good_max_sigma_position_m
+        assert aided_mode(CFG, t, tuple(wide), OK, t, 0.0) == Mode.INVALID  # type: ignore[arg-type]
+        wide[k] = 0.9 * CFG.good_max_sigma_position_m
+        assert aided_mode(CFG, t, tuple(wide), OK, t, 0.0) == Mode.GNSS_INS  # type: ignore[arg-type]
+    tilt = (0.0, 1.1 * CFG.good_max_sigma_attitude_deg, 0.0)
+    assert aided_mode(CFG, t, OK, tilt, t, 0.0) == Mode.INVALID
+    # coasting too
+    assert aided_mode(CFG, t, OK, tilt, t - 2.0 * CFG.gnss_timeout_s, 0.0) == Mode.INVALID
+
+
 def test_divergence_reasons() -> None:
     t = 50.0
     nis: deque[float] = deque(maxlen=4)
