@@ -44,6 +44,8 @@ class CabinNavigatorConfig:
     # two sigma; past these the cabin is invalid, however it is aided
     good_max_sigma_position_m: float = 0.0075
     good_max_sigma_attitude_deg: float = 0.05
+    # and with the velocity known: 10 mm/s is 1 mm over the 0.1 s between sigma refreshes
+    good_max_sigma_velocity_mps: float = 0.01
     nees_window: int = 200
     default_sigma_enu_m: tuple[float, float, float] = (0.006, 0.006, 0.0085)
     min_sigma_m: float = 0.001

@@ -23,8 +23,11 @@ def aided_mode(
     sigma_att_deg: tuple[float, float, float],
     last_accept_t: float | None,
     aligned_t: float,
+    *,
+    sigma_vel_mps: float,
 ) -> Mode:
-    """The mode at ``t`` of a navigator aligned at ``aligned_t``."""
+    """The mode at ``t`` of a navigator aligned at ``aligned_t``; ``sigma_vel_mps`` is the
+    largest 1-sigma velocity error (ENU)."""
     sp, sa = sigma_pos_m, sigma_att_deg
     lim_p = min(cfg.max_sigma_position_m, cfg.good_max_sigma_position_m)
     lim_a = min(cfg.max_sigma_attitude_deg, cfg.good_max_sigma_attitude_deg)
@@ -32,6 +35,11 @@ def aided_mode(
         # not a pose within the requirement at two sigma, however it is aided: after an IMU
         # gap, say, while the first fixes draw the widened covariance in, a pose 20 mm off
         # with a 25 mm sigma is honest about its sigma but no gnss_ins pose to steer by
+        return Mode.INVALID
+    if sigma_vel_mps > cfg.good_max_sigma_velocity_mps:
+        # the velocity not yet known again (the first fixes after an IMU gap): the position
+        # runs off between the fixes and the sigma refreshes faster than sigma says (a pose
+        # 8 mm off in height with a 3.7 mm sigma 0.1 s after a 1.5 s gap)
         return Mode.INVALID
     if last_accept_t is not None and t - last_accept_t <= cfg.gnss_timeout_s:
         return Mode.GNSS_INS

@@ -541,6 +541,10 @@ class InsFilter:
         """1-sigma misalignment about E, N, U (rad)."""
         return np.sqrt(np.maximum(np.diag(self.P)[0:3], 0.0))
 
+    def sigma_vel_mps(self) -> Array:
+        """1-sigma velocity error E, N, U (m/s)."""
+        return np.sqrt(np.maximum(np.diag(self.P)[3:6], 0.0))
+
     def sigma_pos_m(self) -> Array:
         """1-sigma position error E, N, U (m)."""
         sd = self.sd

@@ -130,6 +130,7 @@ class CabinNavigator:
         self._p_version = -1
         self._sig_due = -math.inf
         self._sig_pos: tuple[float, float, float] = (math.inf,) * 3
+        self._sig_vel = math.inf  # the largest velocity sigma, m/s (the mode's, not published)
         self._sig_att_deg: tuple[float, float, float] = (math.inf,) * 3
         self._last: NavEstimate | None = None
         self._grid = OutputGrid(cfg.output_rate_hz)
@@ -365,6 +366,7 @@ class CabinNavigator:
         k = self._integrity.whole(self._nis)  # > 1 while the innovations say P is too small
         sp = k * np.sqrt(f.sigma_pos_m() ** 2 + fp**2)
         self._sig_pos = (float(sp[0]), float(sp[1]), float(sp[2]))
+        self._sig_vel = k * float(np.max(f.sigma_vel_mps()))
         mat_nc = f.mat_ni @ self._mat_ic
         sy = k * np.sqrt(np.square(sigma_ypr(f.P[0:3, 0:3], mat_nc)) + fa**2) / DEG
         tilt = self._integrity.tilt_floor_rad / DEG
@@ -385,7 +387,13 @@ class CabinNavigator:
             else:
                 return Mode.ALIGNING
         return aided_mode(
-            cfg, t, self._sig_pos, self._sig_att_deg, self._last_accept_t, self._aligned_t
+            cfg,
+            t,
+            self._sig_pos,
+            self._sig_att_deg,
+            self._last_accept_t,
+            self._aligned_t,
+            sigma_vel_mps=self._sig_vel,
         )
 
     def _set_mode(self, m: Mode, t: float) -> None:

@@ -11,21 +11,31 @@ from fusion.types import Mode
 
 CFG = CabinNavigatorConfig()
 OK = (0.001, 0.001, 0.001)
+V = 0.001  # m/s
 
 
 def test_gnss_ins_then_ins_only_then_invalid() -> None:
     t = 100.0
-    assert aided_mode(CFG, t, OK, OK, t - CFG.gnss_timeout_s, 0.0) == Mode.GNSS_INS
-    assert aided_mode(CFG, t, OK, OK, t - 2.0 * CFG.gnss_timeout_s, 0.0) == Mode.INS_ONLY
-    assert aided_mode(CFG, t, OK, OK, t - 1.5 * CFG.ins_only_limit_s, 0.0) == Mode.INVALID
-    # never aided: coasting counts from the alignment
-    assert aided_mode(CFG, t, OK, OK, None, t - 1.0) == Mode.INS_ONLY
-    assert aided_mode(CFG, t, OK, OK, None, t - 1.5 * CFG.ins_only_limit_s) == Mode.INVALID
-    big = (2.0 * CFG.max_sigma_position_m, 0.0, 0.0)
-    assert aided_mode(CFG, t, big, OK, t, 0.0) == Mode.INVALID
-    assert aided_mode(CFG, t, OK, (0.0, 2.0 * CFG.max_sigma_attitude_deg, 0.0), t, 0.0) == (
-        Mode.INVALID
+    assert aided_mode(CFG, t, OK, OK, t - CFG.gnss_timeout_s, 0.0, sigma_vel_mps=V) == Mode.GNSS_INS
+    assert (
+        aided_mode(CFG, t, OK, OK, t - 2.0 * CFG.gnss_timeout_s, 0.0, sigma_vel_mps=V)
+        == Mode.INS_ONLY
     )
+    assert (
+        aided_mode(CFG, t, OK, OK, t - 1.5 * CFG.ins_only_limit_s, 0.0, sigma_vel_mps=V)
+        == Mode.INVALID
+    )
+    # never aided: coasting counts from the alignment
+    assert aided_mode(CFG, t, OK, OK, None, t - 1.0, sigma_vel_mps=V) == Mode.INS_ONLY
+    assert (
+        aided_mode(CFG, t, OK, OK, None, t - 1.5 * CFG.ins_only_limit_s, sigma_vel_mps=V)
+        == Mode.INVALID
+    )
+    big = (2.0 * CFG.max_sigma_position_m, 0.0, 0.0)
+    assert aided_mode(CFG, t, big, OK, t, 0.0, sigma_vel_mps=V) == Mode.INVALID
+    assert aided_mode(
+        CFG, t, OK, (0.0, 2.0 * CFG.max_sigma_attitude_deg, 0.0), t, 0.0, sigma_vel_mps=V
+    ) == (Mode.INVALID)
 
 
 def test_a_sigma_past_the_requirement_at_two_sigma_is_invalid() -> None:
@@ -36,13 +46,24 @@ def test_a_sigma_past_the_requirement_at_two_sigma_is_invalid() -> None:
     for k in range(3):
         wide = [0.001, 0.001, 0.001]
         wide[k] = 1.1 * CFG.good_max_sigma_position_m
-        assert aided_mode(CFG, t, tuple(wide), OK, t, 0.0) == Mode.INVALID  # type: ignore[arg-type]
+        assert aided_mode(CFG, t, tuple(wide), OK, t, 0.0, sigma_vel_mps=V) == Mode.INVALID  # type: ignore[arg-type]
         wide[k] = 0.9 * CFG.good_max_sigma_position_m
-        assert aided_mode(CFG, t, tuple(wide), OK, t, 0.0) == Mode.GNSS_INS  # type: ignore[arg-type]
+        assert aided_mode(CFG, t, tuple(wide), OK, t, 0.0, sigma_vel_mps=V) == Mode.GNSS_INS  # type: ignore[arg-type]
     tilt = (0.0, 1.1 * CFG.good_max_sigma_attitude_deg, 0.0)
-    assert aided_mode(CFG, t, OK, tilt, t, 0.0) == Mode.INVALID
+    assert aided_mode(CFG, t, OK, tilt, t, 0.0, sigma_vel_mps=V) == Mode.INVALID
     # coasting too
-    assert aided_mode(CFG, t, OK, tilt, t - 2.0 * CFG.gnss_timeout_s, 0.0) == Mode.INVALID
+    assert aided_mode(CFG, t, OK, tilt, t - 2.0 * CFG.gnss_timeout_s, 0.0, sigma_vel_mps=V) == (
+        Mode.INVALID
+    )
+
+
+def test_a_velocity_not_known_again_is_invalid() -> None:
+    """Fixes a moment ago, position and attitude sigmas small, but the velocity still wide
+    (just after an IMU gap): invalid until it is known within 10 mm/s."""
+    t = 100.0
+    v = CFG.good_max_sigma_velocity_mps
+    assert aided_mode(CFG, t, OK, OK, t, 0.0, sigma_vel_mps=1.1 * v) == Mode.INVALID
+    assert aided_mode(CFG, t, OK, OK, t, 0.0, sigma_vel_mps=0.9 * v) == Mode.GNSS_INS
 
 
 def test_divergence_reasons() -> None:
