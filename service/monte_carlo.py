@@ -8,9 +8,14 @@ random streams, so a seed's numbers do not depend on where it ran or what ran be
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import multiprocessing
 import os
-from collections.abc import Callable, Sequence
+import signal
+import sys
+import threading
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
@@ -73,10 +78,54 @@ def run_seeds(
     return _in_processes(jobs, min(workers, len(jobs)), done)
 
 
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def _die_with_parent(parent: int) -> None:
+    """A worker's initializer: end with the process that started it, however that ended.
+
+    The parent's SIGTERM is turned into the stop below (``_terminated``), but a parent killed
+    outright (SIGKILL, the OOM killer) runs nothing: without this its workers would run
+    their seeds to the end, orphans loading the machine. Linux only (prctl); elsewhere the
+    workers still end at their next seed, when the pool's queue is gone.
+    """
+    if sys.platform.startswith("linux"):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    if os.getppid() != parent:  # the parent died before the prctl took hold
+        os._exit(1)
+
+
+@contextlib.contextmanager
+def _terminated() -> Iterator[None]:
+    """SIGTERM raised as KeyboardInterrupt meanwhile, so that it stops the seeds as Ctrl-C
+    does (only the main thread can take a signal handler; elsewhere nothing changes)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    old = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
 def _in_processes(jobs: Sequence[SeedJob], workers: int, done: Done | None) -> list[Report]:
     reports: dict[int, Report] = {}
     ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+    with (
+        _terminated(),
+        ProcessPoolExecutor(
+            max_workers=workers,
+            mp_context=ctx,
+            initializer=_die_with_parent,
+            initargs=(os.getpid(),),
+        ) as pool,
+    ):
         index: dict[Future[Report], int] = {
             pool.submit(run_seed, job): i for i, job in enumerate(jobs)
         }

@@ -4,8 +4,13 @@ from __future__ import annotations
 
 import json
 import math
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
+import psutil
 import pytest
 
 from service.cli import main as feednav
@@ -14,6 +19,7 @@ from simulator.scenario import Scenario
 
 # every file a seed writes whose bytes must not depend on where it ran (replay.json holds a
 # wall time and the absolute paths)
+REPO = Path(__file__).resolve().parents[2]
 SEED_FILES = (
     "capture.jsonl",
     "est_cabin.csv",
@@ -102,3 +108,39 @@ def test_workers_and_scheduler_are_for_monte_carlo_only(
     for bad in (["--workers", "0"], ["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"]):
         with pytest.raises(SystemExit):
             feednav(["evaluate", str(tmp_path), "--monte-carlo", "2", *bad])
+
+
+PARENT = """
+import sys
+from service.monte_carlo import SeedJob, run_seeds
+from simulator.scenario import Scenario
+
+scn = Scenario.load("paper")  # minutes a seed: the workers are busy when the parent ends
+run_seeds([SeedJob(scn, sys.argv[1] + f"/seed{s}", s) for s in (1, 2)], workers=2)
+"""
+
+
+@pytest.mark.parametrize("how", [signal.SIGTERM, signal.SIGKILL])
+def test_the_workers_end_with_the_parent(how: signal.Signals, tmp_path: Path) -> None:
+    """A Monte Carlo stopped (SIGTERM) or killed (SIGKILL) leaves no worker running its seed
+    on: each one ends within seconds of its parent."""
+    parent = subprocess.Popen([sys.executable, "-c", PARENT, str(tmp_path)], cwd=REPO)
+    try:
+        proc = psutil.Process(parent.pid)
+        deadline = time.monotonic() + 60.0
+        workers: list[psutil.Process] = []
+        while time.monotonic() < deadline:
+            workers = [c for c in proc.children() if "spawn_main" in " ".join(c.cmdline())]
+            if len(workers) == 2 and any((tmp_path / "seed1").glob("*")):
+                break  # both started, and a seed is being written
+            time.sleep(0.2)
+        assert len(workers) == 2, proc.children()
+        everyone = proc.children(recursive=True)
+        parent.send_signal(how)
+        assert parent.wait(timeout=20.0) != 0
+        _, alive = psutil.wait_procs(everyone, timeout=20.0)
+        assert not alive, [(p.pid, p.cmdline()) for p in alive]
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+            parent.wait()
