@@ -10,6 +10,7 @@ import pytest
 
 from adapters.geocom import GeoComCaptureDecoder, encode_request, parse_reply, parse_request
 from api_schema.config import TotalStationSensor
+from service.decoders import make_decoder
 from simulator import attitude as att
 from simulator.emit import scenario_config
 from simulator.feed_support import FeedSupportTruth
@@ -20,14 +21,10 @@ ARCSEC = math.pi / 180 / 3600
 
 
 def _decoder(s: TotalStationSensor) -> GeoComCaptureDecoder:
-    """The service's decoder for station ``s`` (as ``service.decoders`` makes it)."""
-    return GeoComCaptureDecoder(
-        s.name,
-        s.instrument_delay_s,
-        s.reply_timeout_s,
-        timing=s.timing,
-        time_sigma_s=s.time_sigma_s,
-    )
+    """The service's decoder for station ``s``."""
+    dec = make_decoder(s)
+    assert isinstance(dec, GeoComCaptureDecoder)
+    return dec
 
 
 def _station(truth: FeedSupportTruth, **kw: object) -> TotalStationSensor:
