@@ -11,6 +11,7 @@ import pytest
 from adapters.columns import ColumnBuilder
 from adapters.kvh import FRAME_LEN, MIN_BLOCK, KvhDecoder, encode_frame
 from fusion.types import ImuSample
+from tests.adapters.blocks import fed_in_blocks
 
 RATE = 200.0
 
@@ -94,13 +95,7 @@ def test_block_equals_record_by_record(seed: int, reorder: int, rate_factor: flo
     one = KvhDecoder(RATE, "imu", max_rate_factor=rate_factor, reorder_frames=reorder)
     blk = KvhDecoder(RATE, "imu", max_rate_factor=rate_factor, reorder_frames=reorder)
     want = [one.feed(d, t) for d, t in chunks]
-    got: list[list[ImuSample]] = []
-    i = 0
-    while i < len(chunks):
-        k = rng.choice((1, MIN_BLOCK - 1, MIN_BLOCK, 50, 300))
-        part = chunks[i : i + k]
-        got += blk.feed_block([d for d, _ in part], [t for _, t in part])
-        i += k
+    got = fed_in_blocks(blk.feed_block, chunks, rng, (1, MIN_BLOCK - 1, MIN_BLOCK, 50, 300))
     assert got == want
     assert sum(map(len, got)) > 500
     assert _state(blk) == _state(one)

@@ -16,7 +16,7 @@ from adapters.nmea import (
     encode_zda,
 )
 from adapters.nmea_fields import BadSentenceError, checksum, parse_block, parse_line
-from fusion.types import GnssFix
+from tests.adapters.blocks import fed_in_blocks
 
 T0 = 1582615810.0
 
@@ -133,13 +133,7 @@ def test_feed_block_equals_feed(seed: int) -> None:
     chunks = _stream(rng, 1500)
     one, blk = NmeaDecoder("gnss1"), NmeaDecoder("gnss1")
     want = [one.feed(d, t) for d, t in chunks]
-    got: list[list[GnssFix]] = []
-    i = 0
-    while i < len(chunks):
-        k = rng.choice((1, MIN_BLOCK - 1, MIN_BLOCK, 40, 200))
-        part = chunks[i : i + k]
-        got += blk.feed_block([d for d, _ in part], [t for _, t in part])
-        i += k
+    got = fed_in_blocks(blk.feed_block, chunks, rng, (1, MIN_BLOCK - 1, MIN_BLOCK, 40, 200))
     assert got == want
     assert sum(map(len, got)) > 1000
     assert blk.stats.as_dict() == one.stats.as_dict()
