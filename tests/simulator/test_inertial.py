@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from simulator import attitude as att
 from simulator.feed_support import FeedSupportTruth, Trajectory
@@ -71,29 +72,25 @@ def _check(
     return dpos, dang
 
 
-def test_cabin_increments_integrate_back_while_changing_source(truth: FeedSupportTruth) -> None:
-    # 20 s in the middle of the slew (up to 0.35 m/s), IMU off the reference point and rotated
-    dpos, dang = _check(
-        truth,
-        truth.cabin,
-        truth.scn.t_start + 80.0,
-        20.0,
-        np.array([0.5, 0.3, 0.2]),
-        (30.0, 2.0, -1.0),
-    )
-    assert dpos < 1e-4, dpos
-    assert dang < 1e-8, dang
-
-
-def test_stewart_increments_integrate_back_while_tracking(truth: FeedSupportTruth) -> None:
-    dpos, dang = _check(
-        truth,
-        truth.stewart,
-        truth.scn.t_start + 300.0,
-        20.0,
-        np.array([0.3, 0.0, 0.1]),
-        (0.0, 0.0, 0.0),
-    )
+@pytest.mark.parametrize(
+    ("body", "after_start_s", "lever", "rot_deg"),
+    [
+        # the cabin 20 s in the middle of the slew (up to 0.35 m/s), the IMU off the
+        # reference point and rotated
+        pytest.param("cabin", 80.0, (0.5, 0.3, 0.2), (30.0, 2.0, -1.0), id="cabin-changing-source"),
+        pytest.param("stewart", 300.0, (0.3, 0.0, 0.1), (0.0, 0.0, 0.0), id="stewart-tracking"),
+    ],
+)
+def test_increments_integrate_back(
+    truth: FeedSupportTruth,
+    body: str,
+    after_start_s: float,
+    lever: tuple[float, float, float],
+    rot_deg: tuple[float, float, float],
+) -> None:
+    traj = truth.cabin if body == "cabin" else truth.stewart
+    t0 = truth.scn.t_start + after_start_s
+    dpos, dang = _check(truth, traj, t0, 20.0, np.array(lever), rot_deg)
     assert dpos < 1e-4, dpos
     assert dang < 1e-8, dang
 
