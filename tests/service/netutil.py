@@ -1,4 +1,5 @@
-"""Loopback helpers for the service tests: free ports, a config with nothing on the network."""
+"""Loopback helpers for the service tests: free ports, a config with nothing on the network,
+the feednav command in a subprocess."""
 
 from __future__ import annotations
 
@@ -13,6 +14,8 @@ from typing import Any
 
 from api_schema.config import FeedNavConfig
 from api_schema.defaults import default_config
+
+REPO = Path(__file__).resolve().parents[2]
 
 
 def free_port(kind: int = socket.SOCK_STREAM) -> int:
@@ -68,6 +71,18 @@ def zenoh_client_config(endpoint: str) -> Any:
     conf.insert_json5("listen/endpoints", json.dumps([]))
     conf.insert_json5("scouting/multicast/enabled", "false")
     return conf
+
+
+def run_feednav(*args: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
+    """``python -m service.cli ARGS`` in the repository, to its end: its output and errors
+    captured as text."""
+    return subprocess.run(
+        [sys.executable, "-m", "service.cli", *args],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
 
 
 def demo_env() -> dict[str, str]:

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -12,8 +10,7 @@ import pytest
 from api_schema.export import SCHEMA_DIR, message_schemas, render
 from api_schema.pose import Pose
 from service import cli
-
-REPO = Path(__file__).resolve().parents[2]
+from tests.service.netutil import run_feednav
 
 
 def test_help_lists_every_subcommand(capsys: pytest.CaptureFixture[str]) -> None:
@@ -34,13 +31,7 @@ def test_missing_command_module_is_reported(
 
 
 def test_schema_files_are_current_and_describe_the_messages(tmp_path: Path) -> None:
-    r = subprocess.run(
-        [sys.executable, "-m", "service.cli", "schema", "--out", str(tmp_path)],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    r = run_feednav("schema", "--out", str(tmp_path))
     assert r.returncode == 0, r.stderr
     for fname, schema in message_schemas().items():
         assert (tmp_path / fname).read_text() == render(schema)

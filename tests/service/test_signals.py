@@ -21,9 +21,7 @@ from adapters.kvh import encode_frame
 from api_schema.config import FeedNavConfig
 from service.capture import CaptureReader
 from service.settings import save_config
-from tests.service.netutil import free_port, service_config, zenoh_client_config
-
-REPO = Path(__file__).resolve().parents[2]
+from tests.service.netutil import REPO, free_port, run_feednav, service_config, zenoh_client_config
 
 
 def start_run(cfg_path: Path) -> tuple[subprocess.Popen[str], str]:
@@ -114,13 +112,7 @@ def test_signal_stops_run_cleanly(tmp_path: Path, sig: signal.Signals) -> None:
 def test_bad_config_is_refused_with_field_names(tmp_path: Path) -> None:
     p = tmp_path / "bad.toml"
     p.write_text('[rest]\nport = "eighty"\n\n[output]\nmode = "broker"\n')
-    r = subprocess.run(
-        [sys.executable, "-m", "service.cli", "run", "--config", str(p)],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    r = run_feednav("run", "--config", str(p))
     assert r.returncode == 2
     assert "rest.port" in r.stderr and "output.mode" in r.stderr
 
