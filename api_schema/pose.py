@@ -10,36 +10,37 @@ ModeName = Literal["aligning", "gnss_ins", "ts_ins", "kinematic", "ins_only", "i
 BodyName = Literal["cabin", "stewart"]
 
 
-class Vector3(BaseModel):
+class Frozen(BaseModel):
+    """A message part that is never changed once made (and so can be hashed)."""
+
     model_config = ConfigDict(frozen=True)
+
+
+class Vector3(Frozen):
     x: float
     y: float
     z: float
 
 
-class Quaternion(BaseModel):
+class Quaternion(Frozen):
     """Unit quaternion (w, x, y, z) of C_B^F."""
 
-    model_config = ConfigDict(frozen=True)
     w: float
     x: float
     y: float
     z: float
 
 
-class Attitude(BaseModel):
+class Attitude(Frozen):
     """3-1-2 Euler angles of C_B^F = Rz(yaw) Rx(pitch) Ry(roll), degrees."""
 
-    model_config = ConfigDict(frozen=True)
     yaw: float
     pitch: float
     roll: float
 
 
-class Pose(BaseModel):
+class Pose(Frozen):
     """A body's position and attitude in the FAST frame F (DESIGN §2, §6)."""
-
-    model_config = ConfigDict(frozen=True)
 
     body: BodyName
     seq: int = Field(
