@@ -10,15 +10,12 @@ other.
 from __future__ import annotations
 
 import datetime as dt
-import json
-from pathlib import Path
-from typing import Any
 
 import pytest
 
 from adapters.nmea import NmeaSentenceDecoder
+from tests.adapters.gpsd_logs import DATA, gpsd_reports
 
-DATA = Path(__file__).resolve().parents[3] / "shared" / "data" / "gpsd-nmea"
 LOGS = sorted(p.stem for p in DATA.glob("*.log")) if DATA.is_dir() else []
 
 TOL = {
@@ -38,16 +35,6 @@ OWN = {
 }
 
 
-def _pairs(name: str) -> list[tuple[bytes, list[dict[str, Any]]]]:
-    out: list[tuple[bytes, list[dict[str, Any]]]] = []
-    for raw in (DATA / f"{name}.log.chk").read_bytes().splitlines():
-        if raw.startswith(b"$"):
-            out.append((raw, []))
-        elif raw.startswith(b"{") and out:
-            out[-1][1].append(json.loads(raw))
-    return out
-
-
 def _t(iso: str) -> float:
     return dt.datetime.fromisoformat(iso.replace("Z", "+00:00")).timestamp()
 
@@ -55,7 +42,7 @@ def _t(iso: str) -> float:
 def _compare(name: str, fast: bool) -> int:
     dec = NmeaSentenceDecoder(fast=fast)
     compared = 0
-    for sentence, reports in _pairs(name):
+    for sentence, reports in gpsd_reports(name):
         mine_list = dec.feed(sentence + b"\r\n")
         mine = mine_list[0] if mine_list else None
         typ = sentence[3:6].decode()

@@ -3,17 +3,15 @@
 from __future__ import annotations
 
 import datetime as dt
-import json
-from pathlib import Path
 
 import pytest
 
 from adapters.nmea import NmeaDecoder, NmeaSentenceDecoder, encode_gga, encode_gst, encode_rmc
 from fusion.types import GnssFix
+from tests.adapters.gpsd_logs import DATA, gpsd_reports
 
 T = 1582645930.35  # 2020-02-25 15:52:10.35 UTC
 LAT, LON = 25.6529389123, 106.8565944456
-DATA = Path(__file__).resolve().parents[3] / "shared" / "data" / "gpsd-nmea"
 
 
 def _sentences(k: int, t0: float = T) -> list[bytes]:
@@ -110,12 +108,7 @@ def test_the_first_ggas_of_the_gpsd_logs_get_the_date_gpsd_gives_their_cycle() -
     before the first RMC it is the one gpsd reports at the end of that GGA's cycle."""
     dated = 0
     for log in sorted(DATA.glob("*.log")):
-        pairs: list[tuple[bytes, list[dict[str, object]]]] = []
-        for raw in (DATA / f"{log.name}.chk").read_bytes().splitlines():
-            if raw.startswith(b"$"):
-                pairs.append((raw, []))
-            elif raw.startswith(b"{") and pairs:
-                pairs[-1][1].append(json.loads(raw))
+        pairs = gpsd_reports(log.stem)
         times = [
             str(r["time"])
             for _, reps in pairs
