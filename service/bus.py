@@ -164,6 +164,59 @@ async def close_session(s: zenoh.Session, declared: list[Any], forget: Callable[
     await asyncio.to_thread(_close)
 
 
+class BusSession:
+    """What ``ZenohBus`` and the gateway's ``RawBus`` share: the session with its liveliness
+    token, the open attempts and the last error, and the close (the token, then what
+    ``_declared`` names, undeclared)."""
+
+    def __init__(self, out: ZenohOutput) -> None:
+        self.out = out
+        self.keys = Keys(out.key_prefix)
+        self.session: zenoh.Session | None = None
+        self._token: Any = None
+        self._closing = False
+        self.attempts = 0
+        self.put_errors = 0
+        self.last_error: str | None = None
+
+    @property
+    def is_open(self) -> bool:
+        return self.session is not None and not self._closing
+
+    async def _open_session(
+        self, stop: asyncio.Event | None, make_config: Callable[[], zenoh.Config] | None = None
+    ) -> zenoh.Session | None:
+        """``open_session`` for ``out``, counting the attempts and keeping the last error."""
+
+        def error(msg: str) -> None:
+            self.last_error = msg
+
+        def attempt() -> None:
+            self.attempts += 1
+
+        return await open_session(self.out, stop, error, make_config, attempt)
+
+    def _declared(self) -> list[Any]:
+        """What ``close`` undeclares after the liveliness token."""
+        return []
+
+    def _forget(self) -> None:
+        """Drop the references to what ``_declared`` named (at close, once undeclared)."""
+
+    async def close(self) -> None:
+        """Undeclare everything, then close the session."""
+        self._closing = True
+        s, self.session = self.session, None
+        if s is None:
+            return
+
+        def forget() -> None:
+            self._token = None
+            self._forget()
+
+        await close_session(s, [self._token, *self._declared()], forget)
+
+
 class RawBatcher:
     """Raw chunks from Zenoh's threads to the loop: one wake-up per batch, order kept."""
 
@@ -188,7 +241,7 @@ class RawBatcher:
             self.sink(stream, chunk, t)
 
 
-class ZenohBus:
+class ZenohBus(BusSession):
     """One Zenoh session with FeedNav's declarations."""
 
     def __init__(
@@ -201,8 +254,7 @@ class ZenohBus:
         on_raw: RawSink | None = None,
         on_liveliness: LivelinessSink | None = None,
     ) -> None:
-        self.out = out
-        self.keys = Keys(out.key_prefix)
+        super().__init__(out)
         self.bodies = bodies
         self.on_actuators = on_actuators
         self.paired = out.role != "single"
@@ -230,7 +282,6 @@ class ZenohBus:
         self.seen_t: dict[str, float] = {}
         self.seen_instance: dict[str, str] = {}
         self.foreign_while_publishing = 0
-        self.session: zenoh.Session | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._publishers: dict[str, Any] = {}
         self._health_pub: Any = None
@@ -238,21 +289,12 @@ class ZenohBus:
         self._queryables: list[Any] = []
         self._subscriber: Any = None
         self._subscribers: list[Any] = []
-        self._token: Any = None
         self._last: dict[str, bytes] = {}
-        self._closing = False
         self._lock = threading.Lock()
-        self.attempts = 0
-        self.last_error: str | None = None
         self.published: dict[str, int] = {b: 0 for b in bodies}
         self.health_published = 0
         self.queries = 0
         self.actuator_msgs = 0
-        self.put_errors = 0
-
-    @property
-    def is_open(self) -> bool:
-        return self.session is not None and not self._closing
 
     async def open(self, stop: asyncio.Event | None = None) -> bool:
         """Open the session (retrying in client mode) and declare everything.
@@ -263,14 +305,7 @@ class ZenohBus:
         self._loop = asyncio.get_running_loop()
         if self._raw is not None:
             self._raw.loop = self._loop
-
-        def error(msg: str) -> None:
-            self.last_error = msg
-
-        def attempt() -> None:
-            self.attempts += 1
-
-        session = await open_session(self.out, stop, error, on_attempt=attempt)
+        session = await self._open_session(stop)
         if session is None:
             return False
         self.session = session
@@ -529,24 +564,8 @@ class ZenohBus:
         add_session_ids(d, None if self._closing else s)
         return d
 
-    async def close(self) -> None:
-        """Undeclare everything, then close the session."""
-        self._closing = True
-        s, self.session = self.session, None
-        if s is None:
-            return
-
-        def forget() -> None:
-            self._token = None
-            self._subscriber = None
-            self._subscribers.clear()
-            self._instance_health_pub = None
-            self._queryables.clear()
-            self._publishers.clear()
-            self._health_pub = None
-
-        declared = [
-            self._token,
+    def _declared(self) -> list[Any]:
+        return [
             self._subscriber,
             *self._subscribers,
             *self._queryables,
@@ -554,4 +573,11 @@ class ZenohBus:
             self._instance_health_pub,
             *self._publishers.values(),
         ]
-        await close_session(s, declared, forget)
+
+    def _forget(self) -> None:
+        self._subscriber = None
+        self._subscribers.clear()
+        self._instance_health_pub = None
+        self._queryables.clear()
+        self._publishers.clear()
+        self._health_pub = None

@@ -32,11 +32,10 @@ import zenoh
 
 from api_schema.config import FeedNavConfig, Sensor, ZenohOutput
 from api_schema.health import Health, SensorHealth
-from api_schema.keys import Keys
 from api_schema.pose import Pose
 from api_schema.raw import encode_raw
 from service.base import ServiceBase, sensor_problem
-from service.bus import add_session_ids, close_session, open_session, session_info, zenoh_config
+from service.bus import BusSession, add_session_ids, session_info, zenoh_config
 from service.fusion_task import FusionStats
 from service.http import HttpServer
 from service.links import SensorLinks
@@ -54,43 +53,22 @@ RAW_DROP_WAIT_US = 50_000
 RAW_QUEUE_BATCHES = 16
 
 
-class RawBus:
+class RawBus(BusSession):
     """The gateway's Zenoh session: one publisher per sensor, and its liveliness token."""
 
     def __init__(self, out: ZenohOutput, streams: list[str]) -> None:
-        self.out = out
-        self.keys = Keys(out.key_prefix)
+        super().__init__(out)
         self.streams = streams
-        self.session: zenoh.Session | None = None
         self._pubs: dict[str, Any] = {}
-        self._token: Any = None
         self._seq: dict[str, int] = {}
         self.gateway_id = random.getrandbits(32)
         self._order = 0
-        self._closing = False
         self.published: dict[str, int] = {}
         self.unpublished = 0  # chunks before the session was up (captured, not published)
-        self.put_errors = 0
-        self.attempts = 0
-        self.last_error: str | None = None
-
-    @property
-    def is_open(self) -> bool:
-        return self.session is not None and not self._closing
 
     async def open(self, stop: asyncio.Event | None = None) -> bool:
-        def error(msg: str) -> None:
-            self.last_error = msg
-
-        def attempt() -> None:
-            self.attempts += 1
-
-        session = await open_session(
-            self.out,
-            stop,
-            error,
-            lambda: zenoh_config(self.out, RAW_DROP_WAIT_US, RAW_QUEUE_BATCHES),
-            attempt,
+        session = await self._open_session(
+            stop, lambda: zenoh_config(self.out, RAW_DROP_WAIT_US, RAW_QUEUE_BATCHES)
         )
         if session is None:
             return False
@@ -143,17 +121,11 @@ class RawBus:
         add_session_ids(d, None if self._closing else self.session)
         return d
 
-    async def close(self) -> None:
-        self._closing = True
-        s, self.session = self.session, None
-        if s is None:
-            return
+    def _declared(self) -> list[Any]:
+        return list(self._pubs.values())
 
-        def forget() -> None:
-            self._token = None
-            self._pubs.clear()
-
-        await close_session(s, [self._token, *self._pubs.values()], forget)
+    def _forget(self) -> None:
+        self._pubs.clear()
 
 
 class Gateway(ServiceBase):
