@@ -26,7 +26,6 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 import zenoh
@@ -35,6 +34,7 @@ from api_schema.config import ZenohOutput
 from api_schema.keys import Keys
 from api_schema.raw import RawChunk, decode_raw
 from service.rawinput import RawSink, Resequencer
+from service.settings import read_secret
 
 log = logging.getLogger("feednav.bus")
 
@@ -46,16 +46,7 @@ RECONNECT_RETRY = "{period_init_ms: 250, period_max_ms: 2000, period_increase_fa
 
 def zenoh_password(out: ZenohOutput) -> str | None:
     """The Zenoh password from ``password_env``, else the first line of ``password_file``."""
-    v = os.environ.get(out.password_env, "").strip()
-    if v:
-        return v
-    if out.password_file:
-        try:
-            lines = Path(out.password_file).read_text(encoding="utf-8").splitlines()
-        except OSError:
-            return None
-        return lines[0].strip() if lines else None
-    return None
+    return read_secret(os.environ, out.password_env, out.password_file)
 
 
 def zenoh_config(

@@ -150,20 +150,28 @@ def load_config(path: str | Path | None, environ: Mapping[str, str] | None = Non
     return validate_config(raw, source)
 
 
-def resolve_api_key(cfg: FeedNavConfig, environ: Mapping[str, str] | None = None) -> str | None:
-    """The API key for write endpoints, or None (then writes are refused)."""
-    env = os.environ if environ is None else environ
-    rest = cfg.rest
-    v = env.get(rest.api_key_env, "").strip()
+def read_secret(env: Mapping[str, str], var: str, file: str | None) -> str | None:
+    """A secret from the environment variable ``var``, else from the first line of ``file``
+    (stripped); None when neither holds one or the file cannot be read."""
+    v = env.get(var, "").strip()
     if v:
         return v
-    if rest.api_key_file:
+    if file:
         try:
-            line = Path(rest.api_key_file).read_text(encoding="utf-8").splitlines()
+            lines = Path(file).read_text(encoding="utf-8").splitlines()
         except OSError:
-            line = []
-        if line and line[0].strip():
-            return line[0].strip()
+            return None
+        if lines and lines[0].strip():
+            return lines[0].strip()
+    return None
+
+
+def resolve_api_key(cfg: FeedNavConfig, environ: Mapping[str, str] | None = None) -> str | None:
+    """The API key for write endpoints, or None (then writes are refused)."""
+    rest = cfg.rest
+    v = read_secret(os.environ if environ is None else environ, rest.api_key_env, rest.api_key_file)
+    if v is not None:
+        return v
     if rest.api_key is not None and rest.api_key.get_secret_value():
         return rest.api_key.get_secret_value()
     return None
