@@ -126,10 +126,10 @@ def _in_processes(jobs: Sequence[SeedJob], workers: int, done: Done | None) -> l
             initargs=(os.getpid(),),
         ) as pool,
     ):
-        index: dict[Future[Report], int] = {
-            pool.submit(run_seed, job): i for i, job in enumerate(jobs)
-        }
-        try:
+        try:  # from the first submit: a signal then must not leave the seeds to run out
+            index: dict[Future[Report], int] = {
+                pool.submit(run_seed, job): i for i, job in enumerate(jobs)
+            }
             for fut in as_completed(index):
                 i = index[fut]
                 reports[i] = fut.result()

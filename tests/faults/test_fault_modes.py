@@ -312,6 +312,9 @@ def test_imu_silent_gives_invalid_then_recovers(rig: Rig, name: str, body: str) 
         0.2,
         "aided again",
     )
+    # /health has the navigator's mode as it changes; the subscriber has it with the next
+    # pose on the 20 ms grid, through Zenoh: wait for that too before reading the changes
+    wait_for(lambda: rig.modes(body, t_silent)[-1][1] in fl.VALID_MODES, 5.0, 0.05, "a valid pose")
     changes = rig.modes(body, t0 - 0.5)
     ctx = [(round(p["_rx"] - t_silent, 3), p["mode"]) for p in rig.zenoh.since(body, t0 - 0.2)][:30]
     assert changes[0][1] in fl.VALID_MODES and changes[1][1] == "invalid", (changes, ctx)

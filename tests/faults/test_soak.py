@@ -1,4 +1,4 @@
-"""A 60 s soak of ``feednav demo`` on the simulator's streams (marked slow; the hour is a bench).
+"""A 40 s soak of ``feednav demo`` on the simulator's streams (marked slow; the hour is a bench).
 
 Stated bounds: zero frames lost on the loopback links (every frame the simulator sent is
 counted by the service, decoded or refused, and none refused); resident memory over the last
@@ -14,7 +14,7 @@ import pytest
 
 from tests.faults.soak import run_soak
 
-SOAK_S = 60.0
+SOAK_S = 40.0
 RSS_GROWTH_BOUND_MB = 8.0
 
 

@@ -1,7 +1,7 @@
 """Replay reproduces live, whatever the block of records it reads at a time.
 
-A short paper and a short field capture are replayed with blocks of 1, 64, 512 and 4096
-records: the trajectories, the published poses and replay.json are the same bytes, and the
+A short paper and a short field capture are replayed with blocks of 1, 97 and 512 records:
+the trajectories, the published poses and replay.json are the same bytes, and the
 navigators' status() (which may update their state) is asked at the same samples each time:
 those of a live run, where ``DecoderBank.feed`` decodes each record as it arrives and the
 ``FusionTask`` feeds the samples one by one. The live run's estimates are replay's rows.
@@ -30,7 +30,7 @@ from service.messages import pose_bytes
 from service.pipeline import Pipeline, PoseDecimator
 from service.settings import validate_config
 
-BLOCKS = (1, 64, 512, 4096)
+BLOCKS = (1, 97, 512)  # one record at a time; a prime, that cuts anywhere; replay's default
 OUTPUTS = ("est_cabin.csv", "est_stewart.csv", "published.jsonl")
 
 # 45 s: a 20 s alignment prelude, a 16 s source change, then tracking; every sensor

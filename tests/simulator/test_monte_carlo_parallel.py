@@ -131,8 +131,8 @@ def test_the_workers_end_with_the_parent(how: signal.Signals, tmp_path: Path) ->
         workers: list[psutil.Process] = []
         while time.monotonic() < deadline:
             workers = [c for c in proc.children() if "spawn_main" in " ".join(c.cmdline())]
-            if len(workers) == 2 and any((tmp_path / "seed1").glob("*")):
-                break  # both started, and a seed is being written
+            if len(workers) == 2 and all(w.cpu_times().user > 3.0 for w in workers):
+                break  # both past their imports (about 1.5 s), into their seeds
             time.sleep(0.2)
         assert len(workers) == 2, proc.children()
         everyone = proc.children(recursive=True)
