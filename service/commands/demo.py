@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
-import logging
 import os
 import signal
 import subprocess
@@ -24,6 +23,7 @@ from typing import TextIO
 from api_schema.defaults import default_config
 from service.app import Service, install_stop_signals
 from service.commands.run import describe
+from service.commands.serving import start_logging
 from service.settings import (
     ConfigError,
     add_override_arguments,
@@ -163,7 +163,7 @@ async def _demo(svc: Service, args: argparse.Namespace, sim: subprocess.Popen[by
 
 
 def main(args: argparse.Namespace) -> int:
-    logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(message)s")
+    start_logging(args)
     path = demo_config_path(args)
     try:
         cfg = apply_overrides(load_config(path), args)
