@@ -11,13 +11,14 @@ output is a pipe or a file nothing is printed until the end, then one summary li
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import shutil
 import sys
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from types import TracebackType
 from typing import TextIO
 
@@ -201,3 +202,15 @@ class Progress:
 def progress_for(label: str, unit: str = "", quiet: bool = False) -> Progress | None:
     """A Progress on stderr, or None when ``quiet`` (pass it on as the callback)."""
     return None if quiet else Progress(label, unit)
+
+
+@contextlib.contextmanager
+def progress_bar(label: str, unit: str = "", quiet: bool = False) -> Iterator[Progress | None]:
+    """``progress_for`` for a command's run: the bar is closed when the block ends, however
+    it ends (after what the block printed of its own)."""
+    bar = progress_for(label, unit, quiet)
+    try:
+        yield bar
+    finally:
+        if bar is not None:
+            bar.close()

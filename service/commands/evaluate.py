@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from service.monte_carlo import SeedJob, default_workers, run_seeds
+from service.progress import progress_bar
 from simulator.evaluate import evaluate, monte_carlo_markdown, monte_carlo_summary
 
 
@@ -60,16 +61,8 @@ def _positive(text: str) -> int:
 
 
 def _one(run: Path, figures: bool, quiet: bool, reference: str = "truth") -> dict[str, object]:
-    progress = None
-    if not quiet:
-        from service.progress import Progress
-
-        progress = Progress(f"evaluate {run.name}", unit="steps")
-    try:
+    with progress_bar(f"evaluate {run.name}", "steps", quiet) as progress:
         return evaluate(run, figures=figures, progress=progress, reference=reference)
-    finally:
-        if progress is not None:
-            progress.close()
 
 
 def _monte_carlo(args: argparse.Namespace) -> int:

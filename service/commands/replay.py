@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 
+from service.progress import progress_bar
 from service.replay import replay_capture
 from service.settings import ConfigError, load_config
 
@@ -30,21 +31,14 @@ def main(args: argparse.Namespace) -> int:
     except ConfigError as err:
         print(f"feednav replay: {err}", file=sys.stderr)
         return 2
-    progress = None
-    if not args.quiet:
-        from service.progress import Progress
-
-        progress = Progress("replay", unit="s")
-    try:
-        res = replay_capture(
-            args.capture, args.out, cfg=cfg, progress=progress, every_sample=args.every_sample
-        )
-    except (OSError, ValueError) as err:
-        print(f"feednav replay: {err}", file=sys.stderr)
-        return 1
-    finally:
-        if progress is not None:
-            progress.close()
+    with progress_bar("replay", "s", args.quiet) as progress:
+        try:
+            res = replay_capture(
+                args.capture, args.out, cfg=cfg, progress=progress, every_sample=args.every_sample
+            )
+        except (OSError, ValueError) as err:
+            print(f"feednav replay: {err}", file=sys.stderr)
+            return 1
     summary = {k: v for k, v in res.as_dict().items() if k not in ("files",)}
     print(json.dumps({"files": res.files, **summary}, indent=1))
     return 0

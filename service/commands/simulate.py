@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 
+from service.progress import progress_bar
 from simulator.emit import simulate
 from simulator.scenario import available
 
@@ -35,21 +36,18 @@ def main(args: argparse.Namespace) -> int:
     if not args.out:
         print("feednav simulate: --out DIR is required", file=sys.stderr)
         return 2
-    progress = None
-    if not args.quiet:
-        from service.progress import Progress
-
-        progress = Progress("simulate", unit="steps")
-    try:
-        res = simulate(
-            args.scenario, args.out, seed=args.seed, errors=not args.no_errors, progress=progress
-        )
-    except (OSError, ValueError, KeyError) as err:
-        print(f"feednav simulate: {err}", file=sys.stderr)
-        return 1
-    finally:
-        if progress is not None:
-            progress.close()
+    with progress_bar("simulate", "steps", args.quiet) as progress:
+        try:
+            res = simulate(
+                args.scenario,
+                args.out,
+                seed=args.seed,
+                errors=not args.no_errors,
+                progress=progress,
+            )
+        except (OSError, ValueError, KeyError) as err:
+            print(f"feednav simulate: {err}", file=sys.stderr)
+            return 1
     print(
         json.dumps(
             {
