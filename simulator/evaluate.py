@@ -339,6 +339,25 @@ def _secs(v: float) -> str:
     return f"{v:.1f}" if math.isfinite(v) else "–"
 
 
+def _consistency_table(
+    c: dict[str, Any], ratios: list[str], secs: Callable[[Any], str]
+) -> list[str]:
+    """A consistency table: the RMS/σ row (``ratios``, one cell per axis), then the seconds
+    outside the requirement and outside 3σ (``c``'s entries, each put as ``secs`` puts it)."""
+    return [
+        "| | " + " | ".join(LABELS) + " | any |",
+        "|---|" + "---:|" * 7,
+        "| RMS/σ | " + " | ".join(ratios) + " | |",
+        "| s outside requirement | "
+        + " | ".join(secs(c["s_outside_requirement"][k]) for k in (*KEYS, "any"))
+        + " |",
+        "| s outside 3σ | "
+        + " | ".join(secs(c["s_outside_3sigma"][k]) for k in (*KEYS, "any"))
+        + " |",
+        "",
+    ]
+
+
 def _consistency_markdown(body: str, c: dict[str, Any]) -> list[str]:
     """The RMS/σ and good-mode-outside table of one body and phase."""
     req_mm, req_deg = REQUIREMENT[body]
@@ -353,16 +372,7 @@ def _consistency_markdown(body: str, c: dict[str, Any]) -> list[str]:
         f"honest, above 1 overconfident) and the seconds published while outside the "
         f"requirement ({req_mm:g} mm per axis, {req_deg:g}° per angle) or outside 3σ.",
         "",
-        "| | " + " | ".join(LABELS) + " | any |",
-        "|---|" + "---:|" * 7,
-        "| RMS/σ | " + " | ".join(_ratio(c["rms_over_sigma"][k]) for k in KEYS) + " | |",
-        "| s outside requirement | "
-        + " | ".join(_secs(c["s_outside_requirement"][k]) for k in (*KEYS, "any"))
-        + " |",
-        "| s outside 3σ | "
-        + " | ".join(_secs(c["s_outside_3sigma"][k]) for k in (*KEYS, "any"))
-        + " |",
-        "",
+        *_consistency_table(c, [_ratio(c["rms_over_sigma"][k]) for k in KEYS], _secs),
     ]
 
 
@@ -562,6 +572,11 @@ def _mc_consistency_markdown(body: str, c: dict[str, Any]) -> list[str]:
     req_mm, req_deg = REQUIREMENT[body]
     n = c["runs"]
 
+    def ratio(v: dict[str, float]) -> str:
+        if not math.isfinite(v["mean"]):
+            return "–"
+        return f"{v['mean']:.2f} ± {v['std']:.2f} [{v['min']:.2f}, {v['max']:.2f}]"
+
     def secs(d: dict[str, Any]) -> str:
         if not math.isfinite(d["total"]):
             return "–"
@@ -573,23 +588,7 @@ def _mc_consistency_markdown(body: str, c: dict[str, Any]) -> list[str]:
         f"outside the requirement ({req_mm:g} mm, {req_deg:g}°) or 3σ, total over the runs "
         "(most in one run, runs with any).",
         "",
-        "| | " + " | ".join(LABELS) + " | any |",
-        "|---|" + "---:|" * 7,
-        "| RMS/σ | "
-        + " | ".join(
-            "–"
-            if not math.isfinite(v["mean"])
-            else f"{v['mean']:.2f} ± {v['std']:.2f} [{v['min']:.2f}, {v['max']:.2f}]"
-            for v in (c["rms_over_sigma"][k] for k in KEYS)
-        )
-        + " | |",
-        "| s outside requirement | "
-        + " | ".join(secs(c["s_outside_requirement"][k]) for k in (*KEYS, "any"))
-        + " |",
-        "| s outside 3σ | "
-        + " | ".join(secs(c["s_outside_3sigma"][k]) for k in (*KEYS, "any"))
-        + " |",
-        "",
+        *_consistency_table(c, [ratio(c["rms_over_sigma"][k]) for k in KEYS], secs),
     ]
 
 
