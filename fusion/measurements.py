@@ -28,12 +28,9 @@ Array = NDArray[np.float64]
 
 
 @dataclass(frozen=True, slots=True)
-class NominalState:
-    """The SINS nominal state handed to measurement models.
-
-    ``quat_ni``/``mat_ni`` take the IMU sensor frame i to local ENU n; ``omega_Ii_i`` is the
-    latest bias-corrected angular rate (rad/s) for lever-arm velocities.
-    """
+class InsState:
+    """The SINS position (geodetic, rad and m), velocity (ENU, m/s) and attitude at ``t``:
+    ``quat_ni`` takes the IMU sensor frame i to local ENU n."""
 
     t: float
     lat: float
@@ -41,6 +38,16 @@ class NominalState:
     h: float
     vel_n: Array
     quat_ni: Array
+
+
+@dataclass(frozen=True, slots=True)
+class NominalState(InsState):
+    """The SINS nominal state handed to measurement models.
+
+    ``mat_ni`` is ``quat_ni`` as a matrix; ``omega_Ii_i`` is the latest bias-corrected
+    angular rate (rad/s) for lever-arm velocities.
+    """
+
     mat_ni: Array
     gyro_bias: Array
     accel_bias: Array

@@ -23,6 +23,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from fusion.measurements import InsState
+
 Array = NDArray[np.float64]
 # (lat, lon, h, ve, vn, vu, qw, qx, qy, qz, bgx, bgy, bgz, bax, bay, baz)
 StateT = tuple[float, ...]
@@ -61,13 +63,9 @@ class RtsRecorder:
 
 
 @dataclass(frozen=True, slots=True)
-class SmoothedState:
-    t: float
-    lat: float
-    lon: float
-    h: float
-    vel_n: Array
-    quat_ni: Array
+class SmoothedState(InsState):
+    """A smoothed epoch: the state, the biases and the smoothed error covariance ``P``."""
+
     gyro_bias: Array
     accel_bias: Array
     P: Array
