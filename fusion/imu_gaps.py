@@ -22,6 +22,17 @@ from fusion.stewart_imu import floor_position
 from fusion.types import ImuSample
 
 
+def refusal(s: ImuSample, t_last: float | None) -> str | None:
+    """Why a navigator whose newest IMU sample is at ``t_last`` cannot use ``s``: "invalid"
+    (flagged so, or a non-finite field), "too_old" (not after ``t_last``), or None."""
+    a, v = s.dtheta, s.dvel
+    if not s.valid or not math.isfinite(a[0] + a[1] + a[2] + v[0] + v[1] + v[2] + s.t + s.dt):
+        return "invalid"
+    if t_last is not None and s.t <= t_last:
+        return "too_old"
+    return None
+
+
 def held_rates(s: ImuSample) -> ImuSample:
     """``s`` over itself and the ``s.gap`` frames lost before it, at its own rates."""
     k = 1 + s.gap

@@ -44,7 +44,7 @@ from fusion.cabin_estimate import CabinPoseBuilder, CabinState, correlated_floor
 from fusion.cabin_integrity import CabinIntegrity
 from fusion.cabin_modes import aided_mode, divergence_reason
 from fusion.gnss_epochs import EpochQueue, Fix, GnssPolicy
-from fusion.imu_gaps import carry_over, held_rates
+from fusion.imu_gaps import carry_over, held_rates, refusal
 from fusion.ins_filter import FilterStart, InsFilter, InsFilterConfig
 from fusion.measurements import MeasurementModel
 from fusion.output_grid import OutputGrid
@@ -150,12 +150,12 @@ class CabinNavigator:
         has no attitude yet, or between decimated outputs)."""
         self.last_state = None
         c = self.counters["imu"]
-        a, v = s.dtheta, s.dvel
-        if not s.valid or not math.isfinite(a[0] + a[1] + a[2] + v[0] + v[1] + v[2] + s.t + s.dt):
-            c.rejected_gate += 1
-            return None
-        if self._t_imu is not None and s.t <= self._t_imu:
-            c.too_old += 1
+        why = refusal(s, self._t_imu)
+        if why is not None:
+            if why == "too_old":
+                c.too_old += 1
+            else:
+                c.rejected_gate += 1
             return None
         c.used += 1
         c.last_t = s.t

@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fusion.earth import FastFrame
-from fusion.imu_gaps import held_rates
+from fusion.imu_gaps import held_rates, refusal
 from fusion.ins_filter import InsFilter, InsFilterConfig, UpdateResult
 from fusion.measurements import MeasurementModel
 from fusion.output_grid import OutputGrid
@@ -132,11 +132,7 @@ class StewartNavigator:
 
     # ---------------------------------------------------------------------------- inputs
     def feed_imu(self, s: ImuSample) -> NavEstimate | None:
-        a, v = s.dtheta, s.dvel
-        if not s.valid or not math.isfinite(a[0] + a[1] + a[2] + v[0] + v[1] + v[2] + s.t + s.dt):
-            self.imu_refused += 1
-            return None
-        if self._t_imu is not None and s.t <= self._t_imu:
+        if refusal(s, self._t_imu) is not None:
             self.imu_refused += 1
             return None
         if self._t_imu is not None and s.t - self._t_imu > max(1.0, 20 * self.cfg.imu_timeout_s):
