@@ -244,7 +244,10 @@ class StewartNavigator:
         s_obs = st.sigma_time_s if s_obs is None else s_obs
         if part == "angles":
             self.timing.note_angle_sigma(s_obs)
-            if self.filter is not None and self._mode == Mode.TS_INS:
+            # in any mode once aligned: the widening it holds fades only here, so noting it
+            # in ts_ins alone latched a Stewart made invalid by it (its sigma held past the
+            # ts_ins limit) invalid for good (fault-ts-position: from 140 s to the end)
+            if self.filter is not None and self._mode != Mode.ALIGNING:
                 sd = self.filter.sd
                 self.timing.note_motion(self._t_imu, (sd.ve, sd.vn, sd.vu))
         # the calibration's error is the same on consecutive measurements, not white: weigh

@@ -230,3 +230,19 @@ def test_a_distance_delay_configured_wrong_is_calibrated_and_named() -> None:
     good = np.array([m == Mode.TS_INS for m in r.modes])
     assert good.sum() > 100
     assert np.max(np.abs(r.err_pos[good])) < 3e-3  # never outside the requirement in ts_ins
+
+
+def test_a_sigma_widened_past_the_ts_ins_limit_comes_back_when_the_motion_ends() -> None:
+    """The stations' timing widening (held with a memory, faded as fresh angles come) may
+    make the Stewart invalid while the platform moves fast; as the motion slows it fades
+    and ts_ins comes back. It faded only in ts_ins once, so that the first such invalid
+    lasted for good (fault-ts-position: from 140 s to the end of the run)."""
+    cfg = reference_config(ts_timing_attitude_memory_s=1.0, ts_ins_max_sigma_attitude_deg=0.009)
+    r = run(60.0, cfg=cfg)
+    m = np.array(r.modes)
+    after = r.t > 20.0
+    first_invalid = np.flatnonzero(after & (m == Mode.INVALID))
+    assert first_invalid.size, "the limit must be passed at the faster moments"
+    back = m[first_invalid[0] :] == Mode.TS_INS
+    assert back.any(), "never back to ts_ins"
+    assert back.mean() > 0.3, back.mean()
