@@ -37,12 +37,14 @@ CabinEntry = tuple[float, NavEstimate | None, Any, Callable[[Any], NavEstimate] 
 
 @dataclass(frozen=True)
 class ChainMeasurement:
-    """A chain pose ready for ``InsFilter.update``; ``var_corr`` its slow (E, N, U) part."""
+    """A chain pose ready for ``InsFilter.update``; ``var_corr`` its slow (E, N, U) part, and
+    ``att_var_corr`` its attitude's (rad^2, the largest axis; 0 while total stations aid)."""
 
     t: float
     model: PoseMeasurement
     pose: ChainPose
     var_corr: Array
+    att_var_corr: float
 
 
 class ChainAiding:
@@ -234,6 +236,9 @@ class ChainAiding:
             cov[3:6, 3:6] *= max(1.0, min(2.0 * self.cfg.cabin_error_tau_s * f, f * age_s))
         pos_meas = cp.pos_F
         var_corr = np.zeros(3)
+        # without total stations the attitude is the chain's, whose error is the cabin's:
+        # as slow as the position's, so kept apart from the filter's covariance the same way
+        att_var_corr = 0.0 if ts_ok else float(np.max(np.diag(cov[3:6, 3:6])))
         if ts_ok:
             if self.cfg.calibrate_chain:
                 pf = filter_pos_at(ta)
@@ -262,4 +267,4 @@ class ChainAiding:
             cov=rot6 @ cov @ rot6.T,
             name="chain",
         )
-        return ChainMeasurement(ta, model, cp, var_corr)
+        return ChainMeasurement(ta, model, cp, var_corr, att_var_corr)

@@ -126,6 +126,7 @@ class StewartNavigator:
         self._ts_accepted = 0
         self._nis_src: dict[str, deque[float]] = {}
         self._var_corr: Array | None = None
+        self._att_var_corr = 0.0  # the chain attitude's slow variance (rad^2), kinematic
         self._ts_rejected_row = 0
         self._chain_rejected_row = 0
         self.last_reset_reason: str | None = None
@@ -241,6 +242,7 @@ class StewartNavigator:
                 assert self.filter is not None
                 floor_position(self.filter, self._var_corr)
                 self._var_corr = None
+            self._att_var_corr = 0.0
         s_obs = st.sigma_time_s if s_obs is None else s_obs
         if part == "angles":
             self.timing.note_angle_sigma(s_obs)
@@ -442,6 +444,7 @@ class StewartNavigator:
         self._chain_att_only = ts_ok
         if ts_ok:
             self._var_corr = None
+            self._att_var_corr = 0.0
         c = self.counters["chain"]
         refused = self.chain.refused
         # while aligning the chain's attitude is taken as it is (the filter has averaged
@@ -470,6 +473,7 @@ class StewartNavigator:
                 # the chain's error is correlated in time: the filter, which takes each chain
                 # pose as independent, believes it has averaged it away; keep it apart
                 self._var_corr = m.var_corr
+                self._att_var_corr = m.att_var_corr
         if res[1]:
             c.rejected_gate += 1
             self._chain_rejected_row += 1
@@ -562,6 +566,14 @@ class StewartNavigator:
         out = self.imu.sigmas(f, var)
         if ts_in:
             out = (out[0], self.timing.widen_attitude(out[1]))
+        elif self._att_var_corr > 0.0:
+            # the chain alone: the filter took each chain attitude as independent and
+            # believes it averaged the cabin's slow error away (fog: pitch RMS/sigma 4.6)
+            a = math.degrees(math.sqrt(self._att_var_corr))
+            out = (
+                out[0],
+                (math.hypot(out[1][0], a), math.hypot(out[1][1], a), math.hypot(out[1][2], a)),
+            )
         self._sig_key = (f.P, out[0], out[1])
         return out
 

@@ -246,3 +246,17 @@ def test_a_sigma_widened_past_the_ts_ins_limit_comes_back_when_the_motion_ends()
     back = m[first_invalid[0] :] == Mode.TS_INS
     assert back.any(), "never back to ts_ins"
     assert back.mean() > 0.3, back.mean()
+
+
+def test_kinematic_attitude_sigma_covers_the_chains_slow_error(fog_run: RunResult) -> None:
+    """With the chain alone the attitude is the chain's, whose error is the cabin's and as
+    slow: the published attitude sigma carries it (the filter, which took each chain pose
+    as independent, believed it had averaged it away: pitch RMS/sigma 4.6 in fog)."""
+    r = fog_run
+    m = np.array(r.modes)
+    kin = (m == Mode.KINEMATIC) & (r.t > 90.0)
+    sig = np.array([e.sigma_att_deg for e in r.estimates])[kin]
+    z = r.err_att_deg[kin] / sig
+    ratio = np.sqrt(np.mean(z**2, axis=0))
+    assert np.all(ratio < 1.5), ratio
+    assert np.mean(np.abs(z) > 3.0) < 0.01, np.mean(np.abs(z) > 3.0, axis=0)
