@@ -10,8 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from fusion.earth import FAST_ORIGIN_ECEF
-from fusion.error_model import ImuErrorSpec
+from fusion.navigator_config import NavigatorConfig
 from fusion.stewart import ABRotatorParams, StewartParams
 from fusion.types import Vec3
 
@@ -33,21 +32,31 @@ class StationConfig:
 
 
 @dataclass(frozen=True)
-class StewartNavigatorConfig:
-    """Everything the Stewart navigator needs, in plain numbers (the service maps the TOML)."""
+class StewartNavigatorConfig(NavigatorConfig):
+    """Everything the Stewart navigator needs, in plain numbers (the service maps the TOML).
 
+    What it shares with the cabin's navigator (the site, the IMU's errors, the gate, the mode
+    limits, the output) is in ``NavigatorConfig``.
+    """
+
+    # -- the plant: stations, prisms, the IMU's mounting, the A-B rotator and the legs -----
     stations: tuple[StationConfig, ...] = ()
     prisms_s: dict[str, Vec3] = field(default_factory=dict)
-    origin_ecef: Vec3 = FAST_ORIGIN_ECEF
     imu_rotation_ypr_deg: Vec3 = (0.0, 0.0, 0.0)
     imu_lever_s: Vec3 = (0.3, 0.0, 0.1)
-    imu_spec: ImuErrorSpec = field(default_factory=ImuErrorSpec)
     ab: ABRotatorParams = field(default_factory=ABRotatorParams)
     stewart: StewartParams = field(default_factory=StewartParams)
     ab_sigma_arcsec: float = 0.4
     leg_sigma_mm: float = 1.0
-    gate_probability: float = 0.9999
+    # -- the total stations' measurements --------------------------------------------------
     latency_horizon_s: float = 0.6
+    ts_timeout_s: float = 6.0
+    use_ts_angles: bool = True
+    reduced_accuracy_scale: float = 3.0
+    weather_max_age_s: float = 600.0
+    no_weather_ppm_sigma: float = 30.0
+    ts_init_window_s: float = 3.0
+    # -- their timing ----------------------------------------------------------------------
     angle_delay_sigma_s: float = 0.05  # 1-sigma of the angles' dating before calibration, s
     calibrate_ts_timing: bool = True
     common_ts_timing: bool = True  # the stations' common timing from the kinematic chain
@@ -58,6 +67,11 @@ class StewartNavigatorConfig:
     # DistTime envelope alone leaves up to about 60 ms, which the calibration takes up)
     timing_problem_s: float = 0.1
     timing_problem_hold_s: float = 10.0  # a station's timing finding holds this long first
+    # how long the attitude error a motion leaves through the stations' timing is held in
+    # the published sigma: its variance fades with this time constant, the sigma with
+    # twice it (the error a 0.4 m/s slew left faded over about 150 s in the field runs)
+    ts_timing_attitude_memory_s: float = 60.0
+    # -- their integrity -------------------------------------------------------------------
     # a station whose median NIS per degree of freedom over the last ``exclude_window``
     # measurements exceeds ``exclude_nis`` and ``exclude_ratio`` times the other stations'
     # is excluded for ``exclude_s`` (doubling on each repeat, up to 16 times)
@@ -65,33 +79,15 @@ class StewartNavigatorConfig:
     exclude_nis: float = 3.0
     exclude_ratio: float = 3.0
     exclude_s: float = 60.0
-    ts_timeout_s: float = 6.0
+    # -- the kinematic chain (the cabin's pose, the A-B encoders, the legs) ----------------
     chain_timeout_s: float = 2.0
-    imu_timeout_s: float = 0.1
-    ins_only_limit_s: float = 60.0
-    max_sigma_position_m: float = 0.05
-    max_sigma_attitude_deg: float = 0.5
-    ts_ins_max_sigma_position_m: float = 0.0015
-    ts_ins_max_sigma_attitude_deg: float = 0.05
-    fine_align_s: float = 60.0
-    min_align_s: float = 10.0
-    aligned_sigma_pos_m: float = 0.003
-    aligned_sigma_att_deg: float = 0.05
-    use_ts_angles: bool = True
-    reduced_accuracy_scale: float = 3.0
-    weather_max_age_s: float = 600.0
-    no_weather_ppm_sigma: float = 30.0
     chain_rate_ts_hz: float = 1.0
-    # how long the attitude error a motion leaves through the stations' timing is held in
-    # the published sigma: its variance fades with this time constant, the sigma with
-    # twice it (the error a 0.4 m/s slew left faded over about 150 s in the field runs)
-    ts_timing_attitude_memory_s: float = 60.0
     chain_rate_kinematic_hz: float = 10.0
-    ts_settle_count: int = 12
     chain_att_floor_deg: float = 0.01
     chain_att_floor_ts_deg: float = 0.05
     chain_pos_floor_m: float = 0.5e-3
     cabin_max_age_s: float = 0.3
+    init_vel_baseline_s: float = 0.3
     calibrate_chain: bool = True
     calibration_tau_s: float = 30.0
     cabin_error_tau_s: float = 60.0
@@ -99,21 +95,24 @@ class StewartNavigatorConfig:
     # plant allows: the cabin's error (15 mm) and the encoders' (1 mm), with margin; an offset
     # beyond is not learnt, and is a problem
     chain_calibration_max_m: float = 0.05
+    # -- modes -----------------------------------------------------------------------------
+    ts_ins_max_sigma_position_m: float = 0.0015
+    ts_ins_max_sigma_attitude_deg: float = 0.05
+    min_align_s: float = 10.0
+    aligned_sigma_pos_m: float = 0.003
+    aligned_sigma_att_deg: float = 0.05
+    ts_settle_count: int = 12
     # re-opening the filter this often within reopen_window_s is itself a fault to report
     reopen_problem_count: int = 3
     reopen_window_s: float = 60.0
+    # -- the filter's start, its re-opening, and the blend of the published pose -----------
+    init_sigma_vel_mps: float = 0.01
+    ts_init_sigma_att_deg: float = 1.0
+    ts_init_sigma_pos_m: float = 0.03
+    ts_init_sigma_vel_mps: float = 0.3
     lockout_count: int = 12
     reopen_sigma_m: float = 0.02
     reopen_sigma_vel_mps: float = 0.02
     reopen_sigma_att_deg: float = 0.2
     blend_tau_s: float = 1.0
     blend_window_s: float = 10.0
-    output_every: int = 1  # an estimate every n-th IMU sample (the pose stream is 50 Hz)
-    # estimates only on the publication grid (fusion.output_grid; the service's pose rate)
-    output_rate_hz: float | None = None
-    init_sigma_vel_mps: float = 0.01
-    init_vel_baseline_s: float = 0.3
-    ts_init_window_s: float = 3.0
-    ts_init_sigma_att_deg: float = 1.0
-    ts_init_sigma_pos_m: float = 0.03
-    ts_init_sigma_vel_mps: float = 0.3

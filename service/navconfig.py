@@ -44,6 +44,25 @@ def body_imu(cfg: FeedNavConfig, body: str) -> ImuSensor | None:
     return None
 
 
+def _shared(cfg: FeedNavConfig, body: str, output_rate_hz: float | None) -> dict[str, Any]:
+    """The ``NavigatorConfig`` fields of ``body``'s navigator: the same keys for both."""
+    f = cfg.filter
+    kw: dict[str, Any] = {
+        "origin_ecef": cfg.site.origin_ecef_m,
+        "gate_probability": f.gate_probability,
+        "fine_align_s": f.fine_align_s,
+        "imu_timeout_s": f.imu_timeout_s,
+        "ins_only_limit_s": f.ins_only_limit_s,
+        "max_sigma_position_m": f.max_sigma_position_m,
+        "max_sigma_attitude_deg": f.max_sigma_attitude_deg,
+        "output_rate_hz": output_rate_hz,
+    }
+    imu = body_imu(cfg, body)
+    if imu is not None:
+        kw["imu_spec"] = imu_error_spec(imu.spec)
+    return kw
+
+
 def stewart_config(
     cfg: FeedNavConfig, output_rate_hz: float | None = None
 ) -> StewartNavigatorConfig:
@@ -76,11 +95,10 @@ def stewart_config(
     if imu is not None:
         kw["imu_rotation_ypr_deg"] = imu.mounting.rotation_deg
         kw["imu_lever_s"] = imu.mounting.lever_arm_m
-        kw["imu_spec"] = imu_error_spec(imu.spec)
     return StewartNavigatorConfig(
+        **_shared(cfg, "stewart", output_rate_hz),
         stations=stations,
         prisms_s=dict(geo.prisms_s_m),
-        origin_ecef=cfg.site.origin_ecef_m,
         ab=ABRotatorParams(
             pivot_c=ab.pivot_c_m,
             base_offset=ab.base_offset_m,
@@ -95,17 +113,10 @@ def stewart_config(
             leg_max_m=st.leg_max_m,
             max_inclination_rad=math.radians(st.max_inclination_deg),
         ),
-        gate_probability=f.gate_probability,
         latency_horizon_s=f.ts_latency_horizon_s,
         ts_timeout_s=f.ts_timeout_s,
-        imu_timeout_s=f.imu_timeout_s,
-        ins_only_limit_s=f.ins_only_limit_s,
-        max_sigma_position_m=f.max_sigma_position_m,
-        max_sigma_attitude_deg=f.max_sigma_attitude_deg,
         ts_ins_max_sigma_position_m=f.ts_ins_max_sigma_position_m,
         ts_ins_max_sigma_attitude_deg=f.ts_ins_max_sigma_attitude_deg,
-        fine_align_s=f.fine_align_s,
-        output_rate_hz=output_rate_hz,
         **kw,
     )
 
@@ -120,24 +131,17 @@ def cabin_config(cfg: FeedNavConfig, output_rate_hz: float | None = None) -> Cab
         y, p, r = (math.radians(v) for v in imu.mounting.rotation_deg)
         kw["mat_ci"] = mat_from_ypr(y, p, r)
         kw["imu_lever_c"] = imu.mounting.lever_arm_m
-        kw["imu_spec"] = imu_error_spec(imu.spec)
         kw["imu_rate_hz"] = imu.rate_hz
     return CabinNavigatorConfig(
+        **_shared(cfg, "cabin", output_rate_hz),
         antennas_c={s.name: s.antenna_c_m for s in gnss},
         antenna_groups={s.name: s.group for s in gnss},
-        origin_ecef=cfg.site.origin_ecef_m,
-        gate_probability=f.gate_probability,
         float_policy=f.float_policy,
         float_sigma_m=f.float_sigma_m,
         min_quality=f.min_gnss_quality,
         latency_horizon_s=f.latency_horizon_s,
         coarse_align_s=f.coarse_align_s,
-        fine_align_s=f.fine_align_s,
         gnss_timeout_s=f.gnss_timeout_s,
-        imu_timeout_s=f.imu_timeout_s,
-        ins_only_limit_s=f.ins_only_limit_s,
-        max_sigma_position_m=f.max_sigma_position_m,
-        max_sigma_attitude_deg=f.max_sigma_attitude_deg,
         good_max_sigma_position_m=f.gnss_ins_max_sigma_position_m,
         good_max_sigma_attitude_deg=f.gnss_ins_max_sigma_attitude_deg,
         nees_window=f.nees_window,
@@ -150,7 +154,6 @@ def cabin_config(cfg: FeedNavConfig, output_rate_hz: float | None = None) -> Cab
         gnss_corr_time_s=f.gnss_corr_time_s,
         gnss_rate_hz=max((s.rate_hz for s in gnss), default=20.0),
         default_sigma_enu_m=(1e-3 * sc[0], 1e-3 * sc[1], 1e-3 * sc[2]),
-        output_rate_hz=output_rate_hz,
         **kw,
     )
 
