@@ -27,7 +27,9 @@ from typing import Any
 import numpy as np
 
 KNOTS_TO_MPS = 1852.0 / 3600.0
-FAST_TYPES = frozenset({"GGA", "GST", "RMC", "VTG", "ZDA", "HDT"})
+# the sentences read, each with the fields (after the address) parse_fast needs at the least
+_MIN_FIELDS = {"GGA": 11, "RMC": 9, "GST": 8, "VTG": 7, "ZDA": 4, "HDT": 1}
+FAST_TYPES = frozenset(_MIN_FIELDS)
 
 
 def checksum_reference(body: bytes) -> int:
@@ -202,16 +204,16 @@ def check_frame(line: bytes) -> tuple[str, str, list[str]]:
     return addr[:2], addr[2:], parts[1:]
 
 
-_MALFORMED = "malformed"
-
-
 def parse_fast(talker: str, typ: str, f: list[str]) -> Sentence:
     """Read the fields of a checked GGA/GST/RMC/VTG/ZDA/HDT sentence."""
-    s = Sentence(talker, typ)
+    need = _MIN_FIELDS.get(typ)
+    if need is None:
+        raise BadSentenceError("unsupported")
     n = len(f)
+    if n < need:
+        raise BadSentenceError("malformed")
+    s = Sentence(talker, typ)
     if typ == "GGA":
-        if n < 11:
-            raise BadSentenceError(_MALFORMED)
         s.tod = _tod(f[0])
         s.lat = _latlon(f[1], f[2], 2, 90.0)
         s.lon = _latlon(f[3], f[4], 3, 180.0)
@@ -222,8 +224,6 @@ def parse_fast(talker: str, typ: str, f: list[str]) -> Sentence:
         s.alt_msl = _f(f[8])
         s.geoid_sep = _f(f[10])
     elif typ == "RMC":
-        if n < 9:
-            raise BadSentenceError(_MALFORMED)
         s.tod = _tod(f[0])
         s.status = f[1] or None
         s.lat = _latlon(f[2], f[3], 2, 90.0)
@@ -234,16 +234,12 @@ def parse_fast(talker: str, typ: str, f: list[str]) -> Sentence:
         s.date = _date_ddmmyy(f[8])
         s.mode = f[11] if n > 11 and f[11] else None
     elif typ == "GST":
-        if n < 8:
-            raise BadSentenceError(_MALFORMED)
         s.tod = _tod(f[0])
         s.extra["rms"] = _f(f[1])
         s.sigma_lat = _f(f[5])
         s.sigma_lon = _f(f[6])
         s.sigma_alt = _f(f[7])
     elif typ == "VTG":
-        if n < 7:
-            raise BadSentenceError(_MALFORMED)
         s.track = _f(f[0])
         kn = _f(f[4])
         if kn is not None:
@@ -253,17 +249,11 @@ def parse_fast(talker: str, typ: str, f: list[str]) -> Sentence:
             s.speed = None if kmh is None else kmh / 3.6
         s.mode = f[8] if n > 8 and f[8] else None
     elif typ == "ZDA":
-        if n < 4:
-            raise BadSentenceError(_MALFORMED)
         s.tod = _tod(f[0])
         if f[1] and f[2] and f[3]:
             s.date = _dt.date(int(f[3]), int(f[2]), int(f[1]))
-    elif typ == "HDT":
-        if n < 1:
-            raise BadSentenceError(_MALFORMED)
+    else:  # HDT
         s.heading = _f(f[0])
-    else:
-        raise BadSentenceError("unsupported")
     return s
 
 
