@@ -23,14 +23,7 @@ import numpy as np
 
 from api_schema.config import ImuSensor, TotalStationSensor
 from fusion.rotation import mat_from_quat, mat_from_rotvec, quat_from_mat, ypr_from_mat
-from fusion.types import (
-    ActuatorSample,
-    ImuSample,
-    Mode,
-    NavEstimate,
-    TsObservation,
-    WeatherSample,
-)
+from fusion.types import ActuatorSample, ImuSample, Mode, NavEstimate, TsObservation, WeatherSample
 from service.navconfig import stewart_config
 from simulator import attitude as att
 from simulator import sensors, streams
