@@ -10,6 +10,7 @@ distance is ``D_true * (1 + ppm_set 1e-6) / (1 + dD1 1e-6)``.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
 
 K1_TM30 = 286.34
 K2_TM30 = 0.29525
@@ -54,6 +55,7 @@ def standard_pressure_hpa(height_m: float) -> float:
     return float(1013.25 * (1.0 - 2.25577e-5 * height_m) ** 5.25588)
 
 
+@dataclass(eq=False)
 class WeatherScreen:
     """Refuses weather readings the air at the site cannot give.
 
@@ -65,21 +67,14 @@ class WeatherScreen:
     is accepted again.
     """
 
-    def __init__(
-        self,
-        expected_pressure_hpa: float,
-        band_hpa: float = 60.0,
-        jump_hpa: float = 3.0,
-        drift_hpa_per_h: float = 10.0,
-        jump_c: float = 5.0,
-        drift_c_per_h: float = 15.0,
-    ) -> None:
-        self.expected_pressure_hpa = expected_pressure_hpa
-        self.band_hpa = band_hpa
-        self.jump_hpa, self.drift_hpa_per_h = jump_hpa, drift_hpa_per_h
-        self.jump_c, self.drift_c_per_h = jump_c, drift_c_per_h
-        self._last: tuple[float, float, float] | None = None  # t, temp, pressure
-        self.last_reason: str | None = None
+    expected_pressure_hpa: float
+    band_hpa: float = 60.0
+    jump_hpa: float = 3.0
+    drift_hpa_per_h: float = 10.0
+    jump_c: float = 5.0
+    drift_c_per_h: float = 15.0
+    last_reason: str | None = field(default=None, init=False)
+    _last: tuple[float, float, float] | None = field(default=None, init=False)  # t, temp, pressure
 
     def check(
         self, t: float, temp_c: float, pressure_hpa: float, humidity_pct: float

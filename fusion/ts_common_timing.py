@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,27 +33,23 @@ from numpy.typing import NDArray
 Array = NDArray[np.float64]
 
 
+@dataclass(eq=False)
 class CommonTiming:
     """The stations' common timing offset from the chain (see the module)."""
 
-    def __init__(
-        self,
-        window: int = 240,
-        min_speed_spread: float = 0.05,
-        n_sigma: float = 4.0,
-        min_s: float = 0.03,
-        corr: float = 10.0,
-    ) -> None:
-        self.min_speed_spread = min_speed_spread
-        self.n_sigma = n_sigma
-        self.min_s = min_s
-        self.corr = corr
-        self.e_fit: float | None = None
-        self.sigma_fit: float | None = None
-        self.detected = False
-        self._y: deque[tuple[float, float, float]] = deque(maxlen=window)
-        self._v: deque[tuple[float, float, float]] = deque(maxlen=window)
-        self._w: deque[float] = deque(maxlen=window)
+    window: int = 240
+    min_speed_spread: float = 0.05
+    n_sigma: float = 4.0
+    min_s: float = 0.03
+    corr: float = 10.0
+    e_fit: float | None = field(default=None, init=False)
+    sigma_fit: float | None = field(default=None, init=False)
+    detected: bool = field(default=False, init=False)
+
+    def __post_init__(self) -> None:
+        self._y: deque[tuple[float, float, float]] = deque(maxlen=self.window)
+        self._v: deque[tuple[float, float, float]] = deque(maxlen=self.window)
+        self._w: deque[float] = deque(maxlen=self.window)
 
     def add(self, d_F: Array, v_F: Array, var: float) -> None:
         """One chain pose: ``d_F`` chain - filter (m), ``v_F`` the velocity (m/s), ``var``
