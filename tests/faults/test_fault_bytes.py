@@ -257,32 +257,21 @@ def test_geocom_error_codes(run: Run) -> None:
     assert fl_metric(run, "feednav_sensor_flagged_total", sensor="ts1", reason="rc_1285") == n
 
 
-def test_geocom_replies_out_of_order(run: Run) -> None:
-    b = run.behaviour["ts2"]
-    s = _ts(run, "ts2")
-    assert b.stats["out_of_order"] >= 3
-    assert s["bad_frames"] == {"late": b.stats["out_of_order"]}
-
-
-def test_geocom_replies_with_wrong_trid(run: Run) -> None:
-    b = run.behaviour["ts3"]
-    s = _ts(run, "ts3")
-    assert b.stats["wrong_trid"] >= 3
-    assert s["bad_frames"] == {"mismatched": b.stats["wrong_trid"]}
-
-
-def test_geocom_garbage_lines(run: Run) -> None:
-    b = run.behaviour["ts4"]
-    s = _ts(run, "ts4")
-    assert b.stats["garbage"] >= 3
-    assert s["bad_frames"] == {"garbage": b.stats["garbage"]}
-
-
-def test_geocom_bad_crc(run: Run) -> None:
-    b = run.behaviour["ts5"]
-    s = _ts(run, "ts5")
-    assert b.stats["bad_crc"] >= 1
-    assert s["bad_frames"] == {"crc": b.stats["bad_crc"]}
+@pytest.mark.parametrize(
+    ("station", "fault", "least", "reason"),
+    [
+        ("ts2", "out_of_order", 3, "late"),  # replies out of order
+        ("ts3", "wrong_trid", 3, "mismatched"),  # replies with a wrong TrId
+        ("ts4", "garbage", 3, "garbage"),  # garbage lines
+        ("ts5", "bad_crc", 1, "crc"),  # bad CRCs
+    ],
+)
+def test_geocom_bad_replies(run: Run, station: str, fault: str, least: int, reason: str) -> None:
+    """Each bad reply the instrument sent is one bad frame of its reason, and nothing else."""
+    b = run.behaviour[station]
+    s = _ts(run, station)
+    assert b.stats[fault] >= least
+    assert s["bad_frames"] == {reason: b.stats[fault]}
 
 
 def test_untouched_sensors_lost_nothing(run: Run) -> None:
