@@ -81,13 +81,13 @@ class StewartNavigatorConfig(NavigatorConfig):
     exclude_s: float = 60.0
     # -- the kinematic chain (the cabin's pose, the A-B encoders, the legs) ----------------
     chain_timeout_s: float = 2.0
+    cabin_max_age_s: float = 0.3
     chain_rate_ts_hz: float = 1.0
     chain_rate_kinematic_hz: float = 10.0
+    init_vel_baseline_s: float = 0.3
     chain_att_floor_deg: float = 0.01
     chain_att_floor_ts_deg: float = 0.05
     chain_pos_floor_m: float = 0.5e-3
-    cabin_max_age_s: float = 0.3
-    init_vel_baseline_s: float = 0.3
     calibrate_chain: bool = True
     calibration_tau_s: float = 30.0
     cabin_error_tau_s: float = 60.0
