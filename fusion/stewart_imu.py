@@ -81,16 +81,20 @@ class PlatformImu:
         pos_imu = np.array(self.frame.geodetic_to_F_t(st.lat, st.lon, st.h))
         return np.asarray(pos_imu + mat_Fn @ (st.mat_ni @ self.origin_i), dtype=float)
 
-    def sigmas(self, f: InsFilter, var_corr: Array | None) -> tuple[Vec3, Vec3]:
+    def sigmas(
+        self, f: InsFilter, var_corr: Array | None, att_var_corr: float = 0.0
+    ) -> tuple[Vec3, Vec3]:
         """1-sigma position (E, N, U, m) of the IMU, widened by the variances ``var_corr``
         that are not in the filter's covariance, and attitude (yaw, pitch, roll, deg) about
-        the body axes."""
+        the body axes, widened on each axis by the variance ``att_var_corr`` (rad^2)."""
         sp = f.sigma_pos_m()
         if var_corr is not None:
             sp = np.sqrt(sp**2 + var_corr)
-        return (float(sp[0]), float(sp[1]), float(sp[2])), body_attitude_sigmas_deg(
-            f.P, f.mat_ni, self.mat_si
-        )
+        sa = body_attitude_sigmas_deg(f.P, f.mat_ni, self.mat_si)
+        if att_var_corr > 0.0:
+            a = math.degrees(math.sqrt(att_var_corr))
+            sa = (math.hypot(sa[0], a), math.hypot(sa[1], a), math.hypot(sa[2], a))
+        return (float(sp[0]), float(sp[1]), float(sp[2])), sa
 
 
 @kernel

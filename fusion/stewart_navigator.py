@@ -359,11 +359,6 @@ class StewartNavigator:
         )
 
     # ---------------------------------------------------------------------------- internals
-    def _update(self, t: float, model: MeasurementModel) -> tuple[bool, bool] | None:
-        """Apply one measurement at its own time; (any block accepted, any rejected)."""
-        out = self._apply(t, model)
-        return None if out is None else (bool(out.accepted), bool(out.rejected))
-
     def _apply(self, t: float, model: MeasurementModel) -> UpdateResult | None:
         """Apply one measurement at its own time: NIS bookkeeping, the blend; None: too old."""
         assert self.filter is not None
@@ -460,11 +455,11 @@ class StewartNavigator:
             return
         if ts_ok and self.cfg.common_ts_timing:
             self._common_timing_sample(m.t, m.pose.pos_F, m.pose.cov)
-        res = self._update(m.t, m.model)
+        res = self._apply(m.t, m.model)
         if res is None:
             c.too_old += 1
             return
-        if res[0]:
+        if res.accepted:
             c.used += 1
             c.last_t = m.t
             self._t_chain_used = m.t
@@ -474,7 +469,7 @@ class StewartNavigator:
                 # pose as independent, believes it has averaged it away; keep it apart
                 self._var_corr = m.var_corr
                 self._att_var_corr = m.att_var_corr
-        if res[1]:
+        if res.rejected:
             c.rejected_gate += 1
             self._chain_rejected_row += 1
             if self._chain_rejected_row >= self.cfg.lockout_count:
@@ -563,17 +558,11 @@ class StewartNavigator:
         if ts_in:
             lag = self.timing.position_lag_var(vel)
             var = lag if var is None else var + lag
-        out = self.imu.sigmas(f, var)
+        # the chain alone: the filter took each chain attitude as independent and believes
+        # it averaged the cabin's slow error away (fog: pitch RMS/sigma 4.6); keep it apart
+        out = self.imu.sigmas(f, var, 0.0 if ts_in else self._att_var_corr)
         if ts_in:
             out = (out[0], self.timing.widen_attitude(out[1]))
-        elif self._att_var_corr > 0.0:
-            # the chain alone: the filter took each chain attitude as independent and
-            # believes it averaged the cabin's slow error away (fog: pitch RMS/sigma 4.6)
-            a = math.degrees(math.sqrt(self._att_var_corr))
-            out = (
-                out[0],
-                (math.hypot(out[1][0], a), math.hypot(out[1][1], a), math.hypot(out[1][2], a)),
-            )
         self._sig_key = (f.P, out[0], out[1])
         return out
 

@@ -482,6 +482,7 @@ def test_publisher_cut_off_loses_its_seat_and_stays_quiet_when_back(rig: Rig) ->
                 [poses[first]["position"][k] for k in "xyz"],
                 [poses[first - 1]["position"][k] for k in "xyz"],
             ),
+            "modes": [poses[first - 1]["mode"], poses[first]["mode"]],
         }
     h = rig.inst[kb].health()
     assert not h["publishing"] and h["failover"]["state"] == "standby", h["failover"]
@@ -490,12 +491,17 @@ def test_publisher_cut_off_loses_its_seat_and_stays_quiet_when_back(rig: Rig) ->
     rig.figures["sigstop"] = fig
     rig.save()
     for body in BODIES:
+        # both publishers' poses: accurate, or saying they are not
+        bad = fl.dishonest(rig.sub.between(body, t_stop - 1.0), rig.plant)
+        assert not bad, bad[:5]
         assert fig[body]["stopped_to_first_new_s"] <= LEASE_MS / 1000 + HANDOVER_GAP_S, fig
         # the new publisher here was restarted a few seconds ago: its filter started later
         # than the old one's and agrees with it to a few mm, not to the µm of two instances
         # that started together (reported; docs/operations.md): held to twice the body's
-        # accuracy requirement
-        assert fig[body]["step_m"] <= 2 * fl.ACCURACY_M[body], fig
+        # accuracy requirement; when both poses claim it (on a loaded host the restarted
+        # one may still be aligning, or invalid on its sigma, and then it says so)
+        if all(m in fl.VALID_MODES for m in fig[body]["modes"]):
+            assert fig[body]["step_m"] <= 2 * fl.ACCURACY_M[body], fig
 
 
 def test_stopping_the_standby_changes_nothing(rig: Rig) -> None:

@@ -142,7 +142,7 @@ def test_numpy_functions_are_the_tuple_kernels() -> None:
         q = rot.quat_from_mat(m)
         assert tuple(q) == rot.quat_from_mat_t(rot.rows(m))
         assert rot.ypr_from_mat(m) == rot.ypr_from_mat_t(rot.rows(m))
-        n2 = float(q @ q)
+        n2 = sum(float(c) * float(c) for c in q)  # as mat_from_quat sums (q @ q may not)
         assert rot.mat_from_quat(q).tolist() == [
             list(r)
             for r in rot.mat_from_quat_scaled_t(_t(q), 2.0 / n2)  # type: ignore[arg-type]

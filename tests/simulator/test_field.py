@@ -5,12 +5,15 @@ from __future__ import annotations
 
 import asyncio
 import copy
-import hashlib
+import gzip
+import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
+from numpy.testing import assert_allclose
 
 from adapters.kvh import KvhDecoder
 from adapters.nmea import NmeaSentenceDecoder
@@ -252,33 +255,82 @@ def test_vibration_increments_are_exact(field: FeedSupportTruth) -> None:
 # ------------------------------------------------------------------------------ paper
 
 
-# sha256 of the paper scenario's IMU and GNSS bytes and receive times over [80, 85) s and of
-# its truth there (seed 3), as simulated before reordering, vibration and slew profiles
-# existed (commit 337bb5d). A change here changes the README's paper figures.
-PAPER_DIGEST = "6a118b9e564767ce2cb68e8af7cb995de5762b1871821ed8b952e9a5f324d709"
+# The paper scenario's IMU and GNSS bytes and receive times over [80, 82) s and its truth
+# there (seed 3), as simulated before reordering, vibration and slew profiles existed (commit
+# 337bb5d; the sha256 of [80, 85) s held since 5c6c118). Stored, not hashed: numpy's
+# vectorised sin/cos differ in the last bit between CPUs (AVX-512 or not), which moves a
+# rounded NMEA digit or a float32 now and then; each such difference must stay within one unit
+# of the field's last digit. Written by ``python -m tests.simulator.test_field``. A change
+# beyond that changes the README's paper figures.
+PAPER_REFERENCE = Path(__file__).with_name("data") / "paper_80_82_seed3.json.gz"
 
 
-def test_paper_output_unchanged(truth: FeedSupportTruth) -> None:
+def _paper_window(truth: FeedSupportTruth) -> dict[str, Any]:
     scn = truth.scn
     cfg = default_config()
-    h = hashlib.sha256()
     ta = scn.t_start + 80.0
-    tb = ta + 5.0
+    tb = ta + 2.0
+    records: list[list[Any]] = []
     for s in cfg.sensors:
         if isinstance(s, ImuSensor):
             c = imu_chunk(Window(truth, 3, ta, tb), s, scn.data["imu"])
+            records += [[s.name, t, d.hex()] for t, d in zip(c.t, c.data, strict=True)]
         elif isinstance(s, GnssSensor):
             c = gnss_chunk(Window(truth, 3, ta, tb), s, scn.data["gnss"])
-        else:
-            continue
-        for t, d in zip(c.t, c.data, strict=True):
-            h.update(f"{s.name} {t:.9f} ".encode() + d)
+            records += [[s.name, t, d.decode()] for t, d in zip(c.t, c.data, strict=True)]
     t = np.arange(ta, tb, 0.02)
-    for traj in (truth.cabin, truth.stewart):
-        p, y = traj.pose(t)
-        h.update(np.round(np.hstack([p, y]), 12).tobytes())
+    poses = [np.hstack(traj.pose(t)).tolist() for traj in (truth.cabin, truth.stewart)]
+    return {"records": records, "truth": poses}
+
+
+def _same_nmea(a: str, b: str) -> bool:
+    """Equal, or equal but for numeric fields that differ by at most one unit of their last
+    digit (and the checksums that follow)."""
+    if a == b:
+        return True
+    fa = [x for line in a.split("\n") for x in line.split("*")[0].split(",")]
+    fb = [x for line in b.split("\n") for x in line.split("*")[0].split(",")]
+    if len(fa) != len(fb):
+        return False
+    for x, y in zip(fa, fb, strict=True):
+        if x == y:
+            continue
+        try:
+            dx, dy = float(x), float(y)
+        except ValueError:
+            return False
+        decimals = len(x.partition(".")[2])
+        if len(y.partition(".")[2]) != decimals or abs(dx - dy) > 1.01 * 10.0**-decimals:
+            return False
+    return True
+
+
+def _same_kvh(a: str, b: str, t: float) -> bool:
+    """Equal frames, or frames whose increments differ by a few float32 roundings."""
+    if a == b:
+        return True
+    da = KvhDecoder(200.0, "imu").feed(bytes.fromhex(a), t)
+    db = KvhDecoder(200.0, "imu").feed(bytes.fromhex(b), t)
+    if len(da) != 1 or len(db) != 1:
+        return False  # not one good frame (CRC, layout)
+    sa, sb = da[0], db[0]
+    va = np.hstack([sa.dtheta, sa.dvel])
+    vb = np.hstack([sb.dtheta, sb.dvel])
+    return sa.seq == sb.seq and bool(np.all(np.abs(va - vb) <= 4e-7 * np.abs(va) + 1e-30))
+
+
+def test_paper_output_unchanged(truth: FeedSupportTruth) -> None:
     assert not truth.cabin.vibration and not truth.stewart.vibration
-    assert h.hexdigest() == PAPER_DIGEST
+    with gzip.open(PAPER_REFERENCE, "rt") as fh:
+        ref = json.load(fh)
+    got = _paper_window(truth)
+    assert len(got["records"]) == len(ref["records"]) > 400
+    for (name, t, d), (rname, rt, rd) in zip(got["records"], ref["records"], strict=True):
+        assert name == rname and t == pytest.approx(rt, abs=1e-9), (name, t, rname, rt)
+        same = _same_kvh(d, rd, t) if name.startswith("imu") else _same_nmea(d, rd)
+        assert same, (name, t, d, rd)
+    # positions to 1 nm, angles to 1e-9 deg: the platform's rounding, nothing more
+    assert_allclose(np.asarray(got["truth"]), np.asarray(ref["truth"]), rtol=0, atol=1e-9)
 
 
 def test_vibration_switches_on_in_any_scenario(truth: FeedSupportTruth) -> None:
@@ -289,3 +341,11 @@ def test_vibration_switches_on_in_any_scenario(truth: FeedSupportTruth) -> None:
     t = np.arange(tr.scn.t_start, tr.scn.t_start + 10.0, 0.01)
     diff = tr.cabin.pose(t)[0] - truth.cabin.pose(t)[0]
     assert 0.0 < np.abs(diff[:, 0]).max() < 1e-3 and np.abs(diff[:, 1:]).max() == 0.0
+
+
+if __name__ == "__main__":
+    PAPER_REFERENCE.parent.mkdir(exist_ok=True)
+    window = _paper_window(FeedSupportTruth(Scenario.load("paper"), default_config(), seed=3))
+    with gzip.open(PAPER_REFERENCE, "wt") as fh:
+        json.dump(window, fh, separators=(",", ":"))
+    print(PAPER_REFERENCE, PAPER_REFERENCE.stat().st_size, "bytes")
