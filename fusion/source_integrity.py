@@ -18,6 +18,7 @@ hold with a fresh window.
 
 from __future__ import annotations
 
+import bisect
 import math
 import statistics
 from collections import deque
@@ -31,6 +32,27 @@ class _Station:
     exclusions: int = 0
     reason: str = ""
     since: float | None = None
+    ordered: list[float] = field(default_factory=list)  # the window's values, sorted
+
+    def push(self, v: float) -> None:
+        """Append ``v`` to the window (dropping its oldest when full), kept sorted too: the
+        median of every block then costs a bisection, not a sort of the window."""
+        nis = self.nis
+        if nis.maxlen is not None and len(nis) == nis.maxlen:
+            del self.ordered[bisect.bisect_left(self.ordered, nis[0])]
+        nis.append(v)
+        bisect.insort(self.ordered, v)
+
+    def median(self) -> float:
+        """``statistics.median`` of the window (the mean of the two middle values if even)."""
+        o = self.ordered
+        n = len(o)
+        i = n // 2
+        return o[i] if n % 2 else (o[i - 1] + o[i]) / 2
+
+    def clear(self) -> None:
+        self.nis.clear()
+        self.ordered.clear()
 
 
 @dataclass
@@ -54,17 +76,17 @@ class SourceIntegrity:
         st = self._st.get(name)
         if st is None or len(st.nis) < self.min_count:
             return None
-        return statistics.median(st.nis)
+        return st.median()
 
     def add(self, name: str, nis_per_dof: float, t: float) -> None:
         """Record one block's NIS per degree of freedom at time ``t``; maybe exclude."""
         st = self._get(name)
         if t < st.until:
             return
-        st.nis.append(min(nis_per_dof, 100.0) if math.isfinite(nis_per_dof) else 100.0)
+        st.push(min(nis_per_dof, 100.0) if math.isfinite(nis_per_dof) else 100.0)
         if len(st.nis) < self.min_count:
             return
-        m = statistics.median(st.nis)
+        m = st.median()
         if m <= self.nis_limit:
             return
         others = [
@@ -83,7 +105,7 @@ class SourceIntegrity:
         st.until = t + self.hold_s * 2 ** min(st.exclusions - 1, 4)
         st.since = t
         st.reason = reason
-        st.nis.clear()
+        st.clear()
 
     def excluded(self, name: str, t: float) -> bool:
         st = self._st.get(name)

@@ -38,3 +38,22 @@ def test_occasional_blunders_and_a_common_inconsistency_exclude_nobody() -> None
                 v = 100.0  # one blunder in ten: the gate's business
             mon.add(name, v, t)
     assert mon.problems(40.0) == ()
+
+
+def test_the_running_median_is_statistics_median_of_the_window() -> None:
+    """The sorted copy of each window follows it through appends, drops and clears."""
+    import statistics
+
+    rng = np.random.default_rng(5)
+    for window in (1, 2, 7, 100):
+        mon = SourceIntegrity(window=window, min_count=1, nis_limit=1e9, hold_s=20.0)
+        for k in range(400):
+            v = float(rng.choice([rng.chisquare(1), 0.5, 2.0, 100.0]))  # with ties
+            mon.add("s", v, float(k))
+            st = mon._st["s"]
+            assert st.ordered == sorted(st.nis)
+            if st.nis:  # (empty while excluded)
+                assert mon.median("s") == statistics.median(st.nis)
+            if k == 200:
+                mon.exclude("s", float(k), "test")
+                assert not st.ordered and not st.nis
