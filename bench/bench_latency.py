@@ -12,7 +12,11 @@ rate anchored to receive times, a smooth clock. A pose's latency is its age at t
 subscriber (receive time - ``t``) plus the median offset of those frame times against the
 plant's send times (``t`` - send time of the nearest frame: the mean receive delay the
 anchor follows). Its uncertainty is the plant's own send jitter on a loaded machine
-(``anchor_spread_p99_ms``: how far single frames left the smooth schedule). p50,
+(``anchor_spread_p99_ms``: how far single frames left the smooth schedule). Beside it,
+each pose's latency from its own frame's send (``from_send_*``): the frame is found by its
+place on the plant's periodic schedule (t - due of one frame is a constant whatever the
+jitter of either side; ``match_spread_p99_ms`` says how far it strays), so the plant's own
+send jitter is not in that figure. p50,
 p99 and max per body, once with the IMUs at 200 Hz, then (a new service) at 1000 Hz, after
 alignment, for ``--seconds`` each. The load average is printed with the figures.
 """
@@ -119,11 +123,24 @@ def measure(rate: float, seconds: float, work: Path) -> dict[str, Any]:
         resid = anchor - off
         age = rx - t
         lat = (age + off) * 1e3
+        # each pose's own frame: t is the frame counter on a smooth clock and the plant's
+        # schedule ``due`` is periodic, so t - due of the same frame is a constant (up to the
+        # anchor's slow drift) whatever either side's jitter; the pose's latency from its
+        # frame's actual send is then rx - tx of that frame, without the plant's send jitter
+        off_d = float(np.median(t - due[k]))
+        j = np.clip(np.searchsorted(due, t - off_d), 1, len(due) - 1)
+        m = np.where(np.abs(due[j] - (t - off_d)) < np.abs(due[j - 1] - (t - off_d)), j, j - 1)
+        lat_f = (rx - tx[m]) * 1e3
         res[body] = {
             "poses": len(lat),
             "p50_ms": float(np.percentile(lat, 50)),
             "p99_ms": float(np.percentile(lat, 99)),
             "max_ms": float(lat.max()),
+            "from_send_p50_ms": float(np.percentile(lat_f, 50)),
+            "from_send_p99_ms": float(np.percentile(lat_f, 99)),
+            "from_send_max_ms": float(lat_f.max()),
+            # how far t - due strays from its constant: the matching needs << half a period
+            "match_spread_p99_ms": float(np.percentile(np.abs(t - due[m] - off_d), 99) * 1e3),
             "clock_offset_ms": off * 1e3,
             "age_p50_ms": float(np.percentile(age, 50) * 1e3),
             "age_p99_ms": float(np.percentile(age, 99) * 1e3),
@@ -171,7 +188,10 @@ def main() -> int:
                     f"IMU {rate:g} Hz, {body:8s}: p50 {b['p50_ms']:.2f} ms, "
                     f"p99 {b['p99_ms']:.2f} ms,"
                     f" max {b['max_ms']:.1f} ms over {b['poses']} poses "
-                    f"(anchor spread p99 {b['anchor_spread_p99_ms']:.2f} ms)",
+                    f"(anchor spread p99 {b['anchor_spread_p99_ms']:.2f} ms); from each "
+                    f"frame's send: p50 {b['from_send_p50_ms']:.2f} ms, p99 "
+                    f"{b['from_send_p99_ms']:.2f} ms, max {b['from_send_max_ms']:.1f} ms "
+                    f"(match spread p99 {b['match_spread_p99_ms']:.3f} ms)",
                     flush=True,
                 )
             sv = r["service"]
