@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 from api_schema.config import FeedNavConfig, ImuSensor
 from fusion.navigator import CabinNavigator
@@ -57,6 +57,10 @@ class PipelineStats:
     last_error: str | None = None
 
 
+def _ignore(_: object) -> None:
+    """The handler of a sample whose navigator is not there."""
+
+
 class Pipeline:
     """Route each sample to its navigator; return the estimates it produced.
 
@@ -87,6 +91,16 @@ class Pipeline:
         self.status_every = status_every
         self.statuses: dict[str, NavStatus] = {}
         self._n = 0
+        # each sample type: the name it is counted under and its handler (a navigator that
+        # is not there ignores its samples; they are counted all the same)
+        c, st = cabin, stewart
+        self._routes: dict[type, tuple[str, Callable[[Any], NavEstimate | None]]] = {
+            ImuSample: ("imu", self._feed_imu),
+            GnssFix: ("gnss", _ignore if c is None else c.feed_gnss),
+            TsObservation: ("ts", _ignore if st is None else st.feed_ts),
+            WeatherSample: ("weather", _ignore if st is None else st.feed_weather),
+            ActuatorSample: ("actuators", _ignore if st is None else st.feed_actuators),
+        }
 
     @classmethod
     def from_config(cls, cfg: FeedNavConfig, every_sample: bool = False) -> Pipeline:
@@ -103,67 +117,49 @@ class Pipeline:
 
     def feed(self, s: Sample) -> list[NavEstimate]:
         out: list[NavEstimate] = []
-        try:
-            if isinstance(s, ImuSample):
-                n = self._samples
-                n["imu"] = n.get("imu", 0) + 1
-                body = self.imu_body.get(s.sensor)
-                if body == "cabin" and self.cabin is not None:
-                    e = self.cabin.feed_imu(s)
-                    if e is not None:
-                        out.append(e)
-                    lazy = self._lazy
-                    if lazy is not None:
-                        # every cabin estimate time, built only if the chain uses it
-                        st = lazy[0].last_state
-                        if st is not None:
-                            try:
-                                lazy[1].feed_cabin_state(st[0], st[1], st, lazy[0].build_estimate)
-                            except Exception as err:
-                                self._error("stewart.feed_cabin", err)
-                    elif e is not None and self.stewart is not None:
-                        try:
-                            self.stewart.feed_cabin(e)
-                        except Exception as err:
-                            self._error("stewart.feed_cabin", err)
-                elif body == "stewart" and self.stewart is not None:
-                    e = self.stewart.feed_imu(s)
-                    if e is not None:
-                        out.append(e)
-                else:
-                    self.stats.unrouted += 1
-            elif isinstance(s, GnssFix):
-                n = self._samples
-                n["gnss"] = n.get("gnss", 0) + 1
-                if self.cabin is not None:
-                    self.cabin.feed_gnss(s)
-            elif isinstance(s, TsObservation):
-                n = self._samples
-                n["ts"] = n.get("ts", 0) + 1
-                if self.stewart is not None:
-                    self.stewart.feed_ts(s)
-            elif isinstance(s, WeatherSample):
-                n = self._samples
-                n["weather"] = n.get("weather", 0) + 1
-                if self.stewart is not None:
-                    self.stewart.feed_weather(s)
-            elif isinstance(s, ActuatorSample):
-                n = self._samples
-                n["actuators"] = n.get("actuators", 0) + 1
-                if self.stewart is not None:
-                    self.stewart.feed_actuators(s)
-            else:
-                self.stats.unrouted += 1
-        except Exception as err:
-            self._error(type(s).__name__, err)
-        if out:
-            est = self.stats.estimates
-            for e in out:
-                est[e.body] = est.get(e.body, 0) + 1
+        route = self._routes.get(type(s))
+        if route is None:
+            self.stats.unrouted += 1
+        else:
+            kind, handle = route
+            n = self._samples
+            n[kind] = n.get(kind, 0) + 1
+            try:
+                e = handle(s)
+                if e is not None:
+                    out.append(e)
+                    est = self.stats.estimates
+                    est[e.body] = est.get(e.body, 0) + 1
+            except Exception as err:
+                self._error(type(s).__name__, err)
         self._n += 1
         if self._n % self.status_every == 1:
             self.refresh_status()
         return out
+
+    def _feed_imu(self, s: ImuSample) -> NavEstimate | None:
+        body = self.imu_body.get(s.sensor)
+        if body == "cabin" and self.cabin is not None:
+            e = self.cabin.feed_imu(s)
+            lazy = self._lazy
+            if lazy is not None:
+                # every cabin estimate time, built only if the chain uses it
+                st = lazy[0].last_state
+                if st is not None:
+                    try:
+                        lazy[1].feed_cabin_state(st[0], st[1], st, lazy[0].build_estimate)
+                    except Exception as err:
+                        self._error("stewart.feed_cabin", err)
+            elif e is not None and self.stewart is not None:
+                try:
+                    self.stewart.feed_cabin(e)
+                except Exception as err:
+                    self._error("stewart.feed_cabin", err)
+            return e
+        if body == "stewart" and self.stewart is not None:
+            return self.stewart.feed_imu(s)
+        self.stats.unrouted += 1
+        return None
 
     def refresh_status(self) -> None:
         """Ask the navigators' status() (it may update their state: the mode on IMU silence,
