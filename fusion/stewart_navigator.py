@@ -444,8 +444,8 @@ class StewartNavigator:
         refused = self.chain.refused
         # while aligning the chain's attitude is taken as it is (the filter has averaged
         # nothing yet; a cold standby that takes over then must not lag the old publisher)
-        aligned = self._t_init is not None and self._mode != Mode.ALIGNING
-        age = t - self._t_init if aligned and self._t_init is not None else 0.0
+        t_init = self._t_init
+        age = t - t_init if t_init is not None and self._mode != Mode.ALIGNING else 0.0
         m = self.chain.measurement(t, ts_ok, self._filter_pos_at, age)
         c.refused_quality += self.chain.refused - refused
         if m is None:
