@@ -1,8 +1,8 @@
-"""KVH 1750-style IMU frames: encode, decode, and date them against the sequence counter.
+"""KVH 1750-style IMU frames decoded from a stream, and dated against the sequence counter.
 
-Frame (36 bytes, big-endian, PROTOCOLS.md): header ``FE 81 FF 55``; gyro x, y, z delta angle
-(rad) and accel x, y, z delta velocity (m/s) as float32; status (bits 0-2 gyro valid, 4-6
-accel valid); sequence 0-127; int16 temperature; CRC-32/MPEG-2 of bytes 0-31.
+The frame's layout, CRC and encoder are in :mod:`adapters.kvh_frame`, the counter clock in
+:mod:`adapters.seq_clock`, the column-wise reading of a block of frames in
+:mod:`adapters.kvh_block`; their public names are importable from here too.
 
 The decoder resynchronises on header + CRC, refuses NaN/inf and out-of-range increments
 (``±gyro_range_deg_s`` and ``±accel_range_g`` over the nominal interval), counts sequence gaps,
@@ -21,110 +21,47 @@ passed on as a ``gap`` as before.
 from __future__ import annotations
 
 import math
-import struct
-import zlib
 from collections import deque
 from collections.abc import Sequence
 
-import numpy as np
-
 from adapters.columns import ColumnBuilder
+from adapters.kvh_block import MIN_BLOCK, read_block
+from adapters.kvh_frame import (
+    FRAME_LEN,
+    HEADER,
+    SEQ_MOD,
+    STATUS_ALL_VALID,
+    UNPACK,
+    crc32_mpeg2,
+    crc32_mpeg2_reference,
+    crc_ok,
+    encode_frame,
+)
+from adapters.seq_clock import SeqClock
 from adapters.stats import DecoderStats
-from fusion.types import ImuSample, Vec3
+from adapters.token_bucket import TokenBucket
+from fusion.types import ImuSample
 
-HEADER = b"\xfe\x81\xff\x55"
-FRAME_LEN = 36
-STATUS_ALL_VALID = 0x77
-SEQ_MOD = 128
+__all__ = [
+    "FRAME_LEN",
+    "HEADER",
+    "MIN_BLOCK",
+    "SEQ_MOD",
+    "STATUS_ALL_VALID",
+    "KvhDecoder",
+    "SeqClock",
+    "crc32_mpeg2",
+    "crc32_mpeg2_reference",
+    "encode_frame",
+]
+
 _LONG_SILENCE = SEQ_MOD * 0.75  # frames of silence after which the counter may have wrapped
 # the longest run of lost frames bridged by interpolation (longer runs stay a gap)
 MAX_BRIDGE_FRAMES = 10
 G0 = 9.80665
 
-_BODY = struct.Struct(">4s6fBBh")
-_UNPACK = _BODY.unpack_from
-_CRC = struct.Struct(">I")
-# the frame as a numpy record, for a block of frames read at once (feed_block)
-_FRAME_DTYPE = np.dtype(
-    [
-        ("head", ">u4"),
-        ("v", ">f4", (6,)),
-        ("status", "u1"),
-        ("seq", "u1"),
-        ("temp", ">i2"),
-        ("crc", ">u4"),
-    ]
-)
-assert _FRAME_DTYPE.itemsize == 36
-_HEADER_U32 = int.from_bytes(HEADER, "big")
-# blocks shorter than this go record by record (numpy's fixed cost per call)
-MIN_BLOCK = 8
 _IMU_SAMPLES = ColumnBuilder(ImuSample)
-
-
-def _make_crc_table() -> list[int]:
-    table = []
-    for i in range(256):
-        c = i << 24
-        for _ in range(8):
-            c = ((c << 1) ^ 0x04C11DB7) if c & 0x80000000 else (c << 1)
-        table.append(c & 0xFFFFFFFF)
-    return table
-
-
-_CRC_TABLE = _make_crc_table()
-_BITREV = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
-_zcrc = zlib.crc32
 _isfinite = math.isfinite
-
-
-def crc32_mpeg2_reference(data: bytes) -> int:
-    """Return CRC-32/MPEG-2 of ``data``, table-driven, straight from the definition."""
-    crc = 0xFFFFFFFF
-    table = _CRC_TABLE
-    for b in data:
-        crc = ((crc << 8) & 0xFFFFFFFF) ^ table[((crc >> 24) ^ b) & 0xFF]
-    return crc
-
-
-def crc32_mpeg2(data: bytes) -> int:
-    """Return CRC-32/MPEG-2 of ``data`` (poly 0x04C11DB7, init 0xFFFFFFFF, no reflection).
-
-    Computed with zlib's CRC-32 (same polynomial and init, but reflected, with a final xor)
-    on bit-reversed bytes, then reflected back: about nine times faster than the table.
-    """
-    x = zlib.crc32(data.translate(_BITREV)) ^ 0xFFFFFFFF
-    return int.from_bytes(x.to_bytes(4, "little").translate(_BITREV), "big")
-
-
-def _crc_ok(frame: bytes) -> bool:
-    """``crc32_mpeg2(frame[:32])`` equals the 36-byte frame's CRC (bytes 32-35, big-endian).
-
-    CRC-32/MPEG-2 has no final xor, so running it over the body followed by its own CRC
-    leaves the register at 0, and only then (for any other 4 bytes the register is the
-    difference times x^32 mod the polynomial, which is not 0). Through zlib on bit-reversed
-    bytes (see :func:`crc32_mpeg2`), a register of 0 reads as 0xFFFFFFFF.
-    """
-    return _zcrc(frame.translate(_BITREV)) == 0xFFFFFFFF
-
-
-def encode_frame(
-    dtheta: Vec3, dvel: Vec3, seq: int, status: int = STATUS_ALL_VALID, temp_c: int = 25
-) -> bytes:
-    """Return one 36-byte frame; ``seq`` is taken modulo 128."""
-    body = _BODY.pack(
-        HEADER,
-        float(dtheta[0]),
-        float(dtheta[1]),
-        float(dtheta[2]),
-        float(dvel[0]),
-        float(dvel[1]),
-        float(dvel[2]),
-        status & 0xFF,
-        seq % SEQ_MOD,
-        max(-32768, min(32767, int(temp_c))),
-    )
-    return body + _CRC.pack(crc32_mpeg2(body))
 
 
 # a frame's values as read: gyro x, y, z, accel x, y, z, status, sequence number
@@ -156,79 +93,6 @@ def _bridge(prev: ImuSample, nxt: ImuSample, k: int) -> list[ImuSample]:
     return out
 
 
-class SeqClock:
-    """Date frames from their unwrapped count at the nominal rate, following receive times.
-
-    ``t = t0 + n / rate``; the offset ``t0`` starts as the mean of the first receive times and
-    then follows them with gain ``gain`` per frame (time constant ``1 / (gain rate)``), so
-    serial or network jitter is averaged away while a slow oscillator drift is followed; each
-    residual is clipped to ``max(2 / rate, 5 ms)`` so one late frame moves it little. When
-    the receive times sit more than ``step_s`` away from the prediction, on the same side and
-    consistently, for ``step_frames`` frames in a row, the host clock has stepped: the clock
-    restarts from the current receive time and ``resets`` counts it.
-    """
-
-    def __init__(
-        self,
-        rate_hz: float,
-        gain: float = 0.01,
-        step_s: float | None = None,
-        step_frames: int | None = None,
-    ) -> None:
-        self.rate_hz = float(rate_hz)
-        self.gain = gain
-        self.step_s = step_s if step_s is not None else max(0.2, 5.0 / rate_hz)
-        self.step_frames = step_frames if step_frames is not None else max(3, int(0.25 * rate_hz))
-        self.clip_s = max(2.0 / rate_hz, 0.005)
-        self.resets = 0
-        self._t0: float | None = None
-        self._k = 0
-        self._run: list[float] = []
-
-    def reset(self) -> None:
-        """Forget the offset (the next frame starts a new clock)."""
-        self._t0 = None
-        self._k = 0
-        self._run = []
-
-    def date(self, n: int, t_rx: float) -> float:
-        """Return the smoothed time of frame ``n`` received at ``t_rx``."""
-        nominal = n / self.rate_hz
-        t0 = self._t0
-        if t0 is None:
-            self._t0 = t_rx - nominal
-            self._k = 1
-            return t_rx
-        r = t_rx - (t0 + nominal)
-        if abs(r) > self.step_s:
-            run = self._run
-            if run and (run[0] > 0) != (r > 0):
-                run.clear()
-            run.append(r)
-            if len(run) >= self.step_frames:
-                if max(run) - min(run) < 0.5 * self.step_s:
-                    self.resets += 1
-                    self._t0 = t_rx - nominal
-                    self._k = 1
-                    self._run = []
-                    return t_rx
-                del run[0]
-            return t0 + nominal
-        if self._run:
-            self._run.clear()
-        k = self._k = self._k + 1
-        # t0 += max(gain, 1 / k) * clip(r), the conditionals being what max and min return
-        g = 1.0 / k
-        gain = self.gain
-        g = g if g > gain else gain
-        c = self.clip_s
-        r = r if r < c else c
-        c = -c
-        t0 += g * (r if r > c else c)
-        self._t0 = t0
-        return t0 + nominal
-
-
 class KvhDecoder:
     """Decode KVH frames from arbitrary chunks into :class:`ImuSample` s.
 
@@ -237,12 +101,9 @@ class KvhDecoder:
 
     ``max_rate_factor`` (live use): a source sending faster than ``max_rate_factor * rate_hz``
     on average (a flood, a misconfigured rate) would date its frames ahead of the host clock
-    by the counter; frames beyond a token bucket (refilled at that rate, ``burst_s`` deep,
-    on receive time) are dropped as ``over_rate`` and do not advance the counter. After a
-    silence the bucket holds what the silence earned, up to ``stall_s``: the frames a stalled
-    host (or link) kept in its buffer then arrive at once and are not refused. First contact
-    (and a ``reset``) counts as the end of a silence; the credit ends when frames come at
-    their own spacing again.
+    by the counter; frames beyond a token bucket (:class:`adapters.token_bucket.TokenBucket`,
+    refilled at that rate, ``burst_s`` deep, on receive time, with the credit of a silence up
+    to ``stall_s``) are dropped as ``over_rate`` and do not advance the counter.
 
     ``reorder_frames`` (0: no re-sequencing, a frame arriving after its successor is dropped
     as ``out_of_order``): how many frames a late frame may come after its successor and still
@@ -283,12 +144,11 @@ class KvhDecoder:
         self.max_bridge = max(
             0, min(int(max_bridge_frames), int(max_bridge_s * self.rate_hz + 1e-9) - 1)
         )
-        self.max_rate_factor = max_rate_factor
-        self._bucket_cap = max(2.0, self.rate_hz * burst_s)
-        self._stall_cap = max(self._bucket_cap, self.rate_hz * stall_s)
-        # first contact is like the end of a silence: what the socket buffered may come at once
-        self._tokens = self._stall_cap
-        self._tokens_t: float | None = None
+        self._bucket = (
+            TokenBucket(self.rate_hz, max_rate_factor, burst_s, stall_s)
+            if max_rate_factor is not None
+            else None
+        )
         self.dt = 1.0 / self.rate_hz
         self.sensor = sensor
         self.max_dtheta = math.radians(gyro_range_deg_s) * self.dt
@@ -321,8 +181,8 @@ class KvhDecoder:
         self._in_junk = False
         self._last_seq = None
         self._last_rx = None
-        self._tokens = self._stall_cap
-        self._tokens_t = None
+        if self._bucket is not None:
+            self._bucket.reset()
         self.clock.reset()
         if self._held:
             self.stats.drop("held_at_reset", sum(1 for _, d in self._held.values() if d))
@@ -342,7 +202,7 @@ class KvhDecoder:
         """Add ``data`` received at ``t_rx``; return the samples it completed."""
         self.stats.bytes += len(data)
         buf = self._buf
-        if not buf and len(data) == FRAME_LEN and data.startswith(HEADER) and _crc_ok(data):
+        if not buf and len(data) == FRAME_LEN and data.startswith(HEADER) and crc_ok(data):
             # one whole, good frame (a datagram): what the loop below would do, less copying
             # (_decode only reads the frame)
             self._in_junk = False
@@ -369,7 +229,7 @@ class KvhDecoder:
                 pos = nxt
                 continue
             frame = bytes(buf[pos : pos + FRAME_LEN])
-            if not _crc_ok(frame):
+            if not crc_ok(frame):
                 self.stats.drop("crc")
                 self._in_junk = True  # the rest of the broken frame is not garbage again
                 nxt = buf.find(HEADER, pos + 1)
@@ -390,15 +250,13 @@ class KvhDecoder:
         """``[self.feed(d, t) for d, t in zip(datas, t_rxs)]``, a block's frames read at once.
 
         When every chunk is one 36-byte frame (a capture of datagrams), the block is read
-        column-wise: ``numpy.frombuffer`` on the joined bytes gives the headers, values,
-        status and sequence numbers; the range, finiteness and status checks are array
-        operations; the CRCs are checked on one bit-reversed copy of the block; the samples
-        of the frames that follow their predecessor (the usual case) are built together
-        (:class:`adapters.columns.ColumnBuilder`). What only the sequence, the token bucket
-        and the clock decide stays frame by frame, and any other frame (a gap, a hold, a
-        value refused, a broken frame, a partial one in the buffer) goes through
-        :meth:`feed` in its turn, so the result, the counters and the state after it are
-        what one call per chunk gives.
+        column-wise (:func:`adapters.kvh_block.read_block`: headers, values, checks and CRCs
+        as arrays); the samples of the frames that follow their predecessor (the usual case)
+        are built together (:class:`adapters.columns.ColumnBuilder`). What only the sequence,
+        the token bucket and the clock decide stays frame by frame, and any other frame (a
+        gap, a hold, a value refused, a broken frame, a partial one in the buffer) goes
+        through :meth:`feed` in its turn, so the result, the counters and the state after it
+        are what one call per chunk gives.
         """
         n = len(datas)
         joined = b"".join(datas)
@@ -406,40 +264,17 @@ class KvhDecoder:
             return [self.feed(d, t) for d, t in zip(datas, t_rxs, strict=True)]
         if len(t_rxs) != n:
             raise ValueError("feed_block: one receive time per chunk")
-        a = np.frombuffer(joined, _FRAME_DTYPE)
-        v = a["v"].astype(np.float64)
-        # _decode's checks of the values, in arrays: finite, in range, all valid
-        clean = (
-            np.isfinite(v).all(axis=1)
-            & (np.abs(v[:, :3]) <= self.max_dtheta).all(axis=1)
-            & (np.abs(v[:, 3:]) <= self.max_dvel).all(axis=1)
-            & ((a["status"] & STATUS_ALL_VALID) == STATUS_ALL_VALID)
-        ).tolist()
-        mv = memoryview(joined.translate(_BITREV))  # for _crc_ok on each frame in place
-        zcrc = _zcrc
-        good = [
-            h and zcrc(mv[k : k + FRAME_LEN]) == 0xFFFFFFFF
-            for h, k in zip(
-                (a["head"] == _HEADER_U32).tolist(),
-                range(0, FRAME_LEN * n, FRAME_LEN),
-                strict=True,
-            )
-        ]
-        seqs = a["seq"].tolist()
-        cols = v.T.tolist()
-        dth = list(zip(cols[0], cols[1], cols[2], strict=True))
-        dvel = list(zip(cols[3], cols[4], cols[5], strict=True))
+        good, clean, seqs, dth, dvel = read_block(joined, self.max_dtheta, self.max_dvel)
 
         out: list[list[ImuSample]] = [[] for _ in range(n)]
         stats = self.stats
         clock = self.clock
         date = clock.date
         rate = self.rate_hz
-        mrf = self.max_rate_factor
+        take = self._bucket.take if self._bucket is not None else None
         # the state the usual case reads and writes, kept in locals between the frames that
         # go through feed (written back before, read again after)
         last_seq, last_rx, count = self._last_seq, self._last_rx, self._n
-        tokens, tokens_t = self._tokens, self._tokens_t
         pend_i: list[int] = []  # frames of the usual case, their samples not built yet
         pend_t: list[float] = []
         pend_seq: list[int] = []
@@ -479,68 +314,44 @@ class KvhDecoder:
                 and not self._held
                 and (seqs[i] - last_seq) % SEQ_MOD == 1
                 and (t_rx - last_rx) * rate <= _LONG_SILENCE
+                # (over the rate: feed counts it, the bucket refilled already)
+                and (take is None or take(t_rx))
             ):
-                # the usual case: the next frame, its values good (feed's whole-frame path,
-                # _decode with steps == 1, no hold)
-                if mrf is not None:
-                    if tokens_t is None:
-                        new_tokens, new_t = tokens, t_rx
-                    elif t_rx > tokens_t:
-                        refill = (t_rx - tokens_t) * rate * mrf  # as _decode rounds it
-                        new_tokens = tokens + refill
-                        cap = self._bucket_cap
-                        if refill > cap:
-                            cap = refill if refill < self._stall_cap else self._stall_cap
-                        elif refill < 0.5 * mrf and tokens > cap:
-                            cap = tokens
-                        new_tokens = new_tokens if new_tokens < cap else cap
-                        new_t = t_rx
-                    else:
-                        new_tokens, new_t = tokens, tokens_t
-                    if new_tokens >= 1.0:
-                        tokens, tokens_t = new_tokens - 1.0, new_t
-                        fast = True
-                    else:
-                        fast = False  # over rate: feed counts it
-                else:
-                    fast = True
-                if fast:
-                    seq = seqs[i]
-                    last_seq = seq
-                    last_rx = t_rx
-                    count += 1
-                    resets = clock.resets
-                    t = date(count, t_rx)
-                    if clock.resets != resets:
-                        stats.flag("clock_reset")
-                    pend_i.append(i)
-                    pend_t.append(t)
-                    pend_seq.append(seq)
-                    fast_since += 1
-                    continue
+                # the usual case: the next frame, its values good, within the rate (feed's
+                # whole-frame path, _decode with steps == 1, no hold)
+                seq = seqs[i]
+                last_seq = seq
+                last_rx = t_rx
+                count += 1
+                resets = clock.resets
+                t = date(count, t_rx)
+                if clock.resets != resets:
+                    stats.flag("clock_reset")
+                pend_i.append(i)
+                pend_t.append(t)
+                pend_seq.append(seq)
+                fast_since += 1
+                continue
             # any other frame: through feed, with the state written back first
             if fast_since:
                 stats.bytes += FRAME_LEN * fast_since
                 self._in_junk = False
                 fast_since = 0
             self._last_seq, self._last_rx, self._n = last_seq, last_rx, count
-            self._tokens, self._tokens_t = tokens, tokens_t
             if pend_i:
                 build()
             out[i] = self.feed(datas[i], t_rx)
             last_seq, last_rx, count = self._last_seq, self._last_rx, self._n
-            tokens, tokens_t = self._tokens, self._tokens_t
         if fast_since:
             stats.bytes += FRAME_LEN * fast_since
             self._in_junk = False
         self._last_seq, self._last_rx, self._n = last_seq, last_rx, count
-        self._tokens, self._tokens_t = tokens, tokens_t
         if pend_i:
             build()
         return out
 
     def _decode(self, frame: bytes, t_rx: float) -> ImuSample | None:
-        _, gx, gy, gz, ax, ay, az, status, seq, _temp = _UNPACK(frame)
+        _, gx, gy, gz, ax, ay, az, status, seq, _temp = UNPACK(frame)
         last_seq = self._last_seq
         if last_seq is None or self._last_rx is None:
             steps = 1
@@ -558,27 +369,12 @@ class KvhDecoder:
                     else:
                         self.stats.drop("duplicate" if steps == 0 else "out_of_order")
                     return None
-        if self.max_rate_factor is not None:
-            # the token bucket: refill for the time since the last frame, take one token
-            tt = self._tokens_t
-            if tt is None:
-                self._tokens_t = t_rx
-            elif t_rx > tt:
-                refill = (t_rx - tt) * self.rate_hz * self.max_rate_factor
-                tokens = self._tokens + refill
-                cap = self._bucket_cap
-                if refill > cap:  # a silence: the frames it held may all come now
-                    cap = refill if refill < self._stall_cap else self._stall_cap
-                elif refill < 0.5 * self.max_rate_factor and self._tokens > cap:
-                    cap = self._tokens  # a burst after a silence: keep its credit, no more
-                self._tokens = tokens if tokens < cap else cap  # min(cap, tokens)
-                self._tokens_t = t_rx
-            if self._tokens < 1.0:
-                self.stats.drop("over_rate")
-                self._last_seq = seq
-                self._last_rx = t_rx
-                return None
-            self._tokens -= 1.0
+        bucket = self._bucket
+        if bucket is not None and not bucket.take(t_rx):
+            self.stats.drop("over_rate")
+            self._last_seq = seq
+            self._last_rx = t_rx
+            return None
         self._last_seq = seq
         self._last_rx = t_rx
         n = self._n = self._n + steps

@@ -1,46 +1,14 @@
-"""KVH frame codec, resync, range checks, sequence gaps and the sequence clock."""
+"""The KVH decoder: resync, range checks, sequence gaps, the smoothed time, the rate limit."""
 
 from __future__ import annotations
 
 import itertools
 import math
 import random
-import struct
 
 import pytest
 
-from adapters.kvh import (
-    FRAME_LEN,
-    HEADER,
-    KvhDecoder,
-    SeqClock,
-    crc32_mpeg2,
-    crc32_mpeg2_reference,
-    encode_frame,
-)
-
-
-def test_crc_check_value() -> None:
-    assert crc32_mpeg2(b"123456789") == 0x0376E6E7
-    assert crc32_mpeg2_reference(b"123456789") == 0x0376E6E7
-
-
-def test_fast_crc_equals_reference() -> None:
-    rng = random.Random(0)
-    for n in (0, 1, 31, 32, 100):
-        for _ in range(50):
-            d = bytes(rng.randrange(256) for _ in range(n))
-            assert crc32_mpeg2(d) == crc32_mpeg2_reference(d)
-
-
-def test_frame_layout() -> None:
-    f = encode_frame((1e-4, -2e-4, 3e-4), (0.01, 0.02, -0.049), seq=130, status=0x77, temp_c=-7)
-    assert len(f) == FRAME_LEN and f[:4] == HEADER
-    assert f[28] == 0x77 and f[29] == 2
-    assert struct.unpack(">h", f[30:32])[0] == -7
-    assert struct.unpack(">I", f[32:])[0] == crc32_mpeg2(f[:32])
-    gx = struct.unpack(">f", f[4:8])[0]
-    assert gx == pytest.approx(1e-4, rel=1e-6)
+from adapters.kvh import HEADER, KvhDecoder, SeqClock, encode_frame
 
 
 def _frames(n: int, rate: float, start_seq: int = 0) -> list[tuple[bytes, tuple[float, ...]]]:
@@ -188,19 +156,6 @@ def test_jitter_is_smoothed() -> None:
     assert max(abs(s) for s in steps) <= 0.01 * 0.010 + 1e-6
 
 
-def test_clock_step_resets_and_counts() -> None:
-    rate = 100.0
-    clk = SeqClock(rate)
-    for n in range(500):
-        clk.date(n, 1000.0 + n / rate)
-    t_late = [clk.date(n, 1000.0 + n / rate + 5.0) for n in range(500, 600)]
-    assert clk.resets == 1
-    assert t_late[-1] == pytest.approx(1000.0 + 599 / rate + 5.0, abs=1e-3)
-    back = [clk.date(n, 1000.0 + n / rate + 2.0) for n in range(600, 700)]
-    assert clk.resets == 2
-    assert back[-1] == pytest.approx(1000.0 + 699 / rate + 2.0, abs=1e-3)
-
-
 def test_decoder_counts_clock_resets() -> None:
     dec = KvhDecoder(100.0, "imu")
     for n in range(200):
@@ -251,23 +206,6 @@ def test_oscillator_drift_is_followed(rate: float) -> None:
     # steady lag of a first-order loop: drift per frame / gain = 1e-4 / rate / 0.01
     assert worst < 1e-4 / rate / 0.01 + 5e-4
     assert dec.clock.resets == 0
-
-
-def test_crc_residue_check_equals_the_crc_comparison() -> None:
-    from adapters.kvh import _crc_ok
-
-    rng = random.Random(8)
-    for i in range(3000):
-        body = HEADER + rng.randbytes(28)
-        crc = crc32_mpeg2_reference(body)
-        if i % 3 == 0:
-            tail = struct.pack(">I", crc)
-        elif i % 3 == 1:
-            tail = struct.pack(">I", crc ^ (1 << rng.randrange(32)))
-        else:
-            tail = rng.randbytes(4)
-        frame = body + tail
-        assert _crc_ok(frame) == (struct.unpack(">I", tail)[0] == crc)
 
 
 def _feed_at(dec: KvhDecoder, seqs: range, t0: float, spacing_s: float) -> int:

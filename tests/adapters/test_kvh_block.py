@@ -9,7 +9,9 @@ import struct
 import pytest
 
 from adapters.columns import ColumnBuilder
-from adapters.kvh import FRAME_LEN, MIN_BLOCK, KvhDecoder, encode_frame
+from adapters.kvh import KvhDecoder
+from adapters.kvh_block import MIN_BLOCK
+from adapters.kvh_frame import FRAME_LEN, encode_frame
 from fusion.types import ImuSample
 from tests.adapters.blocks import fed_in_blocks
 
@@ -21,7 +23,7 @@ def _state(d: KvhDecoder) -> dict[str, object]:
     return {
         "stats": d.stats.as_dict(),
         "seq": (d._last_seq, d._last_rx, d._n, d._n_out, d._hold_t0),
-        "bucket": (d._tokens, d._tokens_t),
+        "bucket": (d._bucket.tokens, d._bucket.t) if d._bucket is not None else None,
         "clock": (c._t0, c._k, list(c._run), c.resets),
         "counts": (d.gaps, d.missing, d.bridged, d.reordered, d._pend_gap),
         "held": dict(d._held),
