@@ -176,12 +176,14 @@ def sensor_chunks(
     errors: bool = True,
     with_ts: bool = True,
     progress: Callable[[str], None] | None = None,
+    carry: dict[str, Any] | None = None,
 ) -> list[streams.Chunk]:
-    """Every enabled sensor's chunks over [ta, tb)."""
+    """Every enabled sensor's chunks over [ta, tb); ``carry`` as ``streams.Window``'s, for
+    windows that follow each other."""
     scn = truth.scn
     d = scn.data
     out: list[streams.Chunk] = []
-    w = streams.Window(truth, seed, ta, tb, errors)
+    w = streams.Window(truth, seed, ta, tb, errors, carry)
     for s in cfg.sensors:
         if not s.enabled:
             continue

@@ -229,11 +229,13 @@ async def run_live(
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.setblocking(False)
 
+    carry: dict[str, Any] = {}  # the sensors' errors go on from window to window
+
     def window(ta: float, tb: float) -> list[tuple[float, str, bytes]]:
         seg = segs.at(ta)
         if tb > seg.t_end:
             tb = seg.t_end
-        chunks = sensor_chunks(seg, cfg, seed, ta, tb, True, with_ts=False)
+        chunks = sensor_chunks(seg, cfg, seed, ta, tb, True, with_ts=False, carry=carry)
         items = [
             (t, c.stream, d)
             for c in chunks

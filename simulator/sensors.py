@@ -24,15 +24,34 @@ ARCSEC = math.pi / (180.0 * 3600.0)
 
 
 def gauss_markov(
-    rng: np.random.Generator, n: int, dim: int, sigma: Array | float, tau_s: float, dt: float
+    rng: np.random.Generator,
+    n: int,
+    dim: int,
+    sigma: Array | float,
+    tau_s: float,
+    dt: float,
+    x0: Array | None = None,
 ) -> Array:
-    """First-order Gauss-Markov samples (n, dim), stationary with 1-sigma ``sigma``."""
+    """First-order Gauss-Markov samples (n, dim) of 1-sigma ``sigma``: stationary from the
+    start, or carried on from ``x0``, the unit-variance state one step before the first
+    sample (``gauss_markov_unit``)."""
+    return np.asarray(
+        gauss_markov_unit(rng, n, dim, tau_s, dt, x0) * np.asarray(sigma, dtype=float), dtype=float
+    )
+
+
+def gauss_markov_unit(
+    rng: np.random.Generator, n: int, dim: int, tau_s: float, dt: float, x0: Array | None = None
+) -> Array:
+    """``gauss_markov`` at unit variance (the state a later window carries on from)."""
     phi = math.exp(-dt / tau_s)
     q = math.sqrt(1.0 - phi * phi)
     w = rng.standard_normal((n, dim))
-    w[0] /= q  # start in the stationary distribution
-    x = lfilter([q], [1.0, -phi], w, axis=0)
-    return np.asarray(x * np.asarray(sigma, dtype=float), dtype=float)
+    if x0 is None:
+        w[0] /= q  # start in the stationary distribution
+        return np.asarray(lfilter([q], [1.0, -phi], w, axis=0), dtype=float)
+    zi = (phi * np.asarray(x0, dtype=float)).reshape(1, dim)
+    return np.asarray(lfilter([q], [1.0, -phi], w, axis=0, zi=zi)[0], dtype=float)
 
 
 def quantise(x: Array, quantum: float) -> Array:
@@ -47,6 +66,21 @@ def quantise(x: Array, quantum: float) -> Array:
 
 
 @dataclass
+class ImuCarry:
+    """What an IMU's errors carry from one window to the next (live streaming): the turn-on
+    biases, the scale-factor and misalignment matrices, and the Gauss-Markov instabilities'
+    unit states at the window's last sample. A real unit's biases do not jump between the
+    simulator's windows."""
+
+    bg0: Array  # rad/s
+    ba0: Array  # m/s^2
+    mg: Array
+    ma: Array
+    gm_g: Array  # unit-variance Gauss-Markov states
+    gm_a: Array
+
+
+@dataclass
 class ImuOutput:
     dtheta: Array
     dvel: Array
@@ -54,6 +88,7 @@ class ImuOutput:
     t_rx: Array
     gyro_bias: Array  # rad/s, for the record
     accel_bias: Array  # m/s^2
+    carry: ImuCarry | None = None
 
 
 def imu_model(
@@ -63,27 +98,40 @@ def imu_model(
     dv: Array,
     p: dict[str, Any],
     errors: bool = True,
+    carry: ImuCarry | None = None,
 ) -> ImuOutput:
     """Biases (repeatability + Gauss-Markov instability), random walks, scale factors,
-    misalignments and quantisation on the true increments; receive delay and jitter."""
+    misalignments and quantisation on the true increments; receive delay and jitter.
+    ``carry``: the previous window's (``ImuOutput.carry``), so that the errors go on from
+    where it left them instead of being drawn again."""
     n = dth.shape[0]
     dt = 1.0 / float(p["rate_hz"])
+    out_carry: ImuCarry | None = None
     if errors:
-        bg = rng.standard_normal(3) * p["gyro_bias_repeatability_deg_h"] * DEG_H + gauss_markov(
-            rng, n, 3, p["gyro_bias_instability_deg_h"] * DEG_H, p["gyro_bias_corr_time_s"], dt
-        )
-        ba = rng.standard_normal(3) * p["accel_bias_ug"] * UG + gauss_markov(
-            rng, n, 3, p["accel_bias_instability_ug"] * UG, p["accel_bias_corr_time_s"], dt
-        )
-        mis = p["misalignment_arcsec"] * ARCSEC
+        s_g = p["gyro_bias_instability_deg_h"] * DEG_H
+        s_a = p["accel_bias_instability_ug"] * UG
+        tau_g, tau_a = p["gyro_bias_corr_time_s"], p["accel_bias_corr_time_s"]
+        if carry is None:
+            bg0 = rng.standard_normal(3) * p["gyro_bias_repeatability_deg_h"] * DEG_H
+            ug = gauss_markov_unit(rng, n, 3, tau_g, dt)
+            ba0 = rng.standard_normal(3) * p["accel_bias_ug"] * UG
+            ua = gauss_markov_unit(rng, n, 3, tau_a, dt)
+            mis = p["misalignment_arcsec"] * ARCSEC
 
-        def _m(scale_ppm: float) -> Array:
-            m = np.eye(3) + np.diag(rng.standard_normal(3) * scale_ppm * 1e-6)
-            off = rng.standard_normal((3, 3)) * mis
-            np.fill_diagonal(off, 0.0)
-            return np.asarray(m + off, dtype=float)
+            def _m(scale_ppm: float) -> Array:
+                m = np.eye(3) + np.diag(rng.standard_normal(3) * scale_ppm * 1e-6)
+                off = rng.standard_normal((3, 3)) * mis
+                np.fill_diagonal(off, 0.0)
+                return np.asarray(m + off, dtype=float)
 
-        mg, ma = _m(p["gyro_scale_ppm"]), _m(p["accel_scale_ppm"])
+            mg, ma = _m(p["gyro_scale_ppm"]), _m(p["accel_scale_ppm"])
+        else:
+            bg0, ba0, mg, ma = carry.bg0, carry.ba0, carry.mg, carry.ma
+            ug = gauss_markov_unit(rng, n, 3, tau_g, dt, carry.gm_g)
+            ua = gauss_markov_unit(rng, n, 3, tau_a, dt, carry.gm_a)
+        bg = bg0 + np.asarray(ug * np.asarray(s_g, dtype=float), dtype=float)
+        ba = ba0 + np.asarray(ua * np.asarray(s_a, dtype=float), dtype=float)
+        out_carry = ImuCarry(bg0, ba0, mg, ma, ug[-1].copy(), ua[-1].copy()) if n else carry
         arw = p["gyro_arw_deg_rt_h"] * math.pi / 180.0 / 60.0  # rad/sqrt(s)
         vrw = p["accel_vrw_ug_rt_hz"] * UG  # (m/s^2)/sqrt(Hz) = m/s/sqrt(s)
         g = dth @ mg.T + bg * dt + rng.standard_normal((n, 3)) * arw * math.sqrt(dt)
@@ -103,7 +151,7 @@ def imu_model(
     a_max = float(p.get("accel_range_g", 50.0)) * 9.80665 * dt
     g, a = np.clip(g, -g_max, g_max), np.clip(a, -a_max, a_max)
     t_rx = np.maximum.accumulate(t_end + float(p["rx_delay_s"]) + jitter)
-    return ImuOutput(g, a, keep, t_rx, bg, ba)
+    return ImuOutput(g, a, keep, t_rx, bg, ba, out_carry)
 
 
 # ---------------------------------------------------------------------------------- links
@@ -164,12 +212,19 @@ class GnssOutput:
     sigma_enu: Array  # (n, 3) m, what GST says (lon, lat, alt order is E, N, U)
     vel_err: Array  # (n, 2) m/s
     latency: Array  # (n,) s
+    carry: Array | None = None  # the Gauss-Markov part's unit state at the last epoch
 
 
 def gnss_model(
-    rng: np.random.Generator, n: int, p: dict[str, Any], errors: bool = True
+    rng: np.random.Generator,
+    n: int,
+    p: dict[str, Any],
+    errors: bool = True,
+    carry: Array | None = None,
 ) -> GnssOutput:
-    """Per-antenna error: half white, half 60 s Gauss-Markov; float episodes; latency."""
+    """Per-antenna error: half white, half 60 s Gauss-Markov; float episodes; latency.
+    ``carry``: the previous window's ``GnssOutput.carry``, so that the correlated error goes
+    on (a float episode still ends with its window)."""
     dt = 1.0 / float(p["rate_hz"])
     sig = np.array([p["sigma_h_mm"], p["sigma_h_mm"], p["sigma_v_mm"]]) * 1e-3
     ws = float(p["white_share"])
@@ -179,9 +234,9 @@ def gnss_model(
         return GnssOutput(
             np.zeros((n, 3)), quality, sigma, np.zeros((n, 2)), np.full(n, float(p["latency_s"]))
         )
-    err = rng.standard_normal((n, 3)) * sig * math.sqrt(ws) + gauss_markov(
-        rng, n, 3, sig * math.sqrt(1.0 - ws), p["gm_corr_time_s"], dt
-    )
+    white = rng.standard_normal((n, 3)) * sig * math.sqrt(ws)
+    unit = gauss_markov_unit(rng, n, 3, p["gm_corr_time_s"], dt, carry)
+    err = white + np.asarray(unit * np.asarray(sig * math.sqrt(1.0 - ws), dtype=float), dtype=float)
     # float episodes: Poisson arrivals, a large wandering offset, quality 5, honest GST
     rate = float(p["float_rate_per_h"]) / 3600.0
     t_run = n * dt
@@ -204,7 +259,7 @@ def gnss_model(
         sigma[i0:i1] = np.sqrt(sig**2 + s3**2)
     vel = rng.standard_normal((n, 2)) * float(p["velocity_sigma_mps"])
     lat = float(p["latency_s"]) + rng.uniform(-1.0, 1.0, n) * float(p["latency_jitter_s"])
-    return GnssOutput(err, quality, sigma, vel, lat)
+    return GnssOutput(err, quality, sigma, vel, lat, unit[-1].copy() if n else carry)
 
 
 # ---------------------------------------------------------------------------------- weather

@@ -71,13 +71,16 @@ def _grid(t0: float, rate: float, ta: float, tb: float) -> tuple[int, Array]:
 @dataclass(frozen=True)
 class Window:
     """What a sensor's chunk is made over: the ``truth``, the run's ``seed``, the window
-    [``ta``, ``tb``) and whether the sensors err (``errors``; False: exact readings)."""
+    [``ta``, ``tb``) and whether the sensors err (``errors``; False: exact readings).
+    ``carry``: a dict kept across consecutive windows (live streaming), where each sensor
+    leaves the state its errors go on from (biases, correlated errors); None: one window."""
 
     truth: FeedSupportTruth
     seed: int
     ta: float
     tb: float
     errors: bool = True
+    carry: dict[str, Any] | None = None
 
     def grid(self, rate: float) -> tuple[int, Array]:
         """The global sample grid of a sensor at ``rate`` in the window (see ``_grid``)."""
@@ -97,7 +100,10 @@ def imu_chunk(w: Window, s: ImuSensor, p: dict[str, Any]) -> Chunk:
     mat_Bi = att.mat_from_ypr(np.radians(np.asarray(s.mounting.rotation_deg, dtype=float)))
     lever = np.asarray(s.mounting.lever_arm_m, dtype=float)
     dth, dv = imu_increments(body, edges, mat_Bi, lever, EarthF(truth.origin_ecef))
-    m = sensors.imu_model(rng_for(seed, s.name, k0), t_end, dth, dv, pp, errors)
+    prev = None if w.carry is None else w.carry.get(s.name)
+    m = sensors.imu_model(rng_for(seed, s.name, k0), t_end, dth, dv, pp, errors, prev)
+    if w.carry is not None:
+        w.carry[s.name] = m.carry
     temp = int(p.get("temp_c", 25))
     g, a, keep, t_rx = m.dtheta.tolist(), m.dvel.tolist(), m.keep, m.t_rx
     prob = float(p.get("reorder_prob", 0.0))
@@ -135,7 +141,10 @@ def gnss_chunk(
     if t.size == 0:
         return out
     pp = dict(p, rate_hz=rate)
-    e = sensors.gnss_model(rng_for(seed, s.name, k0), t.size, pp, errors)
+    prev = None if w.carry is None else w.carry.get(s.name)
+    e = sensors.gnss_model(rng_for(seed, s.name, k0), t.size, pp, errors, prev)
+    if w.carry is not None:
+        w.carry[s.name] = e.carry
     pos_c, ypr_c = truth.cabin.pose(t)
     st = truth.cabin.state(t)
     mat = att.mat_from_ypr(ypr_c)

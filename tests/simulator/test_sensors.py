@@ -127,8 +127,8 @@ def test_gnss_silence_intervals(truth: FeedSupportTruth) -> None:
     assert not any(ta + 5.05 < t < ta + 15.0 for t in ch.t)
 
 
-def test_imu_model_noise_and_bias_statistics() -> None:
-    p = {
+def _imu_params() -> dict[str, float]:
+    return {
         "rate_hz": 200.0,
         "gyro_arw_deg_rt_h": 0.001,
         "gyro_bias_repeatability_deg_h": 0.01,
@@ -140,13 +140,17 @@ def test_imu_model_noise_and_bias_statistics() -> None:
         "accel_bias_instability_ug": 100.0,
         "accel_bias_corr_time_s": 3600.0,
         "accel_scale_ppm": 100.0,
-        "misalignment_arcsec": 0.0,
+        "misalignment_arcsec": 10.0,
         "gyro_quantum_rad": 0.0,
         "accel_quantum_mps": 0.0,
         "rx_delay_s": 0.002,
         "rx_jitter_s": 0.0005,
         "drop_prob": 0.0,
     }
+
+
+def test_imu_model_noise_and_bias_statistics() -> None:
+    p = dict(_imu_params(), misalignment_arcsec=0.0)
     n, dt = 20000, 0.005
     t = np.arange(1, n + 1) * dt
     biases_g, biases_a = [], []
@@ -267,3 +271,57 @@ def test_imu_saturates_at_its_range() -> None:
     out = sensors.imu_model(np.random.default_rng(0), np.array([0.005]), dth, dv, p)
     assert out.dtheta[0, 0] == pytest.approx(math.radians(400.0) * 0.005)
     assert out.dvel[0, 1] == pytest.approx(50 * 9.80665 * 0.005)
+
+
+def test_imu_errors_go_on_across_windows_with_a_carry() -> None:
+    """Live streaming makes a run in 2 s windows, each with its own generator: with the carry
+    the biases go on (a step at a boundary no larger than one within a window, the scale
+    factors and misalignments the same), without it they are drawn again (a jump of the
+    turn-on bias, about 140 ug)."""
+    p, n, dt = _imu_params(), 400, 0.005
+    ba: list[np.ndarray] = []
+    carry = None
+    for k in range(10):
+        t = (k * n + np.arange(1, n + 1)) * dt
+        out = sensors.imu_model(
+            np.random.default_rng(k), t, np.zeros((n, 3)), np.zeros((n, 3)), p, True, carry
+        )
+        assert out.carry is not None
+        if carry is not None:
+            assert np.array_equal(out.carry.ma, carry.ma) and np.array_equal(
+                out.carry.bg0, carry.bg0
+            )
+        carry = out.carry
+        ba.append(out.accel_bias / 9.80665e-6)
+    steps = np.abs(np.diff(np.concatenate(ba), axis=0))
+    within = steps.reshape(-1, 3)[np.arange(len(steps)) % n != n - 1]
+    at_edges = steps[n - 1 :: n]
+    step_sigma = 100.0 * math.sqrt(2 * dt / 3600.0)  # ug per step of the 100 ug, 1 h process
+    assert within.max() < 6 * step_sigma and at_edges.max() < 6 * step_sigma
+    fresh = sensors.imu_model(
+        np.random.default_rng(1), np.arange(1, n + 1) * dt, np.zeros((n, 3)), np.zeros((n, 3)), p
+    )
+    jump = np.abs(fresh.accel_bias[0] / 9.80665e-6 - ba[0][-1])
+    assert jump.max() > 20 * step_sigma  # what the window before the carry did
+
+
+def test_gnss_correlated_error_goes_on_across_windows_with_a_carry(
+    truth: FeedSupportTruth,
+) -> None:
+    """Two consecutive windows of one antenna through ``gnss_chunk`` sharing a carry: the
+    second starts its Gauss-Markov part where the first left it (the 60 s error does not
+    restart every window)."""
+    p = dict(truth.scn.data["gnss"], white_share=0.0, float_rate_per_h=0.0)
+    ant = (6.5, 0.0, 1.2)
+    s = GnssSensor(name="gnss1", transport="udp://127.0.0.1:9", antenna_c_m=ant)
+    carry: dict[str, object] = {}
+    ta = truth.t_begin + 10.0
+    gnss_chunk(Window(truth, 3, ta, ta + 2.0, carry=carry), s, p)
+    first = carry["gnss1"]
+    assert isinstance(first, np.ndarray) and first.shape == (3,)
+    e2 = sensors.gnss_model(np.random.default_rng(5), 40, dict(p, rate_hz=20.0), True, first)
+    sig = np.array([p["sigma_h_mm"], p["sigma_h_mm"], p["sigma_v_mm"]]) * 1e-3
+    # one 50 ms step of a 60 s process moves it by about sqrt(2 * 0.05 / 60) = 4 % of sigma
+    assert np.all(np.abs(e2.err_enu[0] / sig - first) < 0.25)
+    gnss_chunk(Window(truth, 3, ta + 2.0, ta + 4.0, carry=carry), s, p)
+    assert not np.array_equal(carry["gnss1"], first)
