@@ -1,9 +1,10 @@
-"""NMEA 0183 GNSS sentences: encoders, a per-sentence decoder (gpsd TPV names), an epoch decoder.
+"""NMEA 0183 GNSS sentences: a per-sentence decoder (gpsd TPV names), an epoch decoder.
 
-Framing is ours (:class:`adapters.framing.LineFramer`, lines from the last ``$``), checksums
-are always checked. Fields of single sentences are read either by pynmeagps (``fast=False``)
-or by the fast path (:mod:`adapters.nmea_fields`) for the sentences FeedNav uses (GGA, GST,
-RMC, VTG, ZDA, HDT); the tests check that both agree with gpsd's decoding of real receivers' logs.
+The encoders are in :mod:`adapters.nmea_encode` (importable from here too). Framing is ours
+(:class:`adapters.framing.LineFramer`, lines from the last ``$``), checksums are always checked.
+Fields of single sentences are read either by pynmeagps (``fast=False``) or by the fast path
+(:mod:`adapters.nmea_fields`) for the sentences FeedNav uses (GGA, GST, RMC, VTG, ZDA, HDT); the
+tests check that both agree with gpsd's decoding of real receivers' logs.
 
 :class:`NmeaSentenceDecoder` gives one dict per sentence (``feednav decode nmea``);
 :class:`NmeaDecoder` assembles GGA + GST + RMC/VTG (+ ZDA) of one UTC time into one
@@ -25,6 +26,15 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from adapters.framing import LineFramer
+from adapters.nmea_block import parse_block
+from adapters.nmea_encode import (
+    UNIX_EPOCH,
+    encode_gga,
+    encode_gst,
+    encode_rmc,
+    encode_vtg,
+    encode_zda,
+)
 from adapters.nmea_fields import (
     FAST_TYPES,
     KNOTS_TO_MPS,
@@ -32,7 +42,6 @@ from adapters.nmea_fields import (
     Sentence,
     check_frame,
     checksum,
-    parse_block,
     parse_fast,
     parse_line,
     parse_pynmeagps,
@@ -67,156 +76,9 @@ MIN_BLOCK = 8
 # NMEA 0183 talkers of GNSS receivers (GPS, GLONASS, Galileo, BeiDou both ways, QZSS,
 # NavIC, combined); the epoch decoder refuses fixes from any other talker.
 GNSS_TALKERS = frozenset({"GP", "GL", "GA", "GB", "BD", "GQ", "GI", "GN"})
-_EPOCH = _dt.datetime(1970, 1, 1, tzinfo=_dt.UTC)
-_EPOCH_ORDINAL = _EPOCH.date().toordinal()
+_EPOCH_ORDINAL = UNIX_EPOCH.date().toordinal()
 _radians, _sin, _cos = math.radians, math.sin, math.cos
 _DAY = 86400.0
-
-
-# ----------------------------------------------------------------------------------- encoding
-
-
-def _sentence(fields: list[str]) -> bytes:
-    body = ",".join(fields).encode("ascii")
-    return b"$" + body + b"*%02X\r\n" % checksum(body)
-
-
-def _split_time(t: float) -> tuple[_dt.datetime, str]:
-    cs = round(t * 100.0)
-    day, rem = divmod(cs, 8640000)
-    date = _EPOCH + _dt.timedelta(days=day)
-    hh, rem = divmod(rem, 360000)
-    mm, rem = divmod(rem, 6000)
-    ss, c = divmod(rem, 100)
-    return date, f"{hh:02d}{mm:02d}{ss:02d}.{c:02d}"
-
-
-def _angle(value_deg: float, deg_digits: int, hemis: str) -> tuple[str, str]:
-    units = round(abs(value_deg) * 60.0 * 1e8)
-    deg, mins = divmod(units, 60 * 10**8)
-    whole, frac = divmod(mins, 10**8)
-    return f"{deg:0{deg_digits}d}{whole:02d}.{frac:08d}", hemis[0] if value_deg >= 0 else hemis[1]
-
-
-def _position(lat_deg: float, lon_deg: float) -> tuple[str, str, str, str]:
-    """The latitude, N/S, longitude and E/W fields of a sentence."""
-    lat, ns = _angle(lat_deg, 2, "NS")
-    lon, ew = _angle(lon_deg, 3, "EW")
-    return lat, ns, lon, ew
-
-
-def encode_gga(
-    t: float,
-    lat_deg: float,
-    lon_deg: float,
-    alt_msl_m: float,
-    geoid_sep_m: float,
-    quality: int,
-    n_sats: int = 20,
-    hdop: float = 0.6,
-    talker: str = "GN",
-) -> bytes:
-    """Return a GGA sentence (8 decimals of minutes, 4 of height) with checksum and CRLF."""
-    _, hms = _split_time(t)
-    return _sentence(
-        [
-            f"{talker}GGA",
-            hms,
-            *_position(lat_deg, lon_deg),
-            str(int(quality)),
-            f"{int(n_sats):02d}",
-            f"{hdop:.1f}",
-            f"{alt_msl_m:.4f}",
-            "M",
-            f"{geoid_sep_m:.4f}",
-            "M",
-            "",
-            "",
-        ]
-    )
-
-
-def encode_gst(
-    t: float, sigma_lat_m: float, sigma_lon_m: float, sigma_alt_m: float, talker: str = "GN"
-) -> bytes:
-    """Return a GST sentence carrying the 1-sigma of latitude, longitude, altitude (m)."""
-    _, hms = _split_time(t)
-    major, minor = max(sigma_lat_m, sigma_lon_m), min(sigma_lat_m, sigma_lon_m)
-    orient = 0.0 if sigma_lat_m >= sigma_lon_m else 90.0
-    return _sentence(
-        [
-            f"{talker}GST",
-            hms,
-            "",
-            f"{major:.4f}",
-            f"{minor:.4f}",
-            f"{orient:.1f}",
-            f"{sigma_lat_m:.4f}",
-            f"{sigma_lon_m:.4f}",
-            f"{sigma_alt_m:.4f}",
-        ]
-    )
-
-
-def encode_rmc(
-    t: float,
-    lat_deg: float,
-    lon_deg: float,
-    speed_mps: float,
-    track_deg: float,
-    mode: str = "R",
-    talker: str = "GN",
-) -> bytes:
-    """Return an RMC sentence (speed in knots with 3 decimals, course with 3)."""
-    date, hms = _split_time(t)
-    return _sentence(
-        [
-            f"{talker}RMC",
-            hms,
-            "A",
-            *_position(lat_deg, lon_deg),
-            f"{speed_mps / KNOTS_TO_MPS:.3f}",
-            f"{track_deg % 360.0:.3f}",
-            date.strftime("%d%m%y"),
-            "",
-            "",
-            mode,
-        ]
-    )
-
-
-def encode_vtg(track_deg: float, speed_mps: float, mode: str = "R", talker: str = "GN") -> bytes:
-    """Return a VTG sentence (course true, speed in knots and km/h)."""
-    return _sentence(
-        [
-            f"{talker}VTG",
-            f"{track_deg % 360.0:.3f}",
-            "T",
-            "",
-            "M",
-            f"{speed_mps / KNOTS_TO_MPS:.3f}",
-            "N",
-            f"{speed_mps * 3.6:.3f}",
-            "K",
-            mode,
-        ]
-    )
-
-
-def encode_zda(t: float, talker: str = "GN") -> bytes:
-    """Return a ZDA sentence (UTC time and date, zone 00:00)."""
-    date, hms = _split_time(t)
-    return _sentence(
-        [
-            f"{talker}ZDA",
-            hms,
-            f"{date.day:02d}",
-            f"{date.month:02d}",
-            f"{date.year:04d}",
-            "00",
-            "00",
-        ]
-    )
 
 
 # ------------------------------------------------------------------------------------- dating
@@ -260,7 +122,7 @@ class UtcDater:
 def iso_utc(t: float) -> str:
     """Return ``t`` as ISO UTC with milliseconds and a Z, like gpsd."""
     ms = round(t * 1000.0)
-    d = _EPOCH + _dt.timedelta(milliseconds=ms)
+    d = UNIX_EPOCH + _dt.timedelta(milliseconds=ms)
     return d.strftime("%Y-%m-%dT%H:%M:%S.") + f"{ms % 1000:03d}Z"
 
 

@@ -6,11 +6,7 @@ digits) and returns a :class:`Sentence` in SI units (speed m/s, angles deg), or 
 ``malformed``, ``unsupported``). The fast path reads GGA, GST, RMC, VTG, ZDA and HDT about
 eight times faster than pynmeagps; the tests check both against gpsd.
 
-``parse_block(lines)`` reads a block of lines by table: the GGA, GST and RMC lines of the
-block, each type's lines joined, through one regular expression each (the fields' layout,
-one ``findall`` per type), their checksums as one ``numpy`` XOR per type; the result for a
-line is what ``parse_line`` gives it, or None where the line is not in the common layout
-the table describes (any other line, or in doubt), left to ``parse_line``.
+A block of lines is read by table in :mod:`adapters.nmea_block`.
 """
 
 from __future__ import annotations
@@ -18,13 +14,8 @@ from __future__ import annotations
 import datetime as _dt
 import functools
 import math
-import re
-from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from itertools import repeat
 from typing import Any
-
-import numpy as np
 
 KNOTS_TO_MPS = 1852.0 / 3600.0
 # the sentences read, each with the fields (after the address) parse_fast needs at the least
@@ -68,7 +59,7 @@ def checksum(body: bytes) -> int:
 
 
 # the two hex digits after "*", in any case, and their value (what int(.., 16) gives)
-_HEX2 = {
+HEX2 = {
     (a + b).encode(): int(a + b, 16)
     for a in "0123456789abcdefABCDEF"
     for b in "0123456789abcdefABCDEF"
@@ -115,11 +106,11 @@ def _f(s: str) -> float | None:
 
 
 # "hhmm" of every valid hour and minute -> hh * 3600.0 + mm * 60.0
-_HHMM = {f"{h:02d}{m:02d}": h * 3600.0 + m * 60.0 for h in range(24) for m in range(60)}
+HHMM = {f"{h:02d}{m:02d}": h * 3600.0 + m * 60.0 for h in range(24) for m in range(60)}
 
 
 def _tod(s: str) -> float | None:
-    base = _HHMM.get(s[:4])
+    base = HHMM.get(s[:4])
     if base is None or not s[4:6].isdigit():
         return _tod_checked(s)  # empty, or refused there
     ss = float(s[4:])
@@ -168,7 +159,7 @@ def _latlon(v: str, hemi: str, deg_digits: int, limit: float) -> float | None:
 
 
 @functools.lru_cache(maxsize=16)  # a receiver sends the same date all day
-def _date_ddmmyy(s: str) -> _dt.date | None:
+def date_ddmmyy(s: str) -> _dt.date | None:
     if not s:
         return None
     if len(s) != 6 or not s.isdigit():
@@ -184,7 +175,7 @@ def check_frame(line: bytes) -> tuple[str, str, list[str]]:
     star = line.rfind(b"*")
     if star < 0:
         raise BadSentenceError("no_checksum")
-    given = _HEX2.get(line[star + 1 : star + 3])
+    given = HEX2.get(line[star + 1 : star + 3])
     if given is None:  # not two hex digits: what else int() takes (" 7", "+7", "7")
         try:
             given = int(line[star + 1 : star + 3], 16)
@@ -231,7 +222,7 @@ def parse_fast(talker: str, typ: str, f: list[str]) -> Sentence:
         kn = _f(f[6])
         s.speed = None if kn is None else kn * KNOTS_TO_MPS
         s.track = _f(f[7])
-        s.date = _date_ddmmyy(f[8])
+        s.date = date_ddmmyy(f[8])
         s.mode = f[11] if n > 11 and f[11] else None
     elif typ == "GST":
         s.tod = _tod(f[0])
@@ -334,269 +325,3 @@ def parse_line(line: bytes, fast: bool = True) -> Sentence:
         raise
     except (ValueError, IndexError, OverflowError):
         raise BadSentenceError("malformed") from None
-
-
-# ------------------------------------------------------------------------ block reading
-# A field layout the fast path reads exactly as parse_fast does (every field parse_fast
-# checks or converts is matched here in a form it accepts, so the conversions below give
-# its values; the fields it ignores are matched as anything but , * $); a line out of
-# layout is left to parse_line.
-_TALKER = rb"([A-OQ-Z][A-Z])"  # two letters, not P (proprietary): check_frame's split
-_TOD = rb"(\d{4})([0-5]\d\.\d+)"  # hhmm (checked by table) and ss.s < 60
-_LAT = rb"(\d\d)([0-5]\d\.\d+),([NS])"
-_LON = rb"(\d{3})([0-5]\d\.\d+),([EW])"
-_NUM = rb"(\d+\.\d+)"
-_SNUM = rb"(-?\d+\.\d+)"
-_ANY = rb"[^*$,\n]*"
-_REST = rb"(?:," + _ANY + rb")*"
-_CK = rb"\*([0-9A-Fa-f]{2})$"
-_LAYOUTS = {
-    b"GGA": re.compile(
-        rb"^\$" + _TALKER + rb"GGA," + _TOD + b"," + _LAT + b"," + _LON
-        + rb",(\d),(\d+)," + _NUM + b"," + _SNUM + b"," + _ANY + b"," + _SNUM + _REST + _CK,
-        re.M,
-    ),
-    b"GST": re.compile(
-        rb"^\$" + _TALKER + rb"GST," + _TOD + rb",(\d+\.\d+|)," + _ANY + b"," + _ANY + b","
-        + _ANY + b"," + _NUM + b"," + _NUM + b"," + _NUM + _REST + _CK,
-        re.M,
-    ),
-    b"RMC": re.compile(
-        rb"^\$" + _TALKER + rb"RMC," + _TOD + rb",([AV])," + _LAT + b"," + _LON + b","
-        + _NUM + b"," + _NUM + rb",(\d{6})," + _ANY + b"," + _ANY + rb",([A-Z]?)" + _REST + _CK,
-        re.M,
-    ),
-}  # fmt: skip
-_HHMM_B = {k.encode(): v for k, v in _HHMM.items()}
-_HEX2_B = dict(_HEX2)
-_TALKERS: dict[bytes, str] = {}
-
-
-def _talker(b: bytes) -> str:
-    t = _TALKERS.get(b)
-    if t is None:
-        t = _TALKERS[b] = b.decode("ascii")
-    return t
-
-
-def _checksums_ok(text: bytes, lines: Sequence[bytes], given: Sequence[bytes]) -> list[bool]:
-    """For each line of ``text`` (``lines`` joined with ``\\n``, each ``$...*HH``): its XOR
-    between ``$`` and ``*`` equals the hex digits ``given``, all lines in one reduceat."""
-    m = len(lines)
-    lens = np.fromiter(map(len, lines), np.int64, m)
-    starts = np.zeros(m, np.int64)
-    np.cumsum(lens[:-1] + 1, out=starts[1:])
-    idx = np.empty(2 * m, np.int64)
-    idx[0::2] = starts + 1
-    idx[1::2] = starts + lens - 3
-    x = np.bitwise_xor.reduceat(np.frombuffer(text, np.uint8), idx)[0::2].tolist()
-    hexes = _HEX2_B
-    return [c == hexes[h] for c, h in zip(x, given, strict=True)]
-
-
-def _when_where(
-    hhmm: bytes, lad: bytes, lam: bytes, ns: bytes, lod: bytes, lom: bytes, ew: bytes
-) -> tuple[float, float, float] | None:
-    """The hour and minute's seconds of the day and the signed degrees of latitude and
-    longitude, from the table's fields (None: a time or position out of range)."""
-    base = _HHMM_B.get(hhmm)
-    if base is None:
-        return None
-    lat = int(lad) + float(lam) / 60.0
-    lon = int(lod) + float(lom) / 60.0
-    if lat > 90.0 or lon > 180.0:
-        return None
-    return (base, -lat if ns == b"S" else lat, -lon if ew == b"W" else lon)
-
-
-def _gga(g: tuple[bytes, ...]) -> Sentence | None:
-    tk, hhmm, ss, lad, lam, ns, lod, lom, ew, q, nsat, hdop, alt, sep, _ = g
-    tll = _when_where(hhmm, lad, lam, ns, lod, lom, ew)
-    if tll is None:
-        return None
-    base, lat, lon = tll
-    return Sentence(
-        _talker(tk), "GGA", base + float(ss), None, lat, lon, float(alt), float(sep),
-        int(q), int(nsat), float(hdop),
-    )  # fmt: skip
-
-
-def _gst(g: tuple[bytes, ...]) -> Sentence | None:
-    tk, hhmm, ss, rms, s_lat, s_lon, s_alt, _ = g
-    base = _HHMM_B.get(hhmm)
-    if base is None:
-        return None
-    s = Sentence(_talker(tk), "GST", base + float(ss))
-    s.extra["rms"] = float(rms) if rms else None
-    s.sigma_lat = float(s_lat)
-    s.sigma_lon = float(s_lon)
-    s.sigma_alt = float(s_alt)
-    return s
-
-
-def _rmc(g: tuple[bytes, ...]) -> Sentence | None:
-    tk, hhmm, ss, status, lad, lam, ns, lod, lom, ew, kn, track, ddmmyy, mode, _ = g
-    tll = _when_where(hhmm, lad, lam, ns, lod, lom, ew)
-    if tll is None:
-        return None
-    base, lat, lon = tll
-    try:
-        date = _date_ddmmyy(ddmmyy.decode("ascii"))
-    except ValueError:
-        return None  # parse_line's to refuse
-    s = Sentence(_talker(tk), "RMC", base + float(ss), date, lat, lon)
-    s.status = "A" if status == b"A" else "V"
-    s.speed = float(kn) * KNOTS_TO_MPS
-    s.track = float(track)
-    s.mode = mode.decode("ascii") if mode else None
-    return s
-
-
-_BUILD: dict[bytes, Callable[[tuple[bytes, ...]], Sentence | None]] = {
-    b"GGA": _gga,
-    b"GST": _gst,
-    b"RMC": _rmc,
-}
-_NONE = repeat(None)
-_STATUS = {b"A": "A", b"V": "V"}
-_MODES: dict[bytes, str | None] = {b"": None}
-
-
-def _mode(b: bytes) -> str | None:
-    m = _MODES.get(b, b"")
-    if m == b"":
-        m = _MODES[b] = b.decode("ascii")
-    return m if isinstance(m, str) else None
-
-
-def _tods(hhmm: Sequence[bytes], ss: Sequence[bytes]) -> list[float] | None:
-    bases = list(map(_HHMM_B.get, hhmm))
-    if None in bases:
-        return None
-    out: list[float] = (np.array(bases) + np.fromiter(map(float, ss), np.float64, len(ss))).tolist()
-    return out
-
-
-def _angles(
-    deg: Sequence[bytes], mins: Sequence[bytes], hemi: Sequence[bytes], neg: bytes, limit: float
-) -> list[float] | None:
-    """``_latlon``'s ``deg + mins / 60.0``, negated for ``neg``, as IEEE doubles in numpy
-    (the same operations, so the same values); None when one is beyond ``limit``."""
-    n = len(deg)
-    x = np.fromiter(map(int, deg), np.float64, n) + (
-        np.fromiter(map(float, mins), np.float64, n) / 60.0
-    )
-    if (x > limit).any():
-        return None
-    out: list[float] = np.where(np.array(hemi) == neg, -x, x).tolist()
-    return out
-
-
-def _gga_cols(rows: list[tuple[bytes, ...]]) -> list[Sentence | None]:
-    tk, hhmm, ss, lad, lam, ns, lod, lom, ew, q, nsat, hdop, alt, sep, _ = zip(*rows, strict=True)
-    tod = _tods(hhmm, ss)
-    lat = _angles(lad, lam, ns, b"S", 90.0)
-    lon = _angles(lod, lom, ew, b"W", 180.0)
-    if tod is None or lat is None or lon is None:
-        return [_gga(g) for g in rows]  # the ones in doubt, row by row
-    return list(
-        map(
-            Sentence, map(_talker, tk), repeat("GGA"), tod, _NONE, lat, lon, map(float, alt),
-            map(float, sep), map(int, q), map(int, nsat), map(float, hdop),
-        )
-    )  # fmt: skip
-
-
-def _gst_cols(rows: list[tuple[bytes, ...]]) -> list[Sentence | None]:
-    tk, hhmm, ss, rms, s_lat, s_lon, s_alt, _ = zip(*rows, strict=True)
-    tod = _tods(hhmm, ss)
-    if tod is None:
-        return [_gst(g) for g in rows]
-    extra = [{"rms": float(r) if r else None} for r in rms]
-    nones = [_NONE] * 13  # date .. heading
-    return list(
-        map(
-            Sentence, map(_talker, tk), repeat("GST"), tod, *nones, map(float, s_lat),
-            map(float, s_lon), map(float, s_alt), extra,
-        )
-    )  # fmt: skip
-
-
-def _rmc_cols(rows: list[tuple[bytes, ...]]) -> list[Sentence | None]:
-    tk, hhmm, ss, status, lad, lam, ns, lod, lom, ew, kn, track, ddmmyy, mode, _ = zip(
-        *rows, strict=True
-    )
-    tod = _tods(hhmm, ss)
-    lat = _angles(lad, lam, ns, b"S", 90.0)
-    lon = _angles(lod, lom, ew, b"W", 180.0)
-    try:
-        dates = [_date_ddmmyy(d.decode("ascii")) for d in ddmmyy]
-    except ValueError:
-        dates = None
-    if tod is None or lat is None or lon is None or dates is None:
-        return [_rmc(g) for g in rows]
-    nones = [_NONE] * 5  # alt_msl .. hdop
-    return list(
-        map(
-            Sentence, map(_talker, tk), repeat("RMC"), tod, dates, lat, lon, *nones,
-            map(_STATUS.__getitem__, status), map(_mode, mode),
-            [float(k) * KNOTS_TO_MPS for k in kn], map(float, track),
-        )
-    )  # fmt: skip
-
-
-_BUILD_COLS: dict[bytes, Callable[[list[tuple[bytes, ...]]], list[Sentence | None]]] = {
-    b"GGA": _gga_cols,
-    b"GST": _gst_cols,
-    b"RMC": _rmc_cols,
-}
-
-
-def parse_block(lines: Sequence[bytes]) -> list[Sentence | None]:
-    """``parse_line(line)`` of each line (no terminator) in the common layouts, by table;
-    None where the line is out of layout, or would be refused: ``parse_line`` decides."""
-    out: list[Sentence | None] = [None] * len(lines)
-    by_type: dict[bytes, list[int]] = {}
-    for i, line in enumerate(lines):
-        idx = by_type.get(line[3:6])
-        if idx is None:
-            by_type[line[3:6]] = [i]
-        else:
-            idx.append(i)
-    for typ, idx in by_type.items():
-        layout = _LAYOUTS.get(typ)
-        if layout is None:
-            continue
-        group = [lines[i] for i in idx]
-        text = b"\n".join(group)
-        # (check_frame refuses non-ASCII, the patterns' "anything" does not)
-        is_ascii = text.isascii()
-        found: list[tuple[bytes, ...] | None] = list(layout.findall(text)) if is_ascii else []
-        if len(found) != len(group):  # some lines out of layout: which, line by line
-            found = [
-                m.groups() if line.isascii() and (m := layout.match(line)) else None
-                for line in group
-            ]
-            keep = [k for k, g in enumerate(found) if g is not None]
-            if not keep:
-                continue
-            sub = [group[k] for k in keep]
-            oks = dict(
-                zip(
-                    keep,
-                    _checksums_ok(b"\n".join(sub), sub, [g[-1] for g in found if g]),
-                    strict=True,
-                )
-            )
-        else:
-            oks = dict(enumerate(_checksums_ok(text, group, [g[-1] for g in found if g])))
-        rows: list[tuple[bytes, ...]] = []
-        where: list[int] = []
-        for k, (i, g) in enumerate(zip(idx, found, strict=True)):
-            if g is not None and oks[k]:
-                rows.append(g)
-                where.append(i)
-        if rows:
-            for i, s in zip(where, _BUILD_COLS[typ](rows), strict=True):
-                out[i] = s
-    return out

@@ -15,7 +15,8 @@ from adapters.nmea import (
     encode_vtg,
     encode_zda,
 )
-from adapters.nmea_fields import BadSentenceError, checksum, parse_block, parse_line
+from adapters.nmea_block import parse_block
+from adapters.nmea_fields import BadSentenceError, checksum, parse_line
 from tests.adapters.blocks import fed_in_blocks
 
 T0 = 1582615810.0
