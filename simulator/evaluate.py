@@ -17,6 +17,9 @@ angle, DESIGN §1) or outside 3σ, per axis and for any axis. An estimate holds 
 one (at most twice the median spacing: a gap is not published time). Files with only the
 seven DESIGN columns still evaluate: without ``mode`` every estimate counts as good, without
 the σ columns RMS/σ and the 3σ seconds are NaN.
+
+The report's markdown and the requirement are in :mod:`simulator.report`, the summary over
+Monte Carlo runs in :mod:`simulator.monte_carlo_summary`.
 """
 
 from __future__ import annotations
@@ -32,48 +35,17 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+# the summary over runs, imported from here by service.commands.evaluate
+from simulator.monte_carlo_summary import monte_carlo_markdown as monte_carlo_markdown
+from simulator.monte_carlo_summary import monte_carlo_summary as monte_carlo_summary
+from simulator.report import BODIES, KEYS, REQUIREMENT, by_axis, markdown
+
 Array = NDArray[np.float64]
 Progress = Callable[[float, float], None]
-
-BODIES = ("cabin", "stewart")
-KEYS = ("x_mm", "y_mm", "z_mm", "yaw_deg", "pitch_deg", "roll_deg")
-LABELS = ("X", "Y", "Z", "yaw", "pitch", "roll")
-
-# DESIGN §1: RMS per axis / per angle
-REQUIREMENT = {"cabin": (15.0, 0.1), "stewart": (3.0, 0.1)}
 
 DESIGN_COLUMNS = ("t", "x", "y", "z", "yaw", "pitch", "roll")
 SIGMA_COLUMNS = ("sx", "sy", "sz", "syaw", "spitch", "sroll")
 BAD_MODES = ("aligning", "invalid")
-
-
-def _row(vals: tuple[float, ...]) -> dict[str, float]:
-    return dict(zip(KEYS, vals, strict=True))
-
-
-# seed paper Tables 4 (cabin, tracking), 5 (Stewart, tracking), 6 (both, changing source)
-PAPER: dict[str, dict[str, dict[str, dict[str, float]]]] = {
-    "cabin": {
-        "tracking": {
-            "ave": _row((-0.11, 0.27, 2.84, -0.175, -0.002, -0.001)),
-            "rms": _row((5.58, 4.05, 5.62, 0.018, 0.095, 0.095)),
-        },
-        "changing": {
-            "ave": _row((-0.96, 6.72, 2.90, -0.120, -0.141, -0.137)),
-            "rms": _row((14.56, 6.43, 6.12, 0.088, 0.094, 0.061)),
-        },
-    },
-    "stewart": {
-        "tracking": {
-            "ave": _row((-2.82, -1.00, 2.48, 0.110, -0.004, -0.001)),
-            "rms": _row((2.62, 1.91, 2.76, 0.027, 0.078, 0.093)),
-        },
-        "changing": {
-            "ave": _row((-0.62, -0.13, 4.26, 0.078, 0.006, -0.172)),
-            "rms": _row((2.99, 2.48, 2.99, 0.049, 0.093, 0.075)),
-        },
-    },
-}
 
 
 @dataclass
@@ -197,15 +169,15 @@ def _seconds(outside: NDArray[np.bool_], hold: Array) -> dict[str, float]:
 
 def phase_stats(err: Array) -> dict[str, Any]:
     if err.shape[0] == 0:
-        nan = _row((math.nan,) * 6)
+        nan = by_axis((math.nan,) * 6)
         return {"ave": nan, "rms": dict(nan), "rms_total": dict(nan), "n": 0}
     ave = err.mean(axis=0)
     rms = err.std(axis=0)
     tot = np.sqrt(np.mean(err**2, axis=0))
     return {
-        "ave": _row(tuple(float(v) for v in ave)),
-        "rms": _row(tuple(float(v) for v in rms)),
-        "rms_total": _row(tuple(float(v) for v in tot)),
+        "ave": by_axis(tuple(float(v) for v in ave)),
+        "rms": by_axis(tuple(float(v) for v in rms)),
+        "rms_total": by_axis(tuple(float(v) for v in tot)),
         "n": int(err.shape[0]),
     }
 
@@ -305,324 +277,3 @@ def mode_shares(
         b: {ph: {m: n / sum(c.values()) for m, n in sorted(c.items())} for ph, c in v.items()}
         for b, v in counts.items()
     }
-
-
-def _fmt(v: float, key: str) -> str:
-    if not math.isfinite(v):
-        return "–"
-    return f"{v:.2f}" if key.endswith("_mm") else f"{v:.3f}"
-
-
-def worst_axes(stats: dict[str, Any], stat: str) -> tuple[float, float]:
-    """(worst of X, Y, Z in mm, worst of yaw, pitch, roll in degrees) of one RMS kind."""
-    vals = stats[stat]
-    return max(vals[k] for k in KEYS[:3]), max(vals[k] for k in KEYS[3:])
-
-
-def _verdict(body: str, stats: dict[str, Any]) -> str:
-    req_mm, req_deg = REQUIREMENT[body]
-    worst_mm, worst_deg = worst_axes(stats, "rms_total")
-    if not (math.isfinite(worst_mm) and math.isfinite(worst_deg)):
-        return "no estimates in this phase"
-    ok = worst_mm <= req_mm and worst_deg <= req_deg
-    return (
-        f"worst total RMS {worst_mm:.2f} mm, {worst_deg:.3f}° against "
-        f"{req_mm:g} mm, {req_deg:g}°: **{'meets' if ok else 'misses'}** the requirement"
-    )
-
-
-def _ratio(v: float) -> str:
-    return f"{v:.2f}" if math.isfinite(v) else "–"
-
-
-def _secs(v: float) -> str:
-    return f"{v:.1f}" if math.isfinite(v) else "–"
-
-
-def _consistency_table(
-    c: dict[str, Any], ratios: list[str], secs: Callable[[Any], str]
-) -> list[str]:
-    """A consistency table: the RMS/σ row (``ratios``, one cell per axis), then the seconds
-    outside the requirement and outside 3σ (``c``'s entries, each put as ``secs`` puts it)."""
-    return [
-        "| | " + " | ".join(LABELS) + " | any |",
-        "|---|" + "---:|" * 7,
-        "| RMS/σ | " + " | ".join(ratios) + " | |",
-        "| s outside requirement | "
-        + " | ".join(secs(c["s_outside_requirement"][k]) for k in (*KEYS, "any"))
-        + " |",
-        "| s outside 3σ | "
-        + " | ".join(secs(c["s_outside_3sigma"][k]) for k in (*KEYS, "any"))
-        + " |",
-        "",
-    ]
-
-
-def _consistency_markdown(body: str, c: dict[str, Any]) -> list[str]:
-    """The RMS/σ and good-mode-outside table of one body and phase."""
-    req_mm, req_deg = REQUIREMENT[body]
-    who = (
-        "in a good mode (not `aligning` or `invalid`)"
-        if c["modes_known"]
-        else "(no `mode` column: every estimate counted as good)"
-    )
-    return [
-        f"Published σ against the error, {c['n_good']} estimates {who}, "
-        f"{c['good_s']:.1f} s: RMS/σ (total RMS of the error over the RMS of σ; 1 is "
-        f"honest, above 1 overconfident) and the seconds published while outside the "
-        f"requirement ({req_mm:g} mm per axis, {req_deg:g}° per angle) or outside 3σ.",
-        "",
-        *_consistency_table(c, [_ratio(c["rms_over_sigma"][k]) for k in KEYS], _secs),
-    ]
-
-
-def markdown(
-    report: dict[str, Any],
-    meta: dict[str, Any],
-    figs: list[str],
-    reference: str = "truth",
-    modes: dict[str, dict[str, dict[str, float]]] | None = None,
-) -> str:
-    lines = [
-        f"# Evaluation: scenario `{meta['name']}` (seed {meta['seed']})",
-        "",
-        str(meta.get("description", "")),
-        "",
-        f"Error = estimate − {'planned trajectory' if reference == 'plan' else 'truth'}. "
-        "Ave and RMS per axis as in the seed paper's Tables 4–6 "
-        "(RMS about the mean, as the paper's figures imply; `RMS total` includes the "
-        "mean). Units mm and degrees. `paper` rows: the paper's measured values; "
-        "requirement (DESIGN §1): cabin 15 mm / 0.1°, Stewart 3 mm / 0.1° RMS.",
-        "",
-    ]
-    for body in BODIES:
-        req_mm, req_deg = REQUIREMENT[body]
-        for phase, stats in report.get(body, {}).items():
-            lines += [
-                f"## {body.capitalize()} — {phase} ({stats['n']} estimates)",
-                "",
-                "| | "
-                + " | ".join(f"{lab} ({'mm' if j < 3 else 'deg'})" for j, lab in enumerate(LABELS))
-                + " |",
-                "|---|" + "---:|" * 6,
-            ]
-            paper = PAPER.get(body, {}).get(phase)
-            rows = [("Ave", stats["ave"]), ("RMS", stats["rms"]), ("RMS total", stats["rms_total"])]
-            if paper is not None:
-                rows += [("paper Ave", paper["ave"]), ("paper RMS", paper["rms"])]
-            for name, vals in rows:
-                lines.append(f"| {name} | " + " | ".join(_fmt(vals[k], k) for k in KEYS) + " |")
-            lines.append(
-                "| requirement (RMS) | "
-                + " | ".join(f"{req_mm:g}" if j < 3 else f"{req_deg:g}" for j in range(6))
-                + " |"
-            )
-            lines += ["", _verdict(body, stats), ""]
-            if "consistency" in stats:
-                lines += _consistency_markdown(body, stats["consistency"])
-            share = (modes or {}).get(body, {}).get(phase)
-            if share:
-                lines += [
-                    "Published modes: "
-                    + ", ".join(f"{m} {100 * v:.1f} %" for m, v in share.items()),
-                    "",
-                ]
-    if figs:
-        lines += ["## Figures", ""] + [f"![{Path(f).stem}]({Path(f).name})" for f in figs] + [""]
-    return "\n".join(lines)
-
-
-# ------------------------------------------------------------------------------ Monte Carlo
-
-
-def run_verdicts(
-    reports: list[dict[str, Any]], seeds: list[int] | None = None
-) -> list[dict[str, Any]]:
-    """Per run, body and phase: the worst axes by both RMS kinds and whether each meets the
-    requirement (``rms`` about the phase mean, the paper's; ``rms_total`` with the mean);
-    with ``consistency`` the range of RMS/σ over the axes and the good-mode seconds outside
-    the requirement and 3σ (any axis)."""
-    out: list[dict[str, Any]] = []
-    for i, r in enumerate(reports):
-        row: dict[str, Any] = {"seed": seeds[i] if seeds is not None else i}
-        for body in BODIES:
-            req_mm, req_deg = REQUIREMENT[body]
-            for ph, st in r.get(body, {}).items():
-                cell: dict[str, Any] = {}
-                for stat in ("rms", "rms_total"):
-                    mm, deg = worst_axes(st, stat)
-                    cell[stat] = {"mm": mm, "deg": deg, "meets": mm <= req_mm and deg <= req_deg}
-                c = st.get("consistency")
-                if c is not None:
-                    ratios = [v for v in c["rms_over_sigma"].values() if math.isfinite(v)]
-                    cell["consistency"] = {
-                        "rms_over_sigma_min": min(ratios, default=math.nan),
-                        "rms_over_sigma_max": max(ratios, default=math.nan),
-                        "s_outside_requirement": c["s_outside_requirement"]["any"],
-                        "s_outside_3sigma": c["s_outside_3sigma"]["any"],
-                    }
-                row[f"{body}.{ph}"] = cell
-        out.append(row)
-    return out
-
-
-def monte_carlo_summary(
-    reports: list[dict[str, Any]], seeds: list[int] | None = None
-) -> dict[str, Any]:
-    """Mean, standard deviation, min and max over runs of every Ave and RMS entry, the
-    runs' ``consistency`` (``consistency_summary``), and each run's verdict against the
-    requirement (``per_run``)."""
-    out: dict[str, Any] = {"runs": len(reports), "per_run": run_verdicts(reports, seeds)}
-    for body in BODIES:
-        phases = sorted({p for r in reports for p in r.get(body, {})})
-        out[body] = {}
-        for ph in phases:
-            out[body][ph] = {}
-            for stat in ("ave", "rms", "rms_total"):
-                vals = np.array(
-                    [
-                        [r[body][ph][stat][k] for k in KEYS]
-                        for r in reports
-                        if ph in r.get(body, {})
-                    ],
-                    dtype=float,
-                )
-                out[body][ph][stat] = {
-                    k: {
-                        "mean": float(np.nanmean(vals[:, j])),
-                        "std": float(np.nanstd(vals[:, j])),
-                        "min": float(np.nanmin(vals[:, j])),
-                        "max": float(np.nanmax(vals[:, j])),
-                    }
-                    for j, k in enumerate(KEYS)
-                }
-            cons = [
-                r[body][ph]["consistency"] for r in reports if "consistency" in r[body].get(ph, {})
-            ]
-            if cons:
-                out[body][ph]["consistency"] = consistency_summary(cons)
-    return out
-
-
-def _spread(vals: list[float]) -> dict[str, float]:
-    a = np.array(vals, dtype=float)
-    if not np.isfinite(a).any():
-        return dict.fromkeys(("mean", "std", "min", "max"), math.nan)
-    return {
-        "mean": float(np.nanmean(a)),
-        "std": float(np.nanstd(a)),
-        "min": float(np.nanmin(a)),
-        "max": float(np.nanmax(a)),
-    }
-
-
-def consistency_summary(cons: list[dict[str, Any]]) -> dict[str, Any]:
-    """Over runs: RMS/σ per axis (mean, std, min, max of the runs' ratios) and the seconds
-    outside the requirement and 3σ (``total`` over the runs, ``max`` of one run, ``runs``
-    with any)."""
-    out: dict[str, Any] = {
-        "runs": len(cons),
-        "good_s": float(sum(c["good_s"] for c in cons)),
-        "rms_over_sigma": {k: _spread([c["rms_over_sigma"][k] for c in cons]) for k in KEYS},
-    }
-    for name in ("s_outside_requirement", "s_outside_3sigma"):
-        out[name] = {}
-        for k in (*KEYS, "any"):
-            v = np.array([c[name][k] for c in cons], dtype=float)
-            fin = v[np.isfinite(v)]
-            out[name][k] = {
-                "total": float(fin.sum()) if fin.size else math.nan,
-                "max": float(fin.max()) if fin.size else math.nan,
-                "runs": int((fin > 0).sum()),
-            }
-    return out
-
-
-def monte_carlo_markdown(summary: dict[str, Any], scenario: str, seeds: list[int]) -> str:
-    lines = [
-        f"# Monte Carlo: scenario `{scenario}`, {summary['runs']} runs (seeds "
-        f"{', '.join(map(str, seeds))})",
-        "",
-        "mean ± standard deviation over the runs [min, max]; units mm and degrees.",
-        "",
-    ]
-    for body in BODIES:
-        for ph, st in summary.get(body, {}).items():
-            lines += [
-                f"## {body.capitalize()} — {ph}",
-                "",
-                "| | " + " | ".join(LABELS) + " |",
-                "|---|" + "---:|" * 6,
-            ]
-            for stat in ("ave", "rms", "rms_total"):
-                cells = [
-                    f"{_fmt(st[stat][k]['mean'], k)} ± {_fmt(st[stat][k]['std'], k)} "
-                    f"[{_fmt(st[stat][k]['min'], k)}, {_fmt(st[stat][k]['max'], k)}]"
-                    for k in KEYS
-                ]
-                lines.append(f"| {stat} | " + " | ".join(cells) + " |")
-            lines.append("")
-            if "consistency" in st:
-                lines += _mc_consistency_markdown(body, st["consistency"])
-    lines += _per_run_markdown(summary.get("per_run", []))
-    return "\n".join(lines)
-
-
-def _mc_consistency_markdown(body: str, c: dict[str, Any]) -> list[str]:
-    req_mm, req_deg = REQUIREMENT[body]
-    n = c["runs"]
-
-    def ratio(v: dict[str, float]) -> str:
-        if not math.isfinite(v["mean"]):
-            return "–"
-        return f"{v['mean']:.2f} ± {v['std']:.2f} [{v['min']:.2f}, {v['max']:.2f}]"
-
-    def secs(d: dict[str, Any]) -> str:
-        if not math.isfinite(d["total"]):
-            return "–"
-        return f"{d['total']:.1f} (max {d['max']:.1f}, {d['runs']}/{n} runs)"
-
-    return [
-        f"Published σ against the error in a good mode ({c['good_s']:.1f} s over {n} runs): "
-        "RMS/σ mean ± standard deviation over the runs [min, max]; seconds published "
-        f"outside the requirement ({req_mm:g} mm, {req_deg:g}°) or 3σ, total over the runs "
-        "(most in one run, runs with any).",
-        "",
-        *_consistency_table(c, [ratio(c["rms_over_sigma"][k]) for k in KEYS], secs),
-    ]
-
-
-def _per_run_markdown(per_run: list[dict[str, Any]]) -> list[str]:
-    """Each run's worst axes per body and phase, RMS about the mean / total RMS."""
-    if not per_run:
-        return []
-    cols = [k for k in per_run[0] if k != "seed"]
-    lines = [
-        "## Each run against the requirement",
-        "",
-        "Worst position axis (mm) and worst angle (°) per body and phase: RMS about the phase "
-        "mean (the paper's) / total RMS (with the mean); ✗ where the requirement (cabin 15 mm, "
-        "Stewart 3 mm, 0.1°) is missed.",
-        "",
-        "| seed | " + " | ".join(cols) + " |",
-        "|---|" + "---|" * len(cols),
-    ]
-    for row in per_run:
-        cells = []
-        for c in cols:
-            a, t = row[c]["rms"], row[c]["rms_total"]
-            cells.append(
-                f"{a['mm']:.2f}{'' if a['meets'] else ' ✗'} / {t['mm']:.2f}"
-                f"{'' if t['meets'] else ' ✗'} mm, {a['deg']:.3f} / {t['deg']:.3f}°"
-            )
-        lines.append(f"| {row['seed']} | " + " | ".join(cells) + " |")
-    n = len(per_run)
-    lines += [""]
-    for c in cols:
-        k_rms = sum(1 for r in per_run if r[c]["rms"]["meets"])
-        k_tot = sum(1 for r in per_run if r[c]["rms_total"]["meets"])
-        lines.append(
-            f"- {c}: meets in {k_rms} of {n} runs (RMS about the mean), {k_tot} of {n} (total RMS)"
-        )
-    lines.append("")
-    return lines

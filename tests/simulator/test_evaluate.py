@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from service.cli import main as feednav
-from simulator.evaluate import BODIES, KEYS, PAPER, monte_carlo_markdown, monte_carlo_summary
+from simulator.monte_carlo_summary import monte_carlo_markdown, monte_carlo_summary
+from simulator.report import BODIES, KEYS, PAPER
 
 BIAS = np.array([0.002, -0.001, 0.0005, 0.01, -0.02, 0.03])  # m, m, m, deg, deg, deg
 NOISE = np.array([0.003, 0.002, 0.004, 0.01, 0.02, 0.005])
