@@ -38,6 +38,56 @@ from numpy.typing import NDArray
 from fusion.source_integrity import SourceIntegrity
 
 Array = NDArray[np.float64]
+_U = 2.0**-52  # twice the unit roundoff: a bound on one operation's relative error
+
+
+class MeanWindow:
+    """The last ``size`` values and whether their mean, ``math.fsum(values) / len``, is past
+    a threshold: decided on a running sum when its error bound leaves no doubt, else with
+    ``math.fsum`` as always (the same answer, without summing the window every time)."""
+
+    __slots__ = ("_err", "_ops", "_sum", "values")
+
+    def __init__(self, size: int) -> None:
+        self.values: deque[float] = deque(maxlen=size)
+        self._sum = 0.0
+        self._err = 0.0  # the sum of |each partial sum|: |exact - _sum| <= _U * _err
+        self._ops = 0
+
+    def append(self, x: float) -> None:
+        v = self.values
+        s = self._sum
+        if len(v) == v.maxlen:
+            s -= v[0]
+            self._err += abs(s)
+        v.append(x)
+        s += x
+        self._err += abs(s)
+        self._sum = s
+        self._ops += 1
+        if self._ops >= 4096:  # start the bound again from the exact sum
+            self._sum = self._err = math.fsum(v)
+            self._ops = 0
+
+    def clear(self) -> None:
+        self.values.clear()
+        self._sum = self._err = 0.0
+        self._ops = 0
+
+    def full_mean_above(self, threshold: float) -> bool:
+        """The window full and ``math.fsum(values) / len(values) > threshold``."""
+        v = self.values
+        m = len(v)
+        if m != v.maxlen or m == 0:
+            return False
+        if threshold > 0.0:
+            thr = threshold * m
+            e = _U * self._err
+            if self._sum - e > thr * (1.0 + 1e-9):
+                return True
+            if self._sum + e < thr * (1.0 - 1e-9):
+                return False
+        return math.fsum(v) / m > threshold
 
 
 @dataclass
@@ -50,7 +100,7 @@ class CabinIntegrity:
     hold_s: float = 60.0
     bias_sigmas: float = 5.0
     sources: SourceIntegrity = field(default_factory=lambda: SourceIntegrity(window=200))
-    _q: dict[str, deque[float]] = field(default_factory=dict)
+    _q: dict[str, MeanWindow] = field(default_factory=dict)
     _bias: dict[str, tuple[float, float, float]] = field(default_factory=dict)
     _scale: float = 1.0
     _nis_mean: float | None = None
@@ -75,12 +125,19 @@ class CabinIntegrity:
         """The antennas' error estimates (E, N, U, m) after one update; returns the antennas
         this finds biased now (excluded from ``t``; the caller resets their states)."""
         out: list[str] = []
+        s3 = sigma_c.tolist() if sigma_c.shape == (3,) else None
         for n, g in estimates.items():
             w = self._q.get(n)
             if w is None:
-                w = self._q[n] = deque(maxlen=self.gm_window)
-            w.append(float(np.sum(np.square(g / sigma_c))))
-            if len(w) == w.maxlen and math.fsum(w) / len(w) > self.gm_chi2:
+                w = self._q[n] = MeanWindow(self.gm_window)
+            if s3 is not None and g.shape == (3,):
+                # np.sum(np.square(g / sigma_c)) in scalars: numpy sums three in order
+                gx, gy, gz = g.tolist()
+                a, b, c = gx / s3[0], gy / s3[1], gz / s3[2]
+                w.append((a * a + b * b) + c * c)
+            else:
+                w.append(float(np.sum(np.square(g / sigma_c))))
+            if w.full_mean_above(self.gm_chi2):
                 e, nn, u = (float(x) * 1e3 for x in g)
                 self._bias[n] = (e, nn, u)
                 self.sources.exclude(

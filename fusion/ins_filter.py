@@ -58,7 +58,7 @@ from fusion.error_model import (
 from fusion.history import NominalHistory
 from fusion.jit import kernel
 from fusion.measurements import MeasurementModel, NominalState
-from fusion.rotation import QuatT, mat_from_quat, quat_rotate_small_t
+from fusion.rotation import QuatT, mat_from_quat_scaled_t, quat_rotate_small_t
 from fusion.smoother import RtsRecorder
 from fusion.strapdown import Strapdown
 from fusion.types import ImuSample
@@ -68,7 +68,7 @@ Array = NDArray[np.float64]
 
 def _block_nis(S: Array, z: Array, blocks: tuple[tuple[str, int, int], ...]) -> list[float]:
     """NIS of each block on its own (closed form for blocks of 1 to 3 rows)."""
-    bounds, longest = _bounds(blocks)
+    bounds, longest = _bounds(tuple([(i0, i1) for _, i0, i1 in blocks]))
     out: list[float] = block_nis(S, z, bounds).tolist()
     if longest <= 3:
         return out
@@ -80,6 +80,12 @@ def _block_nis(S: Array, z: Array, blocks: tuple[tuple[str, int, int], ...]) -> 
             except np.linalg.LinAlgError:
                 out[k] = math.inf
     return out
+
+
+def _mat(q: QuatT | Array) -> Array:
+    """``rotation.mat_from_quat(q)``, the same numbers, without its generator."""
+    w, x, y, z = float(q[0]), float(q[1]), float(q[2]), float(q[3])
+    return np.array(mat_from_quat_scaled_t((w, x, y, z), 2.0 / (w * w + x * x + y * y + z * z)))
 
 
 def _vec3(v: Array) -> tuple[float, float, float]:
@@ -98,11 +104,12 @@ def position_sigmas(P: Array, east_m_per_rad: float, north_m_per_rad: float) -> 
 
 
 @lru_cache(maxsize=64)
-def _bounds(blocks: tuple[tuple[str, int, int], ...]) -> tuple[NDArray[np.int64], int]:
+def _bounds(rows: tuple[tuple[int, int], ...]) -> tuple[NDArray[np.int64], int]:
     """The blocks' [i0, i1) rows as an array for ``block_nis``, and the longest block's rows
-    (a model's blocks repeat from one measurement to the next)."""
-    bounds = np.array([(i0, i1) for _, i0, i1 in blocks], dtype=np.int64).reshape(-1, 2)
-    return bounds, max((i1 - i0 for _, i0, i1 in blocks), default=0)
+    (a model's rows repeat from one measurement to the next; its block names, e.g. the
+    antennas in their order of arrival, need not, and are no part of the key)."""
+    bounds = np.array(rows, dtype=np.int64).reshape(-1, 2)
+    return bounds, max((i1 - i0 for i0, i1 in rows), default=0)
 
 
 @kernel
@@ -284,7 +291,7 @@ class InsFilter:
 
     @property
     def mat_ni(self) -> Array:
-        return mat_from_quat(self.sd.q)
+        return _mat(self.sd.q)
 
     @property
     def omega_Ii_i(self) -> Array:
@@ -306,18 +313,17 @@ class InsFilter:
     ) -> NominalState:
         """A nominal state of these position, velocity and attitude with the biases and the
         angular rate now."""
-        quat = np.array(q)
         return NominalState(
-            t=t,
-            lat=lat,
-            lon=lon,
-            h=h,
-            vel_n=np.array(vel_n),
-            quat_ni=quat,
-            mat_ni=mat_from_quat(quat),
-            gyro_bias=self.gyro_bias.copy(),
-            accel_bias=self.accel_bias.copy(),
-            omega_Ii_i=np.array(self.omega_Ii_t),
+            t,
+            lat,
+            lon,
+            h,
+            np.array(vel_n),
+            np.array(q),
+            _mat(q),
+            self.gyro_bias.copy(),
+            self.accel_bias.copy(),
+            np.array(self.omega_Ii_t),
         )
 
     def state_at(self, t: float) -> NominalState | None:
@@ -344,9 +350,7 @@ class InsFilter:
         dt = s.dt
         if not s.valid or not (0.0 < dt <= self._max_dt):
             return
-        sd = self.sd
-        dth, f = sd.step_biased(s.dtheta, s.dvel, self._bg, self._ba, dt)
-        sd.t = t = s.t
+        dth, f, entry = self.sd.advance(s.t, s.dtheta, s.dvel, self._bg, self._ba, dt)
         acc = self._acc_f
         acc[0] += f[0]
         acc[1] += f[1]
@@ -355,10 +359,7 @@ class InsFilter:
         self._last_dth = dth
         self._last_dt = dt
         if self._keep_history:
-            q = sd.q
-            self.history.push(
-                (t, sd.lat, sd.lon, sd.h, sd.ve, sd.vn, sd.vu, q[0], q[1], q[2], q[3])
-            )
+            self.history.push(entry)
         if self._acc_dt >= self._cov_int:
             self.flush()
 
@@ -395,7 +396,7 @@ class InsFilter:
             earth.gravity(sd.lat, sd.h),
             (sd.ve, sd.vn, sd.vu),
             (a[0] / T, a[1] / T, a[2] / T),
-            self.mat_ni,
+            _mat(sd.q),
             self._decay,
             self._Qc,
             T,

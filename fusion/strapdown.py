@@ -30,6 +30,8 @@ _OM = earth.OMEGA_IE
 NavT = tuple[float, float, float, float, float, float]
 # (R_M + h, R_N + h, gravity, tan L, sin L, cos L, Earth rate) at the cached position
 EarthT = tuple[float, float, float, float, float, float, float]
+# (t, lat, lon, h, V_E, V_N, V_U, qw, qx, qy, qz): a state as ``fusion.history`` keeps it
+HistEntryT = tuple[float, float, float, float, float, float, float, float, float, float, float]
 
 
 class Strapdown:
@@ -92,11 +94,22 @@ class Strapdown:
     ) -> tuple[Vec3T, Vec3T]:
         """``step`` with the increments less ``bias * dt`` first (rad/s, m/s^2 in i); returns
         the corrected angle increment and the specific-force increment in n."""
-        if abs(self.lat - self._cache_lat) > 1e-8 or abs(self.h - self._cache_h) > 0.05:
+        dth_c, f, _ = self.advance(self.t + dt, dth, dv, gyro_bias, accel_bias, dt)
+        return dth_c, f
+
+    def advance(
+        self, t: float, dth: Vec3T, dv: Vec3T, gyro_bias: Vec3T, accel_bias: Vec3T, dt: float
+    ) -> tuple[Vec3T, Vec3T, HistEntryT]:
+        """One interval of length ``dt`` from the increments less ``bias * dt``, ending at ``t``
+        (the sample's own time, set rather than summed); returns the corrected angle
+        increment, the specific-force increment in n and the new state as a history entry
+        ``(t, lat, lon, h, V_E, V_N, V_U, qw, qx, qy, qz)`` (``fusion.history.Entry``)."""
+        lat, h = self.lat, self.h
+        if abs(lat - self._cache_lat) > 1e-8 or abs(h - self._cache_h) > 0.05:
             self._refresh()
         p = self.dth_prev
-        nav, self.q, f, dth_c, dv_c = step_kernel(
-            (self.lat, self.lon, self.h, self.ve, self.vn, self.vu),
+        nav, q, f, dth_c, dv_c = step_kernel(
+            (lat, self.lon, h, self.ve, self.vn, self.vu),
             self.q,
             _ZERO3 if p is None else p,
             _ZERO3 if p is None else self.dv_prev,
@@ -108,10 +121,11 @@ class Strapdown:
             self._earth,
         )
         self.lat, self.lon, self.h, self.ve, self.vn, self.vu = nav
+        self.q = q
         self.dth_prev = dth_c
         self.dv_prev = dv_c
-        self.t += dt
-        return dth_c, f
+        self.t = t
+        return dth_c, f, (t, *nav, *q)
 
 
 _ZERO3: Vec3T = (0.0, 0.0, 0.0)

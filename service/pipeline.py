@@ -116,7 +116,13 @@ class Pipeline:
         self.stats.last_error = f"{where}: {type(err).__name__}: {err}"
 
     def feed(self, s: Sample) -> list[NavEstimate]:
-        out: list[NavEstimate] = []
+        """The estimates ``s`` produced (none or one)."""
+        e = self.feed_one(s)
+        return [] if e is None else [e]
+
+    def feed_one(self, s: Sample) -> NavEstimate | None:
+        """``feed`` without the list: the estimate ``s`` produced, or None (replay's loop)."""
+        e = None
         route = self._routes.get(type(s))
         if route is None:
             self.stats.unrouted += 1
@@ -127,15 +133,15 @@ class Pipeline:
             try:
                 e = handle(s)
                 if e is not None:
-                    out.append(e)
                     est = self.stats.estimates
                     est[e.body] = est.get(e.body, 0) + 1
             except Exception as err:
+                e = None
                 self._error(type(s).__name__, err)
         self._n += 1
         if self._n % self.status_every == 1:
             self.refresh_status()
-        return out
+        return e
 
     def _feed_imu(self, s: ImuSample) -> NavEstimate | None:
         body = self.imu_body.get(s.sensor)

@@ -178,7 +178,7 @@ def replay_capture(
     t_last = 0.0
     wall0 = time.perf_counter()
     last_progress = 0.0
-    decode, fuse, take = decode_records, pipeline.feed, decimator.take
+    decode, fuse, take = decode_records, pipeline.feed_one, decimator.take
     estimates, published = res.estimates, res.published
     n_records = n_samples = 0
     t_check = -math.inf
@@ -202,9 +202,12 @@ def replay_capture(
                     t_first = block[0].t
                     total = max(0.0, (t_end or t_first) - t_first)
                 for rec, samples in zip(block, outs, strict=True):
-                    n_samples += len(samples)
-                    for s in samples:
-                        for e in fuse(s):
+                    if samples:
+                        n_samples += len(samples)
+                        for s in samples:
+                            e = fuse(s)
+                            if e is None:
+                                continue
                             body = e.body
                             estimates[body] = estimates.get(body, 0) + 1
                             lines = rows.get(body)

@@ -89,3 +89,41 @@ def test_a_bias_estimate_the_model_does_not_allow_widens_the_tilt_sigmas() -> No
     assert p.startswith("cabin IMU: accelerometer bias estimate (+0, -600, +0) ug")
     ci.check_bias(np.zeros(3), np.full(3, (0.85 * s0) ** 2), s0, eye, 2.0 + ci.hold_s + 1.0)
     assert ci.tilt_floor_rad == 0.0 and ci.imu_problems() == ()
+
+
+def test_mean_window_decides_as_fsum() -> None:
+    """``MeanWindow.full_mean_above`` is ``len == maxlen and fsum / len > threshold`` through
+    appends past the window, clears, values at the threshold and long runs (the running
+    sum's bound restarts)."""
+    from fusion.cabin_integrity import MeanWindow
+
+    rng = np.random.default_rng(7)
+    w, ref = MeanWindow(20), deque(maxlen=20)
+    for i in range(20000):
+        # chi-square-like values, runs near the threshold, and exact ties with it
+        x = float(rng.chisquare(3)) * (9.0 if (i // 500) % 3 == 1 else 1.0)
+        if i % 997 == 0:
+            x = 27.0
+        w.append(x)
+        ref.append(x)
+        for thr in (3.0, 27.0, float(np.mean(ref)), 1e-300):
+            want = len(ref) == ref.maxlen and math.fsum(ref) / len(ref) > thr
+            assert w.full_mean_above(thr) == want, (i, thr)
+        if i % 4111 == 0:
+            w.clear()
+            ref.clear()
+    ties = MeanWindow(4)
+    for _ in range(4):
+        ties.append(27.0)
+    assert not ties.full_mean_above(27.0) and ties.full_mean_above(26.999999999)
+
+
+def test_error_q_is_numpys_sum() -> None:
+    """add_errors' q in scalars is float(np.sum(np.square(g / sigma_c))), bit for bit."""
+    rng = np.random.default_rng(3)
+    sig = np.array([0.004, 0.004, 0.009])
+    for k in range(300):
+        ci = CabinIntegrity(gm_window=2)
+        g = rng.normal(size=3) * 10.0 ** rng.uniform(-5, -1)
+        ci.add_errors({"a": g}, sig, float(k))
+        assert ci._q["a"].values[-1] == float(np.sum(np.square(g / sig)))

@@ -119,3 +119,24 @@ def test_stationary_table1_errors_stay_within_what_they_allow() -> None:
     drift = np.hypot(e[:, 0], e[:, 1])
     assert np.max(drift) < bound
     assert np.max(drift) > 0.2 * bound  # and it does drift: the errors are really applied
+
+
+def test_advance_is_step_biased_at_the_sample_time() -> None:
+    """``advance`` (the filter's step) moves the state as ``step_biased`` does, sets the time
+    and returns the state as a history entry."""
+    q = tuple(float(c) for c in quat_from_ypr(0.3, 0.01, -0.02))
+    a = Strapdown(10.0, 0.7, 0.2, 30.0, (1.0, -0.5, 0.01), q)  # type: ignore[arg-type]
+    b = Strapdown(10.0, 0.7, 0.2, 30.0, (1.0, -0.5, 0.01), q)  # type: ignore[arg-type]
+    rng = np.random.default_rng(5)
+    for k in range(50):
+        dth = tuple(float(x) for x in rng.normal(size=3) * 1e-3)
+        dv = tuple(float(x) for x in rng.normal(size=3) * 1e-2 + (0.0, 0.0, 0.049))
+        bg, ba = (1e-6, -2e-6, 3e-7), (1e-4, 2e-4, -3e-4)
+        t = 10.0 + 0.005 * (k + 1)
+        got = a.advance(t, dth, dv, bg, ba, 0.005)  # type: ignore[arg-type]
+        want = b.step_biased(dth, dv, bg, ba, 0.005)  # type: ignore[arg-type]
+        assert got[:2] == want
+        assert got[2] == (t, b.lat, b.lon, b.h, b.ve, b.vn, b.vu, *b.q)
+        assert a.q == b.q
+        assert (a.lat, a.lon, a.h, a.ve, a.vn, a.vu) == (b.lat, b.lon, b.h, b.ve, b.vn, b.vu)
+        assert a.t == t

@@ -71,12 +71,12 @@ class StatusCalls:
         self.fed = 0
         self.calls: list[tuple[str, int]] = []
         feed, cabin_status, stewart_status = (
-            Pipeline.feed,
+            Pipeline.feed_one,  # (feed's too: it is feed_one in a list)
             CabinNavigator.status,
             StewartNavigator.status,
         )
 
-        def counting_feed(pipeline: Pipeline, s: Any) -> list[NavEstimate]:
+        def counting_feed(pipeline: Pipeline, s: Any) -> NavEstimate | None:
             self.fed += 1
             return feed(pipeline, s)
 
@@ -88,7 +88,7 @@ class StatusCalls:
             self.calls.append(("stewart", self.fed))
             return stewart_status(nav)
 
-        monkeypatch.setattr(Pipeline, "feed", counting_feed)
+        monkeypatch.setattr(Pipeline, "feed_one", counting_feed)
         monkeypatch.setattr(CabinNavigator, "status", cabin)
         monkeypatch.setattr(StewartNavigator, "status", stewart)
 
