@@ -74,64 +74,6 @@ def _checksums_ok(text: bytes, lines: Sequence[bytes], given: Sequence[bytes]) -
     return [c == hexes[h] for c, h in zip(x, given, strict=True)]
 
 
-def _when_where(
-    hhmm: bytes, lad: bytes, lam: bytes, ns: bytes, lod: bytes, lom: bytes, ew: bytes
-) -> tuple[float, float, float] | None:
-    """The hour and minute's seconds of the day and the signed degrees of latitude and
-    longitude, from the table's fields (None: a time or position out of range)."""
-    base = _HHMM_B.get(hhmm)
-    if base is None:
-        return None
-    lat = int(lad) + float(lam) / 60.0
-    lon = int(lod) + float(lom) / 60.0
-    if lat > 90.0 or lon > 180.0:
-        return None
-    return (base, -lat if ns == b"S" else lat, -lon if ew == b"W" else lon)
-
-
-def _gga(g: tuple[bytes, ...]) -> Sentence | None:
-    tk, hhmm, ss, lad, lam, ns, lod, lom, ew, q, nsat, hdop, alt, sep, _ = g
-    tll = _when_where(hhmm, lad, lam, ns, lod, lom, ew)
-    if tll is None:
-        return None
-    base, lat, lon = tll
-    return Sentence(
-        _talker(tk), "GGA", base + float(ss), None, lat, lon, float(alt), float(sep),
-        int(q), int(nsat), float(hdop),
-    )  # fmt: skip
-
-
-def _gst(g: tuple[bytes, ...]) -> Sentence | None:
-    tk, hhmm, ss, rms, s_lat, s_lon, s_alt, _ = g
-    base = _HHMM_B.get(hhmm)
-    if base is None:
-        return None
-    s = Sentence(_talker(tk), "GST", base + float(ss))
-    s.extra["rms"] = float(rms) if rms else None
-    s.sigma_lat = float(s_lat)
-    s.sigma_lon = float(s_lon)
-    s.sigma_alt = float(s_alt)
-    return s
-
-
-def _rmc(g: tuple[bytes, ...]) -> Sentence | None:
-    tk, hhmm, ss, status, lad, lam, ns, lod, lom, ew, kn, track, ddmmyy, mode, _ = g
-    tll = _when_where(hhmm, lad, lam, ns, lod, lom, ew)
-    if tll is None:
-        return None
-    base, lat, lon = tll
-    try:
-        date = date_ddmmyy(ddmmyy.decode("ascii"))
-    except ValueError:
-        return None  # parse_line's to refuse
-    s = Sentence(_talker(tk), "RMC", base + float(ss), date, lat, lon)
-    s.status = "A" if status == b"A" else "V"
-    s.speed = float(kn) * KNOTS_TO_MPS
-    s.track = float(track)
-    s.mode = mode.decode("ascii") if mode else None
-    return s
-
-
 _NONE = repeat(None)
 _STATUS = {b"A": "A", b"V": "V"}
 _MODES: dict[bytes, str | None] = {b"": None}
@@ -167,13 +109,24 @@ def _angles(
     return out
 
 
+def _one_by_one(
+    cols: Callable[[list[tuple[bytes, ...]]], list[Sentence | None]],
+    rows: list[tuple[bytes, ...]],
+) -> list[Sentence | None]:
+    """A block in doubt (a time, position or date out of range somewhere): each row read on
+    its own by ``cols``, so only the rows out of range come back None."""
+    if len(rows) == 1:
+        return [None]
+    return [cols([g])[0] for g in rows]
+
+
 def _gga_cols(rows: list[tuple[bytes, ...]]) -> list[Sentence | None]:
     tk, hhmm, ss, lad, lam, ns, lod, lom, ew, q, nsat, hdop, alt, sep, _ = zip(*rows, strict=True)
     tod = _tods(hhmm, ss)
     lat = _angles(lad, lam, ns, b"S", 90.0)
     lon = _angles(lod, lom, ew, b"W", 180.0)
     if tod is None or lat is None or lon is None:
-        return [_gga(g) for g in rows]  # the ones in doubt, row by row
+        return _one_by_one(_gga_cols, rows)
     return list(
         map(
             Sentence, map(_talker, tk), repeat("GGA"), tod, _NONE, lat, lon, map(float, alt),
@@ -186,7 +139,7 @@ def _gst_cols(rows: list[tuple[bytes, ...]]) -> list[Sentence | None]:
     tk, hhmm, ss, rms, s_lat, s_lon, s_alt, _ = zip(*rows, strict=True)
     tod = _tods(hhmm, ss)
     if tod is None:
-        return [_gst(g) for g in rows]
+        return _one_by_one(_gst_cols, rows)
     extra = [{"rms": float(r) if r else None} for r in rms]
     nones = [_NONE] * 13  # date .. heading
     return list(
@@ -209,7 +162,7 @@ def _rmc_cols(rows: list[tuple[bytes, ...]]) -> list[Sentence | None]:
     except ValueError:
         dates = None
     if tod is None or lat is None or lon is None or dates is None:
-        return [_rmc(g) for g in rows]
+        return _one_by_one(_rmc_cols, rows)
     nones = [_NONE] * 5  # alt_msl .. hdop
     return list(
         map(
