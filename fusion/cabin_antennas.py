@@ -175,11 +175,11 @@ def epoch_measurement(
     if errors is not None:
         # the filter carries the correlated part: R gets only what is left of each
         # fix's sigma (a float fix's extra error counts as white)
+        # (every antenna's row at once: the same elementwise arithmetic)
         var, floor = errors.var, errors.floor_var
-        fixes = {
-            n: (v[0], v[1], v[2], np.sqrt(np.maximum(np.square(v[3]) - var, floor)))
-            for n, v in ep.items()
-        }
+        sig = np.array([v[3] for v in ep.values()], dtype=np.float64).reshape(-1, 3)
+        left = np.sqrt(np.maximum(np.square(sig) - var, floor))
+        fixes = {n: (v[0], v[1], v[2], left[i]) for i, (n, v) in enumerate(ep.items())}
         gm = errors.states(ep, f.aug_x)
     else:
         fixes = {n: (v[0], v[1], v[2], v[3]) for n, v in ep.items()}

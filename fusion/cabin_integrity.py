@@ -189,9 +189,16 @@ class CabinIntegrity:
         The published pitch and roll sigmas then carry three times that disagreement (the
         share of it the states did not take up is not observable) until it has been gone
         for ``hold_s``."""
-        spread = np.sqrt(np.maximum(sigma0 * sigma0 - var_post, (0.05 * sigma0) ** 2))
-        z = np.abs(accel_bias) / spread
-        bad = bool(np.any((z > self.bias_sigmas) & (np.abs(accel_bias) > 1.5 * sigma0)))
+        s2, least, lim = sigma0 * sigma0, (0.05 * sigma0) ** 2, 1.5 * sigma0
+        bad = False
+        # per axis in scalars, numpy's elementwise arithmetic: sqrt(max(s2 - P, least)) etc.
+        for b, p in zip(accel_bias.tolist(), var_post.tolist(), strict=True):
+            d = s2 - p
+            # (np.maximum keeps a NaN; max would not)
+            spread = math.sqrt(d if d >= least or d != d else least)
+            z = abs(b) / spread if spread > 0.0 else (math.inf if b != 0.0 else math.nan)
+            if z > self.bias_sigmas and abs(b) > lim:
+                bad = True
         if bad:
             b_n = mat_ni @ accel_bias
             self._tilt = math.hypot(float(b_n[0]), float(b_n[1])) / 9.80665

@@ -127,3 +127,23 @@ def test_error_q_is_numpys_sum() -> None:
         g = rng.normal(size=3) * 10.0 ** rng.uniform(-5, -1)
         ci.add_errors({"a": g}, sig, float(k))
         assert ci._q["a"].values[-1] == float(np.sum(np.square(g / sig)))
+
+
+def test_check_bias_is_numpys_test() -> None:
+    """check_bias in scalars finds what the numpy expression finds: sqrt(max(s0^2 - P,
+    (0.05 s0)^2)), |b| / spread past bias_sigmas and |b| past 1.5 s0, NaN never."""
+    rng = np.random.default_rng(9)
+    s0 = 1e-3
+    eye = np.eye(3)
+    for k in range(3000):
+        b = rng.normal(size=3) * s0 * rng.uniform(0.1, 4.0)
+        var = np.square(rng.uniform(0.0, 1.2, 3) * s0)
+        if k % 50 == 0:
+            b[k % 3] = math.nan
+        if k % 70 == 0:
+            var[k % 3] = s0 * s0 - (0.05 * s0) ** 2  # at the floor
+        spread = np.sqrt(np.maximum(s0 * s0 - var, (0.05 * s0) ** 2))
+        want = bool(np.any((np.abs(b) / spread > 5.0) & (np.abs(b) > 1.5 * s0)))
+        ci = CabinIntegrity(bias_sigmas=5.0)
+        ci.check_bias(b, var, s0, eye, 1.0)
+        assert (ci._bias_t is not None) == want, k

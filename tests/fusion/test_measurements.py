@@ -84,3 +84,40 @@ def test_antenna_rows_are_the_enu_residuals_and_their_jacobian() -> None:
     # what H leaves out: the tilt of n over the position error times the lever (3e-8 rad x
     # 6 m) and second-order terms, below a micrometre against the 5-20 cm of dz
     assert_allclose(got @ dx, dz, atol=1e-6)
+
+
+def test_antenna_positions_error_states_as_one_loop_would() -> None:
+    """AntennaPositions with Gauss-Markov states: z corrected by each antenna's nominal value
+    and +I in H at its states, bit for bit as antenna by antenna (and an antenna without
+    states left alone)."""
+    from fusion.measurements import AntennaPositions, GnssVelocity, NominalState
+
+    rng = np.random.default_rng(11)
+    names = ["a", "b", "c", "d"]
+    levers = {n: rng.normal(size=3) for n in names}
+    lat, lon, h = 0.8, 0.1, 50.0
+    fixes = {
+        n: (lat + 1e-7 * k, lon - 1e-7, h + 0.1 * k, rng.uniform(0.005, 0.02, 3))
+        for k, n in enumerate(names)
+    }
+    gm = {n: (15 + 3 * i, rng.normal(size=3) * 1e-3) for i, n in enumerate(names) if n != "c"}
+    q = np.array([0.9, 0.1, -0.2, 0.3])
+    q /= np.linalg.norm(q)
+    st = NominalState(
+        1.0, lat, lon, h, np.array([0.1, 0.2, 0.0]), q,
+        Rotation.from_quat(q[[1, 2, 3, 0]]).as_matrix(),
+        np.zeros(3), np.zeros(3), np.array([0.01, -0.02, 0.03]),
+    )  # fmt: skip
+    vel = GnssVelocity((0.1, 0.2), rng.normal(size=3), 0.05)
+    m = AntennaPositions(fixes, levers, velocity=vel, gm=gm, n_states=27).evaluate(st)
+    plain = AntennaPositions(fixes, levers, velocity=vel).evaluate(st)
+    assert m is not None and plain is not None
+    z, H = plain.z.copy(), np.zeros((plain.H.shape[0], 27))
+    H[:, :15] = plain.H
+    for i, n in enumerate(names):
+        if n in gm:
+            j, value = gm[n]
+            z[3 * i : 3 * i + 3] += value
+            H[3 * i, j] = H[3 * i + 1, j + 1] = H[3 * i + 2, j + 2] = 1.0
+    assert np.array_equal(m.z, z) and np.array_equal(m.H, H) and np.array_equal(m.R, plain.R)
+    assert m.blocks == plain.blocks
