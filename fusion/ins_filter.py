@@ -226,6 +226,9 @@ class InsFilter:
         self.n_states = N_STATES + self.n_aug
         self._aug_rate = -1.0 / np.asarray(cfg.aug_tau_s, dtype=float)
         self._aug_var = np.square(np.asarray(cfg.aug_sigma, dtype=float))
+        # exp(-T / tau) and the variance it adds over the last interval T (see flush)
+        self._aug_T = math.nan
+        self._aug_g: tuple[Array, Array] = (self._aug_var, self._aug_var)
         self.recorder: RtsRecorder | None = None
         self.gate_rejections: dict[str, int] = defaultdict(int)
         self.resets = 0
@@ -404,8 +407,11 @@ class InsFilter:
         if m:
             # the Gauss-Markov states are uncoupled: P's other blocks are propagated in closed
             # form (exact), at O(15^2 m + m^2) instead of O((15 + m)^3)
-            g = np.exp(self._aug_rate * T)
-            Pn = propagate_augmented(P, Pc, Phi, g, self._aug_var * (1.0 - g * g))
+            if self._aug_T != T:  # (the interval is the same time after time)
+                g = np.exp(self._aug_rate * T)
+                self._aug_T, self._aug_g = T, (g, self._aug_var * (1.0 - g * g))
+            g, q = self._aug_g
+            Pn = propagate_augmented(P, Pc, Phi, g, q)
             self.P = Pn
             self.aug_x = self.aug_x * g
             self.F_last[:N_STATES, :N_STATES] = F

@@ -12,6 +12,7 @@ time, so a capture of a live run gives its published poses back).
 from __future__ import annotations
 
 import csv
+import gc
 import io
 import json
 import math
@@ -183,6 +184,11 @@ def replay_capture(
     n_records = n_samples = 0
     t_check = -math.inf
     statuses = pipeline.statuses  # (updated in place by the pipeline)
+    # the objects alive before the replay (modules, compiled kernels, the configuration)
+    # are left out of the cyclic collector's scans until it ends: each full collection
+    # walked all of them (0.3 s of a 170 s paper cut's 5 s), for nothing to collect
+    was_frozen = gc.get_freeze_count() > 0
+    gc.freeze()
     try:
         with pub_path.open("wb") as pub:
             records = reader.records()
@@ -231,6 +237,8 @@ def replay_capture(
                         last_progress = done
                         progress(min(max(done, 0.0), total), total)
     finally:
+        if not was_frozen:  # (a caller's own freeze is left as it was)
+            gc.unfreeze()
         res.records, res.samples = n_records, n_samples
         for body, fh in files.items():
             fh.write("".join(rows[body]))  # (a block cut short by an error)

@@ -151,3 +151,23 @@ def test_replay_output_does_not_depend_on_the_decoding_block(
     for f in ("est_cabin.csv", "est_stewart.csv", "published.jsonl"):
         data = (tmp_path / "a" / f).read_bytes()
         assert data == (tmp_path / "b" / f).read_bytes() == (tmp_path / "c" / f).read_bytes(), f
+
+
+def test_replay_leaves_the_collectors_freeze_as_it_was(short_capture: Path, tmp_path: Path) -> None:
+    """replay_capture freezes what is alive before it for the cyclic collector and unfreezes
+    it at its end; a freeze its caller made stays."""
+    import gc
+
+    assert gc.get_freeze_count() == 0
+    a = replay_capture(short_capture, tmp_path / "a")
+    assert gc.get_freeze_count() == 0
+    gc.freeze()
+    try:
+        n = gc.get_freeze_count()
+        b = replay_capture(short_capture, tmp_path / "b")
+        assert gc.get_freeze_count() >= n > 0
+    finally:
+        gc.unfreeze()
+    assert a.estimates == b.estimates
+    for f in ("est_cabin.csv", "est_stewart.csv", "published.jsonl"):
+        assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes(), f
