@@ -39,6 +39,7 @@ CSV_HEADER = (*DESIGN_COLUMNS, *SIGMA_COLUMNS, "mode")
 # records read, decoded and fused at a time (the output does not depend on it)
 DECODE_RECORDS = 2048
 BLOCK_RECORDS = 512  # the fused block before the output stopped depending on it (a size)
+GC_YOUNG = 10_000  # the cyclic collector's youngest-generation threshold during a replay
 
 
 @dataclass
@@ -186,9 +187,13 @@ def replay_capture(
     statuses = pipeline.statuses  # (updated in place by the pipeline)
     # the objects alive before the replay (modules, compiled kernels, the configuration)
     # are left out of the cyclic collector's scans until it ends: each full collection
-    # walked all of them (0.3 s of a 170 s paper cut's 5 s), for nothing to collect
+    # walked all of them (0.3 s of a 170 s paper cut's 5 s), for nothing to collect; and
+    # the youngest generation is collected after GC_YOUNG net allocations, not 700 (a
+    # replay allocates and frees in step: 3 collections instead of 570, 0.09 s)
     was_frozen = gc.get_freeze_count() > 0
+    thresholds = gc.get_threshold()
     gc.freeze()
+    gc.set_threshold(max(thresholds[0], GC_YOUNG), *thresholds[1:])
     try:
         with pub_path.open("wb") as pub:
             records = reader.records()
@@ -237,6 +242,7 @@ def replay_capture(
                         last_progress = done
                         progress(min(max(done, 0.0), total), total)
     finally:
+        gc.set_threshold(*thresholds)
         if not was_frozen:  # (a caller's own freeze is left as it was)
             gc.unfreeze()
         res.records, res.samples = n_records, n_samples

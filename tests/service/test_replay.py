@@ -155,12 +155,13 @@ def test_replay_output_does_not_depend_on_the_decoding_block(
 
 def test_replay_leaves_the_collectors_freeze_as_it_was(short_capture: Path, tmp_path: Path) -> None:
     """replay_capture freezes what is alive before it for the cyclic collector and unfreezes
-    it at its end; a freeze its caller made stays."""
+    it at its end (a freeze its caller made stays), and gives the thresholds back."""
     import gc
 
     assert gc.get_freeze_count() == 0
+    before = gc.get_threshold()
     a = replay_capture(short_capture, tmp_path / "a")
-    assert gc.get_freeze_count() == 0
+    assert gc.get_freeze_count() == 0 and gc.get_threshold() == before
     gc.freeze()
     try:
         n = gc.get_freeze_count()
