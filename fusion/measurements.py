@@ -149,25 +149,14 @@ class AntennaPositions:
         if gm:
             Hn = np.zeros((H.shape[0], self.n_states))
             Hn[:, :N_STATES] = H
-            rows: list[int] = []
-            cols: list[int] = []
-            values: list[Array] = []
             for i, n in enumerate(names):
                 got = gm.get(n)
                 if got is not None:
-                    rows.append(3 * i)
-                    cols.append(got[0])
-                    values.append(got[1])
-            if rows:
-                # every antenna's three rows at once (distinct rows: each element added once)
-                r = (np.array(rows)[:, None] + _XYZ).ravel()
-                z[r] += np.concatenate(values)
-                Hn[r, (np.array(cols)[:, None] + _XYZ).ravel()] = 1.0
+                    j, value = got
+                    z[3 * i : 3 * i + 3] += value
+                    Hn[3 * i, j] = Hn[3 * i + 1, j + 1] = Hn[3 * i + 2, j + 2] = 1.0
             H = Hn
         return Measurement(z=z, H=H, R=R, blocks=blocks)
-
-
-_XYZ = np.arange(3)
 
 
 @kernel
