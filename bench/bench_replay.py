@@ -92,12 +92,14 @@ def child(capture: str, variant: str, cpu: int) -> dict[str, Any]:
 def decode_only(capture: str, cpu: int, variant: str = "decode") -> dict[str, Any]:
     """The baseline: read the capture and decode every record, no navigators: in blocks as
     replay does (``decode``), or one record at a time through ``DecoderBank.feed`` as live
-    (``decode_records``)."""
+    (``decode_records``); the first with the cyclic collector as ``replay_capture`` has it
+    (``replay_collector``), the second as live has it."""
+    from contextlib import nullcontext
     from itertools import islice
 
     from service.capture import CaptureReader
     from service.decoders import DecoderBank
-    from service.replay import DECODE_RECORDS, decode_block
+    from service.replay import DECODE_RECORDS, decode_block, replay_collector
     from service.settings import validate_config
 
     reader = CaptureReader.open(capture)
@@ -106,21 +108,22 @@ def decode_only(capture: str, cpu: int, variant: str = "decode") -> dict[str, An
     w0 = time.perf_counter()
     n = samples = 0
     t_first = t_last = None
-    if variant == "decode":
-        records = reader.records()
-        while block := list(islice(records, DECODE_RECORDS)):
-            n += len(block)
-            if t_first is None:
-                t_first = block[0].t
-            t_last = block[-1].t
-            samples += len(decode_block(bank, block))
-    else:
-        for rec in reader.records():
-            n += 1
-            if t_first is None:
-                t_first = rec.t
-            t_last = rec.t
-            samples += len(bank.feed(rec.stream, rec.dir, rec.data, rec.t))
+    with replay_collector() if variant == "decode" else nullcontext():
+        if variant == "decode":
+            records = reader.records()
+            while block := list(islice(records, DECODE_RECORDS)):
+                n += len(block)
+                if t_first is None:
+                    t_first = block[0].t
+                t_last = block[-1].t
+                samples += len(decode_block(bank, block))
+        else:
+            for rec in reader.records():
+                n += 1
+                if t_first is None:
+                    t_first = rec.t
+                t_last = rec.t
+                samples += len(bank.feed(rec.stream, rec.dir, rec.data, rec.t))
     wall = time.perf_counter() - w0
     cpu_s = time.process_time() - c0
     span = (t_last or 0.0) - (t_first or 0.0)

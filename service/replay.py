@@ -18,7 +18,8 @@ import json
 import math
 import re
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from itertools import islice
 from pathlib import Path
@@ -146,6 +147,29 @@ def decode_records(bank: DecoderBank, block: list[CaptureRecord]) -> list[list[S
 _NONE: list[Sample] = []  # (never appended to)
 
 
+@contextmanager
+def replay_collector() -> Iterator[None]:
+    """The cyclic collector as a replay wants it, given back as it was at the end.
+
+    The objects alive before (modules, compiled kernels, the configuration) are frozen out
+    of its scans: each full collection walked all of them, ~160k, for nothing to collect
+    (0.3 s of GC in a 5 s replay of the 170 s paper cut, and the decoders' 0.35 s more in
+    caches). The youngest generation is collected after ``GC_YOUNG`` net allocations, not
+    700: a replay allocates and frees in step (3 collections instead of 577). A freeze its
+    caller made stays.
+    """
+    was_frozen = gc.get_freeze_count() > 0
+    thresholds = gc.get_threshold()
+    gc.freeze()
+    gc.set_threshold(max(thresholds[0], GC_YOUNG), *thresholds[1:])
+    try:
+        yield
+    finally:
+        gc.set_threshold(*thresholds)
+        if not was_frozen:
+            gc.unfreeze()
+
+
 def replay_capture(
     capture: str | Path,
     out_dir: str | Path,
@@ -185,17 +209,8 @@ def replay_capture(
     n_records = n_samples = 0
     t_check = -math.inf
     statuses = pipeline.statuses  # (updated in place by the pipeline)
-    # the objects alive before the replay (modules, compiled kernels, the configuration)
-    # are left out of the cyclic collector's scans until it ends: each full collection
-    # walked all of them (0.3 s of a 170 s paper cut's 5 s), for nothing to collect; and
-    # the youngest generation is collected after GC_YOUNG net allocations, not 700 (a
-    # replay allocates and frees in step: 3 collections instead of 570, 0.09 s)
-    was_frozen = gc.get_freeze_count() > 0
-    thresholds = gc.get_threshold()
-    gc.freeze()
-    gc.set_threshold(max(thresholds[0], GC_YOUNG), *thresholds[1:])
     try:
-        with pub_path.open("wb") as pub:
+        with replay_collector(), pub_path.open("wb") as pub:
             records = reader.records()
             # a block of records is decoded, then its samples fused, in file order as one
             # by one would: each stage's code and data stay in the CPU's caches (about 17 %
@@ -242,9 +257,6 @@ def replay_capture(
                         last_progress = done
                         progress(min(max(done, 0.0), total), total)
     finally:
-        gc.set_threshold(*thresholds)
-        if not was_frozen:  # (a caller's own freeze is left as it was)
-            gc.unfreeze()
         res.records, res.samples = n_records, n_samples
         for body, fh in files.items():
             fh.write("".join(rows[body]))  # (a block cut short by an error)
