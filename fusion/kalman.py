@@ -11,7 +11,7 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
-import scipy.stats
+import scipy.special
 from numpy.typing import NDArray
 
 from fusion.jit import kernel
@@ -21,8 +21,17 @@ Array = NDArray[np.float64]
 
 @lru_cache(maxsize=256)
 def chi2_threshold(probability: float, dof: int) -> float:
-    """Gate on the NIS: P(chi2(dof) <= threshold) = probability."""
-    return float(scipy.stats.chi2.ppf(probability, dof))
+    """Gate on the NIS: P(chi2(dof) <= threshold) = probability.
+
+    ``scipy.stats.chi2.ppf(probability, dof)``, by its own formula 2 gammaincinv(dof / 2, p)
+    (the same number), without importing scipy.stats: 0.44 s of CPU at every start of a
+    process (``feednav replay``, each Monte Carlo seed). Outside 0 < p < 1 or for dof <= 0
+    it is asked (its edge values: 0, inf, NaN)."""
+    if 0.0 < probability < 1.0 and dof > 0:
+        return float(2 * scipy.special.gammaincinv(dof / 2, probability))
+    from scipy import stats  # (the rare case, at its cost)
+
+    return float(stats.chi2.ppf(probability, dof))
 
 
 @kernel

@@ -3,6 +3,8 @@ symmetric and positive definite), the back-dated H; gates."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import scipy.stats
@@ -53,3 +55,9 @@ def test_innovation_back_dates_H_and_flags_non_finite_input() -> None:
 def test_chi2_threshold() -> None:
     assert kalman.chi2_threshold(0.9999, 3) == pytest.approx(scipy.stats.chi2.ppf(0.9999, 3))
     assert kalman.chi2_threshold(0.99, 1) == pytest.approx(6.6349, rel=1e-4)
+    # bit for bit scipy.stats' own value (the gates must not move), edges included
+    for p in (1e-6, 0.5, 0.9, 0.99, 0.999, 0.9999, 0.99999, 1.0 - 1e-9, 0.0, 1.0):
+        for dof in (*range(1, 41), 0, -1):
+            want = float(scipy.stats.chi2.ppf(p, dof))
+            got = kalman.chi2_threshold(p, dof)
+            assert got == want or (math.isnan(got) and math.isnan(want)), (p, dof)
