@@ -196,4 +196,5 @@ class ReplyDating:
             angles_fresh=angles_fresh,
             dist_fresh=dist_fresh,
             dist_timed=dist_time is not None,
+            angles_at_call=self.timing == "tracking" and not self.whole_measurements,
         )

@@ -63,6 +63,25 @@ class StewartNavigatorConfig(NavigatorConfig):
     # the calibration's own variance enters R this many times over (its error is common to
     # the measurements of the next seconds: ten at least)
     ts_timing_corr_count: float = 10.0
+    # each station's angle dating error as a state of the filter (an augmented state, a
+    # random walk from the prior angle_time_sigma_s wandering angle_time_walk_s_rt_s per
+    # root second), not as a calibration applied from outside with its variance in R:
+    # GeoCOM measures the angles at the call, which the driver dates at the middle of
+    # request and reply, and what is left is the link's asymmetry within that interval.
+    # A state's estimate past time_state_chi2 (the mean of x^2 / (prior - P) over its last
+    # time_state_window updates) is a station error it absorbs (a coordinate or prism a few
+    # mm off moves at 0.4 m/s like 10 ms of dating): the station is excluded, its state
+    # starts again. The distances' dating can be a state too (range_time_states), but a
+    # distance offset at a steady range rate is a dating error of any size, so such a state
+    # hides a station's fault from the monitor: off, the calibration (which fits a constant
+    # offset beside the dating) is applied instead
+    angle_time_states: bool = False
+    angle_time_sigma_s: float = 0.002
+    angle_time_walk_s_rt_s: float = 1e-4
+    range_time_states: bool = False
+    range_time_walk_s_rt_s: float = 5e-4
+    time_state_chi2: float = 30.0
+    time_state_window: int = 20
     # a calibrated timing this far (s) from the configured one is a problem in /health (the
     # DistTime envelope alone leaves up to about 60 ms, which the calibration takes up)
     timing_problem_s: float = 0.1

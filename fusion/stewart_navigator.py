@@ -36,6 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fusion.earth import FastFrame
+from fusion.error_model import N_STATES
 from fusion.imu_gaps import held_rates, refusal
 from fusion.ins_filter import InsFilter, InsFilterConfig, UpdateResult
 from fusion.measurements import MeasurementModel
@@ -81,17 +82,20 @@ class StewartNavigator:
         self.imu = PlatformImu(cfg, self.frame)
         self._mat_si = self.imu.mat_si  # sensor frame i -> body s
         self._origin_i = self.imu.origin_i  # the body origin from the IMU, in i
+        self.timing = StationTiming(cfg)
+        tau, sig = self.timing.time_states()  # the stations' dating errors as states
         self._filter_cfg = InsFilterConfig(
-            spec=cfg.imu_spec,
-            gate_probability=cfg.gate_probability,
+            cfg.imu_spec,
+            cfg.gate_probability,
             history_s=cfg.latency_horizon_s + 0.2,
+            aug_tau_s=tau,
+            aug_sigma=sig,
         )
         self.filter: InsFilter | None = None
         self.counters: dict[str, SourceCounters] = {n: SourceCounters() for n in self.stations}
         self.integrity = SourceIntegrity(
             cfg.exclude_window, cfg.exclude_nis, cfg.exclude_ratio, cfg.exclude_s
         )
-        self.timing = StationTiming(cfg)
         self.counters["chain"] = SourceCounters()
         self.counters["weather"] = SourceCounters()
         self._t_imu: float | None = None
@@ -216,8 +220,11 @@ class StewartNavigator:
         s_obs: float | None,
     ) -> tuple[bool, bool] | None:
         """Apply the angles or the distance of ``o``; (accepted, rejected), None: not used."""
-        assert self._t_imu is not None
-        t_m = t_nom - self.timing.offset(cal, part) if self.cfg.calibrate_ts_timing else t_nom
+        assert self._t_imu is not None and self.filter is not None
+        f, j = self.filter, self.timing.time_state(st.name, part)
+        j = j if part != "angles" or o.angles_at_call else None  # else dated with the distance
+        x_off = self.timing.offset(cal, part) if j is None else float(f.aug_x[j])
+        t_m = t_nom - x_off if self.cfg.calibrate_ts_timing else t_nom
         oldest = self._t_imu - self.cfg.latency_horizon_s + 0.01
         if t_m < oldest and t_nom < oldest:
             c.too_old += 1
@@ -239,8 +246,7 @@ class StewartNavigator:
         if self._mode not in (Mode.TS_INS, Mode.ALIGNING):
             self._blend.start(self._t_imu)  # total stations (re)take the position over
             if self._var_corr is not None:  # widen to what the chain really knew
-                assert self.filter is not None
-                floor_position(self.filter, self._var_corr)
+                floor_position(f, self._var_corr)
                 self._var_corr = None
             self._att_var_corr = 0.0
         s_obs = st.sigma_time_s if s_obs is None else s_obs
@@ -249,38 +255,33 @@ class StewartNavigator:
             # in any mode once aligned: the widening it holds fades only here, so noting it
             # in ts_ins alone latched a Stewart made invalid by it (its sigma held past the
             # ts_ins limit) invalid for good (fault-ts-position: from 140 s to the end)
-            if self.filter is not None and self._mode != Mode.ALIGNING:
-                sd = self.filter.sd
+            if j is None and self._mode != Mode.ALIGNING:
+                sd = f.sd
                 self.timing.note_motion(self._t_imu, (sd.ve, sd.vn, sd.vu))
-        # the calibration's error is the same on consecutive measurements, not white: weigh
-        # it as if ts_timing_corr_count measurements shared it
-        k_cal = self.cfg.ts_timing_corr_count if self.cfg.calibrate_ts_timing else 0.0
+        # a calibration applied from outside: its error is the same on consecutive
+        # measurements, not white: weigh it as if ts_timing_corr_count measurements shared it
+        k_cal = self.cfg.ts_timing_corr_count if self.cfg.calibrate_ts_timing and j is None else 0.0
         var_t = s_obs * s_obs + k_cal * cal.P + late * late
+        col = None if j is None else N_STATES + j  # the dating state's column
         model = self.ts.model(
-            o,
-            st,
-            self.imu.prism_i[st.prism],
-            use_angles=part == "angles",
-            use_range=part == "range",
-            sigma_time_s=math.sqrt(var_t),
+            o, st, self.imu.prism_i[st.prism], part == "angles", part == "range", math.sqrt(var_t)
         )
+        model.time_col, model.n_cols = col, f.n_states
+        p_col = 0.0 if col is None else float(f.P[col, col])
         out = self._apply(t_m, model)
         if out is None:
             c.too_old += 1
             return None
         res = bool(out.accepted), bool(out.rejected)
-        if (
-            self.cfg.calibrate_ts_timing
-            and model.resid is not None
-            and model.rates is not None
-            and out.s_diag is not None
-        ):
-            n = min(len(model.resid), len(out.s_diag))
-            for k in range(n):
-                rate = float(model.rates[k])
-                var = float(out.s_diag[k]) - rate * rate * (k_cal * cal.P + late * late)
-                cal.update(float(model.resid[k]), rate, var, t_nom - t_m)
-            self.timing.note_findings(st.name, self._t_imu)
+        if j is not None:  # the dating state's estimate against what its prior allows
+            v_j = float(f.P[N_STATES + j, N_STATES + j])
+            why = self.timing.state_fault(st.name, part, float(f.aug_x[j]), v_j)
+            if why is not None:
+                self.integrity.exclude(st.name, self._t_imu, why)
+                f.reset_aug(slice(j, j + 1))
+        if self.cfg.calibrate_ts_timing:
+            shares = (k_cal, late * late, p_col)
+            self.timing.learn(st.name, cal, model, out.s_diag, shares, t_nom - t_m, self._t_imu)
         for name, v in out.nis.items():
             dof = _BLOCK_DOF.get(name.partition(".")[2], 1)
             self.integrity.add(st.name, v / dof, self._t_imu)

@@ -11,12 +11,14 @@ reports.
 from __future__ import annotations
 
 import math
+from collections import deque
 
 import numpy as np
 from numpy.typing import NDArray
 
 from fusion.stewart_config import StewartNavigatorConfig
 from fusion.ts_common_timing import CommonTiming
+from fusion.ts_measurements import TsObservationModel
 from fusion.ts_timing import TimeCalibrator
 from fusion.types import Vec3
 
@@ -39,6 +41,8 @@ class StationTiming:
             for s in cfg.stations
         }
         self.common = CommonTiming()
+        self._index: dict[tuple[str, str], int] = {}  # (station, part) -> its state
+        self._q: dict[tuple[str, str], deque[float]] = {}  # state_fault's windows
         self.repeats: dict[str, int] = {}
         self.angle_time_sigma = 0.0  # running mean of the angles' dating sigma, s
         pr = [np.asarray(v, dtype=float) for v in cfg.prisms_s.values()]
@@ -47,6 +51,56 @@ class StationTiming:
         self._att_var = (0.0, 0.0)  # note_motion: yaw, tilt (rad^2), held
         self._since: dict[tuple[str, str], float] = {}  # note_findings: (station, part) -> t
         self._t_motion = -math.inf
+
+    def time_states(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """The augmented states of the stations' dating errors (``time_state`` gives each
+        its index): first-order Gauss-Markov with the prior as their 1-sigma and the
+        correlation time that makes them wander ``*_time_walk_s_rt_s`` per root second
+        (q = 2 sigma^2 / tau). Distances first (prior delay_sigma_s), then angles."""
+        taus: list[float] = []
+        sigs: list[float] = []
+        for part, (sig, walk) in self._state_parts().items():
+            for s in self.cfg.stations:
+                x = s.delay_sigma_s if part == "range" else sig
+                self._index[(s.name, part)] = len(taus)
+                taus.append(2.0 * x * x / (walk * walk))
+                sigs.append(x)
+        return tuple(taus), tuple(sigs)
+
+    def _state_parts(self) -> dict[str, tuple[float, float]]:
+        c = self.cfg
+        if not c.calibrate_ts_timing:
+            return {}
+        out: dict[str, tuple[float, float]] = {}
+        if c.range_time_states:
+            out["range"] = (0.0, c.range_time_walk_s_rt_s)
+        if c.angle_time_states:
+            out["angles"] = (c.angle_time_sigma_s, c.angle_time_walk_s_rt_s)
+        return out
+
+    def time_state(self, station: str, part: str) -> int | None:
+        """The index among the augmented states of ``station``'s ``part`` dating, or None."""
+        return self._index.get((station, part))
+
+    def state_fault(self, station: str, part: str, x: float, var: float) -> str | None:
+        """After an update: the reason to exclude ``station`` when its ``part`` dating state
+        (estimate ``x``, variance ``var``) has held past ``time_state_chi2`` for the last
+        ``time_state_window`` updates (a model that holds has E[x^2] = prior - var)."""
+        prior = self._state_parts()[part][0] if part == "angles" else self._prior_range(station)
+        q = x * x / max(prior * prior - var, 0.1 * prior * prior)
+        w = self._q.setdefault((station, part), deque(maxlen=self.cfg.time_state_window))
+        w.append(q)
+        if len(w) < w.maxlen or math.fsum(w) / len(w) <= self.cfg.time_state_chi2:  # type: ignore[operator]
+            return None
+        w.clear()
+        return (
+            f"its {part} dated {1e3 * x:+.1f} ms off by the filter, {math.sqrt(q):.0f} sigma "
+            f"of the {1e3 * prior:.0f} ms its timing allows: a station coordinate or prism "
+            "error, not timing"
+        )
+
+    def _prior_range(self, station: str) -> float:
+        return next(s.delay_sigma_s for s in self.cfg.stations if s.name == station)
 
     def __getitem__(self, station: str) -> dict[str, TimeCalibrator]:
         return self.cal[station]
@@ -102,7 +156,9 @@ class StationTiming:
         same error for tens of seconds, which turns the platform by about ``v d / (2 L)``
         with L the prisms' baseline (two outer prisms, each on its own station, share the
         turn; only the part of the displacement across the baseline turns it). Yaw takes the
-        horizontal velocity, pitch and roll the vertical."""
+        horizontal velocity, pitch and roll the vertical. Angles whose dating error is a
+        state of the filter (``angle_time_states``) are not noted: its covariance holds
+        what they leave."""
         yaw, tilt = (math.degrees(math.sqrt(v)) for v in self._att_var)
         return (
             math.hypot(sig_att[0], yaw),
@@ -127,6 +183,30 @@ class StationTiming:
                 f"stations' mean; repeated replies {self.repeats.get(st.name, 0)}"
             )
         return out
+
+    def learn(
+        self,
+        station: str,
+        cal: TimeCalibrator,
+        model: TsObservationModel,
+        s_diag: Array | None,
+        shares: tuple[float, float, float],
+        x_used: float,
+        t: float,
+    ) -> None:
+        """Each row's innovation of an applied observation to its calibration ``cal``, then
+        the station's findings. ``shares`` (k, late^2, p) say what of the dating is already
+        in the innovation's variance: k times the calibration's own variance (as it is at
+        each row), the square of a clamp into the history, a dating state's variance (s^2);
+        ``x_used``: the offset the observation was predicted with."""
+        if model.resid is None or model.rates is None or s_diag is None:
+            return
+        k_cal, late2, p_col = shares
+        for k in range(min(len(model.resid), len(s_diag))):
+            rate = float(model.rates[k])
+            var = float(s_diag[k]) - rate * rate * (k_cal * cal.P + late2 + p_col)
+            cal.update(float(model.resid[k]), rate, var, x_used)
+        self.note_findings(station, t)
 
     def note_findings(self, station: str, t: float) -> None:
         """After a calibration of ``station`` updated at ``t``: when each of its parts

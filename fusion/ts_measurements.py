@@ -212,6 +212,10 @@ class TsObservationModel:
     # velocity), for the timing calibration (``fusion.ts_timing``)
     resid: Array | None = None
     rates: Array | None = None
+    # the filter's state of this observation's dating error (its column, in a filter of
+    # n_cols states; None: no such state): predicted - measured = -rate x its error
+    time_col: int | None = None
+    n_cols: int = N_STATES
 
     def evaluate(self, state: NominalState) -> Measurement | None:
         men = state.mat_en()
@@ -231,7 +235,7 @@ class TsObservationModel:
         if len(r.z) == 0:
             return None
         mat_Fn = self.frame.mat_eF.T @ men
-        h_prism = np.zeros((3, N_STATES))
+        h_prism = np.zeros((3, self.n_cols))
         h_prism[:, PHI] = mat_Fn @ skew(arm_n)
         h_prism[:, DP] = mat_Fn @ state.mat_pos_m()
         R = r.R * self.sigma_scale**2
@@ -251,5 +255,8 @@ class TsObservationModel:
             k = len(r.z) - 1
             R[k, k] += (self.ppm_sigma * 1e-6 * r.slope_true_m) ** 2
             blocks.append((self.name + ".range", k, k + 1))
+        H = r.H_F @ h_prism
+        if self.time_col is not None:
+            H[:, self.time_col] = -rates
         # residual convention of the filter: z = h(nominal) - measured
-        return Measurement(z=-r.z, H=r.H_F @ h_prism, R=R, blocks=tuple(blocks))
+        return Measurement(z=-r.z, H=H, R=R, blocks=tuple(blocks))

@@ -80,6 +80,8 @@ class TsObservation:
     when the reply repeats the previous reply's angles / distance (the instrument had nothing
     newer): such a part is no new measurement and must not be used again. ``dist_timed``: the
     instrument dated the distance itself (TMC_GetFullMeas DistTime, on its own clock).
+    ``angles_at_call``: the angles were measured at the call, as GeoCOM documents a tracking
+    instrument (not with the distance), so that what is left of their dating is small.
     """
 
     t: float
@@ -96,6 +98,7 @@ class TsObservation:
     angles_fresh: bool = True
     dist_fresh: bool = True
     dist_timed: bool = False
+    angles_at_call: bool = False
 
 
 @dataclass(frozen=True, slots=True)

@@ -164,12 +164,14 @@ def test_reply_dating_repeats_and_modes() -> None:
     assert a.dist_fresh and not b.dist_fresh and b.angles_fresh
     assert c.dist_fresh and not c.angles_fresh
     assert abs(a.t - 10.005) < 1e-12 and c.t_dist is not None
+    assert a.angles_at_call and c.angles_at_call  # GeoCOM's tracking instrument
     # DistTime 170 ms later, the same envelope: dated 170 ms apart
     assert a.t_dist is not None and abs((c.t_dist - a.t_dist) - 0.17) < 1e-9
     # the paper's instrument: everything instrument_delay_s before the reply
     r = ReplyDating("ts1", timing="reply", instrument_delay_s=0.01, time_sigma_s=0.001)
     o = r.observe(2108, 0, (1.0, 1.2, 100.0), 10.0, 12.4, 0.0)
     assert isinstance(o, TsObservation) and o.t == o.t_dist and abs(o.t - 12.39) < 1e-12
+    assert not o.angles_at_call  # measured with the distance
     assert r.observe(2108, 1285, (1.0, 1.2), 10.0, 12.4, 0.0) == "rc_1285"
     assert r.observe(2108, 0, (1.0, "x", 100.0), 10.0, 12.4, 0.0) == "values"
 
@@ -183,3 +185,29 @@ def test_instrument_clock_holds_its_envelope_and_restarts_on_a_jump() -> None:
     assert c.offset() == 500.21
     c.add(21.0, 9.0)  # the instrument restarted its counter
     assert c.resets == 1 and c.offset() == 9.0
+
+
+def test_an_instrument_that_repeats_whole_measurements_has_no_angles_at_the_call() -> None:
+    """Replies that repeat angles with the distance (the newest complete measurement, not
+    angles at the call): once the dating sees it, the angles are dated with the distance and
+    the observation says they were not measured at the call (the navigator then calibrates
+    their dating as it does a distance's instead of holding it to a few milliseconds)."""
+    d = ReplyDating("ts1", timing="tracking", instrument_delay_s=0.2)
+    t = 10.0
+    seen = []
+    for k in range(44):
+        vals = (
+            1.0 + 0.001 * (k // 2),
+            1.2,
+            1e-6,
+            0.0,
+            0.0,
+            0.0,
+            100.0 + 0.01 * (k // 2),
+            5000.0 + 170.0 * (k // 2),
+        )
+        o = d.observe(2167, 0, vals, t, t + 0.01, 0.0)
+        assert isinstance(o, TsObservation)
+        seen.append(o.angles_at_call)
+        t += 0.1
+    assert seen[0] and not seen[-1] and d.whole_measurements

@@ -260,3 +260,25 @@ def test_kinematic_attitude_sigma_covers_the_chains_slow_error(fog_run: RunResul
     ratio = np.sqrt(np.mean(z**2, axis=0))
     assert np.all(ratio < 1.5), ratio
     assert np.mean(np.abs(z) > 3.0) < 0.01, np.mean(np.abs(z) > 3.0, axis=0)
+
+
+def test_angle_dating_states_keep_the_accuracy_and_honest_sigmas(ts_run: RunResult) -> None:
+    """With each station's angle dating error a state of the filter (``angle_time_states``,
+    angles measured at the call), the Stewart reaches the same accuracy as with the
+    calibrations applied from outside, its sigmas stay of the size of its error, the
+    filter carries one state per station, and no clean station is excluded."""
+    cfg = dataclasses.replace(reference_config(), angle_time_states=True)
+    r = run(100.0, cfg, ts_filter=lambda o: dataclasses.replace(o, angles_at_call=True))
+    assert r.nav.filter is not None and r.nav.filter.n_states == 15 + len(cfg.stations)
+    m = np.array(r.modes)
+    sel = (m == Mode.TS_INS) & (r.t > 30.0)
+    ref = (np.array(ts_run.modes) == Mode.TS_INS) & (ts_run.t > 30.0)
+    assert sel.sum() > 1000
+    pos, att = rms(r.err_pos[sel]), rms(r.err_att_deg[sel])
+    assert np.all(pos < 1.5e-3) and np.all(att < 0.03), (pos, att)
+    assert np.all(pos < 1.5 * rms(ts_run.err_pos[ref]) + 1e-4)
+    sig = np.array([e.sigma_pos_m for e in r.estimates])[sel].mean(axis=0)
+    assert np.all(sig < 3 * pos) and np.all(sig > pos / 3), (sig, pos)
+    sig_a = np.array([e.sigma_att_deg for e in r.estimates])[sel].mean(axis=0)
+    assert np.all(sig_a < 3 * att + 1e-4) and np.all(sig_a > att / 3), (sig_a, att)
+    assert not r.nav.integrity.exclusions()

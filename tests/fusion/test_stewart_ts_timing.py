@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from fusion.stewart_ts_timing import StationTiming
@@ -56,3 +58,25 @@ def test_sigmas_widen_with_speed_and_a_wrong_delay_is_a_problem() -> None:
         and f"{1e3 * (st3.instrument_delay_s + 0.29):.0f}" in p
     )
     assert "timing.ts3" in tm.detail() and tm.detail()["timing.common"] == "no velocity change yet"
+
+
+def test_a_dating_state_far_past_its_prior_names_the_station() -> None:
+    """A station's angle dating state held at many sigma of its prior (what a coordinate
+    error absorbs at 0.4 m/s) excludes it once its window's mean passes time_state_chi2;
+    a state within its prior, or one excursion, does not (``angle_time_states``: off by
+    default, see docs/accuracy.md)."""
+    assert StationTiming(reference_config()).time_states() == ((), ())  # off by default
+    cfg = dataclasses.replace(reference_config(), angle_time_states=True)
+    tm = StationTiming(cfg)
+    taus, sigs = tm.time_states()
+    j = tm.time_state("ts2", "angles")
+    assert j is not None and sigs[j] == cfg.angle_time_sigma_s and len(taus) == len(sigs)
+    assert tm.time_state("ts2", "range") is None  # off by default: it would hide a fault
+    prior = cfg.angle_time_sigma_s
+    for _ in range(5 * cfg.time_state_window):  # well inside: never
+        assert tm.state_fault("ts1", "angles", 1.5 * prior, 0.2 * prior**2) is None
+    assert tm.state_fault("ts2", "angles", 20 * prior, 0.2 * prior**2) is None  # one alone
+    for _ in range(cfg.time_state_window - 2):
+        assert tm.state_fault("ts2", "angles", 5 * prior, 0.2 * prior**2) is None
+    why = tm.state_fault("ts2", "angles", 5 * prior, 0.2 * prior**2)
+    assert why is not None and why.startswith("its angles dated +10.0 ms off")

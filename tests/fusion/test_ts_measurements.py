@@ -79,3 +79,43 @@ def test_residual_corrects_the_atmosphere_and_wraps_hz() -> None:
     # an Hz reading just past 2 pi of a prediction near 0 is a small innovation
     r2 = residual(st, PRISM, (hz + 2 * math.pi - 1e-6), v, rep, 0.0, 38.0, use_range=False)
     assert abs(r2.z[0]) < 1e-5
+
+
+def _prism_state(t: float, pos_F: np.ndarray, vel_n: np.ndarray):  # type: ignore[no-untyped-def]
+    from scipy.spatial.transform import Rotation
+
+    from fusion.measurements import NominalState
+
+    lat, lon, h = FRAME.F_to_geodetic(pos_F)
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    return NominalState(
+        t, lat, lon, h, vel_n, q, Rotation.from_quat(q[[1, 2, 3, 0]]).as_matrix(),
+        np.zeros(3), np.zeros(3), np.zeros(3),
+    )  # fmt: skip
+
+
+def test_a_dating_state_column_is_the_prediction_moving_along_the_velocity() -> None:
+    """With a station's dating error as a filter state (``time_col``), its column of H is
+    minus the rate of each row: the numerical derivative of the predicted Hz, V and slope as
+    the prism moves along the state's velocity (predicted - measured convention), and the
+    other columns are those of the model without the state."""
+    from fusion.ts_measurements import TsObservationModel
+
+    st = _station(4, hz0=75.0)
+    vel_n = np.array([0.3, -0.25, 0.05])  # m/s, ENU: a source change
+    pos = PRISM.copy()
+    hz, v, d = observe(st, pos)
+    base = {"frame": FRAME, "station": st, "lever_i": np.zeros(3), "hz_rad": hz, "v_rad": v}
+    kw = dict(base, slope_reported_m=d, ppm_set=0.0, ppm_atm=0.0)
+    plain = TsObservationModel(**kw).evaluate(_prism_state(1.0, pos, vel_n))
+    m = TsObservationModel(**kw, time_col=17, n_cols=21).evaluate(_prism_state(1.0, pos, vel_n))
+    assert plain is not None and m is not None and m.H.shape == (3, 21)
+    np.testing.assert_array_equal(m.H[:, :15], plain.H)
+    assert not np.any(m.H[:, 15:17]) and not np.any(m.H[:, 18:])
+    dt = 1e-3
+    lat, lon, _ = FRAME.F_to_geodetic(pos)
+    step_F = FRAME.mat_Fn(lat, lon) @ vel_n * dt
+    later = TsObservationModel(**kw).evaluate(_prism_state(1.0, pos + step_F, vel_n))
+    assert later is not None
+    # z = predicted - measured: the prediction's change per second of motion
+    np.testing.assert_allclose(-m.H[:, 17], (later.z - plain.z) / dt, rtol=1e-4, atol=1e-12)
