@@ -158,6 +158,7 @@ def test_replay_leaves_the_collectors_freeze_as_it_was(short_capture: Path, tmp_
     it at its end (a freeze its caller made stays), and gives the thresholds back."""
     import gc
 
+    gc.unfreeze()  # an earlier test in this process may have started a service, which freezes
     assert gc.get_freeze_count() == 0
     before = gc.get_threshold()
     a = replay_capture(short_capture, tmp_path / "a")
