@@ -82,28 +82,41 @@ class Window:
     errors: bool = True
     carry: dict[str, Any] | None = None
 
+    def carried(self, name: str) -> Any:
+        """What sensor ``name`` left in ``carry`` (None: nothing, or one window)."""
+        return None if self.carry is None else self.carry.get(name)
+
+    def keep(self, name: str, state: object) -> None:
+        """Leave sensor ``name``'s state in ``carry`` for the next window."""
+        if self.carry is not None:
+            self.carry[name] = state
+
     def grid(self, rate: float) -> tuple[int, Array]:
         """The global sample grid of a sensor at ``rate`` in the window (see ``_grid``)."""
         return _grid(self.truth.t_begin, rate, self.ta, self.tb)
 
 
+def _sampled(w: Window, rate_hz: float, p: dict[str, Any]) -> tuple[int, Array, dict[str, Any]]:
+    """A sensor's first global sample index, its sample times in the window and its table
+    with its own rate."""
+    k0, t = w.grid(float(rate_hz))
+    return k0, t, dict(p, rate_hz=float(rate_hz))
+
+
 def imu_chunk(w: Window, s: ImuSensor, p: dict[str, Any]) -> Chunk:
     truth, seed, errors = w.truth, w.seed, w.errors
-    rate = float(s.rate_hz)
-    k0, t_end = w.grid(rate)
+    k0, t_end, pp = _sampled(w, s.rate_hz, p)
     out = Chunk(s.name)
     if t_end.size == 0:
         return out
-    pp = dict(p, rate_hz=rate)
+    rate = float(s.rate_hz)
     body = truth.cabin if s.body == "cabin" else truth.stewart
     edges = np.concatenate([[t_end[0] - 1.0 / rate], t_end])
     mat_Bi = att.mat_from_ypr(np.radians(np.asarray(s.mounting.rotation_deg, dtype=float)))
     lever = np.asarray(s.mounting.lever_arm_m, dtype=float)
     dth, dv = imu_increments(body, edges, mat_Bi, lever, EarthF(truth.origin_ecef))
-    prev = None if w.carry is None else w.carry.get(s.name)
-    m = sensors.imu_model(rng_for(seed, s.name, k0), t_end, dth, dv, pp, errors, prev)
-    if w.carry is not None:
-        w.carry[s.name] = m.carry
+    m = sensors.imu_model(rng_for(seed, s.name, k0), t_end, dth, dv, pp, errors, w.carried(s.name))
+    w.keep(s.name, m.carry)
     temp = int(p.get("temp_c", 25))
     g, a, keep, t_rx = m.dtheta.tolist(), m.dvel.tolist(), m.keep, m.t_rx
     prob = float(p.get("reorder_prob", 0.0))
@@ -135,16 +148,13 @@ def gnss_chunk(
     w: Window, s: GnssSensor, p: dict[str, Any], silent: list[tuple[float, float]] | None = None
 ) -> Chunk:
     truth, seed, errors = w.truth, w.seed, w.errors
-    rate = float(s.rate_hz)
-    k0, t = w.grid(rate)
+    k0, t, pp = _sampled(w, s.rate_hz, p)
     out = Chunk(s.name)
     if t.size == 0:
         return out
-    pp = dict(p, rate_hz=rate)
-    prev = None if w.carry is None else w.carry.get(s.name)
-    e = sensors.gnss_model(rng_for(seed, s.name, k0), t.size, pp, errors, prev)
-    if w.carry is not None:
-        w.carry[s.name] = e.carry
+    rate = float(s.rate_hz)
+    e = sensors.gnss_model(rng_for(seed, s.name, k0), t.size, pp, errors, w.carried(s.name))
+    w.keep(s.name, e.carry)
     pos_c, ypr_c = truth.cabin.pose(t)
     st = truth.cabin.state(t)
     mat = att.mat_from_ypr(ypr_c)
