@@ -42,6 +42,9 @@ class StationTiming:
         }
         self.common = CommonTiming()
         self._index: dict[tuple[str, str], int] = {}  # (station, part) -> its state
+        self._taus: list[float] = []
+        self._sigs: list[float] = []
+        self._layout()
         self._q: dict[tuple[str, str], deque[float]] = {}  # state_fault's windows
         self.repeats: dict[str, int] = {}
         self.angle_time_sigma = 0.0  # running mean of the angles' dating sigma, s
@@ -52,31 +55,28 @@ class StationTiming:
         self._since: dict[tuple[str, str], float] = {}  # note_findings: (station, part) -> t
         self._t_motion = -math.inf
 
-    def time_states(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
-        """The augmented states of the stations' dating errors (``time_state`` gives each
-        its index): first-order Gauss-Markov with the prior as their 1-sigma and the
-        correlation time that makes them wander ``*_time_walk_s_rt_s`` per root second
-        (q = 2 sigma^2 / tau). Distances first (prior delay_sigma_s), then angles."""
-        taus: list[float] = []
-        sigs: list[float] = []
-        for part, (sig, walk) in self._state_parts().items():
-            for s in self.cfg.stations:
-                x = s.delay_sigma_s if part == "range" else sig
-                self._index[(s.name, part)] = len(taus)
-                taus.append(2.0 * x * x / (walk * walk))
-                sigs.append(x)
-        return tuple(taus), tuple(sigs)
-
-    def _state_parts(self) -> dict[str, tuple[float, float]]:
+    def _layout(self) -> None:
+        """The augmented states of the stations' dating errors, each (station, part) with
+        its index (``time_state``), correlation time and 1-sigma (``time_states``):
+        first-order Gauss-Markov with the prior as their 1-sigma and the correlation time
+        that makes them wander ``*_time_walk_s_rt_s`` per root second (q = 2 sigma^2 / tau).
+        Distances first (prior delay_sigma_s), then angles (prior angle_time_sigma_s)."""
         c = self.cfg
-        if not c.calibrate_ts_timing:
-            return {}
-        out: dict[str, tuple[float, float]] = {}
-        if c.range_time_states:
-            out["range"] = (0.0, c.range_time_walk_s_rt_s)
-        if c.angle_time_states:
-            out["angles"] = (c.angle_time_sigma_s, c.angle_time_walk_s_rt_s)
-        return out
+        parts: list[tuple[str, float]] = []
+        if c.calibrate_ts_timing and c.range_time_states:
+            parts.append(("range", c.range_time_walk_s_rt_s))
+        if c.calibrate_ts_timing and c.angle_time_states:
+            parts.append(("angles", c.angle_time_walk_s_rt_s))
+        for part, walk in parts:
+            for st in c.stations:
+                x = st.delay_sigma_s if part == "range" else c.angle_time_sigma_s
+                self._index[(st.name, part)] = len(self._sigs)
+                self._taus.append(2.0 * x * x / (walk * walk))
+                self._sigs.append(x)
+
+    def time_states(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """The correlation times and 1-sigma of the stations' dating states (``_layout``)."""
+        return tuple(self._taus), tuple(self._sigs)
 
     def time_state(self, station: str, part: str) -> int | None:
         """The index among the augmented states of ``station``'s ``part`` dating, or None."""
@@ -86,11 +86,11 @@ class StationTiming:
         """After an update: the reason to exclude ``station`` when its ``part`` dating state
         (estimate ``x``, variance ``var``) has held past ``time_state_chi2`` for the last
         ``time_state_window`` updates (a model that holds has E[x^2] = prior - var)."""
-        prior = self._state_parts()[part][0] if part == "angles" else self._prior_range(station)
+        prior = self._sigs[self._index[(station, part)]]
         q = x * x / max(prior * prior - var, 0.1 * prior * prior)
         w = self._q.setdefault((station, part), deque(maxlen=self.cfg.time_state_window))
         w.append(q)
-        if len(w) < w.maxlen or math.fsum(w) / len(w) <= self.cfg.time_state_chi2:  # type: ignore[operator]
+        if len(w) < self.cfg.time_state_window or math.fsum(w) / len(w) <= self.cfg.time_state_chi2:
             return None
         w.clear()
         return (
@@ -98,9 +98,6 @@ class StationTiming:
             f"of the {1e3 * prior:.0f} ms its timing allows: a station coordinate or prism "
             "error, not timing"
         )
-
-    def _prior_range(self, station: str) -> float:
-        return next(s.delay_sigma_s for s in self.cfg.stations if s.name == station)
 
     def __getitem__(self, station: str) -> dict[str, TimeCalibrator]:
         return self.cal[station]
