@@ -24,19 +24,11 @@ ARCSEC = math.pi / (180.0 * 3600.0)
 
 
 def gauss_markov(
-    rng: np.random.Generator,
-    n: int,
-    dim: int,
-    sigma: Array | float,
-    tau_s: float,
-    dt: float,
-    x0: Array | None = None,
+    rng: np.random.Generator, n: int, dim: int, sigma: Array | float, tau_s: float, dt: float
 ) -> Array:
-    """First-order Gauss-Markov samples (n, dim) of 1-sigma ``sigma``: stationary from the
-    start, or carried on from ``x0``, the unit-variance state one step before the first
-    sample (``gauss_markov_unit``)."""
+    """First-order Gauss-Markov samples (n, dim), stationary with 1-sigma ``sigma``."""
     return np.asarray(
-        gauss_markov_unit(rng, n, dim, tau_s, dt, x0) * np.asarray(sigma, dtype=float), dtype=float
+        gauss_markov_unit(rng, n, dim, tau_s, dt) * np.asarray(sigma, dtype=float), dtype=float
     )
 
 
