@@ -103,34 +103,51 @@ def _sampled(w: Window, rate_hz: float, p: dict[str, Any]) -> tuple[int, Array, 
     return k0, t, dict(p, rate_hz=float(rate_hz))
 
 
+def _reordered(
+    w: Window,
+    name: str,
+    k0: int,
+    p: dict[str, Any],
+    t_rx: Array,
+    sent: NDArray[np.bool_],
+    period: float,
+    **spread: float,
+) -> tuple[Array, bool]:
+    """UDP: now and then a record arrives after its successor (``reorder_prob``, see
+    ``sensors.reorder_late``; ``spread``: its ``span`` and ``margin``). The receive times and
+    whether any record is late (its chunk is sorted by time then)."""
+    prob = float(p.get("reorder_prob", 0.0))
+    if not (w.errors and prob > 0.0):
+        return t_rx, False
+    rng = rng_for(w.seed, name, k0, "reorder")
+    t_rx, late = sensors.reorder_late(rng, t_rx, sent, prob, period, **spread)
+    return t_rx, bool(late.any())
+
+
 def imu_chunk(w: Window, s: ImuSensor, p: dict[str, Any]) -> Chunk:
-    truth, seed, errors = w.truth, w.seed, w.errors
+    truth = w.truth
     k0, t_end, pp = _sampled(w, s.rate_hz, p)
-    out = Chunk(s.name)
     if t_end.size == 0:
-        return out
+        return Chunk(s.name)
     rate = float(s.rate_hz)
     body = truth.cabin if s.body == "cabin" else truth.stewart
     edges = np.concatenate([[t_end[0] - 1.0 / rate], t_end])
     mat_Bi = att.mat_from_ypr(np.radians(np.asarray(s.mounting.rotation_deg, dtype=float)))
     lever = np.asarray(s.mounting.lever_arm_m, dtype=float)
     dth, dv = imu_increments(body, edges, mat_Bi, lever, EarthF(truth.origin_ecef))
-    m = sensors.imu_model(rng_for(seed, s.name, k0), t_end, dth, dv, pp, errors, w.carried(s.name))
+    rng = rng_for(w.seed, s.name, k0)
+    m = sensors.imu_model(rng, t_end, dth, dv, pp, w.errors, w.carried(s.name))
     w.keep(s.name, m.carry)
     temp = int(p.get("temp_c", 25))
-    g, a, keep, t_rx = m.dtheta.tolist(), m.dvel.tolist(), m.keep, m.t_rx
-    prob = float(p.get("reorder_prob", 0.0))
-    late = None
-    if errors and prob > 0.0:
-        # UDP: a datagram now and then arrives after its successor (1-2 periods late)
-        t_rx, late = sensors.reorder_late(
-            rng_for(seed, s.name, k0, "reorder"), t_rx, keep, prob, 1.0 / rate
-        )
+    g, a, keep = m.dtheta.tolist(), m.dvel.tolist(), m.keep
+    # a datagram now and then arrives after its successor (1-2 periods late)
+    t_rx, late = _reordered(w, s.name, k0, p, m.t_rx, keep, 1.0 / rate)
+    out = Chunk(s.name)
     for i in range(t_end.size):
         if keep[i]:
             out.t.append(float(t_rx[i]))
             out.data.append(encode_frame(g[i], a[i], k0 + i, temp_c=temp))
-    if late is not None and late.any():
+    if late:
         _sort_by_time(out)
     return out
 
@@ -149,10 +166,8 @@ def gnss_chunk(
 ) -> Chunk:
     truth, seed, errors = w.truth, w.seed, w.errors
     k0, t, pp = _sampled(w, s.rate_hz, p)
-    out = Chunk(s.name)
     if t.size == 0:
-        return out
-    rate = float(s.rate_hz)
+        return Chunk(s.name)
     e = sensors.gnss_model(rng_for(seed, s.name, k0), t.size, pp, errors, w.carried(s.name))
     w.keep(s.name, e.carry)
     pos_c, ypr_c = truth.cabin.pose(t)
@@ -176,21 +191,13 @@ def gnss_chunk(
     if errors and float(p.get("drop_prob", 0.0)) > 0:
         mask |= rng_for(seed, s.name, k0, "drop").uniform(0.0, 1.0, t.size) < float(p["drop_prob"])
     lat_d, lon_d = np.degrees(lat), np.degrees(lon)
-    t_rx = t + e.latency
-    prob = float(p.get("reorder_prob", 0.0))
-    late = None
-    if errors and prob > 0.0:
-        # UDP: an epoch now and then arrives after the next epoch's sentences (1-2 periods
-        # late, and after the successor's RMC)
-        t_rx, late = sensors.reorder_late(
-            rng_for(seed, s.name, k0, "reorder"),
-            t_rx,
-            ~mask,
-            prob,
-            1.0 / rate,
-            span=2 * gap,
-            margin=gap,
-        )
+    # an epoch now and then arrives after the next epoch's sentences (1-2 periods late, and
+    # after the successor's RMC)
+    period = 1.0 / float(s.rate_hz)
+    t_rx, late = _reordered(
+        w, s.name, k0, p, t + e.latency, ~mask, period, span=2 * gap, margin=gap
+    )
+    out = Chunk(s.name)
     for i in range(t.size):
         if mask[i]:
             continue
@@ -225,7 +232,7 @@ def gnss_chunk(
                 talker,
             ),
         )
-    if late is not None and late.any():
+    if late:
         _sort_by_time(out)
     return out
 
