@@ -267,22 +267,10 @@ class InsFilter:
         self.history.clear()
         self._push_history()
 
-    # -- state access -------------------------------------------------------------------
+    # -- state access (the nominal scalars, position included, are ``sd``'s) -------------
     @property
     def t(self) -> float:
         return self.sd.t
-
-    @property
-    def lat(self) -> float:
-        return self.sd.lat
-
-    @property
-    def lon(self) -> float:
-        return self.sd.lon
-
-    @property
-    def h(self) -> float:
-        return self.sd.h
 
     @property
     def vel_n(self) -> Array:

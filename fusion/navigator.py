@@ -332,7 +332,7 @@ class CabinNavigator:
     def _check_divergence(self, t: float, ep: dict[str, Fix], now: float) -> None:
         f = self.filt
         assert f is not None
-        state_sum = float(f.P.sum()) + f.lat + f.h
+        state_sum = float(f.P.sum()) + f.sd.lat + f.sd.h
         reason = divergence_reason(self.cfg, t, state_sum, self._reject_since, self._nis)
         if reason is None:
             return

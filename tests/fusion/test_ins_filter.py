@@ -81,8 +81,8 @@ def test_delayed_measurement_equals_timely_one() -> None:
             assert r.applied and not r.too_old
     # both converge on the truth and on each other
     pT, _ = tr.imu_pose(np.array([tr.t[-1]]))
-    pa = tr.frame.geodetic_to_F(timely.lat, timely.lon, timely.h)
-    pb = tr.frame.geodetic_to_F(late.lat, late.lon, late.h)
+    pa = tr.frame.geodetic_to_F(timely.sd.lat, timely.sd.lon, timely.sd.h)
+    pb = tr.frame.geodetic_to_F(late.sd.lat, late.sd.lon, late.sd.h)
     assert np.max(np.abs(pa - pT[0])) < 0.003
     assert np.max(np.abs(pb - pT[0])) < 0.003
     assert np.max(np.abs(pa - pb)) < 0.001
@@ -132,7 +132,7 @@ def test_point_position_model_pulls_towards_measurement() -> None:
     )
     assert r.applied
     _ = (p, Ci)
-    pa = tr.frame.geodetic_to_F(f.lat, f.lon, f.h)
+    pa = tr.frame.geodetic_to_F(f.sd.lat, f.sd.lon, f.sd.h)
     assert np.max(np.abs(pa - tr.imu_pose(np.array([t]))[0][0])) < 0.003
 
 

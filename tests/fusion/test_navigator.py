@@ -185,7 +185,7 @@ def test_divergence_is_detected_reset_and_reported() -> None:
             f = nav.filt
             assert f is not None
             f.sd.q = quat_mult_t(quat_from_rotvec_t((0.0, 0.0, math.radians(3.0))), f.sd.q)
-            f.P[:15, :15] = initial_covariance(f.spec, (1e-6,) * 3, 1e-4, 1e-4, f.lat, f.h)
+            f.P[:15, :15] = initial_covariance(f.spec, (1e-6,) * 3, 1e-4, 1e-4, f.sd.lat, f.sd.h)
             f.P[:15, 15:] = 0.0
             f.P[15:, :15] = 0.0
             done["k"] = True

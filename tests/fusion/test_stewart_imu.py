@@ -33,7 +33,7 @@ def test_the_mounting_puts_the_prisms_and_the_origin_in_the_sensor_frame() -> No
 
 def test_the_started_filter_gives_the_body_pose_back() -> None:
     imu, f = _started()
-    mat_Fn = imu.frame.mat_Fn(f.lat, f.lon)
+    mat_Fn = imu.frame.mat_Fn(f.sd.lat, f.sd.lon)
     pos, mat_Fs, vel = imu.nominal_body(f, mat_Fn)
     assert_allclose(pos, POS, atol=1e-6)
     assert_allclose(mat_Fs, MAT, atol=1e-9)
