@@ -18,6 +18,7 @@ from service.decoders import DecoderBank
 from service.replay import CSV_HEADER, csv_row, decode_block, decode_records, replay_capture
 from service.settings import validate_config
 from simulator.evaluate import load_estimates, load_trajectory
+from tests.short_scenario import short_scenario, simulated_capture
 
 HEADER = "t,x,y,z,yaw,pitch,roll,sx,sy,sz,syaw,spitch,sroll,mode"
 
@@ -91,31 +92,20 @@ def test_replay_writes_the_header(tmp_path: Path) -> None:
         assert lines[0] == HEADER
 
 
-SHORT = """
-base = "paper"
-name = "short-replay"
-description = "A 25 s cut of the paper scenario: every sensor, for the block decoding"
-[source]
-duration_s = 15.0
-[phases]
-align_s = 10.0
-changing_s = 10.0
-[slew]
-from_az_deg = 328.0
-from_za_deg = 11.0
-start_s = 2.0
-end_s = 12.0
-"""
+SHORT = short_scenario(
+    "paper",
+    "short-replay",
+    "A 25 s cut of the paper scenario: every sensor, for the block decoding",
+    source_s=15.0,
+    align_s=10.0,
+    changing_s=10.0,
+    slew_end_s=12.0,
+)
 
 
 @pytest.fixture(scope="module")
 def short_capture(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from simulator.emit import simulate
-
-    d = tmp_path_factory.mktemp("short-replay")
-    (d / "short.toml").write_text(SHORT)
-    simulate(str(d / "short.toml"), d / "sim", seed=2)
-    return d / "sim" / "capture.jsonl"
+    return simulated_capture(tmp_path_factory.mktemp("short-replay"), SHORT, seed=2)
 
 
 def test_block_decoding_gives_the_samples_and_counts_of_record_by_record(

@@ -7,6 +7,7 @@ import pytest
 from api_schema.defaults import default_config
 from simulator.feed_support import FeedSupportTruth
 from simulator.scenario import Scenario
+from tests.short_scenario import short_scenario
 
 
 @pytest.fixture(scope="session")
@@ -19,21 +20,15 @@ def truth(paper: Scenario) -> FeedSupportTruth:
     return FeedSupportTruth(paper, default_config(), seed=3)
 
 
-SHORT = """
-base = "paper"
-name = "short"
-description = "A 70 s cut of the paper scenario for tests"
-[source]
-duration_s = 60.0
-[phases]
-align_s = 10.0
-changing_s = 30.0
-[slew]
-from_az_deg = 328.0
-from_za_deg = 11.0
-start_s = 2.0
-end_s = 25.0
-"""
+SHORT = short_scenario(
+    "paper",
+    "short",
+    "A 70 s cut of the paper scenario for tests",
+    source_s=60.0,
+    align_s=10.0,
+    changing_s=30.0,
+    slew_end_s=25.0,
+)
 
 
 @pytest.fixture(scope="session")
