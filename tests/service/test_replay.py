@@ -18,7 +18,7 @@ from service.decoders import DecoderBank
 from service.replay import CSV_HEADER, csv_row, decode_block, decode_records, replay_capture
 from service.settings import validate_config
 from simulator.evaluate import load_estimates, load_trajectory
-from tests.short_scenario import short_scenario, simulated_capture
+from tests.short_scenario import SHORT_REPLAY, simulated_capture
 
 HEADER = "t,x,y,z,yaw,pitch,roll,sx,sy,sz,syaw,spitch,sroll,mode"
 
@@ -92,20 +92,9 @@ def test_replay_writes_the_header(tmp_path: Path) -> None:
         assert lines[0] == HEADER
 
 
-SHORT = short_scenario(
-    "paper",
-    "short-replay",
-    "A 25 s cut of the paper scenario: every sensor, for the block decoding",
-    source_s=15.0,
-    align_s=10.0,
-    changing_s=10.0,
-    slew_end_s=12.0,
-)
-
-
 @pytest.fixture(scope="module")
 def short_capture(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return simulated_capture(tmp_path_factory.mktemp("short-replay"), SHORT, seed=2)
+    return simulated_capture(tmp_path_factory.mktemp("short-replay"), SHORT_REPLAY, seed=2)
 
 
 def test_block_decoding_gives_the_samples_and_counts_of_record_by_record(

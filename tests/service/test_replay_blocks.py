@@ -29,30 +29,17 @@ from service.fusion_task import FusionTask
 from service.messages import pose_bytes
 from service.pipeline import Pipeline, PoseDecimator
 from service.settings import validate_config
-from tests.short_scenario import short_scenario, simulated_capture
+from tests.short_scenario import short_blocks, simulated_capture
 
 BLOCKS = (1, 97, 512)  # one record at a time; a prime, that cuts anywhere; replay's default
 OUTPUTS = ("est_cabin.csv", "est_stewart.csv", "published.jsonl")
 
 
-# 45 s: a 20 s alignment prelude, a 16 s source change, then tracking; every sensor
-def _short(base: str) -> str:
-    return short_scenario(
-        base,
-        f"short-{base}",
-        f"A 45 s cut of the {base} scenario, for the replay block sizes",
-        source_s=25.0,
-        align_s=20.0,
-        changing_s=20.0,
-        slew_end_s=18.0,
-        extra="fit_max_speed = false\n",
-    )
-
-
 @pytest.fixture(scope="module", params=["paper", "field"])
 def capture(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A 45 s cut of the paper and the field scenario (``short_blocks``)."""
     base = request.param
-    return simulated_capture(tmp_path_factory.mktemp(f"blocks-{base}"), _short(base), seed=3)
+    return simulated_capture(tmp_path_factory.mktemp(f"blocks-{base}"), short_blocks(base), seed=3)
 
 
 class StatusCalls:

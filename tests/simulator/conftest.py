@@ -7,7 +7,7 @@ import pytest
 from api_schema.defaults import default_config
 from simulator.feed_support import FeedSupportTruth
 from simulator.scenario import Scenario
-from tests.short_scenario import short_scenario
+from tests.short_scenario import SHORT
 
 
 @pytest.fixture(scope="session")
@@ -18,17 +18,6 @@ def paper() -> Scenario:
 @pytest.fixture(scope="session")
 def truth(paper: Scenario) -> FeedSupportTruth:
     return FeedSupportTruth(paper, default_config(), seed=3)
-
-
-SHORT = short_scenario(
-    "paper",
-    "short",
-    "A 70 s cut of the paper scenario for tests",
-    source_s=60.0,
-    align_s=10.0,
-    changing_s=30.0,
-    slew_end_s=25.0,
-)
 
 
 @pytest.fixture(scope="session")
