@@ -140,6 +140,28 @@ def _valid_position(s: Sentence) -> bool:
 # ------------------------------------------------------------------------------------ decoders
 
 
+# the Sentence fields a TPV dict has as they are: (gpsd's key, the field), in gpsd's order;
+# gpsd spells two of them otherwise
+_GPSD_KEY = {"geoid_sep": "geoidSep", "n_sats": "nSat"}
+_TPV_FIELDS = tuple(
+    (_GPSD_KEY.get(name, name), name)
+    for name in [
+        "geoid_sep",
+        "quality",
+        "n_sats",
+        "hdop",
+        "status",
+        "mode",
+        "speed",
+        "track",
+        "heading",
+        "sigma_lat",
+        "sigma_lon",
+        "sigma_alt",
+    ]
+)
+
+
 class NmeaSentenceDecoder:
     """Decode a byte stream into one dict per sentence, with gpsd's TPV field names.
 
@@ -188,20 +210,8 @@ class NmeaSentenceDecoder:
                 d["altMSL"] = s.alt_msl
                 if s.geoid_sep is not None:
                     d["altHAE"] = s.alt_msl + s.geoid_sep
-        for key, v in (
-            ("geoidSep", s.geoid_sep),
-            ("quality", s.quality),
-            ("nSat", s.n_sats),
-            ("hdop", s.hdop),
-            ("status", s.status),
-            ("mode", s.mode),
-            ("speed", s.speed),
-            ("track", s.track),
-            ("heading", s.heading),
-            ("sigma_lat", s.sigma_lat),
-            ("sigma_lon", s.sigma_lon),
-            ("sigma_alt", s.sigma_alt),
-        ):
+        for key, name in _TPV_FIELDS:
+            v = getattr(s, name)
             if v is not None:
                 d[key] = v
         return d
