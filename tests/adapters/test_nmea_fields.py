@@ -11,6 +11,17 @@ def _s(body: str) -> bytes:
     return b"$" + body.encode() + b"*%02X" % checksum(body.encode())
 
 
+GOOD_GGA = "GNGGA,120000,4500.0,N,00000.0,E,1,5,1,1,M,1,M,,"
+GGA_FIELDS = ("type", "tod", "lat", "ns", "lon", "ew", "quality", "sats", "hdop")
+GGA_FIELDS += ("alt", "alt_m", "sep", "sep_m", "age", "station")
+
+
+def _gga(**bad: str) -> bytes:
+    """GOOD_GGA with the fields ``bad`` (named as in GGA_FIELDS) in place of its own."""
+    fields = dict(zip(GGA_FIELDS, GOOD_GGA.split(","), strict=True)) | bad
+    return _s(",".join(fields.values()))
+
+
 @pytest.mark.parametrize("fast", [True, False])
 def test_hemispheres_and_units(fast: bool) -> None:
     s = parse_line(_s("GBGGA,000001.00,0130.0,S,00030.0,W,5,12,0.8,-5.5,M,10.0,M,,"), fast)
@@ -29,10 +40,10 @@ def test_hemispheres_and_units(fast: bool) -> None:
 @pytest.mark.parametrize(
     ("line", "reason"),
     [
-        (_s("GNGGA,1200,9130.0,N,00000.0,E,1,5,1,1,M,1,M,,"), "malformed"),
-        (_s("GNGGA,120000,4560.0,N,00000.0,E,1,5,1,1,M,1,M,,"), "malformed"),
-        (_s("GNGGA,120000,4500.0,X,00000.0,E,1,5,1,1,M,1,M,,"), "malformed"),
-        (_s("GNGGA,250000,4500.0,N,00000.0,E,1,5,1,1,M,1,M,,"), "malformed"),
+        (_gga(tod="1200", lat="9130.0"), "malformed"),
+        (_gga(lat="4560.0"), "malformed"),
+        (_gga(ns="X"), "malformed"),
+        (_gga(tod="250000"), "malformed"),
         (_s("GNGGA,120000,4500.0,N"), "malformed"),
         (_s("GNRMC,120000,A,4500.0,N,00000.0,E,1.0,,321399,,,A"), "malformed"),
         (_s("GNGSV,1,1,00"), "unsupported"),
@@ -47,12 +58,12 @@ def test_hemispheres_and_units(fast: bool) -> None:
         (b"$GNGGA,1P* 5", "malformed"),
         (b"$GNGGA,1P*5 ", "malformed"),
         (b"$GNGGA,1P*5", "checksum"),  # one digit: the length is wrong
-        (_s("GNGGA,2400,4500.0,N,00000.0,E,1,5,1,1,M,1,M,,"), "malformed"),
-        (_s("GNGGA,1260,4500.0,N,00000.0,E,1,5,1,1,M,1,M,,"), "malformed"),
-        (_s("GNGGA,12000x,4500.0,N,00000.0,E,1,5,1,1,M,1,M,,"), "malformed"),
-        (_s("GNGGA,120061.0,4500.0,N,00000.0,E,1,5,1,1,M,1,M,,"), "malformed"),
-        (_s("GNGGA,120000,4500.0,N,00000.0,E,1,5,1,inf,M,1,M,,"), "malformed"),
-        (_s("GNGGA,120000,4500.0,N,00000.0,E,1,5,1,1,M,nan,M,,"), "malformed"),
+        (_gga(tod="2400"), "malformed"),
+        (_gga(tod="1260"), "malformed"),
+        (_gga(tod="12000x"), "malformed"),
+        (_gga(tod="120061.0"), "malformed"),
+        (_gga(alt="inf"), "malformed"),
+        (_gga(sep="nan"), "malformed"),
     ],
 )
 def test_refusals(line: bytes, reason: str) -> None:
