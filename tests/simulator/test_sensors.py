@@ -127,7 +127,8 @@ def test_gnss_silence_intervals(truth: FeedSupportTruth) -> None:
     assert not any(ta + 5.05 < t < ta + 15.0 for t in ch.t)
 
 
-def _imu_params() -> dict[str, float]:
+def _imu_params(**changes: float) -> dict[str, float]:
+    """An IMU's table for the model, with ``changes``."""
     return {
         "rate_hz": 200.0,
         "gyro_arw_deg_rt_h": 0.001,
@@ -146,11 +147,19 @@ def _imu_params() -> dict[str, float]:
         "rx_delay_s": 0.002,
         "rx_jitter_s": 0.0005,
         "drop_prob": 0.0,
-    }
+    } | changes
+
+
+# no turn-on bias, no misalignment, no receive delay
+STEADY = {"gyro_bias_repeatability_deg_h": 0.0, "accel_bias_ug": 0.0, "misalignment_arcsec": 0.0}
+STEADY |= {"rx_delay_s": 0.0, "rx_jitter_s": 0.0}
+# (almost) no noise and no bias drift
+QUIET = {"gyro_arw_deg_rt_h": 1e-9, "gyro_bias_instability_deg_h": 1e-12}
+QUIET |= {"accel_vrw_ug_rt_hz": 1e-9, "accel_bias_instability_ug": 1e-12}
 
 
 def test_imu_model_noise_and_bias_statistics() -> None:
-    p = dict(_imu_params(), misalignment_arcsec=0.0)
+    p = _imu_params(misalignment_arcsec=0.0)
     n, dt = 20000, 0.005
     t = np.arange(1, n + 1) * dt
     biases_g, biases_a = [], []
@@ -176,25 +185,7 @@ def test_imu_model_noise_and_bias_statistics() -> None:
 
 
 def test_imu_scale_factor_and_quantisation_keep_sums() -> None:
-    p = {
-        "rate_hz": 200.0,
-        "gyro_arw_deg_rt_h": 1e-9,
-        "gyro_bias_repeatability_deg_h": 0.0,
-        "gyro_bias_instability_deg_h": 1e-12,
-        "gyro_bias_corr_time_s": 3600.0,
-        "gyro_scale_ppm": 20.0,
-        "accel_vrw_ug_rt_hz": 1e-9,
-        "accel_bias_ug": 0.0,
-        "accel_bias_instability_ug": 1e-12,
-        "accel_bias_corr_time_s": 3600.0,
-        "accel_scale_ppm": 100.0,
-        "misalignment_arcsec": 0.0,
-        "gyro_quantum_rad": 1e-6,
-        "accel_quantum_mps": 1e-4,
-        "rx_delay_s": 0.0,
-        "rx_jitter_s": 0.0,
-        "drop_prob": 0.0,
-    }
+    p = _imu_params(**STEADY, **QUIET, gyro_quantum_rad=1e-6, accel_quantum_mps=1e-4)
     n = 2000
     dth = np.full((n, 3), 0.01 * 0.005)
     dv = np.full((n, 3), 9.8 * 0.005)
@@ -245,27 +236,8 @@ def test_encoder_noise_is_0_4_arcsec_and_1_mm() -> None:
 
 
 def test_imu_saturates_at_its_range() -> None:
-    p = {
-        "rate_hz": 200.0,
-        "gyro_arw_deg_rt_h": 0.001,
-        "gyro_bias_repeatability_deg_h": 0.0,
-        "gyro_bias_instability_deg_h": 0.01,
-        "gyro_bias_corr_time_s": 3600.0,
-        "gyro_scale_ppm": 0.0,
-        "accel_vrw_ug_rt_hz": 10.0,
-        "accel_bias_ug": 0.0,
-        "accel_bias_instability_ug": 100.0,
-        "accel_bias_corr_time_s": 3600.0,
-        "accel_scale_ppm": 0.0,
-        "misalignment_arcsec": 0.0,
-        "gyro_quantum_rad": 0.0,
-        "accel_quantum_mps": 0.0,
-        "rx_delay_s": 0.0,
-        "rx_jitter_s": 0.0,
-        "drop_prob": 0.0,
-        "gyro_range_deg_s": 400.0,
-        "accel_range_g": 50.0,
-    }
+    no_scale = {"gyro_scale_ppm": 0.0, "accel_scale_ppm": 0.0}
+    p = _imu_params(**STEADY, **no_scale, gyro_range_deg_s=400.0, accel_range_g=50.0)
     dth = np.array([[math.radians(500.0) * 0.005, 0.0, 0.0]])
     dv = np.array([[0.0, 60 * 9.80665 * 0.005, 0.0]])
     out = sensors.imu_model(np.random.default_rng(0), np.array([0.005]), dth, dv, p)
