@@ -82,6 +82,25 @@ class ImuErrorSpec:
             accel_scale=accel_scale_ppm * 1e-6,
         )
 
+    @classmethod
+    def from_turn_on_biases(
+        cls,
+        gyro_arw_deg_rt_h: float,
+        gyro_bias_deg_h: float,
+        accel_vrw_ug_rt_hz: float,
+        accel_bias_ug: float,
+    ) -> ImuErrorSpec:
+        """A data sheet that gives one bias a sensor, its turn-on 1-sigma: the in-run
+        instability is taken as half of it (the rest as ``from_datasheet``'s)."""
+        return cls.from_datasheet(
+            gyro_arw_deg_rt_h=gyro_arw_deg_rt_h,
+            gyro_bias_instability_deg_h=gyro_bias_deg_h / 2.0,
+            gyro_bias_repeatability_deg_h=gyro_bias_deg_h,
+            accel_vrw_ug_rt_hz=accel_vrw_ug_rt_hz,
+            accel_bias_ug=accel_bias_ug,
+            accel_bias_instability_ug=accel_bias_ug / 2.0,
+        )
+
     def gyrocompass_yaw_sigma(self, lat: float, duration_s: float) -> float:
         """1-sigma yaw (rad) of static gyrocompassing: east gyro bias and ARW over the window."""
         wh = earth.OMEGA_IE * math.cos(lat)

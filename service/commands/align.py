@@ -105,13 +105,8 @@ def run_align(args: argparse.Namespace) -> tuple[AlignmentResult, float]:
     lat = math.radians(args.lat) if args.lat is not None else pos[0]
     lon = math.radians(args.lon) if args.lon is not None else pos[1]
     h = args.h if args.h is not None else pos[2]
-    spec = ImuErrorSpec.from_datasheet(
-        gyro_arw_deg_rt_h=args.gyro_arw,
-        gyro_bias_instability_deg_h=args.gyro_bias / 2.0,
-        gyro_bias_repeatability_deg_h=args.gyro_bias,
-        accel_vrw_ug_rt_hz=args.accel_vrw,
-        accel_bias_ug=args.accel_bias,
-        accel_bias_instability_ug=args.accel_bias / 2.0,
+    spec = ImuErrorSpec.from_turn_on_biases(
+        args.gyro_arw, args.gyro_bias, args.accel_vrw, args.accel_bias
     )
     cfg = FineAlignConfig(
         spec=spec,

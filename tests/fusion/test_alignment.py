@@ -101,13 +101,9 @@ def test_psins_windows_agree_at_1800s(lasergyro) -> None:
     """Issue 3: windows starting at 0, 600, 1200, 1500 s give the attitude at 1800 s."""
     r = lasergyro
     lat, lon = math.radians(r.lat_deg), math.radians(r.lon_deg)
-    spec = ImuErrorSpec.from_datasheet(
-        gyro_arw_deg_rt_h=0.005,
-        gyro_bias_instability_deg_h=0.01,
-        gyro_bias_repeatability_deg_h=0.02,
-        accel_vrw_ug_rt_hz=20.0,
-        accel_bias_ug=100.0,
-        accel_bias_instability_ug=50.0,
+    # the laser gyro's data sheet (feednav align's defaults)
+    spec = ImuErrorSpec.from_turn_on_biases(
+        gyro_arw_deg_rt_h=0.005, gyro_bias_deg_h=0.02, accel_vrw_ug_rt_hz=20.0, accel_bias_ug=100.0
     )
     res = [
         align(r.t, r.dtheta, r.dvel, lat, lon, r.h_m, s, 1800.0, FineAlignConfig(spec=spec))
