@@ -164,6 +164,11 @@ class InsFilterConfig:
     # time-correlated error): correlation time and steady 1-sigma of each
     aug_tau_s: tuple[float, ...] = ()
     aug_sigma: tuple[float, ...] = ()
+    # which of them are consider (Schmidt) states: carried in the covariance, with their
+    # correlations, but never corrected (their row of the gain is zero; the Joseph form
+    # keeps the posterior right for that gain): an error whose value is known from
+    # elsewhere and whose uncertainty must still reach the other states' sigmas
+    aug_consider: tuple[bool, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -224,6 +229,13 @@ class InsFilter:
             raise ValueError("aug_tau_s and aug_sigma differ in length")
         self.n_aug = len(cfg.aug_tau_s)
         self.n_states = N_STATES + self.n_aug
+        self._gain_mask: Array | None = None  # zero on the consider states (aug_consider)
+        if any(cfg.aug_consider):
+            if len(cfg.aug_consider) != self.n_aug:
+                raise ValueError("aug_consider and aug_tau_s differ in length")
+            mask = np.ones(self.n_states)
+            mask[N_STATES:] = [0.0 if c else 1.0 for c in cfg.aug_consider]
+            self._gain_mask = mask
         self._aug_rate = -1.0 / np.asarray(cfg.aug_tau_s, dtype=float)
         self._aug_var = np.square(np.asarray(cfg.aug_sigma, dtype=float))
         # exp(-T / tau) and the variance it adds over the last interval T (see flush)
@@ -466,7 +478,8 @@ class InsFilter:
             z, H, R = z[idx], H[idx], R[np.ix_(idx, idx)]
             PHt = np.ascontiguousarray(PHt[:, idx])
             S = S[np.ix_(idx, idx)]
-        dx, self.P, nis_total = kalman.joseph(P, PHt, S, H, R, z)
+        K_rows = PHt if self._gain_mask is None else PHt * self._gain_mask[:, None]
+        dx, self.P, nis_total = kalman.joseph(P, K_rows, S, H, R, z)
         self.p_version += 1
         self._feedback(dx)
         if self.recorder is not None:
@@ -530,6 +543,21 @@ class InsFilter:
         self.P = P
         self.aug_x = self.aug_x.copy()
         self.aug_x[j - N_STATES] = 0.0
+        self.p_version += 1
+
+    def scale_aug(self, j: int, sigma: float) -> None:
+        """Augmented state ``j`` (0 = the first after the 15) rescaled to the 1-sigma
+        ``sigma``, its correlations with the rest kept (P -> D P D, D = 1 but at j): a
+        consider state whose value is known better, or worse, than before."""
+        k = N_STATES + j
+        v = float(self.P[k, k])
+        if not (v > 0.0 and math.isfinite(sigma)) or sigma <= 0.0:
+            return
+        c = sigma / math.sqrt(v)
+        P = self.P.copy()
+        P[k, :] *= c
+        P[:, k] *= c
+        self.P = P
         self.p_version += 1
 
     def sigma_att(self) -> Array:

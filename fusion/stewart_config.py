@@ -80,7 +80,18 @@ class StewartNavigatorConfig(NavigatorConfig):
     angle_time_walk_s_rt_s: float = 1e-4
     range_time_states: bool = False
     range_time_walk_s_rt_s: float = 5e-4
+    # the distances' dating error as consider (Schmidt) states instead: valued by the
+    # calibration, with its sigma, never corrected by the filter (so a station's offset
+    # cannot hide in them), but carried with their correlations, so that an error the
+    # calibration leaves, common to minutes of distances, reaches the pose's sigma as what
+    # it is (in R it would average away as white noise)
+    range_time_consider: bool = False
     time_state_chi2: float = 30.0
+    # the distances' calibration keeps what leaves its window, fading over this time (s;
+    # 0: a sliding window alone), and fits the instrument clock's drift against the host's
+    # (1-sigma prior, ppm; 0: none) beside the constant offset (fusion.ts_timing)
+    range_calibration_memory_s: float = 0.0
+    range_clock_drift_ppm: float = 0.0
     time_state_window: int = 20
     # a calibrated timing this far (s) from the configured one is a problem in /health (the
     # DistTime envelope alone leaves up to about 60 ms, which the calibration takes up)

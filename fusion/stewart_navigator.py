@@ -90,6 +90,7 @@ class StewartNavigator:
             history_s=cfg.latency_horizon_s + 0.2,
             aug_tau_s=tau,
             aug_sigma=sig,
+            aug_consider=self.timing.consider_states(),
         )
         self.filter: InsFilter | None = None
         self.counters: dict[str, SourceCounters] = {n: SourceCounters() for n in self.stations}
@@ -223,7 +224,7 @@ class StewartNavigator:
         assert self._t_imu is not None and self.filter is not None
         f, j = self.filter, self.timing.time_state(st.name, part)
         j = j if part != "angles" or o.angles_at_call else None  # else dated with the distance
-        x_off = self.timing.offset(cal, part) if j is None else float(f.aug_x[j])
+        x_off, cons = self.timing.applied_offset(cal, part, j, f)
         t_m = t_nom - x_off if self.cfg.calibrate_ts_timing else t_nom
         oldest = self._t_imu - self.cfg.latency_horizon_s + 0.01
         if t_m < oldest and t_nom < oldest:
@@ -252,9 +253,8 @@ class StewartNavigator:
         s_obs = st.sigma_time_s if s_obs is None else s_obs
         if part == "angles":
             self.timing.note_angle_sigma(s_obs)
-            # in any mode once aligned: the widening it holds fades only here, so noting it
-            # in ts_ins alone latched a Stewart made invalid by it (its sigma held past the
-            # ts_ins limit) invalid for good (fault-ts-position: from 140 s to the end)
+            # in any mode once aligned: the widening it holds fades only here (noted in ts_ins
+            # alone, it latched fault-ts-position's Stewart invalid from 140 s to the end)
             if j is None and self._mode != Mode.ALIGNING:
                 sd = f.sd
                 self.timing.note_motion(self._t_imu, (sd.ve, sd.vn, sd.vu))
@@ -273,7 +273,7 @@ class StewartNavigator:
             c.too_old += 1
             return None
         res = bool(out.accepted), bool(out.rejected)
-        if j is not None:  # the dating state's estimate against what its prior allows
+        if j is not None and not cons:  # the dating state's estimate against its prior
             v_j = float(f.P[N_STATES + j, N_STATES + j])
             why = self.timing.state_fault(st.name, part, float(f.aug_x[j]), v_j)
             if why is not None:

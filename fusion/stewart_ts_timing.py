@@ -16,6 +16,7 @@ from collections import deque
 import numpy as np
 from numpy.typing import NDArray
 
+from fusion.ins_filter import InsFilter
 from fusion.stewart_config import StewartNavigatorConfig
 from fusion.ts_common_timing import CommonTiming
 from fusion.ts_measurements import TsObservationModel
@@ -36,7 +37,12 @@ class StationTiming:
                 # coordinate or prism constant: surveyed, so small priors; with a nearly
                 # constant rate (a slew) a loose offset trades off against the delay
                 "angles": TimeCalibrator(cfg.angle_delay_sigma_s, bias_sigma=2e-6),
-                "range": TimeCalibrator(s.delay_sigma_s, bias_sigma=0.01),
+                "range": TimeCalibrator(
+                    s.delay_sigma_s,
+                    bias_sigma=0.01,
+                    memory_s=cfg.range_calibration_memory_s,
+                    drift_sigma=1e-6 * cfg.range_clock_drift_ppm,
+                ),
             }
             for s in cfg.stations
         }
@@ -44,6 +50,7 @@ class StationTiming:
         self._index: dict[tuple[str, str], int] = {}  # (station, part) -> its state
         self._taus: list[float] = []
         self._sigs: list[float] = []
+        self._consider: list[bool] = []
         self._layout()
         self._q: dict[tuple[str, str], deque[float]] = {}  # state_fault's windows
         self.repeats: dict[str, int] = {}
@@ -63,20 +70,39 @@ class StationTiming:
         Distances first (prior delay_sigma_s), then angles (prior angle_time_sigma_s)."""
         c = self.cfg
         parts: list[tuple[str, float]] = []
-        if c.calibrate_ts_timing and c.range_time_states:
-            parts.append(("range", c.range_time_walk_s_rt_s))
+        if c.calibrate_ts_timing and (c.range_time_states or c.range_time_consider):
+            parts.append(("range", 0.0 if c.range_time_consider else c.range_time_walk_s_rt_s))
         if c.calibrate_ts_timing and c.angle_time_states:
             parts.append(("angles", c.angle_time_walk_s_rt_s))
         for part, walk in parts:
             for st in c.stations:
                 x = st.delay_sigma_s if part == "range" else c.angle_time_sigma_s
                 self._index[(st.name, part)] = len(self._sigs)
-                self._taus.append(2.0 * x * x / (walk * walk))
+                # a consider state holds still: its sigma is the calibration's (consider)
+                self._taus.append(2.0 * x * x / (walk * walk) if walk > 0.0 else 1e12)
                 self._sigs.append(x)
+                self._consider.append(walk == 0.0)
 
     def time_states(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
         """The correlation times and 1-sigma of the stations' dating states (``_layout``)."""
         return tuple(self._taus), tuple(self._sigs)
+
+    def consider_states(self) -> tuple[bool, ...]:
+        """Which dating states are consider states (``range_time_consider``)."""
+        return tuple(self._consider)
+
+    def applied_offset(
+        self, cal: TimeCalibrator, part: str, j: int | None, filt: InsFilter
+    ) -> tuple[float, bool]:
+        """The dating offset a part is predicted with, and whether its state ``j`` is a
+        consider state: the calibration's (``offset``) where there is no state or a consider
+        state (rescaled here to the calibration's sigma), else the state's estimate."""
+        if j is None:
+            return self.offset(cal, part), False
+        if self._consider[j]:
+            filt.scale_aug(j, cal.sigma)
+            return self.offset(cal, part), True
+        return float(filt.aug_x[j]), False
 
     def time_state(self, station: str, part: str) -> int | None:
         """The index among the augmented states of ``station``'s ``part`` dating, or None."""
@@ -202,7 +228,7 @@ class StationTiming:
         for k in range(min(len(model.resid), len(s_diag))):
             rate = float(model.rates[k])
             var = float(s_diag[k]) - rate * rate * (k_cal * cal.P + late2 + p_col)
-            cal.update(float(model.resid[k]), rate, var, x_used)
+            cal.update(float(model.resid[k]), rate, var, x_used, t)
         self.note_findings(station, t)
 
     def note_findings(self, station: str, t: float) -> None:

@@ -23,6 +23,9 @@ import math
 from collections import deque
 
 import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
 
 
 class TimeCalibrator:
@@ -37,6 +40,16 @@ class TimeCalibrator:
     monitor judges such a station by its NIS). Huber weights (``clip`` sigma) keep a blunder
     from dragging the fit; the priors (x ~ 0 +- ``sigma0``, b ~ 0 +- ``bias_sigma``) hold it
     while the prism stands still. ``P`` is the variance of x.
+
+    With ``memory_s`` > 0 what leaves the window is not forgotten: each departing innovation's
+    information (at its last weight) is kept, fading with that time constant, so that what a
+    slew told the fit still holds through the slow tracking that follows (a sliding window
+    alone lets the estimate wander by several of its sigma there, since at a steady rate x
+    and b trade against each other). With ``drift_sigma`` > 0 x is a line in time, x0 + d t,
+    with d ~ 0 +- ``drift_sigma`` (s/s): an instrument clock that drifts against the host's
+    by tens of ppm moves the distances' dating by tens of milliseconds over a night, which a
+    fit that remembers must follow. ``x`` and ``P`` are then the line and its variance at
+    the last update.
     """
 
     def __init__(
@@ -48,8 +61,13 @@ class TimeCalibrator:
         lo: float = -1.0,
         hi: float = 1.0,
         refit_every: int = 3,
+        memory_s: float = 0.0,
+        drift_sigma: float = 0.0,
     ) -> None:
         self.sigma0 = sigma0
+        self.memory_s = memory_s
+        self.drift_sigma = drift_sigma
+        self.d = 0.0  # the drift of x, s/s (drift_sigma > 0)
         self.bias_sigma = bias_sigma
         self.clip = clip
         self.lo, self.hi = lo, hi
@@ -62,19 +80,40 @@ class TimeCalibrator:
         self._r: deque[float] = deque(maxlen=window)
         self._rate: deque[float] = deque(maxlen=window)
         self._var: deque[float] = deque(maxlen=window)
+        self._long = memory_s > 0.0 or drift_sigma > 0.0
+        if self._long:
+            n = 3 if drift_sigma > 0.0 else 2
+            self._t: deque[float] = deque(maxlen=window)
+            self._w_last: deque[float] = deque(maxlen=window)  # each one's last weight
+            self._a_past = np.zeros((n, n))  # faded information of what left the window
+            self._g_past = np.zeros(n)
+            self._t_past: float | None = None
+            self._t_ref: float | None = None
+            self._t_now = 0.0
 
     @property
     def sigma(self) -> float:
         return math.sqrt(self.P)
 
-    def update(self, r: float, rate: float, var: float, x_used: float | None = None) -> None:
+    def update(
+        self,
+        r: float,
+        rate: float,
+        var: float,
+        x_used: float | None = None,
+        t: float | None = None,
+    ) -> None:
         """One innovation ``r`` (measured - predicted) of a quantity changing at ``rate``
         (per s), whose variance without this calibrator's own share is ``var``; predicted
-        at ``t_nom - x_used`` (None: ``x``, the estimate)."""
+        at ``t_nom - x_used`` (None: ``x``, the estimate); ``t`` the time of the
+        measurement (needed with ``memory_s`` or ``drift_sigma``)."""
         if not (math.isfinite(r) and math.isfinite(rate) and var > 0.0):
             self.skipped += 1
             return
         xu = self.x if x_used is None else x_used
+        if self._long:
+            self._update_long(r - rate * xu, rate, var, 0.0 if t is None else t)
+            return
         self._r.append(r - rate * xu)  # = b - rate x + noise
         self._rate.append(rate)
         self._var.append(var)
@@ -107,3 +146,76 @@ class TimeCalibrator:
         self.x = min(self.hi, max(self.lo, x))
         self.b = b
         self.P = max(cov_xx, 1e-12)
+
+    # -- with memory and drift ----------------------------------------------------------------
+
+    def _row(self, rate: float, t: float) -> list[float]:
+        """The row of (x0, b) or (x0, d, b) of one innovation; d per 1000 s of t - t_ref."""
+        assert self._t_ref is not None
+        if self.drift_sigma > 0.0:
+            return [-rate, -rate * (t - self._t_ref) * 1e-3, 1.0]
+        return [-rate, 1.0]
+
+    def _update_long(self, y: float, rate: float, var: float, t: float) -> None:
+        if self._t_ref is None:
+            self._t_ref = self._t_past = t
+        assert self._t_past is not None
+        if self.memory_s > 0.0 and len(self._r) == self._r.maxlen:
+            # the oldest leaves the window: its information stays, fading
+            fade = math.exp(-max(0.0, t - self._t_past) / self.memory_s)
+            self._t_past = t
+            h = np.array(self._row(self._rate[0], self._t[0]))
+            w = self._w_last[0] / self._var[0]
+            self._a_past = self._a_past * fade + w * np.outer(h, h)
+            self._g_past = self._g_past * fade + (w * self._r[0]) * h
+        self._r.append(y)
+        self._rate.append(rate)
+        self._var.append(var)
+        self._t.append(t)
+        self._w_last.append(1.0)
+        self._t_now = t
+        self.updates += 1
+        if self.updates % self.refit_every == 0 or self.updates < 20:
+            self._fit_long()
+
+    def _fit_long(self) -> None:
+        assert self._t_ref is not None
+        n = len(self._g_past)
+        y = np.fromiter(self._r, float)
+        rate = np.fromiter(self._rate, float)
+        tau = (np.fromiter(self._t, float) - self._t_ref) * 1e-3
+        h = np.empty((len(y), n))
+        h[:, 0] = -rate
+        if n == 3:
+            h[:, 1] = -rate * tau
+        h[:, -1] = 1.0
+        w0 = 1.0 / np.fromiter(self._var, float)
+        prior = [1.0 / self.sigma0**2, 1.0 / self.bias_sigma**2]
+        if n == 3:
+            prior.insert(1, 1.0 / (self.drift_sigma * 1e3) ** 2)
+        a_prior = np.diag(prior)
+        k = np.ones(len(y))
+        theta = np.zeros(n)
+        cov: Array = np.linalg.inv(a_prior)
+        for _ in range(4):
+            w = w0 * k
+            a = a_prior + self._a_past + (h * w[:, None]).T @ h
+            g = self._g_past + h.T @ (w * y)
+            try:
+                cov = np.asarray(np.linalg.inv(a), dtype=float)
+            except np.linalg.LinAlgError:
+                return
+            theta = cov @ g
+            u = np.abs(y - h @ theta) * np.sqrt(w0)  # standardised residuals
+            k = np.minimum(1.0, self.clip / np.maximum(u, 1e-12))
+        self._w_last = deque(k.tolist(), maxlen=self._w_last.maxlen)
+        tn = (self._t_now - self._t_ref) * 1e-3
+        j = np.zeros(n)
+        j[0] = 1.0
+        if n == 3:
+            j[1] = tn
+            self.d = float(theta[1]) * 1e-3
+        x = float(j @ theta)
+        self.x = min(self.hi, max(self.lo, x))
+        self.b = float(theta[-1])
+        self.P = max(float(j @ cov @ j), 1e-12)

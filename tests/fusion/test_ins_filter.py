@@ -162,3 +162,73 @@ def test_block_nis_is_the_solve_of_each_block() -> None:
     assert block_nis(-np.eye(2), z3[:2], two)[0] == math.inf  # det > 0, negative definite
     for d in ([-1.0, -1.0, 1.0], [1.0, -1.0, -1.0], [-1.0, 1.0, -1.0]):  # det > 0, indefinite
         assert block_nis(np.diag(d), z3, three)[0] == math.inf, d
+
+
+class _OffsetPoint:
+    """A point position whose east row also sees the first augmented state (an offset)."""
+
+    name = "point"
+
+    def __init__(self, inner: PointPosition, n_states: int) -> None:
+        self.inner, self.n = inner, n_states
+
+    def evaluate(self, state):  # type: ignore[no-untyped-def]
+        m = self.inner.evaluate(state)
+        assert m is not None
+        H = np.zeros((3, self.n))
+        H[:, : m.H.shape[1]] = m.H
+        H[0, 15] = 1.0
+        return type(m)(z=m.z, H=H, R=m.R, blocks=m.blocks)
+
+
+def _offset_filters():  # type: ignore[no-untyped-def]
+    tr, _ = _setup(2.0)
+    p0, C0 = tr.imu_pose(np.array([0.0]))
+    lat, lon, h = tr.frame.F_to_geodetic(p0[0])
+    q = quat_from_mat(tr.frame.mat_Fn(lat, lon).T @ C0[0])
+    spec = ImuErrorSpec()
+    P0 = initial_covariance(spec, (0.01,) * 3, 0.05, 0.05, lat, h)
+    out = []
+    for consider in (False, True):
+        cfg = InsFilterConfig(
+            spec=spec, aug_tau_s=(1e12,), aug_sigma=(0.005,), aug_consider=(consider,)
+        )
+        out.append(InsFilter(cfg, 0.0, lat, lon, h, (0, 0, 0), q, P0))
+    return tr, out
+
+
+def test_a_consider_state_is_never_corrected_and_keeps_its_variance() -> None:
+    """Schmidt: for one update the estimated states get the optimal filter's gain and
+    covariance; the consider state's value and variance stay; over many updates its
+    uncertainty keeps the position's sigma from shrinking below it."""
+    tr, (est, con) = _offset_filters()
+    for k in range(100):
+        for f in (est, con):
+            f.propagate(_sample(tr, k))
+        if k % 10 == 9:
+            t = float(tr.t[k])
+            pos = tr.frame.F_to_ecef(tr.imu_pose(np.array([t]))[0][0]) + 0.003
+            for f in (est, con):
+                P_before = f.P.copy()
+                r = f.update(t, _OffsetPoint(PointPosition(np.zeros(3), pos, np.eye(3) * 1e-6), 16))
+                assert r.applied
+            if k == 9:  # the first update from the same prior: the same estimated block
+                np.testing.assert_allclose(con.P[:15, :15], est.P[:15, :15], rtol=1e-9, atol=1e-18)
+            assert con.P[15, 15] == pytest.approx(P_before[15, 15], rel=1e-9)
+    assert con.aug_x[0] == 0.0 and est.aug_x[0] != 0.0
+    # the consider state's 5 mm shares the east row: the east position keeps it in its
+    # sigma, the north (no offset) is known to the measurements' 1 mm
+    assert math.sqrt(con.P[7, 7]) * 6.4e6 > 0.004
+    assert math.sqrt(con.P[6, 6]) * 6.4e6 < 0.001
+
+
+def test_scaling_a_consider_state_keeps_its_correlations() -> None:
+    _, (_, con) = _offset_filters()
+    P = con.P.copy()
+    P[15, 6] = P[6, 15] = 0.5 * math.sqrt(P[15, 15] * P[6, 6])
+    con.P = P
+    con.scale_aug(0, 0.001)
+    assert math.sqrt(con.P[15, 15]) == pytest.approx(0.001)
+    rho = con.P[15, 6] / math.sqrt(con.P[15, 15] * con.P[6, 6])
+    assert rho == pytest.approx(0.5)
+    assert np.all(np.linalg.eigvalsh(con.P) > -1e-18)

@@ -46,3 +46,34 @@ def test_a_still_prism_leaves_the_prior() -> None:
     cal = TimeCalibrator(0.3)
     _feed(cal, np.random.default_rng(4), 0.2, 100, speed=0.0)
     assert abs(cal.x) < 0.01 and cal.sigma > 0.25  # nothing to learn from: still unsure
+
+
+def _slew_then_track(cal: TimeCalibrator, x0: float, drift: float, seed: int) -> list[float]:
+    """3 min of a 0.4 m/s source change, then 10 min of 11 mm/s tracking, 6 distances a
+    second; the true offset x0 + drift t (an instrument clock drifting against the host's).
+    Returns the errors of the estimate against the truth, every 10 s of tracking, in sigma."""
+    rng = np.random.default_rng(seed)
+    z = []
+    for k in range(6 * 780):
+        t = k / 6.0
+        speed = 0.4 if t < 180.0 else 0.011
+        rate = speed * (np.sin(0.05 * k) + 0.2)
+        x_true = x0 + drift * t
+        r = -rate * (x_true - cal.x) + rng.normal(0.0, 5e-4)
+        cal.update(r, rate, 25e-8, None, t)
+        if t > 200.0 and k % 60 == 0:
+            z.append((cal.x - x_true) / cal.sigma)
+    return z
+
+
+def test_a_calibration_with_memory_follows_a_drifting_clock_through_tracking() -> None:
+    cal = TimeCalibrator(0.3, bias_sigma=0.01, memory_s=600.0, drift_sigma=50e-6)
+    z = _slew_then_track(cal, 0.015, 30e-6, 5)
+    assert max(abs(v) for v in z) < 3.5, z  # honest all along
+    assert cal.sigma < 0.002 and abs(cal.d - 30e-6) < 10e-6, (cal.sigma, cal.d)
+
+
+def test_without_the_drift_a_remembering_calibration_lags_the_clock() -> None:
+    cal = TimeCalibrator(0.3, bias_sigma=0.01, memory_s=600.0)
+    z = _slew_then_track(cal, 0.015, 30e-6, 5)
+    assert max(abs(v) for v in z) > 4.0  # what it remembers holds it back, too sure
