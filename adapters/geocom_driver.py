@@ -28,6 +28,7 @@ import math
 import time
 from collections.abc import AsyncIterator, Callable, Generator, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, TypedDict
 
 from adapters.framing import LineFramer
 from adapters.geocom import (
@@ -55,6 +56,9 @@ from adapters.geocom_timing import ReplyDating
 from adapters.stats import DecoderStats
 from fusion.types import TsObservation
 
+if TYPE_CHECKING:
+    from typing_extensions import Unpack
+
 
 @dataclass(frozen=True, slots=True)
 class Call:
@@ -75,35 +79,40 @@ Step = Call | Pause
 Dialogue = Generator[Step, GeoComReply | None, None]
 
 
+class PolicySettings(TypedDict, total=False):
+    """The :class:`GeoComPolicy` settings a :class:`GeoComDriver` takes as keywords."""
+
+    ppm_mode: str
+    ppm_source: Callable[[], float | None] | None
+    ppm_step: float
+    wait_ms: int
+    lock_status_every: int
+    busy_pause_s: float
+    relock_pause_s: float
+    poll_rate_hz: float
+    poll_interval_s: float
+    measure_rpc: str
+
+
+@dataclass(eq=False)
 class GeoComPolicy:
     """The driver's dialogue as a generator (see the module docstring); ``clock`` paces it."""
 
-    def __init__(
-        self,
-        *,
-        ppm_mode: str = "service",
-        ppm_source: Callable[[], float | None] | None = None,
-        ppm_step: float = 0.1,
-        wait_ms: int = 100,
-        lock_status_every: int = 10,
-        busy_pause_s: float = 0.05,
-        relock_pause_s: float = 0.5,
-        poll_rate_hz: float = 10.0,
-        poll_interval_s: float = 0.0,
-        measure_rpc: str = "full",
-        clock: Callable[[], float] = time.time,
-    ) -> None:
-        self.ppm_mode = ppm_mode
-        self.ppm_source = ppm_source
-        self.ppm_step = ppm_step
-        self.wait_ms = wait_ms
-        self.lock_status_every = lock_status_every
-        self.busy_pause_s = busy_pause_s
-        self.relock_pause_s = relock_pause_s
-        self.poll_period_s = 1.0 / poll_rate_hz if poll_rate_hz > 0 else 0.0
-        self.poll_interval_s = poll_interval_s
-        self.measure_rpc = RPC_GET_FULL_MEAS if measure_rpc == "full" else RPC_GET_SIMPLE_MEA
-        self.clock = clock
+    ppm_mode: str = "service"
+    ppm_source: Callable[[], float | None] | None = None
+    ppm_step: float = 0.1
+    wait_ms: int = 100
+    lock_status_every: int = 10
+    busy_pause_s: float = 0.05
+    relock_pause_s: float = 0.5
+    poll_rate_hz: float = 10.0
+    poll_interval_s: float = 0.0
+    measure_rpc: str = "full"
+    clock: Callable[[], float] = time.time
+
+    def __post_init__(self) -> None:
+        self.poll_period_s = 1.0 / self.poll_rate_hz if self.poll_rate_hz > 0 else 0.0
+        self.rpc = RPC_GET_FULL_MEAS if self.measure_rpc == "full" else RPC_GET_SIMPLE_MEA
         self.ppm_set = 0.0
         self.lock_state: int | None = None
         self.relocks = 0
@@ -144,12 +153,12 @@ class GeoComPolicy:
             if wait > 0.0:
                 yield Pause(wait)
             self._t_last_call = self.clock()
-            rpc = self.measure_rpc
+            rpc = self.rpc
             rep = yield Call(rpc, (self.wait_ms, 1))
             n += 1
             if rep is not None:
                 if full_meas_unsupported(rpc, rep.rc, rep.values):
-                    self.measure_rpc = RPC_GET_SIMPLE_MEA  # an instrument without 2167
+                    self.rpc = RPC_GET_SIMPLE_MEA  # an instrument without 2167
                     continue
                 self.measurements += 1
                 if is_lost_lock(rep.rc):
@@ -188,7 +197,8 @@ class GeoComDriver:
     new stream pair after a reconnect (TrIds continue).
     Observations go to ``on_samples`` (a list per reply) or, without it, to
     :meth:`observations`. Every chunk read and every request written goes to
-    ``on_chunk(t, "rx"|"tx", data)``.
+    ``on_chunk(t, "rx"|"tx", data)``. The other keywords (:class:`PolicySettings`) set its
+    :class:`GeoComPolicy`, which keeps their defaults.
     """
 
     def __init__(
@@ -198,40 +208,19 @@ class GeoComDriver:
         instrument_delay_s: float = 0.010,
         time_sigma_s: float = 0.002,
         timing: str = "tracking",
-        ppm_mode: str = "service",
-        ppm_source: Callable[[], float | None] | None = None,
-        ppm_step: float = 0.1,
         crc: bool = False,
         reply_timeout_s: float = 2.0,
-        poll_interval_s: float = 0.0,
-        poll_rate_hz: float = 10.0,
-        measure_rpc: str = "full",
-        wait_ms: int = 100,
-        lock_status_every: int = 10,
-        busy_pause_s: float = 0.05,
-        relock_pause_s: float = 0.5,
         on_samples: SamplesCallback | None = None,
         on_chunk: ChunkCallback | None = None,
         clock: Callable[[], float] = time.time,
         queue_size: int = 1000,
         max_silent: int = 5,
+        **policy: Unpack[PolicySettings],
     ) -> None:
         self.station = station
         self.max_silent = max_silent
         self._silent = 0
-        self.policy = GeoComPolicy(
-            ppm_mode=ppm_mode,
-            ppm_source=ppm_source,
-            ppm_step=ppm_step,
-            wait_ms=wait_ms,
-            lock_status_every=lock_status_every,
-            busy_pause_s=busy_pause_s,
-            relock_pause_s=relock_pause_s,
-            poll_rate_hz=poll_rate_hz,
-            poll_interval_s=poll_interval_s,
-            measure_rpc=measure_rpc,
-            clock=clock,
-        )
+        self.policy = GeoComPolicy(clock=clock, **policy)
         self.dating = ReplyDating(
             station, timing=timing, instrument_delay_s=instrument_delay_s, time_sigma_s=time_sigma_s
         )

@@ -30,6 +30,7 @@ the envelope's small bias) is calibrated online by the navigator against the inn
 from __future__ import annotations
 
 import math
+from dataclasses import KW_ONLY, dataclass
 
 from fusion.types import TsObservation
 
@@ -81,22 +82,18 @@ class InstrumentClock:
         return self._y
 
 
+@dataclass(eq=False)
 class ReplyDating:
     """One station's measurement replies as observations, dated and marked fresh or repeated
     (see the module docstring)."""
 
-    def __init__(
-        self,
-        station: str,
-        *,
-        timing: str = "tracking",
-        instrument_delay_s: float = 0.010,
-        time_sigma_s: float = 0.002,
-    ) -> None:
-        self.station = station
-        self.timing = timing
-        self.instrument_delay_s = instrument_delay_s
-        self.time_sigma_s = time_sigma_s
+    station: str
+    _: KW_ONLY
+    timing: str = "tracking"
+    instrument_delay_s: float = 0.010
+    time_sigma_s: float = 0.002
+
+    def __post_init__(self) -> None:
         self.clock = InstrumentClock()
         self._prev: tuple[float, float, float, float | None] | None = None
         self._t_prev_call: float | None = None
