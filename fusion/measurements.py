@@ -261,36 +261,44 @@ def velocity_rows(
 
 
 @dataclass
-class PointPosition:
-    """Position of a point of the body (lever arm in i) measured in ECEF with a 3x3 ENU
-    covariance (for example a total-station prism)."""
+class _BodyPoint:
+    """A point of the body (lever arm ``lever_i`` in i) measured in ECEF (``pos_ecef``)."""
 
     lever_i: Array
     pos_ecef: Array
+
+    def point_rows(self, state: NominalState) -> tuple[Array, Array]:
+        """The point's residual (ENU m) and its 3x15 H."""
+        return _point_enu_residual(state, self.lever_i, self.pos_ecef)
+
+
+@dataclass
+class PointPosition(_BodyPoint):
+    """Position of a point of the body measured in ECEF with a 3x3 ENU covariance (for
+    example a total-station prism)."""
+
     cov_enu: Array
     name: str = "point"
 
     def evaluate(self, state: NominalState) -> Measurement | None:
-        z, H = _point_enu_residual(state, self.lever_i, self.pos_ecef)
+        z, H = self.point_rows(state)
         return Measurement(z=z, H=H, R=self.cov_enu, blocks=((self.name, 0, 3),))
 
 
 @dataclass
-class PoseMeasurement:
+class PoseMeasurement(_BodyPoint):
     """A full pose: a body point's ECEF position and the sensor attitude mat_ni.
 
     ``mat_ni_meas`` is the measured C_i^n at that point; ``cov`` is 6x6 over (ENU position m,
     attitude misalignment rad in n).
     """
 
-    lever_i: Array
-    pos_ecef: Array
     mat_ni_meas: Array
     cov: Array
     name: str = "pose"
 
     def evaluate(self, state: NominalState) -> Measurement | None:
-        zp, Hp = _point_enu_residual(state, self.lever_i, self.pos_ecef)
+        zp, Hp = self.point_rows(state)
         # C_meas = (I + phi x) C_nom  ->  phi = vee(C_meas C_nom^T - I); residual = -phi
         E = self.mat_ni_meas @ state.mat_ni.T
         phi = 0.5 * np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]])
