@@ -18,38 +18,36 @@ import gc
 import logging
 import time
 from collections import deque
-from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from api_schema.config import FeedNavConfig, Sensor
 from api_schema.health import Health, NavigatorHealth, SensorHealth
-from api_schema.pose import Pose
 from api_schema.raw import RawChunk
 from fusion import jit, warmup
 from fusion.types import Mode, NavEstimate, NavStatus
-from service.base import ServiceBase, sensor_problem
+from service.base import ServiceBase, StartedFrom, sensor_problem
 from service.bus import ZenohBus
 from service.decoders import ZENOH_ACTUATORS_STREAM
 from service.failover import Failover
 from service.fusion_task import FusionTask
 from service.gcwatch import GcWatch
 from service.http import HttpServer
-from service.links import SensorLinks
 from service.messages import (
     is_valid_mode,
     navigator_health,
     pose_json,
-    pose_model,
     pose_payload,
 )
 from service.metrics import Metrics
 from service.pipeline import Pipeline, PoseDecimator
 from service.settings import (
-    redacted,
     restart_needed,
 )
 from service.signals import install_stop_signals
 from service.stats import Histogram
+
+if TYPE_CHECKING:
+    from typing_extensions import Unpack
 
 __all__ = ["Service", "install_stop_signals"]
 
@@ -92,15 +90,13 @@ class Service(ServiceBase):
         self,
         cfg: FeedNavConfig,
         *,
-        config_path: str | Path | None = None,
-        api_key: str | None = None,
         pipeline: Pipeline | None = None,
+        **started: Unpack[StartedFrom],
     ) -> None:
-        super().__init__(cfg, config_path, api_key)
+        super().__init__(cfg, **started)
         self.pipeline = pipeline if pipeline is not None else Pipeline.from_config(cfg)
         self.decimator = PoseDecimator(cfg.output.pose_rate_hz)
         self.fusion = FusionTask(self.pipeline, self.decimator, sink=self._on_estimate)
-        self.links = SensorLinks(cfg, self.bank, self._link_chunk, self._samples, self._ppm)
         self.role = cfg.output.role
         self.failover: Failover | None = None
         self.bus = ZenohBus(
@@ -114,7 +110,6 @@ class Service(ServiceBase):
         if self.role != "single":
             self.failover = Failover(self.bus, self.role, self.instance, self._on_claim)
         self.metrics_ = Metrics(self.health, lambda: self.fusion.stats, self._histograms)
-        self.last_pose: dict[str, dict[str, Any]] = {}
         # a pair's instance: its last poses, published or not (a takeover's catch-up)
         self.recent_poses: dict[str, deque[tuple[float, bytes]]] = {}
         self.takeover_catch_up: dict[str, int] = {}
@@ -133,10 +128,6 @@ class Service(ServiceBase):
     def ready(self) -> bool:
         return self._ready and not self._stopping
 
-    def pose(self, body: str) -> Pose | None:
-        d = self.last_pose.get(body)
-        return pose_model(d) if d is not None else None
-
     def _histograms(self) -> dict[str, tuple[str, dict[str, str], Histogram]]:
         out: dict[str, tuple[str, dict[str, str], Histogram]] = {
             "feednav_loop_lag_seconds": (
@@ -152,14 +143,6 @@ class Service(ServiceBase):
                 h,
             )
         return out
-
-    def snapshot(self) -> dict[str, Any]:
-        return {
-            "t": time.time(),
-            "poses": {b: self.last_pose.get(b) for b in ("cabin", "stewart")},
-            "health": self.health().model_dump(mode="json"),
-            "config": redacted(self._cfg),
-        }
 
     async def apply_config(self, new: FeedNavConfig) -> dict[str, Any]:
         """Persist ``new`` (atomic), then switch to it; the live sections take effect now."""
@@ -373,11 +356,8 @@ class Service(ServiceBase):
         fs = self.fusion.stats
         if self.pipeline.stats.last_error:
             problems.append(f"navigator error: {self.pipeline.stats.last_error}")
-        return Health(
-            t=now,
-            instance=self.instance,
-            ready=self.ready,
-            uptime_s=now - self.started_at,
+        return self._health(
+            now,
             role=self.role,
             publishing=self.bus.publishing,
             failover=(
@@ -388,7 +368,6 @@ class Service(ServiceBase):
             navigators=navs,
             sensors=sensors,
             zenoh=self.bus.info(),
-            capture=self.capture.info() if self.capture is not None else {"enabled": False},
             problems=problems,
             fusion={
                 "processed": fs.processed,

@@ -3,7 +3,8 @@
 Both implement ``service.api.ServiceView`` over a configuration they were started with
 (``running``) and one ``PUT /config`` may replace for the next start (``config``); both read
 sensor links, keep the newest weather for the total stations' ppm, may capture every chunk,
-serve HTTP and run until a stop event. ``ServiceBase`` holds that part once; the sensor
+serve HTTP and run until a stop event. ``ServiceBase`` holds that part once (with the
+keywords both are started with, ``StartedFrom``, and the snapshot both serve); the sensor
 health rule both apply is ``sensor_problem``.
 """
 
@@ -14,17 +15,31 @@ import contextlib
 import time
 from collections.abc import Awaitable, Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypedDict
 
 from api_schema.config import FeedNavConfig
+from api_schema.health import Health
 from api_schema.keys import Keys
+from api_schema.pose import Pose
 from fusion.types import WeatherSample
 from service.capture import CaptureWriter, capture_name
 from service.decoders import DecoderBank
 from service.http import HttpServer
 from service.links import SensorLinks
+from service.messages import pose_model
 from service.metrics import Metrics
 from service.settings import changed_sections, redacted, save_config
+
+if TYPE_CHECKING:
+    from typing_extensions import Unpack
+
+
+class StartedFrom(TypedDict, total=False):
+    """The keywords a service or gateway is started with: the file its configuration was
+    read from (``PUT /config`` saves there; None: nowhere), the key its API asks for."""
+
+    config_path: str | Path | None
+    api_key: str | None
 
 
 def sensor_problem(
@@ -43,18 +58,19 @@ def sensor_problem(
 
 
 class ServiceBase:
-    """The configuration, weather, capture, HTTP and task frame of a running process."""
+    """The configuration, weather, capture, HTTP and task frame of a running process.
 
-    links: SensorLinks
+    Its sensor links hand every chunk to ``_link_chunk`` and every batch of decoded samples
+    to ``_samples``, which a subclass defines."""
+
     metrics_: Metrics
 
-    def __init__(
-        self, cfg: FeedNavConfig, config_path: str | Path | None, api_key: str | None
-    ) -> None:
+    def __init__(self, cfg: FeedNavConfig, **started: Unpack[StartedFrom]) -> None:
+        config_path = started.get("config_path")
         self._cfg = cfg
         self.running = cfg  # what this process runs; PUT /config may change _cfg for later
         self.config_path = Path(config_path) if config_path is not None else None
-        self._api_key = api_key
+        self._api_key = started.get("api_key")
         self.instance = cfg.output.instance
         self.keys = Keys(cfg.output.key_prefix)
         self.bank = DecoderBank(cfg)
@@ -65,6 +81,14 @@ class ServiceBase:
         self._stopping = False
         self._tasks: list[asyncio.Task[Any]] = []
         self._last_weather: tuple[float, float, float] | None = None
+        self.links = SensorLinks(cfg, self.bank, self._link_chunk, self._samples, self._ppm)
+        self.last_pose: dict[str, dict[str, Any]] = {}  # a body's last pose (a gateway: none)
+
+    def _link_chunk(self, stream: str, direction: str, data: bytes, t: float) -> None:
+        raise NotImplementedError
+
+    def _samples(self, stream: str, samples: list[Any]) -> None:
+        raise NotImplementedError
 
     # ---- ServiceView
 
@@ -78,6 +102,37 @@ class ServiceBase:
 
     def metrics(self) -> tuple[bytes, str]:
         return self.metrics_.render()
+
+    @property
+    def ready(self) -> bool:
+        raise NotImplementedError
+
+    def health(self) -> Health:
+        raise NotImplementedError
+
+    def _health(self, now: float, **parts: Any) -> Health:
+        """``health()``'s document: the process's own fields and its capture, then ``parts``
+        (role, navigators, sensors, Zenoh, problems, ...)."""
+        return Health(
+            t=now,
+            instance=self.instance,
+            ready=self.ready,
+            uptime_s=now - self.started_at,
+            capture=self.capture.info() if self.capture is not None else {"enabled": False},
+            **parts,
+        )
+
+    def pose(self, body: str) -> Pose | None:
+        d = self.last_pose.get(body)
+        return pose_model(d) if d is not None else None
+
+    def snapshot(self) -> dict[str, Any]:
+        return {
+            "t": time.time(),
+            "poses": {b: self.last_pose.get(b) for b in ("cabin", "stewart")},
+            "health": self.health().model_dump(mode="json"),
+            "config": redacted(self._cfg),
+        }
 
     async def _persist(self, new: FeedNavConfig) -> tuple[list[str], str | None]:
         """The sections ``new`` changes, and where it was saved (atomic; None: not saved)."""

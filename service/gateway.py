@@ -25,22 +25,22 @@ import contextlib
 import logging
 import random
 import time
-from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import zenoh
 
 from api_schema.config import FeedNavConfig, Sensor, ZenohOutput
 from api_schema.health import Health, SensorHealth
-from api_schema.pose import Pose
 from api_schema.raw import encode_raw
-from service.base import ServiceBase, sensor_problem
+from service.base import ServiceBase, StartedFrom, sensor_problem
 from service.bus import BusSession, add_session_ids, session_info, zenoh_config
 from service.fusion_task import FusionStats
 from service.http import HttpServer
-from service.links import SensorLinks
 from service.metrics import Metrics
-from service.settings import redacted, restart_needed
+from service.settings import restart_needed
+
+if TYPE_CHECKING:
+    from typing_extensions import Unpack
 
 log = logging.getLogger("feednav.gateway")
 
@@ -131,15 +131,8 @@ class RawBus(BusSession):
 class Gateway(ServiceBase):
     """The running gateway (implements service.api.ServiceView; no poses)."""
 
-    def __init__(
-        self,
-        cfg: FeedNavConfig,
-        *,
-        config_path: str | Path | None = None,
-        api_key: str | None = None,
-    ) -> None:
-        super().__init__(cfg, config_path, api_key)
-        self.links = SensorLinks(cfg, self.bank, self._chunk, self._samples, self._ppm)
+    def __init__(self, cfg: FeedNavConfig, **started: Unpack[StartedFrom]) -> None:
+        super().__init__(cfg, **started)
         self.bus = RawBus(cfg.output, [s.name for s in self.links.sensors])
         self.metrics_ = Metrics(self.health, FusionStats)
 
@@ -148,17 +141,6 @@ class Gateway(ServiceBase):
     @property
     def ready(self) -> bool:
         return self._ready and self.bus.is_open and not self._stopping
-
-    def pose(self, body: str) -> Pose | None:
-        return None  # a gateway fuses nothing
-
-    def snapshot(self) -> dict[str, Any]:
-        return {
-            "t": time.time(),
-            "poses": {"cabin": None, "stewart": None},
-            "health": self.health().model_dump(mode="json"),
-            "config": redacted(self._cfg),
-        }
 
     async def apply_config(self, new: FeedNavConfig) -> dict[str, Any]:
         """Persist ``new`` (atomic); everything a gateway runs takes effect at its restart."""
@@ -173,7 +155,7 @@ class Gateway(ServiceBase):
 
     # ---- data path
 
-    def _chunk(self, stream: str, direction: str, data: bytes, t: float) -> None:
+    def _link_chunk(self, stream: str, direction: str, data: bytes, t: float) -> None:
         if self.capture is not None:
             self.capture.write(t, stream, direction, data)
         self.bus.put(stream, t, direction, data)
@@ -217,17 +199,13 @@ class Gateway(ServiceBase):
         problems = [f"{s.name}: {s.problem}" for s in sensors if s.problem]
         if not self.bus.is_open:
             problems.append(f"zenoh: not connected ({self.bus.last_error or 'opening'})")
-        return Health(
-            t=now,
-            instance=self.instance,
-            ready=self.ready,
-            uptime_s=now - self.started_at,
+        return self._health(
+            now,
             role="gateway",
             publishing=False,
             navigators=[],
             sensors=sensors,
             zenoh=self.bus.info(),
-            capture=self.capture.info() if self.capture is not None else {"enabled": False},
             problems=problems,
         )
 
