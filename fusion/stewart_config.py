@@ -63,6 +63,11 @@ class StewartNavigatorConfig(NavigatorConfig):
     # the calibration's own variance enters R this many times over (its error is common to
     # the measurements of the next seconds: ten at least)
     ts_timing_corr_count: float = 10.0
+    # the distances' calibration keeps what leaves its window, fading over this time (s;
+    # 0: a sliding window alone), and fits the instrument clock's drift against the host's
+    # (1-sigma prior, ppm; 0: none) beside the constant offset (fusion.ts_timing)
+    range_calibration_memory_s: float = 600.0
+    range_clock_drift_ppm: float = 50.0
     # each station's angle dating error as a state of the filter (an augmented state, a
     # random walk from the prior angle_time_sigma_s wandering angle_time_walk_s_rt_s per
     # root second), not as a calibration applied from outside with its variance in R:
@@ -75,7 +80,7 @@ class StewartNavigatorConfig(NavigatorConfig):
     # distance offset at a steady range rate is a dating error of any size, so such a state
     # hides a station's fault from the monitor: off, the calibration (which fits a constant
     # offset beside the dating) is applied instead
-    angle_time_states: bool = False
+    angle_time_states: bool = True
     angle_time_sigma_s: float = 0.002
     angle_time_walk_s_rt_s: float = 1e-4
     range_time_states: bool = False
@@ -85,13 +90,8 @@ class StewartNavigatorConfig(NavigatorConfig):
     # cannot hide in them), but carried with their correlations, so that an error the
     # calibration leaves, common to minutes of distances, reaches the pose's sigma as what
     # it is (in R it would average away as white noise)
-    range_time_consider: bool = False
+    range_time_consider: bool = True
     time_state_chi2: float = 30.0
-    # the distances' calibration keeps what leaves its window, fading over this time (s;
-    # 0: a sliding window alone), and fits the instrument clock's drift against the host's
-    # (1-sigma prior, ppm; 0: none) beside the constant offset (fusion.ts_timing)
-    range_calibration_memory_s: float = 0.0
-    range_clock_drift_ppm: float = 0.0
     time_state_window: int = 20
     # a calibrated timing this far (s) from the configured one is a problem in /health (the
     # DistTime envelope alone leaves up to about 60 ms, which the calibration takes up)

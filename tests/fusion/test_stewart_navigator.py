@@ -266,10 +266,11 @@ def test_angle_dating_states_keep_the_accuracy_and_honest_sigmas(ts_run: RunResu
     """With each station's angle dating error a state of the filter (``angle_time_states``,
     angles measured at the call), the Stewart reaches the same accuracy as with the
     calibrations applied from outside, its sigmas stay of the size of its error, the
-    filter carries one state per station, and no clean station is excluded."""
+    filter carries the states, and no clean station is excluded."""
     cfg = dataclasses.replace(reference_config(), angle_time_states=True)
     r = run(100.0, cfg, ts_filter=lambda o: dataclasses.replace(o, angles_at_call=True))
-    assert r.nav.filter is not None and r.nav.filter.n_states == 15 + len(cfg.stations)
+    # one angle state per station, and one consider state per station for the distances
+    assert r.nav.filter is not None and r.nav.filter.n_states == 15 + 2 * len(cfg.stations)
     m = np.array(r.modes)
     sel = (m == Mode.TS_INS) & (r.t > 30.0)
     ref = (np.array(ts_run.modes) == Mode.TS_INS) & (ts_run.t > 30.0)

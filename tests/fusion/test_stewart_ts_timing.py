@@ -63,15 +63,21 @@ def test_sigmas_widen_with_speed_and_a_wrong_delay_is_a_problem() -> None:
 def test_a_dating_state_far_past_its_prior_names_the_station() -> None:
     """A station's angle dating state held at many sigma of its prior (what a coordinate
     error absorbs at 0.4 m/s) excludes it once its window's mean passes time_state_chi2;
-    a state within its prior, or one excursion, does not (``angle_time_states``: off by
-    default, see docs/accuracy.md)."""
-    assert StationTiming(reference_config()).time_states() == ((), ())  # off by default
-    cfg = dataclasses.replace(reference_config(), angle_time_states=True)
+    a state within its prior, or one excursion, does not. The distances' dating states are
+    consider states (valued by the calibration, never estimated: an estimated one would
+    hide a station's offset)."""
+    off = dataclasses.replace(
+        reference_config(), angle_time_states=False, range_time_consider=False
+    )
+    assert StationTiming(off).time_states() == ((), ())
+    cfg = reference_config()
     tm = StationTiming(cfg)
     taus, sigs = tm.time_states()
     j = tm.time_state("ts2", "angles")
     assert j is not None and sigs[j] == cfg.angle_time_sigma_s and len(taus) == len(sigs)
-    assert tm.time_state("ts2", "range") is None  # off by default: it would hide a fault
+    assert not tm.consider_states()[j]
+    k = tm.time_state("ts2", "range")
+    assert k is not None and tm.consider_states()[k] and sigs[k] == cfg.stations[1].delay_sigma_s
     prior = cfg.angle_time_sigma_s
     for _ in range(5 * cfg.time_state_window):  # well inside: never
         assert tm.state_fault("ts1", "angles", 1.5 * prior, 0.2 * prior**2) is None
