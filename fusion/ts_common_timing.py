@@ -11,8 +11,8 @@ filter then sits at p(t - e) where the chain says p(t) + c (c: the chain's slow 
 
 and e is the slope of d on v over a window in which the velocity changed (a source change:
 0 to 0.4 m/s). The fit (c per axis, one e; weights from the chain's variance, widened by
-``corr`` for its slowly varying error) counts once it is significant (``|e|`` above ``min_s``
-and ``n_sigma`` of its own sigma): it is then a problem to name, and the published sigma
+``CORR`` for its slowly varying error) counts once it is significant (``|e|`` above ``MIN_S``
+and ``N_SIGMA`` of its own sigma): it is then a problem to name, and the published sigma
 carries it along the velocity (``v e``: a 0.3 s error is 0.12 m at 0.4 m/s, past the sigma
 limit, so the pose turns ``invalid`` while the platform moves fast, and is good again, with
 its sigma, while it tracks). It is not applied to the measurements: correcting every station
@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,23 +32,24 @@ from numpy.typing import NDArray
 Array = NDArray[np.float64]
 
 
-@dataclass(eq=False)
+WINDOW = 240  # the chain poses fitted (4 min at the chain's 1 Hz)
+MIN_SPEED_SPREAD = 0.05  # m/s: the velocity's spread over the window before e is fitted
+N_SIGMA = 4.0  # e is significant past this many of its sigma ...
+MIN_S = 0.03  # ... and past this many seconds
+CORR = 10.0  # the chain's variance this many times over (its error is slow, not white)
+
+
 class CommonTiming:
-    """The stations' common timing offset from the chain (see the module)."""
+    """The stations' common timing offset from the chain (see the module): ``e_fit`` and
+    ``sigma_fit`` (s) once the velocity has changed, ``detected`` once significant."""
 
-    window: int = 240
-    min_speed_spread: float = 0.05
-    n_sigma: float = 4.0
-    min_s: float = 0.03
-    corr: float = 10.0
-    e_fit: float | None = field(default=None, init=False)
-    sigma_fit: float | None = field(default=None, init=False)
-    detected: bool = field(default=False, init=False)
-
-    def __post_init__(self) -> None:
-        self._y: deque[tuple[float, float, float]] = deque(maxlen=self.window)
-        self._v: deque[tuple[float, float, float]] = deque(maxlen=self.window)
-        self._w: deque[float] = deque(maxlen=self.window)
+    def __init__(self) -> None:
+        self.e_fit: float | None = None
+        self.sigma_fit: float | None = None
+        self.detected = False
+        self._y: deque[tuple[float, float, float]] = deque(maxlen=WINDOW)
+        self._v: deque[tuple[float, float, float]] = deque(maxlen=WINDOW)
+        self._w: deque[float] = deque(maxlen=WINDOW)
 
     def add(self, d_F: Array, v_F: Array, var: float) -> None:
         """One chain pose: ``d_F`` chain - filter (m), ``v_F`` the velocity (m/s), ``var``
@@ -59,7 +59,7 @@ class CommonTiming:
         y = d_F
         self._y.append((float(y[0]), float(y[1]), float(y[2])))
         self._v.append((float(v_F[0]), float(v_F[1]), float(v_F[2])))
-        self._w.append(1.0 / (var * self.corr))
+        self._w.append(1.0 / (var * CORR))
         if len(self._y) >= 20:
             self._fit()
 
@@ -72,11 +72,11 @@ class CommonTiming:
         yc = y - (w * y).sum(axis=0) / sw
         svv = float(np.sum(w * vc * vc))
         spread = math.sqrt(svv / sw) if sw > 0 else 0.0
-        if spread < self.min_speed_spread:
+        if spread < MIN_SPEED_SPREAD:
             return  # the velocity has not changed enough to tell
         self.e_fit = float(np.sum(w * vc * yc)) / svv
         self.sigma_fit = 1.0 / math.sqrt(svv)
-        self.detected = abs(self.e_fit) > max(self.min_s, self.n_sigma * self.sigma_fit)
+        self.detected = abs(self.e_fit) > max(MIN_S, N_SIGMA * self.sigma_fit)
 
     @property
     def sigma(self) -> float:
