@@ -51,6 +51,7 @@ class StationTiming:
         self._taus: list[float] = []
         self._sigs: list[float] = []
         self._consider: list[bool] = []
+        self._untimed: set[int] = set()  # calibrators of parts no instrument clock dates
         self._layout()
         self._q: dict[tuple[str, str], deque[float]] = {}  # state_fault's windows
         self.repeats: dict[str, int] = {}
@@ -92,11 +93,15 @@ class StationTiming:
         return tuple(self._consider)
 
     def applied_offset(
-        self, cal: TimeCalibrator, part: str, j: int | None, filt: InsFilter
+        self, cal: TimeCalibrator, part: str, j: int | None, filt: InsFilter, timed: bool
     ) -> tuple[float, bool]:
         """The dating offset a part is predicted with, and whether its state ``j`` is a
         consider state: the calibration's (``offset``) where there is no state or a consider
-        state (rescaled here to the calibration's sigma), else the state's estimate."""
+        state (rescaled here to the calibration's sigma), else the state's estimate.
+        ``timed``: the part is dated by the instrument's clock (a distance with DistTime),
+        so its calibration may remember and fit the clock's drift (``learn``)."""
+        if not timed:
+            self._untimed.add(id(cal))
         if j is None:
             return self.offset(cal, part), False
         if self._consider[j]:
@@ -225,10 +230,11 @@ class StationTiming:
         if model.resid is None or model.rates is None or s_diag is None:
             return
         k_cal, late2, p_col = shares
+        t_cal = None if id(cal) in self._untimed else t
         for k in range(min(len(model.resid), len(s_diag))):
             rate = float(model.rates[k])
             var = float(s_diag[k]) - rate * rate * (k_cal * cal.P + late2 + p_col)
-            cal.update(float(model.resid[k]), rate, var, x_used, t)
+            cal.update(float(model.resid[k]), rate, var, x_used, t_cal)
         self.note_findings(station, t)
 
     def note_findings(self, station: str, t: float) -> None:

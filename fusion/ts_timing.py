@@ -49,7 +49,10 @@ class TimeCalibrator:
     with d ~ 0 +- ``drift_sigma`` (s/s): an instrument clock that drifts against the host's
     by tens of ppm moves the distances' dating by tens of milliseconds over a night, which a
     fit that remembers must follow. ``x`` and ``P`` are then the line and its variance at
-    the last update.
+    the last update. Both need each update's time ``t``; a calibrator first updated without
+    one keeps to the window (measurements that no instrument clock dates: their dating
+    error is the spread of each one's latency, which a memory would average into a
+    confidence it does not have).
     """
 
     def __init__(
@@ -106,13 +109,15 @@ class TimeCalibrator:
         """One innovation ``r`` (measured - predicted) of a quantity changing at ``rate``
         (per s), whose variance without this calibrator's own share is ``var``; predicted
         at ``t_nom - x_used`` (None: ``x``, the estimate); ``t`` the time of the
-        measurement (needed with ``memory_s`` or ``drift_sigma``)."""
+        measurement (for ``memory_s`` and ``drift_sigma``: see the class)."""
         if not (math.isfinite(r) and math.isfinite(rate) and var > 0.0):
             self.skipped += 1
             return
         xu = self.x if x_used is None else x_used
+        if self._long and self.updates == 0 and t is None:
+            self._long = False  # undated by an instrument clock: the window alone, from the start
         if self._long:
-            self._update_long(r - rate * xu, rate, var, 0.0 if t is None else t)
+            self._update_long(r - rate * xu, rate, var, self._t_now if t is None else t)
             return
         self._r.append(r - rate * xu)  # = b - rate x + noise
         self._rate.append(rate)

@@ -77,3 +77,13 @@ def test_without_the_drift_a_remembering_calibration_lags_the_clock() -> None:
     cal = TimeCalibrator(0.3, bias_sigma=0.01, memory_s=600.0)
     z = _slew_then_track(cal, 0.015, 30e-6, 5)
     assert max(abs(v) for v in z) > 4.0  # what it remembers holds it back, too sure
+
+
+def test_a_calibration_first_fed_without_times_keeps_to_its_window() -> None:
+    """Measurements no instrument clock dates (no time given) get no memory and no drift:
+    the calibration behaves as the window alone, update for update."""
+    a = TimeCalibrator(0.3, memory_s=600.0, drift_sigma=50e-6)
+    b = TimeCalibrator(0.3)
+    _feed(a, np.random.default_rng(7), 0.2, 400)
+    _feed(b, np.random.default_rng(7), 0.2, 400)
+    assert (a.x, a.P, a.b) == (b.x, b.P, b.b)
