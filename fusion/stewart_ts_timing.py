@@ -51,7 +51,6 @@ class StationTiming:
         self._taus: list[float] = []
         self._sigs: list[float] = []
         self._consider: list[bool] = []
-        self._untimed: set[int] = set()  # calibrators of parts no instrument clock dates
         self._layout()
         self._q: dict[tuple[str, str], deque[float]] = {}  # state_fault's windows
         self.repeats: dict[str, int] = {}
@@ -101,7 +100,7 @@ class StationTiming:
         ``timed``: the part is dated by the instrument's clock (a distance with DistTime),
         so its calibration may remember and fit the clock's drift (``learn``)."""
         if not timed:
-            self._untimed.add(id(cal))
+            cal.clock_dated = False
         if j is None:
             return self.offset(cal, part), False
         if self._consider[j]:
@@ -230,7 +229,7 @@ class StationTiming:
         if model.resid is None or model.rates is None or s_diag is None:
             return
         k_cal, late2, p_col = shares
-        t_cal = None if id(cal) in self._untimed else t
+        t_cal = t if cal.clock_dated else None
         for k in range(min(len(model.resid), len(s_diag))):
             rate = float(model.rates[k])
             var = float(s_diag[k]) - rate * rate * (k_cal * cal.P + late2 + p_col)

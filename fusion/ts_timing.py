@@ -71,6 +71,9 @@ class TimeCalibrator:
         self.memory_s = memory_s
         self.drift_sigma = drift_sigma
         self.d = 0.0  # the drift of x, s/s (drift_sigma > 0)
+        # its measurements are dated by an instrument clock (the caller says when not: then
+        # it passes no times, and memory and drift do not apply)
+        self.clock_dated = True
         self.bias_sigma = bias_sigma
         self.clip = clip
         self.lo, self.hi = lo, hi
