@@ -222,9 +222,8 @@ class StewartNavigator:
     ) -> tuple[bool, bool] | None:
         """Apply the angles or the distance of ``o``; (accepted, rejected), None: not used."""
         assert self._t_imu is not None and self.filter is not None
-        f, j = self.filter, self.timing.time_state(st.name, part)
-        j = j if (o.angles_at_call if part == "angles" else o.dist_timed) else None  # timing.md
-        x_off, cons = self.timing.applied_offset(cal, part, j, f, part == "angles" or o.dist_timed)
+        f = self.filter
+        j, x_off, cons = self.timing.applied_offset(o, st.name, cal, part, f)
         t_m = t_nom - x_off if self.cfg.calibrate_ts_timing else t_nom
         oldest = self._t_imu - self.cfg.latency_horizon_s + 0.01
         if t_m < oldest and t_nom < oldest:

@@ -21,7 +21,7 @@ from fusion.stewart_config import StewartNavigatorConfig
 from fusion.ts_common_timing import CommonTiming
 from fusion.ts_measurements import TsObservationModel
 from fusion.ts_timing import TimeCalibrator
-from fusion.types import Vec3
+from fusion.types import TsObservation, Vec3
 
 Array = NDArray[np.float64]
 
@@ -69,19 +69,21 @@ class StationTiming:
         that makes them wander ``*_time_walk_s_rt_s`` per root second (q = 2 sigma^2 / tau).
         Distances first (prior delay_sigma_s), then angles (prior angle_time_sigma_s)."""
         c = self.cfg
-        parts: list[tuple[str, float]] = []
-        if c.calibrate_ts_timing and (c.range_time_states or c.range_time_consider):
-            parts.append(("range", 0.0 if c.range_time_consider else c.range_time_walk_s_rt_s))
+        parts: list[tuple[str, float, bool]] = []  # (part, walk, consider)
+        if c.calibrate_ts_timing and c.range_time_consider:
+            parts.append(("range", 0.0, True))
+        elif c.calibrate_ts_timing and c.range_time_states:
+            parts.append(("range", c.range_time_walk_s_rt_s, False))
         if c.calibrate_ts_timing and c.angle_time_states:
-            parts.append(("angles", c.angle_time_walk_s_rt_s))
-        for part, walk in parts:
+            parts.append(("angles", c.angle_time_walk_s_rt_s, False))
+        for part, walk, consider in parts:
             for st in c.stations:
                 x = st.delay_sigma_s if part == "range" else c.angle_time_sigma_s
                 self._index[(st.name, part)] = len(self._sigs)
-                # a consider state holds still: its sigma is the calibration's (consider)
-                self._taus.append(2.0 * x * x / (walk * walk) if walk > 0.0 else 1e12)
+                # a consider state holds still: its sigma is set to the calibration's
+                self._taus.append(1e12 if consider else 2.0 * x * x / (walk * walk))
                 self._sigs.append(x)
-                self._consider.append(walk == 0.0)
+                self._consider.append(consider)
 
     def time_states(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
         """The correlation times and 1-sigma of the stations' dating states (``_layout``)."""
@@ -92,21 +94,26 @@ class StationTiming:
         return tuple(self._consider)
 
     def applied_offset(
-        self, cal: TimeCalibrator, part: str, j: int | None, filt: InsFilter, timed: bool
-    ) -> tuple[float, bool]:
-        """The dating offset a part is predicted with, and whether its state ``j`` is a
-        consider state: the calibration's (``offset``) where there is no state or a consider
-        state (rescaled here to the calibration's sigma), else the state's estimate.
-        ``timed``: the part is dated by the instrument's clock (a distance with DistTime),
-        so its calibration may remember and fit the clock's drift (``learn``)."""
-        if not timed:
+        self, o: TsObservation, station: str, cal: TimeCalibrator, part: str, filt: InsFilter
+    ) -> tuple[int | None, float, bool]:
+        """How ``part`` of ``o`` is dated: the index of its dating state among the filter's
+        augmented ones (None: its calibration applied from outside), the offset it is
+        predicted with, and whether that state is a consider state. A state serves angles
+        measured at the call and distances the instrument dates (DistTime); angles that come
+        with their distance, and undated distances, whose error is also each one's latency
+        spread, keep the calibration (then with no memory and no drift, see ``learn``). The
+        offset is the calibration's (``offset``) without a state or with a consider state
+        (rescaled here to the calibration's sigma), else the state's estimate."""
+        timed = o.angles_at_call if part == "angles" else o.dist_timed
+        if part == "range" and not timed:
             cal.clock_dated = False
+        j = self._index.get((station, part)) if timed else None
         if j is None:
-            return self.offset(cal, part), False
+            return None, self.offset(cal, part), False
         if self._consider[j]:
             filt.scale_aug(j, cal.sigma)
-            return self.offset(cal, part), True
-        return float(filt.aug_x[j]), False
+            return j, self.offset(cal, part), True
+        return j, float(filt.aug_x[j]), False
 
     def time_state(self, station: str, part: str) -> int | None:
         """The index among the augmented states of ``station``'s ``part`` dating, or None."""
