@@ -155,10 +155,14 @@ async def test_live_sends_reordered_datagrams_in_receive_order(tmp_path: Path) -
     seq = _unwrap([KvhDecoder(200.0, "imu").feed(d, 0.0)[0].seq for d in frames])
     high = np.maximum.accumulate(seq)
     late = seq < high
-    # late frames are sent after their successor, never more than two behind, none lost
+    # late frames are sent after their successor, never more than two behind, none lost or
+    # sent twice; but the stop may fall between a frame's successor and the frame itself,
+    # which is then never sent (CI once: 1007 of 1008): only those at the end may be missing
     assert 0.02 * seq.size < late.sum() < 0.08 * seq.size
     assert set((high - seq)[late].tolist()) <= {1, 2}
-    assert len(set(seq.tolist())) == seq.size == seq.max() - seq.min() + 1
+    assert len(set(seq.tolist())) == seq.size
+    missing = set(range(int(seq.min()), int(seq.max()) + 1)) - set(seq.tolist())
+    assert missing <= {int(seq.max()) - 1, int(seq.max()) - 2}, sorted(missing)
 
 
 # ------------------------------------------------------------------------------ source change
