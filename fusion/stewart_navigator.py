@@ -362,7 +362,11 @@ class StewartNavigator:
     def _apply(self, t: float, model: MeasurementModel) -> UpdateResult | None:
         """Apply one measurement at its own time: NIS bookkeeping, the blend; None: too old."""
         assert self.filter is not None
-        before = self._nominal_body()
+        blending = self._t_imu is not None and self._t_imu < self._blend.until
+        if blending:
+            before = self._nominal_body()
+        else:  # (the cache of mat_Fn moves as the body would have: the same bytes out)
+            self._refresh_fn(self.filter.sd.lat, self.filter.sd.lon)
         out = self.filter.update(t, model)
         if out.too_old:
             return None
@@ -373,7 +377,7 @@ class StewartNavigator:
                 self._nis.append(v / dof)
             # per source, accepted or not: a wrong station coordinate or atmosphere shows here
             self._nis_src.setdefault(src, deque(maxlen=100)).append(min(v / dof, 1e6))
-        if out.applied and self._t_imu is not None and self._t_imu < self._blend.until:
+        if out.applied and blending:
             self._blend.add(before, self._nominal_body())
         return out
 

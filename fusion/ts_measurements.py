@@ -25,11 +25,14 @@ from numpy.typing import NDArray
 from fusion.atmosphere import corrected_distance
 from fusion.earth import FastFrame
 from fusion.error_model import DP, N_STATES, PHI
+from fusion.jit import kernel
 from fusion.measurements import Measurement, NominalState
-from fusion.rotation import rot_z, skew
+from fusion.rotation import rot_z
 from fusion.trilateration import distance_sigma_m
 
 Array = NDArray[np.float64]
+# the kernel's columns of the error state (fusion.error_model)
+assert (PHI.start, DP.start) == (0, 6)
 ARCSEC = math.pi / (180.0 * 3600.0)
 
 
@@ -218,45 +221,176 @@ class TsObservationModel:
     n_cols: int = N_STATES
 
     def evaluate(self, state: NominalState) -> Measurement | None:
-        men = state.mat_en()
-        arm_n = state.mat_ni @ self.lever_i
-        prism_F = self.frame.ecef_to_F(state.pos_ecef() + men @ arm_n)
-        r = residual(
-            self.station,
-            prism_F,
-            self.hz_rad,
-            self.v_rad,
-            self.slope_reported_m,
-            self.ppm_set,
-            self.ppm_atm,
-            self.use_angles,
-            self.use_range,
-        )
-        if len(r.z) == 0:
+        use_a, use_r = self.use_angles, self.use_range
+        if not (use_a or use_r):
             return None
-        mat_Fn = self.frame.mat_eF.T @ men
-        h_prism = np.zeros((3, self.n_cols))
-        h_prism[:, PHI] = mat_Fn @ skew(arm_n)
-        h_prism[:, DP] = mat_Fn @ state.mat_pos_m()
-        R = r.R * self.sigma_scale**2
-        rates = r.H_F @ (mat_Fn @ state.vel_n)
-        self.resid = r.z
+        st = self.station
+        ppm = self.ppm_atm
+        slope = (
+            self.slope_reported_m / (1.0 + self.ppm_set * 1e-6)
+            if ppm is None
+            else corrected_distance(self.slope_reported_m, self.ppm_set, ppm)
+        )
+        s_t = st.sigma_time_s if self.sigma_time_s is None else self.sigma_time_s
+        frame = self.frame
+        resid, H, R, rates = ts_rows(
+            state.pos_ecef(),
+            state.mat_en(),
+            state.mat_ni,
+            self.lever_i,
+            frame.origin_ecef,
+            frame.mat_eF,
+            st.pos_F,
+            st.mat_Ft,
+            (self.hz_rad, self.v_rad, slope),
+            state.vel_n,
+            state.mat_pos_m(),
+            (
+                st.sigma_angle_rad**2,
+                st.sigma_dist_m(slope) ** 2,
+                self.sigma_scale**2,
+                s_t,
+                (self.ppm_sigma * 1e-6 * slope) ** 2,
+            ),
+            use_a,
+            use_r,
+            self.n_cols,
+            -1 if self.time_col is None else self.time_col,
+        )
+        self.resid = resid
         self.rates = rates
-        s_t = self.station.sigma_time_s if self.sigma_time_s is None else self.sigma_time_s
-        if s_t > 0.0:
-            # the observation's time is known to s_t: a moving prism (up to 0.4 m/s while the
-            # source changes) smears it along H_F v, the same error on every row
-            smear = rates * s_t
-            R = R + np.outer(smear, smear)
         blocks: list[tuple[str, int, int]] = []
-        if self.use_angles:
+        if use_a:
             blocks.append((self.name + ".angles", 0, 2))
-        if self.use_range:
-            k = len(r.z) - 1
-            R[k, k] += (self.ppm_sigma * 1e-6 * r.slope_true_m) ** 2
+        if use_r:
+            k = len(resid) - 1
             blocks.append((self.name + ".range", k, k + 1))
-        H = r.H_F @ h_prism
-        if self.time_col is not None:
-            H[:, self.time_col] = -rates
         # residual convention of the filter: z = h(nominal) - measured
-        return Measurement(z=-r.z, H=H, R=R, blocks=tuple(blocks))
+        return Measurement(z=-resid, H=H, R=R, blocks=tuple(blocks))
+
+
+@kernel
+def ts_rows(
+    r_imu: Array,
+    men: Array,
+    C: Array,
+    lever: Array,
+    origin: Array,
+    mat_eF: Array,
+    st_pos: Array,
+    st_Ft: Array,
+    meas: tuple[float, float, float],
+    vel_n: Array,
+    mat_pos: Array,
+    noise: tuple[float, float, float, float, float],
+    use_angles: bool,
+    use_range: bool,
+    n_cols: int,
+    time_col: int,
+) -> tuple[Array, Array, Array, Array]:
+    """(measured - predicted, H, R, rates) of one observation's rows: the angles (Hz, V)
+    and/or the corrected slope distance ``meas[2]`` of a prism at ``lever`` (in i) from the
+    IMU at ECEF ``r_imu`` with attitude ``C`` (C_i^n) and ENU frame ``men``; H over
+    ``n_cols`` states (PHI, DP and, at ``time_col`` >= 0, the dating state's -rate). ``noise``:
+    angle variance, distance variance, a scale of both (squared), the dating's 1-sigma (a
+    moving prism smeared along each row's rate) and the ppm variance of the distance (m^2).
+    The numpy functions above (``predict``, ``residual``) are the reference it is tested
+    against."""
+    # the prism in F, then in the station's levelled frame t
+    arm = np.empty(3)
+    pF = np.empty(3)
+    for i in range(3):
+        arm[i] = C[i, 0] * lever[0] + C[i, 1] * lever[1] + C[i, 2] * lever[2]
+    pe = np.empty(3)
+    for i in range(3):
+        pe[i] = r_imu[i] + (men[i, 0] * arm[0] + men[i, 1] * arm[1] + men[i, 2] * arm[2])
+    for j in range(3):
+        pF[j] = (
+            (pe[0] - origin[0]) * mat_eF[0, j]
+            + (pe[1] - origin[1]) * mat_eF[1, j]
+            + (pe[2] - origin[2]) * mat_eF[2, j]
+        )
+    dF = pF - st_pos
+    x = st_Ft[0, 0] * dF[0] + st_Ft[1, 0] * dF[1] + st_Ft[2, 0] * dF[2]
+    y = st_Ft[0, 1] * dF[0] + st_Ft[1, 1] * dF[1] + st_Ft[2, 1] * dF[2]
+    z = st_Ft[0, 2] * dF[0] + st_Ft[1, 2] * dF[1] + st_Ft[2, 2] * dF[2]
+    rho2 = x * x + y * y
+    rho = math.sqrt(rho2)
+    d2 = rho2 + z * z
+    d = math.sqrt(d2)
+    hz = math.atan2(x, y) % (2.0 * math.pi)
+    v = math.atan2(rho, z)
+    jac_t = np.empty((3, 3))
+    jac_t[0, 0], jac_t[0, 1], jac_t[0, 2] = y / rho2, -x / rho2, 0.0
+    jac_t[1, 0], jac_t[1, 1], jac_t[1, 2] = z * x / (rho * d2), z * y / (rho * d2), -rho / d2
+    jac_t[2, 0], jac_t[2, 1], jac_t[2, 2] = x / d, y / d, z / d
+    n_rows = (2 if use_angles else 0) + (1 if use_range else 0)
+    rows = np.empty(n_rows, dtype=np.int64)
+    resid = np.empty(n_rows)
+    var = np.empty(n_rows)
+    k = 0
+    if use_angles:
+        a = meas[0] - hz + math.pi
+        resid[0] = a % (2.0 * math.pi) - math.pi
+        resid[1] = meas[1] - v
+        rows[0], rows[1] = 0, 1
+        var[0] = var[1] = noise[0]
+        k = 2
+    if use_range:
+        resid[k] = meas[2] - d
+        rows[k] = 2
+        var[k] = noise[1]
+    # d(Hz, V, slope)/d(prism_F) = jac_t mat_Ft^T, of the rows used
+    H_F = np.empty((n_rows, 3))
+    for i in range(n_rows):
+        r = rows[i]
+        for j in range(3):
+            H_F[i, j] = (
+                jac_t[r, 0] * st_Ft[j, 0] + jac_t[r, 1] * st_Ft[j, 1] + jac_t[r, 2] * st_Ft[j, 2]
+            )
+    # d(prism_F)/d(attitude error, position error, velocity): mat_Fn skew(arm), mat_Fn mat_pos
+    mat_Fn = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            mat_Fn[i, j] = (
+                mat_eF[0, i] * men[0, j] + mat_eF[1, i] * men[1, j] + mat_eF[2, i] * men[2, j]
+            )
+    sk = np.zeros((3, 3))
+    sk[0, 1], sk[0, 2], sk[1, 0] = -arm[2], arm[1], arm[2]
+    sk[1, 2], sk[2, 0], sk[2, 1] = -arm[0], -arm[1], arm[0]
+    g_att = np.empty((3, 3))
+    g_pos = np.empty((3, 3))
+    g_vel = np.empty(3)
+    for i in range(3):
+        for j in range(3):
+            g_att[i, j] = (
+                mat_Fn[i, 0] * sk[0, j] + mat_Fn[i, 1] * sk[1, j] + mat_Fn[i, 2] * sk[2, j]
+            )
+            g_pos[i, j] = (
+                mat_Fn[i, 0] * mat_pos[0, j]
+                + mat_Fn[i, 1] * mat_pos[1, j]
+                + mat_Fn[i, 2] * mat_pos[2, j]
+            )
+        g_vel[i] = mat_Fn[i, 0] * vel_n[0] + mat_Fn[i, 1] * vel_n[1] + mat_Fn[i, 2] * vel_n[2]
+    H = np.zeros((n_rows, n_cols))
+    rates = np.empty(n_rows)
+    for i in range(n_rows):
+        for j in range(3):
+            H[i, j] = H_F[i, 0] * g_att[0, j] + H_F[i, 1] * g_att[1, j] + H_F[i, 2] * g_att[2, j]
+            H[i, 6 + j] = (
+                H_F[i, 0] * g_pos[0, j] + H_F[i, 1] * g_pos[1, j] + H_F[i, 2] * g_pos[2, j]
+            )
+        rates[i] = H_F[i, 0] * g_vel[0] + H_F[i, 1] * g_vel[1] + H_F[i, 2] * g_vel[2]
+        if time_col >= 0:
+            H[i, time_col] = -rates[i]
+    R = np.zeros((n_rows, n_rows))
+    s_t = noise[3]
+    for i in range(n_rows):
+        R[i, i] = var[i] * noise[2]
+    if s_t > 0.0:
+        for i in range(n_rows):
+            for j in range(n_rows):
+                R[i, j] += (rates[i] * s_t) * (rates[j] * s_t)
+    if use_range:
+        R[n_rows - 1, n_rows - 1] += noise[4]
+    return resid, H, R, rates

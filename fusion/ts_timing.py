@@ -25,6 +25,8 @@ from collections import deque
 import numpy as np
 from numpy.typing import NDArray
 
+from fusion.jit import kernel
+
 Array = NDArray[np.float64]
 
 
@@ -130,27 +132,16 @@ class TimeCalibrator:
             self._fit()
 
     def _fit(self) -> None:
-        y = np.fromiter(self._r, float)
-        h = -np.fromiter(self._rate, float)
-        w0 = 1.0 / np.fromiter(self._var, float)
-        w = w0.copy()
-        p_x, p_b = 1.0 / self.sigma0**2, 1.0 / self.bias_sigma**2
-        x = b = 0.0
-        cov_xx = self.sigma0**2
-        for _ in range(4):
-            a11 = float(np.dot(w, h * h)) + p_x
-            a12 = float(np.dot(w, h))
-            a22 = float(np.sum(w)) + p_b
-            g1 = float(np.dot(w, h * y))
-            g2 = float(np.dot(w, y))
-            det = a11 * a22 - a12 * a12
-            if det <= 0.0:
-                return
-            x = (a22 * g1 - a12 * g2) / det
-            b = (a11 * g2 - a12 * g1) / det
-            cov_xx = a22 / det
-            u = np.abs(y - h * x - b) * np.sqrt(w0)  # standardised residuals
-            w = w0 * np.minimum(1.0, self.clip / np.maximum(u, 1e-12))
+        ok, x, b, cov_xx = fit_window(
+            np.fromiter(self._r, float),
+            np.fromiter(self._rate, float),
+            np.fromiter(self._var, float),
+            self.sigma0,
+            self.bias_sigma,
+            self.clip,
+        )
+        if not ok:
+            return
         self.x = min(self.hi, max(self.lo, x))
         self.b = b
         self.P = max(cov_xx, 1e-12)
@@ -189,33 +180,21 @@ class TimeCalibrator:
     def _fit_long(self) -> None:
         assert self._t_ref is not None
         n = len(self._g_past)
-        y = np.fromiter(self._r, float)
-        rate = np.fromiter(self._rate, float)
-        tau = (np.fromiter(self._t, float) - self._t_ref) * 1e-3
-        h = np.empty((len(y), n))
-        h[:, 0] = -rate
-        if n == 3:
-            h[:, 1] = -rate * tau
-        h[:, -1] = 1.0
-        w0 = 1.0 / np.fromiter(self._var, float)
         prior = [1.0 / self.sigma0**2, 1.0 / self.bias_sigma**2]
         if n == 3:
             prior.insert(1, 1.0 / (self.drift_sigma * 1e3) ** 2)
-        a_prior = np.diag(prior)
-        k = np.ones(len(y))
-        theta = np.zeros(n)
-        cov: Array = np.linalg.inv(a_prior)
-        for _ in range(4):
-            w = w0 * k
-            a = a_prior + self._a_past + (h * w[:, None]).T @ h
-            g = self._g_past + h.T @ (w * y)
-            try:
-                cov = np.asarray(np.linalg.inv(a), dtype=float)
-            except np.linalg.LinAlgError:
-                return
-            theta = cov @ g
-            u = np.abs(y - h @ theta) * np.sqrt(w0)  # standardised residuals
-            k = np.minimum(1.0, self.clip / np.maximum(u, 1e-12))
+        ok, theta, cov, k = fit_memory(
+            np.fromiter(self._r, float),
+            np.fromiter(self._rate, float),
+            (np.fromiter(self._t, float) - self._t_ref) * 1e-3,
+            np.fromiter(self._var, float),
+            self._a_past,
+            self._g_past,
+            np.array(prior),
+            self.clip,
+        )
+        if not ok:
+            return
         self._w_last = deque(k.tolist(), maxlen=self._w_last.maxlen)
         tn = (self._t_now - self._t_ref) * 1e-3
         j = np.zeros(n)
@@ -227,3 +206,86 @@ class TimeCalibrator:
         self.x = min(self.hi, max(self.lo, x))
         self.b = float(theta[-1])
         self.P = max(float(j @ cov @ j), 1e-12)
+
+
+@kernel
+def fit_window(
+    y: Array, rate: Array, var: Array, sigma0: float, bias_sigma: float, clip: float
+) -> tuple[bool, float, float, float]:
+    """(ok, x, b, var of x): the window's robust fit of y = b - rate x + noise (variances
+    ``var``), x ~ 0 +- ``sigma0``, b ~ 0 +- ``bias_sigma``, four rounds of Huber weights
+    clipped at ``clip`` sigma; ok False when the normal equations are singular."""
+    n = len(y)
+    h = -rate
+    w0 = 1.0 / var
+    w = w0.copy()
+    p_x, p_b = 1.0 / sigma0**2, 1.0 / bias_sigma**2
+    x = b = 0.0
+    cov_xx = sigma0**2
+    for _ in range(4):
+        a11, a12, a22, g1, g2 = p_x, 0.0, p_b, 0.0, 0.0
+        for i in range(n):
+            wi, hi = w[i], h[i]
+            a11 += wi * hi * hi
+            a12 += wi * hi
+            a22 += wi
+            g1 += wi * hi * y[i]
+            g2 += wi * y[i]
+        det = a11 * a22 - a12 * a12
+        if det <= 0.0:
+            return False, x, b, cov_xx
+        x = (a22 * g1 - a12 * g2) / det
+        b = (a11 * g2 - a12 * g1) / det
+        cov_xx = a22 / det
+        for i in range(n):
+            u = abs(y[i] - h[i] * x - b) * math.sqrt(w0[i])  # a standardised residual
+            w[i] = w0[i] * min(1.0, clip / max(u, 1e-12))
+    return True, x, b, cov_xx
+
+
+@kernel
+def fit_memory(
+    y: Array,
+    rate: Array,
+    tau: Array,
+    var: Array,
+    a_past: Array,
+    g_past: Array,
+    prior: Array,
+    clip: float,
+) -> tuple[bool, Array, Array, Array]:
+    """(ok, theta, its covariance, the last Huber weights) of the window with the faded
+    information of what left it (``a_past``, ``g_past``): theta = (x0, b) or, with three
+    ``prior`` precisions, (x0, d, b), the rows (-rate, -rate tau, 1); four rounds of Huber
+    weights clipped at ``clip`` sigma."""
+    m, n = len(y), len(g_past)
+    h = np.empty((m, n))
+    h[:, 0] = -rate
+    if n == 3:
+        h[:, 1] = -rate * tau
+    h[:, n - 1] = 1.0
+    w0 = 1.0 / var
+    k = np.ones(m)
+    theta = np.zeros(n)
+    cov = np.diag(1.0 / prior)
+    for _ in range(4):
+        a = np.diag(prior) + a_past
+        g = g_past.copy()
+        for i in range(m):
+            wi = w0[i] * k[i]
+            for p in range(n):
+                g[p] += h[i, p] * wi * y[i]
+                for q in range(n):
+                    a[p, q] += h[i, p] * wi * h[i, q]
+        det = np.linalg.det(a)
+        if not det > 0.0:
+            return False, theta, cov, k
+        cov = np.linalg.inv(a)  # type: ignore[assignment]  # (float64: numba)
+        theta = cov @ g
+        for i in range(m):
+            r = y[i]
+            for p in range(n):
+                r -= h[i, p] * theta[p]
+            u = abs(r) * math.sqrt(w0[i])  # a standardised residual
+            k[i] = min(1.0, clip / max(u, 1e-12))
+    return True, theta, cov, k

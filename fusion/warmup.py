@@ -24,6 +24,8 @@ from fusion import (
     stewart_imu,
     stewart_output,
     strapdown,
+    ts_measurements,
+    ts_timing,
 )
 from fusion.jit import COMPILED
 
@@ -71,6 +73,32 @@ def warm_up() -> float:
     a2 = np.zeros((2, 3))
     measurements.velocity_rows(eye3, np.zeros(3), 0.4, np.zeros(3), np.zeros(3), 0.0, 0.0)
     measurements.antenna_rows(a2, a2, a2 + 0.01, eye3, eye3, np.zeros(3), eye3, 2, 0.01)
+    p3 = np.array([100.0, 50.0, 20.0])
+    noise = (1e-12, 1e-8, 1.0, 1e-3, 0.0)
+    meas = (0.1, 1.2, 110.0)
+    ts_measurements.ts_rows(
+        p3,
+        eye3,
+        eye3,
+        p3,
+        p3 * 0.0,
+        eye3,
+        p3 * 0.5,
+        eye3,
+        meas,
+        p3,
+        eye3,
+        noise,
+        True,
+        True,
+        27,
+        20,
+    )
+    y = np.linspace(-1e-3, 1e-3, 8)
+    ts_timing.fit_window(y, y + 0.1, y * 0.0 + 1e-6, 0.3, 0.02, 2.5)
+    prior = np.array([1.0, 1.0, 1.0])
+    ts_timing.fit_memory(y, y + 0.1, y, y * 0.0 + 1e-6, np.eye(3), np.zeros(3), prior, 2.5)
+    ts_timing.fit_memory(y, y + 0.1, y, y * 0.0 + 1e-6, np.eye(2), np.zeros(2), prior[:2], 2.5)
     return time.perf_counter() - t0
 
 

@@ -119,3 +119,67 @@ def test_a_dating_state_column_is_the_prediction_moving_along_the_velocity() -> 
     assert later is not None
     # z = predicted - measured: the prediction's change per second of motion
     np.testing.assert_allclose(-m.H[:, 17], (later.z - plain.z) / dt, rtol=1e-4, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("use_angles", "use_range", "time_col", "ppm_atm"),
+    [
+        (True, True, None, 38.0),
+        (True, False, 17, 38.0),
+        (False, True, 18, None),
+        (True, True, 20, 0.0),
+    ],
+)
+def test_the_compiled_rows_are_the_numpy_reference(
+    use_angles: bool, use_range: bool, time_col: int | None, ppm_atm: float | None
+) -> None:
+    """``TsObservationModel.evaluate`` (the compiled ``ts_rows``) against the numpy functions
+    it replaced: ``residual`` through the prism's lever arm, H = H_F [mat_Fn skew(arm), 0,
+    mat_Fn mat_pos] and R with the dating's smear along the rates and the ppm term, for an
+    attitude that is not level and a lever arm that is not zero."""
+    from scipy.spatial.transform import Rotation
+
+    from fusion.measurements import NominalState
+    from fusion.rotation import skew
+    from fusion.ts_measurements import TsObservationModel
+
+    st = _station(2, hz0=-20.0)
+    rot = Rotation.from_euler("zyx", [0.7, 0.05, -0.08])
+    C = rot.as_matrix()
+    q = rot.as_quat()[[3, 0, 1, 2]]
+    lever = np.array([1.2, -0.8, 0.35])
+    vel_n = np.array([0.3, -0.25, 0.05])
+    lat, lon, h = FRAME.F_to_geodetic(PRISM)
+    s = NominalState(1.0, lat, lon, h, vel_n, q, C, np.zeros(3), np.zeros(3), np.zeros(3))
+    hz, v, d = observe(st, PRISM + np.array([0.01, -0.02, 0.005]))
+    rep = reported_distance(d, 5.0, 0.0 if ppm_atm is None else ppm_atm)
+    n_cols = 15 if time_col is None else 21
+    m = TsObservationModel(
+        FRAME, st, lever, hz + 1e-5, v - 2e-5, rep, 5.0, ppm_atm, ppm_sigma=12.0,
+        sigma_scale=1.5, use_angles=use_angles, use_range=use_range, time_col=time_col,
+        n_cols=n_cols, sigma_time_s=2e-3,
+    )  # fmt: skip
+    got = m.evaluate(s)
+    assert got is not None
+    men = s.mat_en()
+    arm = C @ lever
+    prism_F = FRAME.ecef_to_F(s.pos_ecef() + men @ arm)
+    r = residual(st, prism_F, hz + 1e-5, v - 2e-5, rep, 5.0, ppm_atm, use_angles, use_range)
+    mat_Fn = FRAME.mat_eF.T @ men
+    h_prism = np.zeros((3, n_cols))
+    h_prism[:, 0:3] = mat_Fn @ skew(arm)
+    h_prism[:, 6:9] = mat_Fn @ s.mat_pos_m()
+    rates = r.H_F @ (mat_Fn @ vel_n)
+    H = r.H_F @ h_prism
+    if time_col is not None:
+        H[:, time_col] = -rates
+    R = r.R * 1.5**2 + np.outer(rates * 2e-3, rates * 2e-3)
+    if use_range:
+        R[-1, -1] += (12.0 * 1e-6 * r.slope_true_m) ** 2
+    np.testing.assert_allclose(got.z, -r.z, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(got.H, H, rtol=1e-12, atol=1e-12 * np.abs(H).max())
+    np.testing.assert_allclose(got.R, R, rtol=1e-12, atol=0.0)
+    assert m.rates is not None
+    np.testing.assert_allclose(m.rates, rates, rtol=1e-12, atol=1e-15)
+    names = [b[0] for b in got.blocks]
+    assert names == ["ts.angles"] * use_angles + ["ts.range"] * use_range

@@ -87,3 +87,31 @@ def test_a_calibration_first_fed_without_times_keeps_to_its_window() -> None:
     _feed(a, np.random.default_rng(7), 0.2, 400)
     _feed(b, np.random.default_rng(7), 0.2, 400)
     assert (a.x, a.P, a.b) == (b.x, b.P, b.b)
+
+
+def test_the_compiled_fits_are_their_numpy_originals() -> None:
+    """The window's fit and the remembering fit, compiled, against their Python source run
+    by numpy (``py_func``) on the same data, blunders and the faded past included."""
+    from fusion.ts_timing import fit_memory, fit_window
+
+    rng = np.random.default_rng(3)
+    m = 240
+    rate = 0.4 * np.sin(0.05 * np.arange(m)) + 0.08
+    y = 0.004 - rate * 0.02 + rng.normal(0.0, 5e-4, m)
+    y[::37] += 0.05
+    var = np.full(m, 2.5e-7)
+    tau = np.linspace(0.0, 0.3, m)
+    got = fit_window(y, rate, var, 0.3, 0.02, 2.5)
+    ref = fit_window.py_func(y, rate, var, 0.3, 0.02, 2.5)
+    assert got[0] and ref[0]
+    np.testing.assert_allclose(got[1:], ref[1:], rtol=1e-9)
+    assert abs(got[1] - 0.02) < 3e-3 and abs(got[2] - 0.004) < 1e-3  # and it finds them
+    for n in (2, 3):
+        a_past = np.eye(n) * 1e3
+        g_past = np.full(n, 1.0)
+        prior = np.array([1.0 / 0.3**2, 1.0 / 0.05**2, 1.0 / 0.02**2][:n])
+        g = fit_memory(y, rate, tau, var, a_past, g_past, prior, 2.5)
+        r = fit_memory.py_func(y, rate, tau, var, a_past, g_past, prior, 2.5)
+        assert g[0] and r[0]
+        for u, v in zip(g[1:], r[1:], strict=True):
+            np.testing.assert_allclose(u, v, rtol=1e-9, atol=1e-15)

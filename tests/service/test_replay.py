@@ -152,3 +152,33 @@ def test_replay_leaves_the_collectors_freeze_as_it_was(short_capture: Path, tmp_
     assert a.estimates == b.estimates
     for f in ("est_cabin.csv", "est_stewart.csv", "published.jsonl"):
         assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes(), f
+
+
+def test_the_compiled_kernels_publish_what_their_python_sources_do(
+    short_capture: Path, tmp_path: Path
+) -> None:
+    """The replay with the numerical kernels compiled (``fusion.jit``) against the same
+    replay with ``NUMBA_DISABLE_JIT=1`` (each kernel its plain Python source): the same
+    estimates, times and modes, positions within 1e-6 mm, attitudes within 1e-8 deg and the
+    sigmas within 1e-9 of themselves."""
+    import os
+    import subprocess
+    import sys
+
+    replay_capture(short_capture, tmp_path / "jit")
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    cmd = [sys.executable, "-m", "service.cli", "replay", str(short_capture), "--quiet"]
+    out = subprocess.run(
+        [*cmd, "--out", str(tmp_path / "py")], env=env, capture_output=True, text=True
+    )
+    assert out.returncode == 0, out.stderr
+    for body in ("cabin", "stewart"):
+        a = list(csv.reader((tmp_path / "jit" / f"est_{body}.csv").read_text().splitlines()))
+        b = list(csv.reader((tmp_path / "py" / f"est_{body}.csv").read_text().splitlines()))
+        assert a[0] == b[0] and len(a) == len(b) > 500, body
+        assert [r[0] for r in a] == [r[0] for r in b] and [r[-1] for r in a] == [r[-1] for r in b]
+        x = np.array([[float(v) for v in r[1:-1]] for r in a[1:]])
+        y = np.array([[float(v) for v in r[1:-1]] for r in b[1:]])
+        assert np.abs(x[:, 0:3] - y[:, 0:3]).max() < 1e-9, body  # m
+        assert np.abs(x[:, 3:6] - y[:, 3:6]).max() < 1e-8, body  # deg
+        np.testing.assert_allclose(x[:, 6:], y[:, 6:], rtol=1e-9, atol=0.0)
