@@ -99,20 +99,25 @@ class TsPrediction:
 
 def predict(station: Station, prism_F: Array) -> TsPrediction:
     x, y, z = (station.mat_Ft.T @ (np.asarray(prism_F, float) - station.pos_F)).tolist()
+    hz, v, d, jac_t = polar(x, y, z)
+    return TsPrediction(hz, v, d, jac_t @ station.mat_Ft.T)
+
+
+@kernel
+def polar(x: float, y: float, z: float) -> tuple[float, float, float, Array]:
+    """(Hz, V, slope) of a point (x, y, z) in a station's levelled frame t, and their
+    Jacobian with respect to it (3x3)."""
     rho2 = x * x + y * y
     rho = math.sqrt(rho2)
     d2 = rho2 + z * z
     d = math.sqrt(d2)
     hz = math.atan2(x, y) % (2.0 * math.pi)
     v = math.atan2(rho, z)
-    jac_t = np.array(
-        [
-            [y / rho2, -x / rho2, 0.0],
-            [z * x / (rho * d2), z * y / (rho * d2), -rho / d2],
-            [x / d, y / d, z / d],
-        ]
-    )
-    return TsPrediction(hz, v, d, jac_t @ station.mat_Ft.T)
+    jac_t = np.empty((3, 3))
+    jac_t[0, 0], jac_t[0, 1], jac_t[0, 2] = y / rho2, -x / rho2, 0.0
+    jac_t[1, 0], jac_t[1, 1], jac_t[1, 2] = z * x / (rho * d2), z * y / (rho * d2), -rho / d2
+    jac_t[2, 0], jac_t[2, 1], jac_t[2, 2] = x / d, y / d, z / d
+    return hz, v, d, jac_t
 
 
 def observe(station: Station, prism_F: Array) -> tuple[float, float, float]:
@@ -314,16 +319,7 @@ def ts_rows(
     x = st_Ft[0, 0] * dF[0] + st_Ft[1, 0] * dF[1] + st_Ft[2, 0] * dF[2]
     y = st_Ft[0, 1] * dF[0] + st_Ft[1, 1] * dF[1] + st_Ft[2, 1] * dF[2]
     z = st_Ft[0, 2] * dF[0] + st_Ft[1, 2] * dF[1] + st_Ft[2, 2] * dF[2]
-    rho2 = x * x + y * y
-    rho = math.sqrt(rho2)
-    d2 = rho2 + z * z
-    d = math.sqrt(d2)
-    hz = math.atan2(x, y) % (2.0 * math.pi)
-    v = math.atan2(rho, z)
-    jac_t = np.empty((3, 3))
-    jac_t[0, 0], jac_t[0, 1], jac_t[0, 2] = y / rho2, -x / rho2, 0.0
-    jac_t[1, 0], jac_t[1, 1], jac_t[1, 2] = z * x / (rho * d2), z * y / (rho * d2), -rho / d2
-    jac_t[2, 0], jac_t[2, 1], jac_t[2, 2] = x / d, y / d, z / d
+    hz, v, d, jac_t = polar(x, y, z)
     n_rows = (2 if use_angles else 0) + (1 if use_range else 0)
     rows = np.empty(n_rows, dtype=np.int64)
     resid = np.empty(n_rows)

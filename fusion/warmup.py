@@ -74,6 +74,7 @@ def warm_up() -> float:
     measurements.velocity_rows(eye3, np.zeros(3), 0.4, np.zeros(3), np.zeros(3), 0.0, 0.0)
     measurements.antenna_rows(a2, a2, a2 + 0.01, eye3, eye3, np.zeros(3), eye3, 2, 0.01)
     p3 = np.array([100.0, 50.0, 20.0])
+    ts_measurements.polar(100.0, 50.0, 20.0)
     noise = (1e-12, 1e-8, 1.0, 1e-3, 0.0)
     meas = (0.1, 1.2, 110.0)
     ts_measurements.ts_rows(
