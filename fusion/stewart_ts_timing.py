@@ -172,7 +172,9 @@ class StationTiming:
         the platform slows and fades only as the stations see the attitude again, over
         ``ts_timing_attitude_memory_s``. Called with each fresh pair of angles, so that it
         moves with the data (replay and live alike)."""
-        s_t = math.sqrt(self.angle_var_mean())
+        # a common dating error found against the chain (``common``) was absorbed by the
+        # stations' calibrations in shares no one knows: each may be off by about as much
+        s_t = math.sqrt(self.angle_var_mean() + self.common.sigma**2)
         lb = 2.0 * self.prism_baseline
         yaw = math.hypot(vel_n[0], vel_n[1]) * s_t / lb
         tilt = abs(vel_n[2]) * s_t / lb

@@ -86,3 +86,25 @@ def test_a_dating_state_far_past_its_prior_names_the_station() -> None:
         assert tm.state_fault("ts2", "angles", 5 * prior, 0.2 * prior**2) is None
     why = tm.state_fault("ts2", "angles", 5 * prior, 0.2 * prior**2)
     assert why is not None and why.startswith("its angles dated +10.0 ms off")
+
+
+def test_a_common_dating_error_found_widens_the_attitude_as_much() -> None:
+    """Once the stations' common dating error is found against the chain (fault-ts-newest:
+    178 ms), each station's calibration may hold any share of it: the attitude the motion
+    turns is widened by that error as well, not by the calibrations' own sigmas alone."""
+    plain, found = StationTiming(reference_config()), StationTiming(reference_config())
+    for tm in (plain, found):
+        for c in tm.cal.values():
+            c["angles"].P = c["range"].P = 0.002**2
+    rng = np.random.default_rng(1)
+    for k in range(240):  # chain - filter = v e with e = 0.18 s, the velocity changing
+        v = np.array([0.4 * np.sin(0.02 * k), 0.1, 0.0])
+        found.common.add(v * 0.18 + rng.normal(0.0, 1e-4, 3), v, 1e-8)
+    assert found.common.detected and not plain.common.detected
+    for tm in (plain, found):
+        tm.note_motion(100.0, (0.01, 0.0, 0.0))  # tracking: 10 mm/s
+    yaw_plain = plain.widen_attitude((0.0, 0.0, 0.0))[0]
+    yaw_found = found.widen_attitude((0.0, 0.0, 0.0))[0]
+    lb = 2.0 * found.prism_baseline
+    assert np.isclose(yaw_found, np.degrees(0.01 * found.common.sigma / lb), rtol=1e-3)
+    assert yaw_found > 50 * yaw_plain > 0.0
