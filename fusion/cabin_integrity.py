@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from fusion.source_integrity import SourceIntegrity
+from fusion.source_integrity import FilterConsistency, SourceIntegrity
 
 Array = NDArray[np.float64]
 _U = 2.0**-52  # twice the unit roundoff: a bound on one operation's relative error
@@ -96,14 +96,12 @@ class CabinIntegrity:
 
     gm_window: int = 200  # epochs (10 s at 20 Hz)
     gm_chi2: float = 27.0
-    inflate_nis: float = 1.5
     hold_s: float = 60.0
     bias_sigmas: float = 5.0
     sources: SourceIntegrity = field(default_factory=lambda: SourceIntegrity(window=200))
     _q: dict[str, MeanWindow] = field(default_factory=dict)
     _bias: dict[str, tuple[float, float, float]] = field(default_factory=dict)
-    _scale: float = 1.0
-    _nis_mean: float | None = None
+    whole_filter: FilterConsistency = field(default_factory=FilterConsistency)
     _tilt: float = 0.0
     _accel_bias: Array = field(default_factory=lambda: np.zeros(3))
     _bias_sigma0: float = 0.0
@@ -156,27 +154,14 @@ class CabinIntegrity:
 
     def whole(self, nis_per_dof: deque[float]) -> float:
         """The sigma scale for the window of the accepted antennas' NIS per dof (1: none)."""
-        if nis_per_dof.maxlen is None or len(nis_per_dof) < nis_per_dof.maxlen:
-            self._scale, self._nis_mean = 1.0, None
-            return 1.0
-        m = math.fsum(nis_per_dof) / len(nis_per_dof)
-        self._nis_mean = m
-        self._scale = math.sqrt(m) if m > self.inflate_nis else 1.0
-        return self._scale
+        return self.whole_filter.update(nis_per_dof)
 
     @property
     def sigma_scale(self) -> float:
-        return self._scale
+        return self.whole_filter.scale
 
     def problems(self, t: float | None) -> tuple[str, ...]:
-        out = list(self.sources.problems(t))
-        if self._scale > 1.0 and self._nis_mean is not None:
-            out.append(
-                f"cabin: innovations {self._nis_mean:.1f} times their expected variance over "
-                f"the last epochs; the published sigmas are {self._scale:.2f} times the "
-                "filter's"
-            )
-        return tuple(out)
+        return (*self.sources.problems(t), *self.whole_filter.problems("cabin", "the last epochs"))
 
     def check_bias(
         self, accel_bias: Array, var_post: Array, sigma0: float, mat_ni: Array, t: float
@@ -232,8 +217,8 @@ class CabinIntegrity:
             for n in self.sources.names()
             if (m := self.sources.median(n)) is not None
         }
-        if self._nis_mean is not None:
-            out["nis"] = f"{self._nis_mean:.2f}"
+        if self.whole_filter.mean is not None:
+            out["nis"] = f"{self.whole_filter.mean:.2f}"
         ex = self.sources.exclusions()
         if ex:
             out["exclusions"] = ",".join(f"{k}:{v}" for k, v in sorted(ex.items()))

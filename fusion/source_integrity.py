@@ -127,3 +127,41 @@ class SourceIntegrity:
 
     def exclusions(self) -> dict[str, int]:
         return {k: v.exclusions for k, v in self._st.items() if v.exclusions}
+
+
+@dataclass
+class FilterConsistency:
+    """The filter as a whole: the mean NIS per degree of freedom of its accepted
+    measurements over a full window (``update``). Past ``inflate_nis`` the published sigmas
+    are the square root of that mean times the filter's (``scale``): a filter whose
+    innovations contradict its covariance does not keep its sigmas, and its mode follows
+    them past their limits. A consistent filter's mean is about 1 (0.9-1.3 over the field
+    scenario's Stewart, windows of 200)."""
+
+    inflate_nis: float = 1.5
+    scale: float = 1.0
+    mean: float | None = None
+
+    def update(self, nis_per_dof: deque[float]) -> float:
+        """The sigma scale for the window (1: none, or the window not yet full)."""
+        if nis_per_dof.maxlen is None or len(nis_per_dof) < nis_per_dof.maxlen:
+            self.scale, self.mean = 1.0, None
+            return 1.0
+        m = math.fsum(nis_per_dof) / len(nis_per_dof)
+        self.mean = m
+        self.scale = math.sqrt(m) if m > self.inflate_nis else 1.0
+        return self.scale
+
+    def widen(self, v: tuple[float, float, float]) -> tuple[float, float, float]:
+        """Sigmas ``v`` times the scale now."""
+        k = self.scale
+        return (v[0] * k, v[1] * k, v[2] * k)
+
+    def problems(self, body: str, over: str) -> tuple[str, ...]:
+        """The problem of an inflation now, for ``body``'s window of ``over``."""
+        if self.scale > 1.0 and self.mean is not None:
+            return (
+                f"{body}: innovations {self.mean:.1f} times their expected variance over "
+                f"{over}; the published sigmas are {self.scale:.2f} times the filter's",
+            )
+        return ()

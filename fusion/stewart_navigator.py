@@ -42,7 +42,7 @@ from fusion.ins_filter import InsFilter, InsFilterConfig, UpdateResult
 from fusion.measurements import MeasurementModel
 from fusion.output_grid import OutputGrid
 from fusion.rotation import rows
-from fusion.source_integrity import SourceIntegrity
+from fusion.source_integrity import FilterConsistency, SourceIntegrity
 from fusion.stewart_chain import ChainAiding
 from fusion.stewart_config import StationConfig, StewartNavigatorConfig
 from fusion.stewart_imu import PlatformImu, floor_position
@@ -93,12 +93,12 @@ class StewartNavigator:
             aug_consider=self.timing.consider_states(),
         )
         self.filter: InsFilter | None = None
-        self.counters: dict[str, SourceCounters] = {n: SourceCounters() for n in self.stations}
+        self.counters: dict[str, SourceCounters] = {
+            n: SourceCounters() for n in (*self.stations, "chain", "weather")
+        }
         self.integrity = SourceIntegrity(
             cfg.exclude_window, cfg.exclude_nis, cfg.exclude_ratio, cfg.exclude_s
         )
-        self.counters["chain"] = SourceCounters()
-        self.counters["weather"] = SourceCounters()
         self._t_imu: float | None = None
         self._t_init: float | None = None
         self.chain = ChainAiding(cfg, self.frame, self._origin_i, self._mat_si)
@@ -111,6 +111,7 @@ class StewartNavigator:
         self._mode = Mode.INVALID
         self._mode_since: float | None = None
         self._nis: deque[float] = deque(maxlen=200)
+        self.whole_filter = FilterConsistency()
         self._last: NavEstimate | None = None
         self._t_other: float | None = None
         self._fn_key: tuple[float, float] | None = None
@@ -120,20 +121,14 @@ class StewartNavigator:
         self._si_T_t = rows(self._mat_si.T)
         self._origin_t = t3(self._origin_i)
         self._sig_key: tuple[object, Vec3 | None, Vec3 | None] = (None, None, None)
-        self.resets = 0
-        self.imu_gaps = 0
-        self.imu_bridged = 0
-        self.imu_refused = 0
-        self._k_out = 0
+        self.resets = self.reopenings = self._k_out = self._ts_accepted = 0
+        self.imu_gaps = self.imu_bridged = self.imu_refused = 0
         self._grid = OutputGrid(cfg.output_rate_hz)
-        self.reopenings = 0
         self._reopen_t: deque[float] = deque(maxlen=64)
-        self._ts_accepted = 0
         self._nis_src: dict[str, deque[float]] = {}
         self._var_corr: Array | None = None
         self._att_var_corr = 0.0  # the chain attitude's slow variance (rad^2), kinematic
-        self._ts_rejected_row = 0
-        self._chain_rejected_row = 0
+        self._ts_rejected_row = self._chain_rejected_row = 0
         self.last_reset_reason: str | None = None
 
     # ---------------------------------------------------------------------------- inputs
@@ -349,7 +344,7 @@ class StewartNavigator:
             ),
             problems=status_problems(
                 self.cfg,
-                self.integrity,
+                (self.integrity, self.whole_filter),
                 self.chain,
                 self.timing,
                 self._reopen_t,
@@ -498,8 +493,7 @@ class StewartNavigator:
 
     def _open_position(self, reason: str) -> None:
         """The filter has locked itself out (every aiding rejected): widen it and say so."""
-        self._ts_rejected_row = 0
-        self._chain_rejected_row = 0
+        self._ts_rejected_row = self._chain_rejected_row = 0
         self.reopenings += 1
         if self._t_imu is not None:
             self._reopen_t.append(self._t_imu)
@@ -567,6 +561,9 @@ class StewartNavigator:
         out = self.imu.sigmas(f, var, 0.0 if ts_in else self._att_var_corr)
         if ts_in:
             out = (out[0], self.timing.widen_attitude(out[1]))
+        wf = self.whole_filter
+        if wf.update(self._nis) > 1.0:  # the innovations say P is too small
+            out = wf.widen(out[0]), wf.widen(out[1])
         self._sig_key = (f.P, out[0], out[1])
         return out
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping, Sequence
 
-from fusion.source_integrity import SourceIntegrity
+from fusion.source_integrity import FilterConsistency, SourceIntegrity
 from fusion.stewart_chain import ChainAiding
 from fusion.stewart_config import StewartNavigatorConfig
 from fusion.stewart_modes import reopen_problem
@@ -44,16 +44,18 @@ def status_detail(
 
 def status_problems(
     cfg: StewartNavigatorConfig,
-    integrity: SourceIntegrity,
+    integrity: tuple[SourceIntegrity, FilterConsistency],
     chain: ChainAiding,
     timing: StationTiming,
     reopen_t: Iterable[float],
     t: float | None,
     last_reset_reason: str | None,
 ) -> tuple[str, ...]:
-    """The Stewart's ``/health`` problems at ``t``: excluded stations, a re-opening loop, a
+    """The Stewart's ``/health`` problems at ``t``: excluded stations, the filter's sigmas
+    inflated (``integrity``: the stations' and the whole filter's), a re-opening loop, a
     chain calibration past its bound, and the stations' timing findings."""
-    out = list(integrity.problems(t))
+    stations, whole = integrity
+    out = [*stations.problems(t), *whole.problems("stewart", "its last 200 measurements")]
     if t is not None:
         out += reopen_problem(cfg, reopen_t, t, last_reset_reason)
         out += chain.calibration_problem(t)

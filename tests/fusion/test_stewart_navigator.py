@@ -283,3 +283,30 @@ def test_angle_dating_states_keep_the_accuracy_and_honest_sigmas(ts_run: RunResu
     sig_a = np.array([e.sigma_att_deg for e in r.estimates])[sel].mean(axis=0)
     assert np.all(sig_a < 3 * att + 1e-4) and np.all(sig_a > att / 3), (sig_a, att)
     assert not r.nav.integrity.exclusions()
+
+
+def test_a_filter_its_innovations_contradict_widens_its_sigmas_and_says_so() -> None:
+    """Stations configured with a quarter of their real noise: the filter's own sigmas are
+    too small and its innovations say so (the mean NIS per dof over the window 1.7, 0.4 with
+    the data sheet's noise); the published sigmas are widened by the square root of that
+    mean and ``/health`` names it. With the data sheet's noise there is neither."""
+    base = reference_config()
+    half = tuple(
+        dataclasses.replace(
+            s, angle_sigma_arcsec=0.25 * s.angle_sigma_arcsec,
+            distance_sigma_mm=0.25 * s.distance_sigma_mm,
+            distance_sigma_ppm=0.25 * s.distance_sigma_ppm,
+        )
+        for s in base.stations
+    )  # fmt: skip
+    good = run(40.0, cfg=base).nav
+    bad = run(40.0, cfg=dataclasses.replace(base, stations=half)).nav
+    st_good, st_bad = good.status(), bad.status()
+    assert good.whole_filter.scale == 1.0
+    assert not any("innovations" in p for p in st_good.problems), st_good.problems
+    k = bad.whole_filter.scale
+    assert bad.whole_filter.mean is not None and bad.whole_filter.mean > 1.5 and k > 1.2
+    assert any(p.startswith("stewart: innovations") for p in st_bad.problems), st_bad.problems
+    assert bad.filter is not None and st_bad.sigma_pos_m is not None
+    own = bad.filter.sigma_pos_m()  # E, N, U of the IMU, as the published sigmas are
+    assert st_bad.sigma_pos_m[0] >= 0.99 * k * float(own[0])
