@@ -1,11 +1,13 @@
-"""The total stations' integrity monitor: one inconsistent station is excluded and named,
-a filter inconsistent as a whole excludes nobody."""
+"""The integrity monitors: one inconsistent station is excluded and named, a filter
+inconsistent as a whole excludes nobody and widens its own sigmas."""
 
 from __future__ import annotations
 
+from collections import deque
+
 import numpy as np
 
-from fusion.source_integrity import SourceIntegrity
+from fusion.source_integrity import FilterConsistency, SourceIntegrity
 
 
 def _chi2(rng: np.random.Generator, n: int, scale: float = 1.0) -> list[float]:
@@ -57,3 +59,19 @@ def test_the_running_median_is_statistics_median_of_the_window() -> None:
             if k == 200:
                 mon.exclude("s", float(k), "test")
                 assert not st.ordered and not st.nis
+
+
+def test_the_whole_filter_widens_only_past_its_limit_and_on_a_full_window() -> None:
+    """``FilterConsistency``: no scale before the window is full or below ``inflate_nis``;
+    past it the square root of the window's mean, the sigmas times that, and a problem."""
+    wf = FilterConsistency()
+    w: deque[float] = deque([4.0] * 199, maxlen=200)
+    assert wf.update(w) == 1.0 and wf.mean is None and wf.problems("stewart", "x") == ()
+    w.append(4.0)
+    assert wf.update(w) == 2.0 and wf.mean == 4.0
+    assert wf.widen((1.0, 2.0, 3.0)) == (2.0, 4.0, 6.0)
+    (p,) = wf.problems("stewart", "its last 200 measurements")
+    assert p.startswith("stewart: innovations 4.0 times") and "2.00 times the filter's" in p
+    w.extend([1.4] * 200)  # a consistent filter's window, or near it: left alone
+    assert wf.update(w) == 1.0 and wf.problems("stewart", "x") == ()
+    assert wf.widen((1.0, 2.0, 3.0)) == (1.0, 2.0, 3.0)
