@@ -251,6 +251,13 @@ class ZenohBus(BusSession):
         self.paired = out.role != "single"
         # single: always; a pair's instance: while service.failover says it is the active one
         self.publishing = not self.paired
+        # a pair's instance that did not run for longer than its lease (SIGSTOP, a hung host)
+        # lost its session at the router, perhaps its seat: service.failover ticks
+        # ``heartbeat``, and a pose put after such a gap (``frozen``) stops the publishing
+        # (``frozen_at``) until the failover has heard the liveliness view again
+        self.heartbeat: tuple[float, float] | None = None  # (monotonic, process CPU) s
+        self.freeze_s = out.lease_ms / 1000.0
+        self.frozen_at: float | None = None
         self.raw_inputs = dict(raw_inputs or {})  # key -> stream
         self.reseq: Resequencer | None = None
         self._raw: RawBatcher | None = None
@@ -493,12 +500,24 @@ class ZenohBus(BusSession):
         pub = self._publishers.get(body)
         if pub is None or self._closing or not self.publishing:
             return
+        if self.heartbeat is not None and self.frozen(time.monotonic()):
+            self.publishing, self.frozen_at = False, time.monotonic()
+            return
         try:
             pub.put(payload)
             self.published[body] = self.published.get(body, 0) + 1
         except Exception as err:
             self.put_errors += 1
             self.last_error = f"put: {err}"
+
+    def frozen(self, now: float) -> bool:
+        """Whether the process did not run since the last heartbeat for longer than the
+        lease: the wall time past ``freeze_s`` with under half of it in CPU (a loop held
+        by a long computation keeps its Zenoh threads, and its session, alive)."""
+        hb = self.heartbeat
+        if hb is None or now - hb[0] <= self.freeze_s:
+            return False
+        return time.process_time() - hb[1] < 0.5 * (now - hb[0])
 
     def publish_health(self, payload: bytes) -> None:
         self._last["health"] = payload

@@ -42,6 +42,7 @@ Action = Literal["claim", "yield"]
 CONFIRM_S = 0.03
 _EPS = 1e-6
 SETTLE_S: dict[str, float] = {"primary": 0.3, "standby": 2.0}
+PAUSE_LEASES, PAUSE_MIN_S = 3.0, 0.3  # watch_freeze: how long a frozen publisher holds back
 
 
 @dataclass
@@ -199,6 +200,8 @@ class Failover:
         self._token_term: int | None = None
         self._task: asyncio.Task[None] | None = None
         self.token_errors = 0
+        self.freezes = 0  # gaps past the lease (watch_freeze)
+        self._frozen_at: float | None = None
 
     # ---- inputs (loop)
 
@@ -260,9 +263,31 @@ class Failover:
 
     async def run(self) -> None:
         while True:
+            self.watch_freeze(time.monotonic())
             self.step()
             await self._reconcile()
             await asyncio.sleep(self.TICK_S)
+
+    def watch_freeze(self, now: float) -> None:
+        """A gap in the ticks past the lease means the process did not run (SIGSTOP, a hung
+        host): its session may be gone at the router, and the seat with it, before the
+        liveliness events say so. No pose goes out (``ZenohBus.publish_pose`` stops too,
+        should a pose come first) until those events have had ``PAUSE_LEASES`` leases, at
+        least ``PAUSE_MIN_S``, to make the election yield; if it has not, publishing goes on."""
+        bus = self.bus
+        if bus.publishing and bus.frozen(now):
+            bus.publishing, bus.frozen_at = False, now
+        bus.heartbeat = (now, time.process_time())
+        if bus.frozen_at is None:
+            return
+        if self._frozen_at != bus.frozen_at:
+            self._frozen_at = bus.frozen_at
+            self.freezes += 1
+            log.warning("%s: did not run past the lease; publishing paused", self.election.instance)
+        if now - bus.frozen_at >= max(PAUSE_MIN_S, PAUSE_LEASES * bus.freeze_s):
+            bus.frozen_at = self._frozen_at = None
+            if self.election.active:
+                bus.publishing = True
 
     def start(self) -> None:
         if self._task is None:
@@ -282,5 +307,6 @@ class Failover:
     def as_dict(self) -> dict[str, object]:
         d = self.election.as_dict()
         d["token_errors"] = self.token_errors
+        d["freezes"] = self.freezes
         d["publishing"] = self.bus.publishing
         return d

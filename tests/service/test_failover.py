@@ -146,3 +146,62 @@ def test_status_says_the_role_and_who_publishes() -> None:
     assert describe(h, True)[0].endswith("; standby, standing by (publisher fn-a)")
     single = h.model_copy(update={"role": "single", "publishing": True})
     assert "publisher" not in describe(single, True)[0]
+
+
+class _Sink:
+    """Where a publisher's puts go (the session is not opened here)."""
+
+    def __init__(self) -> None:
+        self.puts: list[bytes] = []
+
+    def put(self, payload: bytes) -> None:
+        self.puts.append(payload)
+
+
+def test_a_publisher_that_did_not_run_past_its_lease_holds_back_then_goes_on() -> None:
+    """SIGSTOP of the publisher for longer than its lease: its session is gone at the router
+    (the standby may hold the seat) before its own liveliness events say so. The first pose
+    after the gap is not put; nothing is until the pause has passed, then publishing goes on
+    if the election still holds the seat, and stays off if it yielded meanwhile."""
+    import time
+
+    from api_schema.config import ZenohOutput
+    from service.bus import ZenohBus
+    from service.failover import PAUSE_MIN_S, Failover
+
+    bus = ZenohBus(ZenohOutput(role="primary", instance="fn-a", lease_ms=100))
+    sink = _Sink()
+    bus._publishers["cabin"] = sink  # the put side alone
+    fo = Failover(bus, "primary", "fn-a")
+    fo.election = connected("primary", "fn-a")
+    assert fo.election.decide(SETTLE_S["primary"]) == "claim"
+    bus.publishing = True
+    t0 = time.monotonic()
+    fo.watch_freeze(t0)
+    bus.publish_pose("cabin", b"1")
+    assert sink.puts == [b"1"] and fo.freezes == 0
+    # the ticks stopped a second ago with no CPU spent since: SIGSTOP, then SIGCONT
+    bus.heartbeat = (t0 - 1.0, time.process_time())
+    bus.publish_pose("cabin", b"2")  # a pose from the backlog before the failover's tick
+    assert sink.puts == [b"1"] and not bus.publishing and bus.frozen_at is not None
+    fo.watch_freeze(t0 + 0.01)
+    assert fo.freezes == 1 and not bus.publishing
+    fo.watch_freeze(t0 + 0.5 * PAUSE_MIN_S)
+    bus.publish_pose("cabin", b"3")
+    assert sink.puts == [b"1"] and not bus.publishing
+    fo.watch_freeze(bus.frozen_at + PAUSE_MIN_S + 0.01)
+    assert bus.publishing and bus.frozen_at is None  # the seat is still ours
+    bus.publish_pose("cabin", b"4")
+    assert sink.puts == [b"1", b"4"]
+    # a loop held by a long computation (its CPU spent) is not a freeze
+    bus.heartbeat = (time.monotonic() - 1.0, time.process_time() - 1.0)
+    bus.publish_pose("cabin", b"5")
+    assert sink.puts == [b"1", b"4", b"5"] and bus.publishing
+    # frozen again, and meanwhile the election yielded (the standby took the seat)
+    now = time.monotonic()
+    fo.watch_freeze(now)
+    fo.watch_freeze(now + 1.0)
+    assert not bus.publishing and fo.freezes == 2
+    fo.election.active = False
+    fo.watch_freeze(now + 1.0 + PAUSE_MIN_S + 0.01)
+    assert not bus.publishing and bus.frozen_at is None
