@@ -145,6 +145,14 @@ class TsResidual:
     slope_true_m: float
 
 
+def corrected_slope(reported_m: float, ppm_set: float, ppm_atm: float | None) -> float:
+    """A reported slope distance corrected for the atmosphere's ``ppm_atm``; None: for the
+    instrument's own ppm only (the caller then widens the distance noise)."""
+    if ppm_atm is None:
+        return reported_m / (1.0 + ppm_set * 1e-6)
+    return corrected_distance(reported_m, ppm_set, ppm_atm)
+
+
 def residual(
     station: Station,
     prism_F: Array,
@@ -161,11 +169,7 @@ def residual(
     ``ppm_atm`` None leaves the distance uncorrected beyond the instrument's own ppm (the
     caller should then widen the distance noise).
     """
-    slope = (
-        slope_reported_m / (1.0 + ppm_set * 1e-6)
-        if ppm_atm is None
-        else corrected_distance(slope_reported_m, ppm_set, ppm_atm)
-    )
+    slope = corrected_slope(slope_reported_m, ppm_set, ppm_atm)
     pred = predict(station, prism_F)
     rows: list[int] = []
     z: list[float] = []
@@ -230,12 +234,7 @@ class TsObservationModel:
         if not (use_a or use_r):
             return None
         st = self.station
-        ppm = self.ppm_atm
-        slope = (
-            self.slope_reported_m / (1.0 + self.ppm_set * 1e-6)
-            if ppm is None
-            else corrected_distance(self.slope_reported_m, self.ppm_set, ppm)
-        )
+        slope = corrected_slope(self.slope_reported_m, self.ppm_set, self.ppm_atm)
         s_t = st.sigma_time_s if self.sigma_time_s is None else self.sigma_time_s
         frame = self.frame
         resid, H, R, rates = ts_rows(

@@ -500,8 +500,9 @@ class ZenohBus(BusSession):
         pub = self._publishers.get(body)
         if pub is None or self._closing or not self.publishing:
             return
-        if self.heartbeat is not None and self.frozen(time.monotonic()):
-            self.publishing, self.frozen_at = False, time.monotonic()
+        now = time.monotonic()
+        if self.frozen(now):
+            self.publishing, self.frozen_at = False, now
             return
         try:
             pub.put(payload)
