@@ -31,7 +31,7 @@ import random
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from typing import Any
 
 from adapters.geocom_driver import GeoComDriver
@@ -78,8 +78,8 @@ class SupervisorState:
     detail: dict[str, Any] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
-        """Return a JSON-ready copy."""
-        return asdict(self)
+        """Return a JSON-ready copy (its dicts copied; a snapshot's values are its own)."""
+        return {k: _copy(getattr(self, k)) for k in self.__slots__}
 
 
 class SensorSupervisor:
@@ -122,6 +122,7 @@ class SensorSupervisor:
         self._got_data = False
         self._connected_at: float | None = None
         self._recent: deque[tuple[float, int]] = deque()
+        self._recent_n = 0  # the samples in ``_recent``: the rate without a sum per call
         self.connected_event = asyncio.Event()
         if isinstance(decoder, GeoComDriver):
             decoder.on_samples = self._handle_samples
@@ -198,12 +199,16 @@ class SensorSupervisor:
     def _rate(self, now: float) -> float | None:
         if self._connected_at is None:
             return None
-        while self._recent and self._recent[0][0] < now - self.rate_window_s:
-            self._recent.popleft()
+        self._expire(now - self.rate_window_s)
         span = min(self.rate_window_s, now - self._connected_at)
         if span <= 0.2:
             return None
-        return sum(n for _, n in self._recent) / span
+        return self._recent_n / span
+
+    def _expire(self, cut: float) -> None:
+        recent = self._recent
+        while recent and recent[0][0] < cut:
+            self._recent_n -= recent.popleft()[1]
 
     def _handle_chunk(self, t: float, direction: str, data: bytes) -> None:
         if direction == "rx":
@@ -226,8 +231,9 @@ class SensorSupervisor:
         self._state.samples += len(samples)
         self._state.last_sample_t = now
         self._recent.append((now, len(samples)))
+        self._recent_n += len(samples)
         if len(self._recent) > 100000:
-            self._recent.popleft()
+            self._recent_n -= self._recent.popleft()[1]
         if self.on_samples is not None:
             try:
                 self.on_samples(samples)
@@ -297,6 +303,7 @@ class SensorSupervisor:
         self._got_data = False
         self._connected_at = self.clock()
         self._recent.clear()
+        self._recent_n = 0
         reset = getattr(self.decoder, "reset", None)
         if callable(reset) and not isinstance(self.decoder, GeoComDriver):
             reset()

@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import socket
 import subprocess
 import sys
 import tempfile
@@ -39,32 +40,98 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
-def subscriber(endpoint: str, out: str, seconds: float) -> int:
-    """Child process: record (rx time, body, t, seq, mode) of every pose."""
+FLOOR_KEY = "bench/latency/floor"
+FLOOR_HZ = 50.0
+
+
+def subscriber(endpoint: str, out: str, seconds: float, floor_endpoint: str | None) -> int:
+    """Child process: record (rx time, body, t, seq, mode) of every pose, and (rx time, send
+    time) of every datagram the floor's relay put."""
     import zenoh
 
     from tests.service.netutil import zenoh_client_config
 
     rows: list[tuple[float, str, float, int, str]] = []
+    floor: list[tuple[float, float]] = []
 
     def cb(sample: Any) -> None:
         rx = time.time()
         d = json.loads(bytes(sample.payload.to_bytes()))
         rows.append((rx, d["body"], d["t"], d["seq"], d["mode"]))
 
+    def cb_floor(sample: Any) -> None:
+        rx = time.time()
+        floor.append((rx, float(bytes(sample.payload.to_bytes()))))
+
     s = zenoh.open(zenoh_client_config(endpoint))
     sub = s.declare_subscriber("fast/feed/*/pose", cb)
+    fs = zenoh.open(zenoh_client_config(floor_endpoint)) if floor_endpoint else None
+    fsub = fs.declare_subscriber(FLOOR_KEY, cb_floor) if fs is not None else None
     print("ready", flush=True)
     time.sleep(seconds)
     sub.undeclare()
     s.close()
-    Path(out).write_text(json.dumps(rows))
+    if fs is not None and fsub is not None:
+        fsub.undeclare()
+        fs.close()
+    Path(out).write_text(json.dumps({"poses": rows, "floor": floor}))
     return 0
 
 
+def relay(udp_port: int, endpoint: str) -> int:
+    """Child process, the floor: each UDP datagram put at once on Zenoh, as the service puts
+    a pose (asyncio datagram protocol, a peer session, express, drop on congestion), with
+    nothing in between. Its latency under the same load is what this host and its scheduler
+    cost; the service's figures are read against it. Runs until stdin closes."""
+    import asyncio
+
+    import zenoh
+
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps("peer"))
+    conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    s = zenoh.open(conf)
+    pub = s.declare_publisher(
+        FLOOR_KEY, congestion_control=zenoh.CongestionControl.DROP, express=True
+    )
+
+    class Relay(asyncio.DatagramProtocol):
+        def datagram_received(self, data: bytes, addr: Any) -> None:
+            pub.put(data)
+
+    async def main() -> None:
+        loop = asyncio.get_running_loop()
+        await loop.create_datagram_endpoint(Relay, local_addr=("127.0.0.1", udp_port))
+        print("ready", flush=True)
+        await loop.run_in_executor(None, sys.stdin.read)
+
+    asyncio.run(main())
+    s.close()
+    return 0
+
+
+def floor_sender(port: int, stop: Any) -> None:
+    """Thread of the plant's process: a datagram with its send time to the relay at
+    ``FLOOR_HZ``, while the plant streams."""
+    import socket
+
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    period = 1.0 / FLOOR_HZ
+    due = time.monotonic()
+    while not stop.is_set():
+        due += period
+        time.sleep(max(0.0, due - time.monotonic()))
+        sock.sendto(repr(time.time()).encode(), ("127.0.0.1", port))
+    sock.close()
+
+
 def measure(rate: float, seconds: float, work: Path) -> dict[str, Any]:
+    import threading
+
     from tests.faults.harness import ServiceProcess, fault_config, wait_for
     from tests.faults.plant import Plant
+    from tests.service.netutil import free_port
 
     def sensors(ss: list[dict[str, Any]]) -> list[dict[str, Any]]:
         for s in ss:
@@ -85,12 +152,27 @@ def measure(rate: float, seconds: float, work: Path) -> dict[str, Any]:
                 0.25,
                 "aligned",
             )
+            udp_port = free_port(socket.SOCK_DGRAM)
+            floor_ep = f"tcp/127.0.0.1:{free_port()}"
+            rel = subprocess.Popen(
+                [sys.executable, __file__, "--relay", str(udp_port), "--endpoint", floor_ep],
+                cwd=ROOT,
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                text=True,
+            )
+            assert rel.stdout is not None and rel.stdin is not None
+            rel.stdout.readline()
+            stop = threading.Event()
+            sender = threading.Thread(target=floor_sender, args=(udp_port, stop), daemon=True)
             sub = subprocess.Popen(
                 [
                     sys.executable,
                     __file__,
                     "--subscribe",
                     cfg.output.listen[0],
+                    "--endpoint",
+                    floor_ep,
                     "--out",
                     str(out),
                     "--seconds",
@@ -102,9 +184,16 @@ def measure(rate: float, seconds: float, work: Path) -> dict[str, Any]:
             )
             assert sub.stdout is not None
             sub.stdout.readline()
+            sender.start()
             sub.wait(seconds + 30)
+            stop.set()
+            sender.join()
+            rel.stdin.close()
+            rel.wait(10)
             h = svc.health()
-    rows = json.loads(out.read_text())
+    got = json.loads(out.read_text())
+    rows = got["poses"]
+    floor = np.asarray(got["floor"], dtype=float).reshape(-1, 2)
     body_imu = {"cabin": "imu_cabin", "stewart": "imu_stewart"}
     res: dict[str, Any] = {"imu_rate_hz": rate, "seconds": seconds}
     for body, imu in body_imu.items():
@@ -147,6 +236,14 @@ def measure(rate: float, seconds: float, work: Path) -> dict[str, Any]:
             "anchor_spread_p99_ms": float(np.percentile(np.abs(resid), 99) * 1e3),
             "send_jitter_p99_ms": float(np.percentile(np.abs(tx - due), 99) * 1e3),
         }
+    fl = (floor[:, 0] - floor[:, 1]) * 1e3
+    res["floor"] = {
+        "datagrams": len(fl),
+        "sent": int(seconds * FLOOR_HZ),
+        "p50_ms": float(np.percentile(fl, 50)) if len(fl) else None,
+        "p99_ms": float(np.percentile(fl, 99)) if len(fl) else None,
+        "max_ms": float(fl.max()) if len(fl) else None,
+    }
     res["service"] = {
         "longest_step_ms": h["fusion"]["longest_step_s"] * 1e3,
         "longest_step_cpu_ms": h["fusion"]["longest_step_cpu_s"] * 1e3,
@@ -174,9 +271,13 @@ def main() -> int:
     ap.add_argument("--rates", default="200,1000")
     ap.add_argument("--subscribe", help=argparse.SUPPRESS)
     ap.add_argument("--out", help=argparse.SUPPRESS)
+    ap.add_argument("--relay", type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--endpoint", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.subscribe:
-        return subscriber(args.subscribe, args.out, args.seconds)
+        return subscriber(args.subscribe, args.out, args.seconds, args.endpoint)
+    if args.relay:
+        return relay(args.relay, args.endpoint)
     results = []
     with tempfile.TemporaryDirectory(prefix="bench-latency-") as tmp:
         for rate in (float(r) for r in args.rates.split(",")):
@@ -192,6 +293,14 @@ def main() -> int:
                     f"frame's send: p50 {b['from_send_p50_ms']:.2f} ms, p99 "
                     f"{b['from_send_p99_ms']:.2f} ms, max {b['from_send_max_ms']:.1f} ms "
                     f"(match spread p99 {b['match_spread_p99_ms']:.3f} ms)",
+                    flush=True,
+                )
+            f = r["floor"]
+            if f["datagrams"]:
+                print(
+                    f"  floor (a UDP->Zenoh relay doing nothing else, same host, same load): "
+                    f"p50 {f['p50_ms']:.2f} ms, p99 {f['p99_ms']:.2f} ms, max "
+                    f"{f['max_ms']:.1f} ms over {f['datagrams']} of {f['sent']} datagrams",
                     flush=True,
                 )
             sv = r["service"]

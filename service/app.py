@@ -63,24 +63,27 @@ class RateMeter:
     def __init__(self, window_s: float = 5.0) -> None:
         self.window_s = window_s
         self._t: deque[tuple[float, int]] = deque()
+        self._n = 0  # the samples in ``_t``, kept as they come and go
         self.total = 0
         self.last: float | None = None
 
     def record(self, t: float, n: int) -> None:
         self._t.append((t, n))
+        self._n += n
         self.total += n
         self.last = t
-        cut = t - self.window_s
-        while self._t and self._t[0][0] < cut:
-            self._t.popleft()
+        self._expire(t - self.window_s)
+
+    def _expire(self, cut: float) -> None:
+        q = self._t
+        while q and q[0][0] < cut:
+            self._n -= q.popleft()[1]
 
     def rate(self, now: float) -> float | None:
-        cut = now - self.window_s
-        while self._t and self._t[0][0] < cut:
-            self._t.popleft()
+        self._expire(now - self.window_s)
         if not self._t:
             return 0.0 if self.last is not None else None
-        return sum(n for _, n in self._t) / self.window_s
+        return self._n / self.window_s
 
 
 class Service(ServiceBase):

@@ -259,3 +259,28 @@ async def test_close_is_prompt_and_idempotent() -> None:
     await asyncio.wait_for(sup.close(), 2)
     await sup.close()
     assert sup.snapshot().state == "stopped"
+
+
+def test_rate_and_copy_of_the_state_without_a_link() -> None:
+    """The rate over the window as samples expire, kept as a running count; as_dict() is a
+    copy whose dicts are not the supervisor's."""
+    now = [1000.0]
+    sup = SensorSupervisor(
+        "imu",
+        "udp://127.0.0.1:0",
+        KvhDecoder(200.0, "imu"),
+        clock=lambda: now[0],
+        rate_window_s=2.0,
+    )
+    sup._connected_at = now[0]  # (the state a connection leaves)
+    for i in range(400):
+        now[0] = 1000.0 + i * 0.01
+        sup._handle_samples([object(), object()])
+    now[0] = 1004.0 + 0.005
+    assert sup.snapshot().rate_hz == pytest.approx(2 * 200 / 2.0, rel=0.02)  # the last 2 s
+    now[0] = 1007.0
+    assert sup.snapshot().rate_hz == 0.0
+    snap = sup.snapshot()
+    d = snap.as_dict()
+    d["bad_frames"]["x"] = 1
+    assert "x" not in snap.bad_frames and d["samples"] == 800
