@@ -254,7 +254,7 @@ class ZenohBus(BusSession):
         # a pair's instance that did not run for longer than its lease (SIGSTOP, a hung host)
         # lost its session at the router, perhaps its seat: service.failover ticks
         # ``heartbeat``, and a pose put after such a gap (``frozen``) stops the publishing
-        # (``frozen_at``) until the failover has heard the liveliness view again
+        # (``frozen_at``): the failover then yields the seat and rejoins
         self.heartbeat: tuple[float, float] | None = None  # (monotonic, process CPU) s
         self.freeze_s = out.lease_ms / 1000.0
         self.frozen_at: float | None = None

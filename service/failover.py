@@ -42,7 +42,6 @@ Action = Literal["claim", "yield"]
 CONFIRM_S = 0.03
 _EPS = 1e-6
 SETTLE_S: dict[str, float] = {"primary": 0.3, "standby": 2.0}
-PAUSE_LEASES, PAUSE_MIN_S = 3.0, 0.3  # watch_freeze: how long a frozen publisher holds back
 
 
 @dataclass
@@ -87,6 +86,19 @@ class Election:
         elif self.connected_since is not None:
             self.connected_since = None
             self._note(now, "disconnected")
+
+    def froze(self, now: float) -> Action | None:
+        """The process did not run for longer than its lease (SIGSTOP, a hung host): its
+        session may be gone at the router, the seat with it, and the view held here is old.
+        The seat is yielded if held, and the instance counts as disconnected until its own
+        token is seen through the router again (``Failover`` declares it anew); it claims
+        only as after any connection: no publisher seen for its settle time."""
+        self.connected_since = None
+        self.vacated_at = None
+        if self.active:
+            return self._yield(now, "did not run past the lease")
+        self._note(now, "did not run past the lease")
+        return None
 
     def publisher_token(self, instance: str, term: int, present: bool, now: float) -> None:
         """Another instance's (or our own) publisher token appeared or went."""
@@ -201,7 +213,6 @@ class Failover:
         self._task: asyncio.Task[None] | None = None
         self.token_errors = 0
         self.freezes = 0  # gaps past the lease (watch_freeze)
-        self._frozen_at: float | None = None
 
     # ---- inputs (loop)
 
@@ -263,31 +274,42 @@ class Failover:
 
     async def run(self) -> None:
         while True:
-            self.watch_freeze(time.monotonic())
+            if self.watch_freeze(time.monotonic()):
+                await self._rejoin()
             self.step()
             await self._reconcile()
             await asyncio.sleep(self.TICK_S)
 
-    def watch_freeze(self, now: float) -> None:
-        """A gap in the ticks past the lease means the process did not run (SIGSTOP, a hung
-        host): its session may be gone at the router, and the seat with it, before the
-        liveliness events say so. No pose goes out (``ZenohBus.publish_pose`` stops too,
-        should a pose come first) until those events have had ``PAUSE_LEASES`` leases, at
-        least ``PAUSE_MIN_S``, to make the election yield; if it has not, publishing goes on."""
+    def watch_freeze(self, now: float) -> bool:
+        """True when the process is found not to have run past its lease (a gap in these
+        ticks, or a pose that ``ZenohBus.publish_pose`` held back first): its session may be
+        gone at the router, and the seat with it, before the liveliness events say so, and
+        after reconnecting it could put poses before it hears that the standby took over.
+        So the seat is yielded at once (``Election.froze``) and the caller declares our own
+        token anew (``_rejoin``); the seat is taken again only after that token's echo
+        through the router and the settle time, if no other publisher is seen meanwhile."""
         bus = self.bus
-        if bus.publishing and bus.frozen(now):
-            bus.publishing, bus.frozen_at = False, now
+        if bus.frozen_at is None and bus.frozen(now):
+            bus.frozen_at = now
         bus.heartbeat = (now, time.process_time())
         if bus.frozen_at is None:
-            return
-        if self._frozen_at != bus.frozen_at:
-            self._frozen_at = bus.frozen_at
-            self.freezes += 1
-            log.warning("%s: did not run past the lease; publishing paused", self.election.instance)
-        if now - bus.frozen_at >= max(PAUSE_MIN_S, PAUSE_LEASES * bus.freeze_s):
-            bus.frozen_at = self._frozen_at = None
-            if self.election.active:
-                bus.publishing = True
+            return False
+        bus.frozen_at = None
+        bus.publishing = False
+        self.freezes += 1
+        log.warning("%s: did not run past the lease; seat yielded", self.election.instance)
+        self.election.froze(now)
+        return True
+
+    async def _rejoin(self) -> None:
+        """Our own service token declared anew: its echo through the router says the
+        session is there (again), with the view of the tokens it brings."""
+        inst = self.election.instance
+        try:
+            await self.bus.set_ready(False, inst)
+            await self.bus.set_ready(True, inst)
+        except Exception:
+            self.token_errors += 1
 
     def start(self) -> None:
         if self._task is None:

@@ -158,16 +158,18 @@ class _Sink:
         self.puts.append(payload)
 
 
-def test_a_publisher_that_did_not_run_past_its_lease_holds_back_then_goes_on() -> None:
+def test_a_publisher_that_did_not_run_past_its_lease_yields_and_rejoins() -> None:
     """SIGSTOP of the publisher for longer than its lease: its session is gone at the router
     (the standby may hold the seat) before its own liveliness events say so. The first pose
-    after the gap is not put; nothing is until the pause has passed, then publishing goes on
-    if the election still holds the seat, and stays off if it yielded meanwhile."""
+    after the gap is not put and the seat is yielded at once; the instance counts as
+    disconnected until its own token (declared anew) is seen through the router, and then
+    claims only after the settle time with no other publisher seen; one that is seen keeps
+    it a standby. A loop held by a long computation (its CPU spent) is no freeze."""
     import time
 
     from api_schema.config import ZenohOutput
     from service.bus import ZenohBus
-    from service.failover import PAUSE_MIN_S, Failover
+    from service.failover import Failover
 
     bus = ZenohBus(ZenohOutput(role="primary", instance="fn-a", lease_ms=100))
     sink = _Sink()
@@ -177,31 +179,40 @@ def test_a_publisher_that_did_not_run_past_its_lease_holds_back_then_goes_on() -
     assert fo.election.decide(SETTLE_S["primary"]) == "claim"
     bus.publishing = True
     t0 = time.monotonic()
-    fo.watch_freeze(t0)
+    assert not fo.watch_freeze(t0)
     bus.publish_pose("cabin", b"1")
     assert sink.puts == [b"1"] and fo.freezes == 0
     # the ticks stopped a second ago with no CPU spent since: SIGSTOP, then SIGCONT
     bus.heartbeat = (t0 - 1.0, time.process_time())
     bus.publish_pose("cabin", b"2")  # a pose from the backlog before the failover's tick
     assert sink.puts == [b"1"] and not bus.publishing and bus.frozen_at is not None
-    fo.watch_freeze(t0 + 0.01)
-    assert fo.freezes == 1 and not bus.publishing
-    fo.watch_freeze(t0 + 0.5 * PAUSE_MIN_S)
+    assert fo.watch_freeze(t0 + 0.01)  # found: the caller rejoins
+    assert fo.freezes == 1 and not bus.publishing and bus.frozen_at is None
+    el = fo.election
+    assert not el.active and el.connected_since is None and el.yields == 1
+    fo.step(t0 + 10.0)  # however long: not connected, no claim
     bus.publish_pose("cabin", b"3")
-    assert sink.puts == [b"1"] and not bus.publishing
-    fo.watch_freeze(bus.frozen_at + PAUSE_MIN_S + 0.01)
-    assert bus.publishing and bus.frozen_at is None  # the seat is still ours
+    assert sink.puts == [b"1"] and not el.active
+    # our own token seen through the router again: the settle time, then the seat
+    fo.on_liveliness(bus.own_key, True, t0 + 11.0)
+    fo.step(t0 + 11.0 + SETTLE_S["primary"] - 0.01)
+    assert not el.active and not bus.publishing
+    fo.step(t0 + 11.0 + SETTLE_S["primary"])
+    assert el.active and bus.publishing and el.term == 2
     bus.publish_pose("cabin", b"4")
     assert sink.puts == [b"1", b"4"]
     # a loop held by a long computation (its CPU spent) is not a freeze
+    assert not fo.watch_freeze(time.monotonic())
     bus.heartbeat = (time.monotonic() - 1.0, time.process_time() - 1.0)
     bus.publish_pose("cabin", b"5")
     assert sink.puts == [b"1", b"4", b"5"] and bus.publishing
-    # frozen again, and meanwhile the election yielded (the standby took the seat)
+    # frozen again while the standby took the seat: its token comes with the rejoin
     now = time.monotonic()
-    fo.watch_freeze(now)
-    fo.watch_freeze(now + 1.0)
-    assert not bus.publishing and fo.freezes == 2
-    fo.election.active = False
-    fo.watch_freeze(now + 1.0 + PAUSE_MIN_S + 0.01)
-    assert not bus.publishing and bus.frozen_at is None
+    assert not fo.watch_freeze(now)
+    assert fo.watch_freeze(now + 1.0)
+    assert not bus.publishing and fo.freezes == 2 and not el.active
+    fo.on_liveliness(bus.keys.publisher(3, "fn-b"), True, now + 1.1)
+    fo.on_liveliness(bus.own_key, True, now + 1.2)
+    fo.step(now + 10.0)
+    assert not el.active and not bus.publishing
+    assert el.publisher() == {"instance": "fn-b", "term": 3}
