@@ -1,7 +1,9 @@
-"""Counters every decoder keeps: frames, bytes, drops by reason, last sample time."""
+"""Counters every decoder keeps (frames, bytes, drops by reason, last sample time), and a
+count over a sliding window of receive time (the sample rates of ``/health``)."""
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -38,3 +40,35 @@ class DecoderStats:
             "flagged": dict(self.flagged),
             "last_t": self.last_t,
         }
+
+
+class WindowCount:
+    """Samples counted over the last ``window_s`` of time: ``add`` them as they come,
+    ``expire`` what is older than the window at ``now``; ``n`` is kept as they come and go
+    (no sum over the window per call). ``maxlen`` bounds the entries held."""
+
+    __slots__ = ("_q", "maxlen", "n", "window_s")
+
+    def __init__(self, window_s: float, maxlen: int | None = None) -> None:
+        self.window_s = window_s
+        self.maxlen = maxlen
+        self.n = 0
+        self._q: deque[tuple[float, int]] = deque()
+
+    def add(self, t: float, n: int) -> None:
+        self._q.append((t, n))
+        self.n += n
+        if self.maxlen is not None and len(self._q) > self.maxlen:
+            self.n -= self._q.popleft()[1]
+
+    def expire(self, now: float) -> None:
+        q, cut = self._q, now - self.window_s
+        while q and q[0][0] < cut:
+            self.n -= q.popleft()[1]
+
+    def clear(self) -> None:
+        self._q.clear()
+        self.n = 0
+
+    def __len__(self) -> int:
+        return len(self._q)

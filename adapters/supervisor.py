@@ -29,13 +29,12 @@ import contextlib
 import logging
 import random
 import time
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 from adapters.geocom_driver import GeoComDriver
-from adapters.stats import DecoderStats
+from adapters.stats import DecoderStats, WindowCount
 from adapters.transports import Link, UdpLink, open_link
 
 log = logging.getLogger(__name__)
@@ -121,8 +120,7 @@ class SensorSupervisor:
         self._failures = 0
         self._got_data = False
         self._connected_at: float | None = None
-        self._recent: deque[tuple[float, int]] = deque()
-        self._recent_n = 0  # the samples in ``_recent``: the rate without a sum per call
+        self._recent = WindowCount(rate_window_s, maxlen=100000)
         self.connected_event = asyncio.Event()
         if isinstance(decoder, GeoComDriver):
             decoder.on_samples = self._handle_samples
@@ -199,16 +197,11 @@ class SensorSupervisor:
     def _rate(self, now: float) -> float | None:
         if self._connected_at is None:
             return None
-        self._expire(now - self.rate_window_s)
+        self._recent.expire(now)
         span = min(self.rate_window_s, now - self._connected_at)
         if span <= 0.2:
             return None
-        return self._recent_n / span
-
-    def _expire(self, cut: float) -> None:
-        recent = self._recent
-        while recent and recent[0][0] < cut:
-            self._recent_n -= recent.popleft()[1]
+        return self._recent.n / span
 
     def _handle_chunk(self, t: float, direction: str, data: bytes) -> None:
         if direction == "rx":
@@ -230,10 +223,7 @@ class SensorSupervisor:
         now = self.clock()
         self._state.samples += len(samples)
         self._state.last_sample_t = now
-        self._recent.append((now, len(samples)))
-        self._recent_n += len(samples)
-        if len(self._recent) > 100000:
-            self._recent_n -= self._recent.popleft()[1]
+        self._recent.add(now, len(samples))
         if self.on_samples is not None:
             try:
                 self.on_samples(samples)
@@ -303,7 +293,6 @@ class SensorSupervisor:
         self._got_data = False
         self._connected_at = self.clock()
         self._recent.clear()
-        self._recent_n = 0
         reset = getattr(self.decoder, "reset", None)
         if callable(reset) and not isinstance(self.decoder, GeoComDriver):
             reset()

@@ -20,6 +20,7 @@ import time
 from collections import deque
 from typing import TYPE_CHECKING, Any
 
+from adapters.stats import WindowCount
 from api_schema.config import FeedNavConfig, Sensor
 from api_schema.health import Health, NavigatorHealth, SensorHealth
 from api_schema.raw import RawChunk
@@ -62,28 +63,21 @@ class RateMeter:
 
     def __init__(self, window_s: float = 5.0) -> None:
         self.window_s = window_s
-        self._t: deque[tuple[float, int]] = deque()
-        self._n = 0  # the samples in ``_t``, kept as they come and go
+        self._w = WindowCount(window_s)
         self.total = 0
         self.last: float | None = None
 
     def record(self, t: float, n: int) -> None:
-        self._t.append((t, n))
-        self._n += n
+        self._w.add(t, n)
         self.total += n
         self.last = t
-        self._expire(t - self.window_s)
-
-    def _expire(self, cut: float) -> None:
-        q = self._t
-        while q and q[0][0] < cut:
-            self._n -= q.popleft()[1]
+        self._w.expire(t)
 
     def rate(self, now: float) -> float | None:
-        self._expire(now - self.window_s)
-        if not self._t:
+        self._w.expire(now)
+        if not len(self._w):
             return 0.0 if self.last is not None else None
-        return self._n / self.window_s
+        return self._w.n / self.window_s
 
 
 class Service(ServiceBase):
