@@ -289,10 +289,9 @@ class Failover:
         token anew (``_rejoin``); the seat is taken again only after that token's echo
         through the router and the settle time, if no other publisher is seen meanwhile."""
         bus = self.bus
-        if bus.frozen_at is None and bus.frozen(now):
-            bus.frozen_at = now
+        found = bus.frozen_at is not None or bus.frozen(now)
         bus.heartbeat = (now, time.process_time())
-        if bus.frozen_at is None:
+        if not found:
             return False
         bus.frozen_at = None
         bus.publishing = False
