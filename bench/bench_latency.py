@@ -80,18 +80,18 @@ def subscriber(endpoint: str, out: str, seconds: float, floor_endpoint: str | No
 
 def relay(udp_port: int, endpoint: str) -> int:
     """Child process, the floor: each UDP datagram put at once on Zenoh, as the service puts
-    a pose (asyncio datagram protocol, a peer session, express, drop on congestion), with
+    a pose (asyncio datagram protocol, a peer session configured by the service's own
+    ``zenoh_config``, express, drop on congestion), with
     nothing in between. Its latency under the same load is what this host and its scheduler
     cost; the service's figures are read against it. Runs until stdin closes."""
     import asyncio
 
     import zenoh
 
-    conf = zenoh.Config()
-    conf.insert_json5("mode", json.dumps("peer"))
-    conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    s = zenoh.open(conf)
+    from api_schema.config import ZenohOutput
+    from service.bus import zenoh_config
+
+    s = zenoh.open(zenoh_config(ZenohOutput(mode="peer", listen=[endpoint])))
     pub = s.declare_publisher(
         FLOOR_KEY, congestion_control=zenoh.CongestionControl.DROP, express=True
     )
