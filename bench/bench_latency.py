@@ -114,8 +114,6 @@ def relay(udp_port: int, endpoint: str) -> int:
 def floor_sender(port: int, stop: Any) -> None:
     """Thread of the plant's process: a datagram with its send time to the relay at
     ``FLOOR_HZ``, while the plant streams."""
-    import socket
-
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     period = 1.0 / FLOOR_HZ
     due = time.monotonic()
@@ -239,7 +237,7 @@ def measure(rate: float, seconds: float, work: Path) -> dict[str, Any]:
     fl = (floor[:, 0] - floor[:, 1]) * 1e3
     res["floor"] = {
         "datagrams": len(fl),
-        "sent": int(seconds * FLOOR_HZ),
+        "expected": int(seconds * FLOOR_HZ),  # in the subscriber's window at FLOOR_HZ
         "p50_ms": float(np.percentile(fl, 50)) if len(fl) else None,
         "p99_ms": float(np.percentile(fl, 99)) if len(fl) else None,
         "max_ms": float(fl.max()) if len(fl) else None,
@@ -300,7 +298,8 @@ def main() -> int:
                 print(
                     f"  floor (a UDP->Zenoh relay doing nothing else, same host, same load): "
                     f"p50 {f['p50_ms']:.2f} ms, p99 {f['p99_ms']:.2f} ms, max "
-                    f"{f['max_ms']:.1f} ms over {f['datagrams']} of {f['sent']} datagrams",
+                    f"{f['max_ms']:.1f} ms over {f['datagrams']} datagrams "
+                    f"({f['expected']} expected)",
                     flush=True,
                 )
             sv = r["service"]
