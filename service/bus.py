@@ -254,7 +254,7 @@ class ZenohBus(BusSession):
         # a pair's instance that did not run for longer than its lease (SIGSTOP, a hung host)
         # lost its session at the router, perhaps its seat: service.failover ticks
         # ``heartbeat``, and a pose put after such a gap (``frozen``) stops the publishing
-        # (``frozen_at``): the failover then yields the seat and rejoins
+        # (``frozen_at``): the failover then yields the seat and rejoins once linked again
         self.heartbeat: tuple[float, float] | None = None  # (monotonic, process CPU) s
         self.freeze_s = out.lease_ms / 1000.0
         self.frozen_at: float | None = None
@@ -510,6 +510,16 @@ class ZenohBus(BusSession):
         except Exception as err:
             self.put_errors += 1
             self.last_error = f"put: {err}"
+
+    def linked(self) -> bool:
+        """Whether the session has a router or a peer now (its transports, not its tokens)."""
+        s = self.session
+        if s is None or self._closing:
+            return False
+        try:
+            return bool(s.info.routers_zid()) or bool(s.info.peers_zid())
+        except Exception:
+            return False
 
     def frozen(self, now: float) -> bool:
         """Whether the process did not run since the last heartbeat for longer than the

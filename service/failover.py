@@ -42,6 +42,10 @@ Action = Literal["claim", "yield"]
 CONFIRM_S = 0.03
 _EPS = 1e-6
 SETTLE_S: dict[str, float] = {"primary": 0.3, "standby": 2.0}
+# after a freeze past the lease: linked to a router or peer this long without a break before
+# the instance counts as connected again (Failover.watch_rejoin); the tokens a new link brings
+# come within milliseconds of it
+REJOIN_S = SETTLE_S["primary"]
 
 
 @dataclass
@@ -58,6 +62,7 @@ class Election:
     others: dict[str, int] = field(default_factory=dict)  # publisher tokens present: name -> term
     ready: bool = False
     connected_since: float | None = None
+    rejoining: bool = False  # after a freeze: our own token's events do not say connected
     vacated_at: float | None = None
     takeovers: int = 0
     yields: int = 0
@@ -77,9 +82,11 @@ class Election:
             self.connected_since = None
 
     def own_token(self, present: bool, now: float) -> None:
-        """Our ``service`` token seen through the router (connected) or gone."""
+        """Our ``service`` token seen through the router (connected) or gone. (Declared
+        while the session has no router, it is seen at once, from the session itself: after
+        a freeze it says nothing until ``rejoined``.)"""
         if present:
-            if self.connected_since is None:
+            if self.connected_since is None and not self.rejoining:
                 self.connected_since = now
                 self.vacated_at = None
                 self._note(now, "connected")
@@ -90,15 +97,25 @@ class Election:
     def froze(self, now: float) -> Action | None:
         """The process did not run for longer than its lease (SIGSTOP, a hung host): its
         session may be gone at the router, the seat with it, and the view held here is old.
-        The seat is yielded if held, and the instance counts as disconnected until its own
-        token is seen through the router again (``Failover`` declares it anew); it claims
-        only as after any connection: no publisher seen for its settle time."""
+        The seat is yielded if held, and the instance counts as disconnected until
+        ``rejoined``; it claims only as after any connection: no publisher seen for its
+        settle time."""
         self.connected_since = None
         self.vacated_at = None
+        self.rejoining = True
         if self.active:
             return self._yield(now, "did not run past the lease")
         self._note(now, "did not run past the lease")
         return None
+
+    def rejoined(self, now: float) -> None:
+        """Linked again, without a break, for ``REJOIN_S`` after a freeze: connected from
+        ``now`` (the tokens the session brought have had that long to arrive)."""
+        self.rejoining = False
+        if self.connected_since is None:
+            self.connected_since = now
+            self.vacated_at = None
+            self._note(now, "connected (rejoined)")
 
     def publisher_token(self, instance: str, term: int, present: bool, now: float) -> None:
         """Another instance's (or our own) publisher token appeared or went."""
@@ -213,6 +230,8 @@ class Failover:
         self._task: asyncio.Task[None] | None = None
         self.token_errors = 0
         self.freezes = 0  # gaps past the lease (watch_freeze)
+        self._linked_since: float | None = None  # watch_rejoin
+        self._publisher_at_tick = False  # watch_freeze
 
     # ---- inputs (loop)
 
@@ -274,41 +293,50 @@ class Failover:
 
     async def run(self) -> None:
         while True:
-            if self.watch_freeze(time.monotonic()):
-                await self._rejoin()
+            now = time.monotonic()
+            self.watch_freeze(now)
+            if self.election.rejoining:
+                self.watch_rejoin(now, self.bus.linked())
             self.step()
             await self._reconcile()
             await asyncio.sleep(self.TICK_S)
 
     def watch_freeze(self, now: float) -> bool:
-        """True when the process is found not to have run past its lease (a gap in these
+        """True when the publisher is found not to have run past its lease (a gap in these
         ticks, or a pose that ``ZenohBus.publish_pose`` held back first): its session may be
         gone at the router, and the seat with it, before the liveliness events say so, and
         after reconnecting it could put poses before it hears that the standby took over.
-        So the seat is yielded at once (``Election.froze``) and the caller declares our own
-        token anew (``_rejoin``); the seat is taken again only after that token's echo
-        through the router and the settle time, if no other publisher is seen meanwhile."""
+        So the seat is yielded at once (``Election.froze``); the instance is connected
+        again only once linked for ``REJOIN_S`` without a break (``watch_rejoin``), and takes
+        the seat only after its settle time with no other publisher seen."""
         bus = self.bus
-        found = bus.frozen_at is not None or bus.frozen(now)
+        # the publisher at the last tick (a standby's freeze puts nothing: its claims wait
+        # for the events it will hear), even if a liveliness event made it yield since
+        found = bus.frozen_at is not None or (self._publisher_at_tick and bus.frozen(now))
         bus.heartbeat = (now, time.process_time())
+        self._publisher_at_tick = bus.publishing or self.election.active
         if not found:
             return False
+        self._publisher_at_tick = False
         bus.frozen_at = None
         bus.publishing = False
         self.freezes += 1
         log.warning("%s: did not run past the lease; seat yielded", self.election.instance)
         self.election.froze(now)
+        self._linked_since = None
         return True
 
-    async def _rejoin(self) -> None:
-        """Our own service token declared anew: its echo through the router says the
-        session is there (again), with the view of the tokens it brings."""
-        inst = self.election.instance
-        try:
-            await self.bus.set_ready(False, inst)
-            await self.bus.set_ready(True, inst)
-        except Exception:
-            self.token_errors += 1
+    def watch_rejoin(self, now: float, linked: bool) -> None:
+        """After a freeze: ``linked`` (the session has a router or a peer) without a break
+        for ``REJOIN_S`` makes the election connected again. Our own token cannot say so: a
+        session with no router sees its own tokens from itself."""
+        if not linked:
+            self._linked_since = None
+        elif self._linked_since is None:
+            self._linked_since = now
+        elif now - self._linked_since >= REJOIN_S - 1e-9:
+            self._linked_since = None
+            self.election.rejoined(now)
 
     def start(self) -> None:
         if self._task is None:

@@ -162,14 +162,15 @@ def test_a_publisher_that_did_not_run_past_its_lease_yields_and_rejoins() -> Non
     """SIGSTOP of the publisher for longer than its lease: its session is gone at the router
     (the standby may hold the seat) before its own liveliness events say so. The first pose
     after the gap is not put and the seat is yielded at once; the instance counts as
-    disconnected until its own token (declared anew) is seen through the router, and then
-    claims only after the settle time with no other publisher seen; one that is seen keeps
-    it a standby. A loop held by a long computation (its CPU spent) is no freeze."""
+    disconnected (its own token's events say nothing: a session with no router sees its own
+    tokens from itself) until linked for REJOIN_S without a break, and then claims only after
+    the settle time with no other publisher seen; one that is seen keeps it a standby. A
+    loop held by a long computation (its CPU spent) is no freeze."""
     import time
 
     from api_schema.config import ZenohOutput
     from service.bus import ZenohBus
-    from service.failover import Failover
+    from service.failover import REJOIN_S, Failover
 
     bus = ZenohBus(ZenohOutput(role="primary", instance="fn-a", lease_ms=100))
     sink = _Sink()
@@ -186,18 +187,25 @@ def test_a_publisher_that_did_not_run_past_its_lease_yields_and_rejoins() -> Non
     bus.heartbeat = (t0 - 1.0, time.process_time())
     bus.publish_pose("cabin", b"2")  # a pose from the backlog before the failover's tick
     assert sink.puts == [b"1"] and not bus.publishing and bus.frozen_at is not None
-    assert fo.watch_freeze(t0 + 0.01)  # found: the caller rejoins
+    assert fo.watch_freeze(t0 + 0.01)  # found
     assert fo.freezes == 1 and not bus.publishing and bus.frozen_at is None
     el = fo.election
-    assert not el.active and el.connected_since is None and el.yields == 1
+    assert not el.active and el.connected_since is None and el.yields == 1 and el.rejoining
+    fo.on_liveliness(bus.own_key, True, t0 + 0.02)  # (from the session itself)
     fo.step(t0 + 10.0)  # however long: not connected, no claim
     bus.publish_pose("cabin", b"3")
-    assert sink.puts == [b"1"] and not el.active
-    # our own token seen through the router again: the settle time, then the seat
-    fo.on_liveliness(bus.own_key, True, t0 + 11.0)
-    fo.step(t0 + 11.0 + SETTLE_S["primary"] - 0.01)
+    assert sink.puts == [b"1"] and not el.active and el.connected_since is None
+    # linked again, with a break: the wait starts again after it
+    fo.watch_rejoin(t0 + 10.0, True)
+    fo.watch_rejoin(t0 + 10.0 + 0.5 * REJOIN_S, False)
+    fo.watch_rejoin(t0 + 10.0 + REJOIN_S, True)
+    assert el.rejoining and el.connected_since is None
+    t1 = t0 + 10.0 + 2 * REJOIN_S
+    fo.watch_rejoin(t1, True)
+    assert not el.rejoining and el.connected_since == t1
+    fo.step(t1 + SETTLE_S["primary"] - 0.01)
     assert not el.active and not bus.publishing
-    fo.step(t0 + 11.0 + SETTLE_S["primary"])
+    fo.step(t1 + SETTLE_S["primary"])
     assert el.active and bus.publishing and el.term == 2
     bus.publish_pose("cabin", b"4")
     assert sink.puts == [b"1", b"4"]
@@ -206,13 +214,47 @@ def test_a_publisher_that_did_not_run_past_its_lease_yields_and_rejoins() -> Non
     bus.heartbeat = (time.monotonic() - 1.0, time.process_time() - 1.0)
     bus.publish_pose("cabin", b"5")
     assert sink.puts == [b"1", b"4", b"5"] and bus.publishing
-    # frozen again while the standby took the seat: its token comes with the rejoin
+    # frozen again while the standby took the seat: its token comes while rejoining
     now = time.monotonic()
     assert not fo.watch_freeze(now)
     assert fo.watch_freeze(now + 1.0)
     assert not bus.publishing and fo.freezes == 2 and not el.active
-    fo.on_liveliness(bus.keys.publisher(3, "fn-b"), True, now + 1.1)
-    fo.on_liveliness(bus.own_key, True, now + 1.2)
+    fo.watch_rejoin(now + 1.1, True)
+    fo.on_liveliness(bus.keys.publisher(3, "fn-b"), True, now + 1.2)
+    fo.watch_rejoin(now + 1.1 + REJOIN_S, True)
     fo.step(now + 10.0)
-    assert not el.active and not bus.publishing
+    assert not el.active and not bus.publishing and el.connected_since is not None
     assert el.publisher() == {"instance": "fn-b", "term": 3}
+
+
+def test_a_freeze_is_found_even_when_the_lost_session_made_it_yield_first() -> None:
+    """After SIGCONT the Zenoh thread may tell of the lost session before the failover's
+    tick: the seat is already yielded, and a standby that did not freeze ignores its gaps;
+    the publisher at the last tick still rejoins only once linked for REJOIN_S."""
+    import time
+
+    from api_schema.config import ZenohOutput
+    from service.bus import ZenohBus
+    from service.failover import Failover
+
+    bus = ZenohBus(ZenohOutput(role="primary", instance="fn-a", lease_ms=100))
+    fo = Failover(bus, "primary", "fn-a")
+    fo.election = connected("primary", "fn-a")
+    assert fo.election.decide(SETTLE_S["primary"]) == "claim"
+    bus.publishing = True
+    t0 = time.monotonic()
+    assert not fo.watch_freeze(t0)
+    bus.heartbeat = (t0 - 1.0, time.process_time())  # stopped a second
+    fo.on_liveliness(bus.own_key, False, t0 + 0.001)  # the lost session, told first
+    assert not fo.election.active and not bus.publishing
+    assert fo.watch_freeze(t0 + 0.002) and fo.election.rejoining
+    fo.on_liveliness(bus.own_key, True, t0 + 0.01)  # (from the session itself)
+    fo.step(t0 + 5.0)
+    assert not fo.election.active and fo.election.connected_since is None
+    # a standby's gaps are not freezes
+    sb = Failover(
+        ZenohBus(ZenohOutput(role="standby", instance="fn-b", lease_ms=100)), "standby", "fn-b"
+    )
+    assert not sb.watch_freeze(t0)
+    sb.bus.heartbeat = (t0 - 1.0, time.process_time())
+    assert not sb.watch_freeze(t0 + 0.01) and sb.freezes == 0
