@@ -158,6 +158,20 @@ class _Sink:
         self.puts.append(payload)
 
 
+def _publishing_failover() -> tuple[Any, Any]:
+    """A primary's ZenohBus (no session) and Failover that has just claimed the seat."""
+    from api_schema.config import ZenohOutput
+    from service.bus import ZenohBus
+    from service.failover import Failover
+
+    bus = ZenohBus(ZenohOutput(role="primary", instance="fn-a", lease_ms=100))
+    fo = Failover(bus, "primary", "fn-a")
+    fo.election = connected("primary", "fn-a")
+    assert fo.election.decide(SETTLE_S["primary"]) == "claim"
+    bus.publishing = True
+    return bus, fo
+
+
 def test_a_publisher_that_did_not_run_past_its_lease_yields_and_rejoins() -> None:
     """SIGSTOP of the publisher for longer than its lease: its session is gone at the router
     (the standby may hold the seat) before its own liveliness events say so. The first pose
@@ -168,17 +182,11 @@ def test_a_publisher_that_did_not_run_past_its_lease_yields_and_rejoins() -> Non
     loop held by a long computation (its CPU spent) is no freeze."""
     import time
 
-    from api_schema.config import ZenohOutput
-    from service.bus import ZenohBus
-    from service.failover import REJOIN_S, Failover
+    from service.failover import REJOIN_S
 
-    bus = ZenohBus(ZenohOutput(role="primary", instance="fn-a", lease_ms=100))
+    bus, fo = _publishing_failover()
     sink = _Sink()
     bus._publishers["cabin"] = sink  # the put side alone
-    fo = Failover(bus, "primary", "fn-a")
-    fo.election = connected("primary", "fn-a")
-    assert fo.election.decide(SETTLE_S["primary"]) == "claim"
-    bus.publishing = True
     t0 = time.monotonic()
     assert not fo.watch_freeze(t0)
     bus.publish_pose("cabin", b"1")
@@ -237,11 +245,7 @@ def test_a_freeze_is_found_even_when_the_lost_session_made_it_yield_first() -> N
     from service.bus import ZenohBus
     from service.failover import Failover
 
-    bus = ZenohBus(ZenohOutput(role="primary", instance="fn-a", lease_ms=100))
-    fo = Failover(bus, "primary", "fn-a")
-    fo.election = connected("primary", "fn-a")
-    assert fo.election.decide(SETTLE_S["primary"]) == "claim"
-    bus.publishing = True
+    bus, fo = _publishing_failover()
     t0 = time.monotonic()
     assert not fo.watch_freeze(t0)
     bus.heartbeat = (t0 - 1.0, time.process_time())  # stopped a second
