@@ -102,6 +102,7 @@ class Service(ServiceBase):
             raw_inputs=self.links.raw_keys(),
             on_raw=self._on_raw,
             on_liveliness=self._on_liveliness,
+            on_link_lost=self._on_link_lost,
         )
         self.links.raw_up = lambda: self.bus.is_open and bool(self.bus.gateways)
         if self.role != "single":
@@ -201,6 +202,10 @@ class Service(ServiceBase):
     def _on_liveliness(self, key: str, present: bool, now: float) -> None:
         if self.failover is not None:
             self.failover.on_liveliness(key, present, now)
+
+    def _on_link_lost(self, now: float) -> None:
+        if self.failover is not None:
+            self.failover.on_link_lost(now)
 
     def _on_claim(self) -> None:
         """Just became the pair's publisher: at once, the poses of the last

@@ -244,6 +244,7 @@ class ZenohBus(BusSession):
         raw_inputs: dict[str, str] | None = None,
         on_raw: RawSink | None = None,
         on_liveliness: LivelinessSink | None = None,
+        on_link_lost: Callable[[float], None] | None = None,
     ) -> None:
         super().__init__(out)
         self.bodies = bodies
@@ -252,9 +253,10 @@ class ZenohBus(BusSession):
         # single: always; a pair's instance: while service.failover says it is the active one
         self.publishing = not self.paired
         # a pair's instance that did not run for longer than its lease (SIGSTOP, a hung host)
-        # lost its session at the router, perhaps its seat: service.failover ticks
+        # may have lost its session at the router, perhaps its seat: service.failover ticks
         # ``heartbeat``, and a pose put after such a gap (``frozen``) stops the publishing
-        # (``frozen_at``): the failover then yields the seat and rejoins once linked again
+        # (``frozen_at``): the failover holds the poses until the transport's end had time
+        # to be heard (``_on_transport``), then publishes again if it was not
         self.heartbeat: tuple[float, float] | None = None  # (monotonic, process CPU) s
         self.freeze_s = out.lease_ms / 1000.0
         self.frozen_at: float | None = None
@@ -273,6 +275,11 @@ class ZenohBus(BusSession):
             self._raw = RawBatcher(self._resequence)
         self.raw_bad = 0
         self.on_liveliness = on_liveliness
+        # a pair's instance whose last router went (its transport closed: the router dropped
+        # the session, or went itself): its tokens are gone there, the seat perhaps with them
+        self.on_link_lost = on_link_lost
+        self._routers: set[str] = set()  # the routers this session has a transport to
+        self.link_losses = 0
         self.own_key = self.keys.liveliness(out.instance)
         self.gateways: set[str] = set()
         # a pair's view of the pose and health keys: the last payload another instance put
@@ -365,6 +372,9 @@ class ZenohBus(BusSession):
             )
             for key in (self.own_key, self.keys.publisher_all):
                 self._subscribers.append(live.declare_subscriber(key, self._on_token, history=True))
+            self._subscribers.append(
+                s.info.declare_transport_events_listener(self._on_transport, history=True)
+            )
 
     # ---- callbacks (Zenoh threads): hand over to the loop, nothing else ----
 
@@ -439,6 +449,27 @@ class ZenohBus(BusSession):
         if self.on_liveliness is not None:
             self._to_loop(self.on_liveliness, key, present, time.monotonic())
 
+    def _on_transport(self, ev: zenoh.TransportEvent) -> None:
+        tr = ev.transport
+        if tr.whatami != zenoh.WhatAmI.ROUTER:
+            return
+        zid = str(tr.zid)
+        if ev.kind == zenoh.SampleKind.PUT:
+            self._routers.add(zid)
+            return
+        self._routers.discard(zid)
+        if self._routers or self._closing:
+            return
+        # the last router gone: so are our tokens at its side, and after a reconnection our
+        # poses would reach subscribers before we hear whether the standby took the seat
+        # (a host starved of CPU past the lease: the router drops the session while this
+        # process, running slowly, never missed its own lease); stop at once, from this
+        # thread, and let service.failover yield and rejoin
+        self.publishing = False
+        self.link_losses += 1
+        if self.on_link_lost is not None:
+            self._to_loop(self.on_link_lost, time.monotonic())
+
     def _seen_callback(self, name: str) -> Callable[[zenoh.Sample], None]:
         def cb(sample: zenoh.Sample) -> None:
             payload = sample.payload.to_bytes()
@@ -510,6 +541,22 @@ class ZenohBus(BusSession):
         except Exception as err:
             self.put_errors += 1
             self.last_error = f"put: {err}"
+
+    def publisher_tokens(self, timeout_s: float) -> list[str] | None:
+        """The publisher tokens as the router holds them: a liveliness get (blocking: call it
+        from a worker thread); None when it did not complete within ``timeout_s``."""
+        s = self.session
+        if s is None or self._closing:
+            return None
+        t0 = time.monotonic()
+        try:
+            replies = list(s.liveliness().get(self.keys.publisher_all, timeout=timeout_s))
+        except Exception as err:
+            self.last_error = f"liveliness get: {err}"
+            return None
+        if time.monotonic() - t0 >= timeout_s - 0.05:
+            return None  # (ended by the timeout, not by the router's final reply)
+        return [str(r.ok.key_expr) for r in replies if r.ok is not None]
 
     def linked(self) -> bool:
         """Whether the session has a router or a peer now (its transports, not its tokens)."""

@@ -5,6 +5,13 @@ Design (README "Operations"): the roles give precedence, the Zenoh liveliness to
 - Every ready instance holds ``<prefix>/service/<instance>``. It sees that token of its own
   through the router: while it does, it is *connected*; when the token goes (router lost,
   partition, lease expired) it stops publishing at once, from the Zenoh thread.
+- When the session's last router transport closes (the router dropped the session at its
+  lease, or went) the instance stops publishing at once, from the Zenoh thread, before any
+  new transport, yields, and counts as connected again only once linked for ``REJOIN_S``
+  without a break (a session with no router sees its own tokens from itself).
+- A publisher that did not run for longer than its lease (SIGSTOP, a starved host) holds its
+  poses for ``FREEZE_HOLD_S``: if the router dropped the session meanwhile the transport's
+  end is heard then; if not, it keeps the seat and publishes again.
 - The instance that publishes holds a second token, ``<prefix>/publisher/<term>/<instance>``.
   A claim takes the highest term ever seen plus one.
 - A connected standby claims when no publisher token is present and either the publisher
@@ -42,10 +49,15 @@ Action = Literal["claim", "yield"]
 CONFIRM_S = 0.03
 _EPS = 1e-6
 SETTLE_S: dict[str, float] = {"primary": 0.3, "standby": 2.0}
-# after a freeze past the lease: linked to a router or peer this long without a break before
+# after the last router was lost: linked to a router or peer this long without a break before
 # the instance counts as connected again (Failover.watch_rejoin); the tokens a new link brings
 # come within milliseconds of it
 REJOIN_S = SETTLE_S["primary"]
+# after a freeze past the lease, the poses held this long: the end of a transport that the
+# router closed meanwhile is read within milliseconds of running again (Failover.watch_freeze)
+FREEZE_HOLD_S = 0.1
+# the liveliness get of the publisher tokens (Failover.read_publishers): past this, incomplete
+SYNC_TIMEOUT_S = 2.0
 
 
 @dataclass
@@ -62,7 +74,10 @@ class Election:
     others: dict[str, int] = field(default_factory=dict)  # publisher tokens present: name -> term
     ready: bool = False
     connected_since: float | None = None
-    rejoining: bool = False  # after a freeze: our own token's events do not say connected
+    rejoining: bool = False  # router lost: our own token's events do not say connected
+    # the publisher tokens the router holds have been read since the link came up (a
+    # liveliness get answered through it, ``view_synced``): no empty seat is claimed before
+    synced_at: float | None = None
     vacated_at: float | None = None
     takeovers: int = 0
     yields: int = 0
@@ -84,38 +99,46 @@ class Election:
     def own_token(self, present: bool, now: float) -> None:
         """Our ``service`` token seen through the router (connected) or gone. (Declared
         while the session has no router, it is seen at once, from the session itself: after
-        a freeze it says nothing until ``rejoined``.)"""
+        the router was lost it says nothing until ``rejoined``.)"""
         if present:
             if self.connected_since is None and not self.rejoining:
                 self.connected_since = now
                 self.vacated_at = None
-                self._note(now, "connected")
+                self.note(now, "connected")
         elif self.connected_since is not None:
             self.connected_since = None
-            self._note(now, "disconnected")
+            self.synced_at = None
+            self.note(now, "disconnected")
 
-    def froze(self, now: float) -> Action | None:
-        """The process did not run for longer than its lease (SIGSTOP, a hung host): its
-        session may be gone at the router, the seat with it, and the view held here is old.
-        The seat is yielded if held, and the instance counts as disconnected until
-        ``rejoined``; it claims only as after any connection: no publisher seen for its
-        settle time."""
+    def view_synced(self, now: float) -> None:
+        """The publisher tokens the router holds have been read (and fed in): a seat that
+        looks empty from here on is empty there. The settle time counts from here."""
+        if self.synced_at is None:
+            self.synced_at = now
+            self.note(now, f"publishers read: {self.publisher() or 'none'}")
+
+    def lost_link(self, now: float, why: str) -> Action | None:
+        """The session lost its last router (``why``): gone there, the seat perhaps with
+        it, and the view held here is old. The seat is yielded if held, and the
+        instance counts as disconnected until ``rejoined``; it claims only as after any
+        connection: no publisher seen for its settle time."""
         self.connected_since = None
         self.vacated_at = None
+        self.synced_at = None
         self.rejoining = True
         if self.active:
-            return self._yield(now, "did not run past the lease")
-        self._note(now, "did not run past the lease")
+            return self._yield(now, why)
+        self.note(now, why)
         return None
 
     def rejoined(self, now: float) -> None:
-        """Linked again, without a break, for ``REJOIN_S`` after a freeze: connected from
+        """Linked again, without a break, for ``REJOIN_S`` after the router was lost: connected from
         ``now`` (the tokens the session brought have had that long to arrive)."""
         self.rejoining = False
         if self.connected_since is None:
             self.connected_since = now
             self.vacated_at = None
-            self._note(now, "connected (rejoined)")
+            self.note(now, "connected (rejoined)")
 
     def publisher_token(self, instance: str, term: int, present: bool, now: float) -> None:
         """Another instance's (or our own) publisher token appeared or went."""
@@ -129,7 +152,7 @@ class Election:
             del self.others[instance]
             if not self.others and self.connected_since is not None:
                 self.vacated_at = now
-                self._note(now, f"{instance} (term {term}) gone")
+                self.note(now, f"{instance} (term {term}) gone")
 
     # ---- the rule
 
@@ -143,14 +166,14 @@ class Election:
             if rival is not None:
                 return self._yield(now, f"{rival[1]} publishes with term {rival[0]}")
             return None
-        if not connected or self.others:
+        if not connected or self.others or self.synced_at is None:
             return None
         assert self.connected_since is not None and self.settle_s is not None
         if self.vacated_at is not None:
             if now - self.vacated_at < self.confirm_s - _EPS:
                 return None
             why = "takeover"
-        elif now - self.connected_since >= self.settle_s - _EPS:
+        elif now - max(self.connected_since, self.synced_at) >= self.settle_s - _EPS:
             why = "no publisher"
         else:
             return None
@@ -161,7 +184,7 @@ class Election:
         if why == "takeover":
             self.takeovers += 1
         self.vacated_at = None
-        self._note(now, f"claim term {self.term} ({why})")
+        self.note(now, f"claim term {self.term} ({why})")
         return "claim"
 
     def _rival(self) -> tuple[int, str] | None:
@@ -176,10 +199,10 @@ class Election:
     def _yield(self, now: float, why: str) -> Action:
         self.active = False
         self.yields += 1
-        self._note(now, f"yield term {self.term} ({why})")
+        self.note(now, f"yield term {self.term} ({why})")
         return "yield"
 
-    def _note(self, now: float, what: str) -> None:
+    def note(self, now: float, what: str) -> None:
         self.events.append((self.wall(), what))
 
     def publisher(self) -> dict[str, object] | None:
@@ -232,6 +255,10 @@ class Failover:
         self.freezes = 0  # gaps past the lease (watch_freeze)
         self._linked_since: float | None = None  # watch_rejoin
         self._publisher_at_tick = False  # watch_freeze
+        self._hold: tuple[float, int] | None = None  # (until, link losses then): watch_hold
+        self._sync: asyncio.Task[None] | None = None  # read_publishers, while in flight
+        self._gone_during_sync: set[str] = set()  # publisher keys deleted meanwhile
+        self.sync_failures = 0
 
     # ---- inputs (loop)
 
@@ -242,12 +269,27 @@ class Failover:
             parsed = self.keys.parse_publisher(key)
             if parsed is None:
                 return
+            if not present and self._sync is not None:
+                self._gone_during_sync.add(key)
             self.election.publisher_token(parsed[1], parsed[0], present, now)
         self.step(now)
         if self.election.vacated_at is not None:
             # decide the takeover when its confirmation ends, not at the next tick
             with contextlib.suppress(RuntimeError):
                 asyncio.get_running_loop().call_later(self.election.confirm_s + 1e-4, self.step)
+
+    def on_link_lost(self, now: float) -> None:
+        """The session's last router went (``ZenohBus`` stopped the publishing already, from
+        Zenoh's thread): the seat is yielded and the instance is connected again only once
+        linked for ``REJOIN_S`` without a break. Our own token
+        cannot tell: a session with no router sees its own tokens from itself, and a host
+        starved of CPU can have its session dropped by the router without this process ever
+        missing its own lease (then only the transport's end says so)."""
+        self.bus.publishing = False
+        log.warning("%s: lost its router; standing by until linked again", self.election.instance)
+        self.election.lost_link(now, "lost its router")
+        self._linked_since = None
+        self.step(now)
 
     def set_ready(self, ready: bool) -> None:
         now = time.monotonic()
@@ -297,39 +339,89 @@ class Failover:
             self.watch_freeze(now)
             if self.election.rejoining:
                 self.watch_rejoin(now, self.bus.linked())
+            self.watch_sync()
             self.step()
+            self.watch_hold(now)
             await self._reconcile()
             await asyncio.sleep(self.TICK_S)
 
     def watch_freeze(self, now: float) -> bool:
         """True when the publisher is found not to have run past its lease (a gap in these
-        ticks, or a pose that ``ZenohBus.publish_pose`` held back first): its session may be
-        gone at the router, and the seat with it, before the liveliness events say so, and
-        after reconnecting it could put poses before it hears that the standby took over.
-        So the seat is yielded at once (``Election.froze``); the instance is connected
-        again only once linked for ``REJOIN_S`` without a break (``watch_rejoin``), and takes
-        the seat only after its settle time with no other publisher seen."""
+        ticks, or a pose that ``ZenohBus.publish_pose`` held back first). Its session may be
+        gone at the router, and the seat with it: then the transport's end tells
+        (``ZenohBus`` stops the publishing from Zenoh's thread, before any new transport,
+        and ``on_link_lost`` yields). So the puts are held for ``FREEZE_HOLD_S``, time for
+        that to be heard, and then go on if the session kept its router: a host starved of
+        CPU past the lease whose router kept the session keeps its seat (yielding on every
+        such stall handed the seat to and fro, several times a minute on this 2-core VM
+        loaded past its cores)."""
         bus = self.bus
-        # the publisher at the last tick (a standby's freeze puts nothing: its claims wait
-        # for the events it will hear), even if a liveliness event made it yield since
         found = bus.frozen_at is not None or (self._publisher_at_tick and bus.frozen(now))
         bus.heartbeat = (now, time.process_time())
-        self._publisher_at_tick = bus.publishing or self.election.active
+        self._publisher_at_tick = bus.publishing
         if not found:
             return False
         self._publisher_at_tick = False
         bus.frozen_at = None
         bus.publishing = False
         self.freezes += 1
-        log.warning("%s: did not run past the lease; seat yielded", self.election.instance)
-        self.election.froze(now)
-        self._linked_since = None
+        self._hold = (now + FREEZE_HOLD_S, bus.link_losses)
+        log.warning("%s: did not run past the lease; poses held", self.election.instance)
+        self.election.note(now, "did not run past the lease: poses held")
         return True
 
+    def watch_hold(self, now: float) -> None:
+        """The end of a hold after a freeze: publishing again if the election still holds
+        the seat and no router was lost since the hold began."""
+        hold = self._hold
+        if hold is None or now < hold[0] - 1e-9:
+            return
+        self._hold = None
+        el = self.election
+        if el.active and not el.rejoining and self.bus.link_losses == hold[1]:
+            self.bus.publishing = True
+            el.note(now, "router kept the session: publishing again")
+
+    def watch_sync(self) -> None:
+        """Read the publisher tokens through the router once linked (``read_publishers``),
+        again after every lost link: until then no empty seat is claimed. The liveliness
+        subscriber's history comes too, but when it comes is not said; on a host starved of
+        CPU it came after the primary's 0.3 s settle time, and a restarted primary claimed
+        beside the standby."""
+        el = self.election
+        if el.synced_at is not None or self._sync is not None or not el.ready:
+            return
+        if el.rejoining or el.connected_since is None or not self.bus.linked():
+            return
+        self._gone_during_sync.clear()
+        with contextlib.suppress(RuntimeError):
+            self._sync = asyncio.get_running_loop().create_task(self.read_publishers())
+
+    async def read_publishers(self) -> None:
+        """One liveliness get of the publisher tokens through the router; complete (the
+        router's final reply before the timeout) and with the link unbroken, its tokens are
+        fed in (those deleted meanwhile left out) and the view counts as synced."""
+        bus = self.bus
+        losses = bus.link_losses
+        try:
+            keys = await asyncio.to_thread(bus.publisher_tokens, SYNC_TIMEOUT_S)
+            now = time.monotonic()
+            if keys is None or bus.link_losses != losses or not bus.linked():
+                self.sync_failures += 1
+                return
+            for key in keys:
+                parsed = self.keys.parse_publisher(key)
+                if parsed is not None and key not in self._gone_during_sync:
+                    self.election.publisher_token(parsed[1], parsed[0], True, now)
+            self.election.view_synced(now)
+            self.step(now)
+        finally:
+            self._sync = None
+
     def watch_rejoin(self, now: float, linked: bool) -> None:
-        """After a freeze: ``linked`` (the session has a router or a peer) without a break
-        for ``REJOIN_S`` makes the election connected again. Our own token cannot say so: a
-        session with no router sees its own tokens from itself."""
+        """After the router was lost: ``linked`` (the session has a router or a peer)
+        without a break for ``REJOIN_S`` makes the election connected again. Our own token
+        cannot say so: a session with no router sees its own tokens from itself."""
         if not linked:
             self._linked_since = None
         elif self._linked_since is None:
@@ -345,6 +437,9 @@ class Failover:
     async def stop(self) -> None:
         """Yield the seat (the standby takes over at once) and stop."""
         self.set_ready(False)
+        sync, self._sync = self._sync, None
+        if sync is not None:
+            sync.cancel()
         task, self._task = self._task, None
         if task is not None:
             task.cancel()
@@ -357,5 +452,7 @@ class Failover:
         d = self.election.as_dict()
         d["token_errors"] = self.token_errors
         d["freezes"] = self.freezes
+        d["link_losses"] = self.bus.link_losses
+        d["sync_failures"] = self.sync_failures
         d["publishing"] = self.bus.publishing
         return d

@@ -61,6 +61,7 @@ HANDOVER_STEP_M = 0.001
 LEASE_MS = 100
 RETRY = "{period_init_ms: 100, period_max_ms: 500, period_increase_factor: 2}"
 BODIES = ("cabin", "stewart")
+STABLE_S = 2.5  # the longest look back before a fault (``_handover``: 2 s)
 
 
 def _conf(mode: str, **kv: Any) -> zenoh.Config:
@@ -205,9 +206,19 @@ class Rig:
         return {p.get("instance", "?") for p in self.sub.between(body, t0)}
 
     def active(self) -> tuple[str, str]:
-        """(the publishing instance's key, the other's): "a" or "b"."""
+        """(the publishing instance's key, the other's): "a" or "b". On a host loaded past
+        its cores the 100 ms lease may run out by itself and hand the seat over, one
+        publisher after the other (``test_one_publisher_at_a_time`` holds that): the seat
+        is read once the last ``STABLE_S`` (the tests' windows before a fault) have had a
+        single publisher."""
         names = {self.cfgs[k].output.instance: k for k in ("a", "b")}
-        pub = self.publisher()
+        wait_for(
+            lambda: len(self.publisher(since=time.time() - STABLE_S)) == 1,
+            10.0,
+            0.05,
+            f"a single publisher for {STABLE_S} s",
+        )
+        pub = self.publisher(since=time.time() - STABLE_S)
         assert len(pub) == 1 and pub <= set(names), pub
         k = names[pub.pop()]
         return k, "b" if k == "a" else "a"
@@ -567,3 +578,33 @@ def test_captures_hold_the_gateways_records_and_replay_to_the_live_poses(rig: Ri
     assert replay_capture(gw_head, rig.tmp / "replay-gw").records == n
     gw_published = (rig.tmp / "replay-gw" / "published.jsonl").read_bytes()
     assert gw_published == (out / "published.jsonl").read_bytes() and gw_published
+
+
+def test_one_publisher_at_a_time(rig: Rig) -> None:
+    """Over the whole run, as the subscriber received them: each body's poses come from one
+    instance after another, never from two at once. Both instances fuse the same chunks
+    and estimate at the same times, so two publishers side by side show where one's stream
+    meets the other's as a pose time that does not move on (the same time from both, or an
+    older one); a
+    handover (the faults above, or on a host loaded past its cores a session its router
+    dropped) as one stream ending and the next going on from a newer time: a takeover puts
+    only poses newer than the last one it saw from the old publisher."""
+    back: dict[str, list[tuple[str, str, float]]] = {}
+    for body in BODIES:
+        poses = rig.sub.between(body, 0.0)
+        runs: list[tuple[str, float, int]] = []  # (instance, its first rx since the last, n)
+        for p in poses:
+            name = p.get("instance", "?")
+            if runs and runs[-1][0] == name:
+                runs[-1] = (name, runs[-1][1], runs[-1][2] + 1)
+            else:
+                runs.append((name, round(p["_rx"] - poses[0]["_rx"], 3), 1))
+        rig.figures[f"publisher_runs.{body}"] = runs
+        back[body] = [
+            (p.get("instance", "?"), q.get("instance", "?"), round(q["t"] - p["t"], 4))
+            for p, q in itertools.pairwise(poses)
+            if q.get("instance") != p.get("instance") and q["t"] <= p["t"]
+        ]
+        assert len(runs) >= 3, runs  # the kill and the freeze handed the seat over
+    rig.save()
+    assert not any(back.values()), back

@@ -12,6 +12,7 @@ def connected(role: str, name: str, now: float = 0.0) -> Election:
     e = Election(name, role)  # type: ignore[arg-type]
     e.set_ready(True, now)
     e.own_token(True, now)
+    e.view_synced(now)
     return e
 
 
@@ -55,8 +56,10 @@ def test_a_router_outage_is_not_a_takeover() -> None:
     b.own_token(False, 10.001)
     assert b.decide(10.0 + CONFIRM_S) is None
     assert b.decide(20.0) is None and not b.active
-    # back: the settle time again before claiming an empty seat
+    # back: the publishers read again, then the settle time before claiming an empty seat
     b.own_token(True, 30.0)
+    assert b.decide(30.0 + SETTLE_S["standby"]) is None and b.synced_at is None
+    b.view_synced(30.0)
     assert b.decide(30.0 + CONFIRM_S) is None
     assert b.decide(30.0 + SETTLE_S["standby"]) == "claim"
 
@@ -106,6 +109,7 @@ def test_not_ready_never_claims_and_stopping_yields() -> None:
     assert e.decide(10.0) is None
     e.set_ready(True, 10.0)
     e.own_token(True, 10.0)
+    e.view_synced(10.0)
     assert e.decide(11.0) == "claim"
     e.set_ready(False, 12.0)
     assert e.decide(12.0) == "yield"
@@ -172,89 +176,84 @@ def _publishing_failover() -> tuple[Any, Any]:
     return bus, fo
 
 
-def test_a_publisher_that_did_not_run_past_its_lease_yields_and_rejoins() -> None:
-    """SIGSTOP of the publisher for longer than its lease: its session is gone at the router
-    (the standby may hold the seat) before its own liveliness events say so. The first pose
-    after the gap is not put and the seat is yielded at once; the instance counts as
-    disconnected (its own token's events say nothing: a session with no router sees its own
-    tokens from itself) until linked for REJOIN_S without a break, and then claims only after
-    the settle time with no other publisher seen; one that is seen keeps it a standby. A
-    loop held by a long computation (its CPU spent) is no freeze."""
+def test_a_publisher_that_did_not_run_past_its_lease_holds_its_poses() -> None:
+    """SIGSTOP of the publisher, or a host starved of CPU, for longer than its lease: its
+    session may be gone at the router (the standby may hold the seat). The first pose after
+    the gap is not put, nor any for FREEZE_HOLD_S: time for the end of a transport the
+    router closed to be heard (``on_link_lost``: the seat yielded, rejoined only once
+    linked for REJOIN_S, claimed only after the settle time with no other publisher seen).
+    Not heard, the seat is kept and the poses go on. A loop held by a long computation (its
+    CPU spent) is no freeze, and a standby's gaps are none either."""
     import time
 
-    from service.failover import REJOIN_S
+    from api_schema.config import ZenohOutput
+    from service.bus import ZenohBus
+    from service.failover import FREEZE_HOLD_S, REJOIN_S, Failover
 
     bus, fo = _publishing_failover()
     sink = _Sink()
     bus._publishers["cabin"] = sink  # the put side alone
+    el = fo.election
     t0 = time.monotonic()
     assert not fo.watch_freeze(t0)
     bus.publish_pose("cabin", b"1")
     assert sink.puts == [b"1"] and fo.freezes == 0
-    # the ticks stopped a second ago with no CPU spent since: SIGSTOP, then SIGCONT
+    # the ticks stopped a second ago with no CPU spent since (starved): the router kept it
     bus.heartbeat = (t0 - 1.0, time.process_time())
     bus.publish_pose("cabin", b"2")  # a pose from the backlog before the failover's tick
     assert sink.puts == [b"1"] and not bus.publishing and bus.frozen_at is not None
     assert fo.watch_freeze(t0 + 0.01)  # found
     assert fo.freezes == 1 and not bus.publishing and bus.frozen_at is None
-    el = fo.election
-    assert not el.active and el.connected_since is None and el.yields == 1 and el.rejoining
-    fo.on_liveliness(bus.own_key, True, t0 + 0.02)  # (from the session itself)
-    fo.step(t0 + 10.0)  # however long: not connected, no claim
+    fo.step(t0 + 0.02)
+    fo.watch_hold(t0 + 0.01 + FREEZE_HOLD_S - 0.01)
     bus.publish_pose("cabin", b"3")
-    assert sink.puts == [b"1"] and not el.active and el.connected_since is None
+    assert sink.puts == [b"1"] and el.active and el.yields == 0
+    fo.watch_hold(t0 + 0.01 + FREEZE_HOLD_S)
+    bus.publish_pose("cabin", b"4")
+    assert sink.puts == [b"1", b"4"] and el.active and el.term == 1
+    # a loop held by a long computation (its CPU spent) is not a freeze
+    now = time.monotonic()
+    assert not fo.watch_freeze(now)
+    bus.heartbeat = (now - 1.0, time.process_time() - 1.0)
+    bus.publish_pose("cabin", b"5")
+    assert sink.puts == [b"1", b"4", b"5"] and bus.publishing
+    # stopped again, and this time the router dropped the session: its transport's end
+    # comes while the poses are held (ZenohBus._on_transport, then on the loop)
+    now = time.monotonic()
+    assert not fo.watch_freeze(now)
+    assert fo.watch_freeze(now + 1.0) and fo.freezes == 2 and not bus.publishing
+    bus.link_losses += 1
+    fo.on_link_lost(now + 1.01)
+    assert not el.active and el.rejoining and el.yields == 1
+    fo.watch_hold(now + 2.0)
+    fo.on_liveliness(bus.own_key, True, now + 1.02)  # (from the session itself)
+    fo.step(now + 10.0)  # however long: not connected, no claim
+    assert not bus.publishing and not el.active and el.connected_since is None
     # linked again, with a break: the wait starts again after it
-    fo.watch_rejoin(t0 + 10.0, True)
-    fo.watch_rejoin(t0 + 10.0 + 0.5 * REJOIN_S, False)
-    fo.watch_rejoin(t0 + 10.0 + REJOIN_S, True)
+    fo.watch_rejoin(now + 10.0, True)
+    fo.watch_rejoin(now + 10.0 + 0.5 * REJOIN_S, False)
+    fo.watch_rejoin(now + 10.0 + REJOIN_S, True)
     assert el.rejoining and el.connected_since is None
-    t1 = t0 + 10.0 + 2 * REJOIN_S
+    t1 = now + 10.0 + 2 * REJOIN_S
     fo.watch_rejoin(t1, True)
-    assert not el.rejoining and el.connected_since == t1
+    assert not el.rejoining and el.connected_since == t1 and el.synced_at is None
+    fo.step(t1 + SETTLE_S["primary"])
+    assert not el.active  # the publishers not read yet (Failover.read_publishers)
+    el.view_synced(t1)
     fo.step(t1 + SETTLE_S["primary"] - 0.01)
     assert not el.active and not bus.publishing
     fo.step(t1 + SETTLE_S["primary"])
     assert el.active and bus.publishing and el.term == 2
-    bus.publish_pose("cabin", b"4")
-    assert sink.puts == [b"1", b"4"]
-    # a loop held by a long computation (its CPU spent) is not a freeze
-    assert not fo.watch_freeze(time.monotonic())
-    bus.heartbeat = (time.monotonic() - 1.0, time.process_time() - 1.0)
-    bus.publish_pose("cabin", b"5")
-    assert sink.puts == [b"1", b"4", b"5"] and bus.publishing
-    # frozen again while the standby took the seat: its token comes while rejoining
-    now = time.monotonic()
-    assert not fo.watch_freeze(now)
-    assert fo.watch_freeze(now + 1.0)
-    assert not bus.publishing and fo.freezes == 2 and not el.active
-    fo.watch_rejoin(now + 1.1, True)
-    fo.on_liveliness(bus.keys.publisher(3, "fn-b"), True, now + 1.2)
-    fo.watch_rejoin(now + 1.1 + REJOIN_S, True)
-    fo.step(now + 10.0)
+    # the router lost again while the standby took the seat: its token comes while rejoining
+    bus.link_losses += 1
+    fo.on_link_lost(t1 + 1.0)
+    fo.watch_rejoin(t1 + 1.1, True)
+    fo.on_liveliness(bus.keys.publisher(3, "fn-b"), True, t1 + 1.2)
+    fo.watch_rejoin(t1 + 1.1 + REJOIN_S, True)
+    el.view_synced(t1 + 1.2 + REJOIN_S)
+    fo.step(t1 + 10.0)
     assert not el.active and not bus.publishing and el.connected_since is not None
     assert el.publisher() == {"instance": "fn-b", "term": 3}
-
-
-def test_a_freeze_is_found_even_when_the_lost_session_made_it_yield_first() -> None:
-    """After SIGCONT the Zenoh thread may tell of the lost session before the failover's
-    tick: the seat is already yielded, and a standby that did not freeze ignores its gaps;
-    the publisher at the last tick still rejoins only once linked for REJOIN_S."""
-    import time
-
-    from api_schema.config import ZenohOutput
-    from service.bus import ZenohBus
-    from service.failover import Failover
-
-    bus, fo = _publishing_failover()
-    t0 = time.monotonic()
-    assert not fo.watch_freeze(t0)
-    bus.heartbeat = (t0 - 1.0, time.process_time())  # stopped a second
-    fo.on_liveliness(bus.own_key, False, t0 + 0.001)  # the lost session, told first
-    assert not fo.election.active and not bus.publishing
-    assert fo.watch_freeze(t0 + 0.002) and fo.election.rejoining
-    fo.on_liveliness(bus.own_key, True, t0 + 0.01)  # (from the session itself)
-    fo.step(t0 + 5.0)
-    assert not fo.election.active and fo.election.connected_since is None
     # a standby's gaps are not freezes
     sb = Failover(
         ZenohBus(ZenohOutput(role="standby", instance="fn-b", lease_ms=100)), "standby", "fn-b"
@@ -262,3 +261,88 @@ def test_a_freeze_is_found_even_when_the_lost_session_made_it_yield_first() -> N
     assert not sb.watch_freeze(t0)
     sb.bus.heartbeat = (t0 - 1.0, time.process_time())
     assert not sb.watch_freeze(t0 + 0.01) and sb.freezes == 0
+
+
+def test_a_lost_router_makes_the_publisher_yield_even_after_its_token_said_so() -> None:
+    """The Zenoh thread may tell of the lost session by our own token first: the seat is
+    yielded then; the transport's end still makes the instance rejoin only once linked for
+    REJOIN_S (its own token, seen from the session itself, says nothing)."""
+    import time
+
+    bus, fo = _publishing_failover()
+    t0 = time.monotonic()
+    fo.on_liveliness(bus.own_key, False, t0 + 0.001)  # the lost session, told first
+    assert not fo.election.active and not bus.publishing
+    bus.link_losses += 1
+    fo.on_link_lost(t0 + 0.002)
+    assert fo.election.rejoining
+    fo.on_liveliness(bus.own_key, True, t0 + 0.01)  # (from the session itself)
+    fo.step(t0 + 5.0)
+    assert not fo.election.active and fo.election.connected_since is None
+
+
+async def test_the_publisher_yields_when_its_last_router_goes() -> None:
+    """A real router and a primary's real session: when the router goes (here it closes; on
+    a host starved of CPU it drops the session at its lease while this process never
+    missed its own) the publishing stops at once, from Zenoh's thread, and the seat is
+    yielded; its own token, seen from the session itself, says nothing; back, the instance
+    is connected again only once linked for REJOIN_S, and claims after its settle time."""
+    import asyncio
+    import json
+    import time
+
+    import zenoh
+
+    from api_schema.config import ZenohOutput
+    from service.bus import ZenohBus
+    from service.failover import REJOIN_S, Failover
+    from tests.service.netutil import free_port
+
+    ep = f"tcp/127.0.0.1:{free_port()}"
+
+    def router() -> zenoh.Session:
+        c = zenoh.Config()
+        c.insert_json5("mode", '"router"')
+        c.insert_json5("listen/endpoints", json.dumps([ep]))
+        c.insert_json5("scouting/multicast/enabled", "false")
+        return zenoh.open(c)
+
+    async def until(cond: Any, timeout: float = 10.0) -> None:
+        t_end = time.monotonic() + timeout
+        while not cond():
+            assert time.monotonic() < t_end
+            await asyncio.sleep(0.01)
+
+    r = await asyncio.to_thread(router)
+    out = ZenohOutput(mode="client", connect=[ep], role="primary", instance="fn-a", lease_ms=500)
+    lost: list[float] = []
+    bus = ZenohBus(out)
+    fo = Failover(bus, "primary", "fn-a")
+
+    def link_lost(now: float) -> None:  # (on the loop, as the service wires it)
+        lost.append(now)
+        fo.on_link_lost(now)
+
+    bus.on_liveliness, bus.on_link_lost = fo.on_liveliness, link_lost
+    try:
+        assert await bus.open()
+        fo.start()
+        fo.set_ready(True)
+        await bus.set_ready(True, "fn-a")
+        await until(lambda: bus.publishing)
+        assert bus.link_losses == 0 and fo.election.active
+        await asyncio.to_thread(r.close)
+        await until(lambda: lost)
+        assert not bus.publishing and bus.link_losses == 1
+        el = fo.election
+        assert not el.active and el.rejoining and el.connected_since is None
+        assert "lost its router" in el.events[-1][1]
+        t_back = time.monotonic()
+        r = await asyncio.to_thread(router)
+        await until(lambda: bus.publishing, 20.0)
+        assert time.monotonic() - t_back >= REJOIN_S + SETTLE_S["primary"] - 0.05
+        assert el.active and el.term == 2 and fo.as_dict()["link_losses"] == 1
+    finally:
+        await fo.stop()
+        await bus.close()
+        await asyncio.to_thread(r.close)
