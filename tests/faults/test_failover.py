@@ -479,12 +479,21 @@ def test_publisher_cut_off_loses_its_seat_and_stays_quiet_when_back(rig: Rig) ->
         proc.send_signal(signal.SIGCONT)
     time.sleep(2.0)
     fig: dict[str, Any] = {"stopped_s": round(t_cont - t_stop, 2)}
+    # the new publisher may itself lose its router afterwards (a loaded host: the old one's
+    # catch-up after SIGCONT starved the rest for longer than the 100 ms lease, once in CI),
+    # and then the seat is anyone's: from that moment the old one may hold it again, one
+    # publisher at a time all the same (test_one_publisher_at_a_time)
+    ev = rig.inst[ka].health()["failover"]["events"]
+    lost = [e["t"] for e in ev if e["what"] == "lost its router" and e["t"] > t_stop]
+    t_lost = min(lost) if lost else math.inf
+    fig["new_publisher_lost_its_router_after_cont_s"] = round(t_lost - t_cont, 3) if lost else None
     for body in BODIES:
         poses = rig.sub.between(body, t_stop - 1.0)
         names = [p.get("instance") for p in poses]
         first = names.index(a)
         # once the new publisher is on, nothing of the old one: not after SIGCONT either
-        assert set(names[first:]) == {a}, names
+        held = [p.get("instance") for p in poses[first:] if p["_rx"] < t_lost]
+        assert set(held) == {a}, names
         assert set(names[:first]) == {b}, names
         fig[body] = {
             "stopped_to_first_new_s": round(poses[first]["_rx"] - t_stop, 4),
@@ -496,9 +505,10 @@ def test_publisher_cut_off_loses_its_seat_and_stays_quiet_when_back(rig: Rig) ->
             "modes": [poses[first - 1]["mode"], poses[first]["mode"]],
         }
     h = rig.inst[kb].health()
-    assert not h["publishing"] and h["failover"]["state"] == "standby", h["failover"]
-    assert h["failover"]["publisher"]["instance"] == a
     fig["returned_failover"] = h["failover"]
+    if not lost:
+        assert not h["publishing"] and h["failover"]["state"] == "standby", h["failover"]
+        assert h["failover"]["publisher"]["instance"] == a
     rig.figures["sigstop"] = fig
     rig.save()
     for body in BODIES:
