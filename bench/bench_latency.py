@@ -89,7 +89,7 @@ def relay(udp_port: int, endpoint: str) -> int:
     import zenoh
 
     from api_schema.config import ZenohOutput
-    from service.bus import zenoh_config
+    from service.zenoh_session import zenoh_config
 
     s = zenoh.open(zenoh_config(ZenohOutput(mode="peer", listen=[endpoint])))
     pub = s.declare_publisher(

@@ -33,11 +33,11 @@ from api_schema.config import FeedNavConfig, Sensor, ZenohOutput
 from api_schema.health import Health, SensorHealth
 from api_schema.raw import encode_raw
 from service.base import ServiceBase, StartedFrom, sensor_problem
-from service.bus import BusSession, add_session_ids, session_info, zenoh_config
 from service.fusion_task import FusionStats
 from service.http import HttpServer
 from service.metrics import Metrics
 from service.settings import restart_needed
+from service.zenoh_session import BusSession, add_session_ids, session_info, zenoh_config
 
 if TYPE_CHECKING:
     from typing_extensions import Unpack
