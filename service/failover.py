@@ -58,6 +58,7 @@ REJOIN_S = SETTLE_S["primary"]
 FREEZE_HOLD_S = 0.1
 # the liveliness get of the publisher tokens (Failover.read_publishers): past this, incomplete
 SYNC_TIMEOUT_S = 2.0
+SYNC_TRIES = 3  # gets that failed in a row before the subscriber's view is taken as read
 
 
 @dataclass
@@ -110,12 +111,12 @@ class Election:
             self.synced_at = None
             self.note(now, "disconnected")
 
-    def view_synced(self, now: float) -> None:
+    def view_synced(self, now: float, how: str = "read") -> None:
         """The publisher tokens the router holds have been read (and fed in): a seat that
         looks empty from here on is empty there. The settle time counts from here."""
         if self.synced_at is None:
             self.synced_at = now
-            self.note(now, f"publishers read: {self.publisher() or 'none'}")
+            self.note(now, f"publishers {how}: {self.publisher() or 'none'}")
 
     def lost_link(self, now: float, why: str) -> Action | None:
         """The session lost its last router (``why``): gone there, the seat perhaps with
@@ -259,6 +260,7 @@ class Failover:
         self._sync: asyncio.Task[None] | None = None  # read_publishers, while in flight
         self._gone_during_sync: set[str] = set()  # publisher keys deleted meanwhile
         self.sync_failures = 0
+        self._sync_failed_row = 0
 
     # ---- inputs (loop)
 
@@ -408,7 +410,14 @@ class Failover:
             now = time.monotonic()
             if keys is None or bus.link_losses != losses or not bus.linked():
                 self.sync_failures += 1
+                self._sync_failed_row += 1
+                if self._sync_failed_row >= SYNC_TRIES and bus.linked():
+                    # a router that does not answer liveliness gets: its subscriber's history
+                    # has had the timeouts' seconds to come, which must do
+                    self.election.view_synced(now, f"{SYNC_TRIES} gets unanswered: as subscribed")
+                    self.step(now)
                 return
+            self._sync_failed_row = 0
             for key in keys:
                 parsed = self.keys.parse_publisher(key)
                 if parsed is not None and key not in self._gone_during_sync:
