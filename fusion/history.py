@@ -13,6 +13,7 @@ from __future__ import annotations
 import bisect
 import math
 from collections import deque
+from itertools import islice
 
 from fusion import earth
 from fusion.rotation import quat_rotate_small_t
@@ -31,11 +32,15 @@ class NominalHistory:
         self._t: deque[float] = deque()
         self._e: deque[Entry] = deque()
         self._c: deque[CorrEntry] = deque()
+        self._ct: deque[float] = deque()  # the corrections' times
+        self._sorted = True  # ... non-decreasing, as the filter's time is
 
     def clear(self) -> None:
         self._t.clear()
         self._e.clear()
         self._c.clear()
+        self._ct.clear()
+        self._sorted = True
 
     @property
     def oldest(self) -> float | None:
@@ -49,12 +54,16 @@ class NominalHistory:
         while len(t) > 2 and t[1] < limit:
             t.popleft()
             self._e.popleft()
-        c = self._c
-        while c and c[0][0] < limit:
+        c, ct = self._c, self._ct
+        while ct and ct[0] < limit:
             c.popleft()
+            ct.popleft()
 
     def push_correction(self, c: CorrEntry) -> None:
+        if self._ct and c[0] < self._ct[-1]:
+            self._sorted = False  # (the filter's time does not go back; if it did: scan all)
         self._c.append(c)
+        self._ct.append(c[0])
 
     def lookup(self, t: float) -> Entry | None:
         """Nominal state at ``t`` as it would be after all later corrections (None: not held)."""
@@ -78,7 +87,10 @@ class NominalHistory:
         dve = dvn = dvu = 0.0
         dpe = dpn = 0.0
         dlat = dlon = dh = 0.0
-        for c in self._c:
+        # the corrections after t, oldest first (the same sums, in the same order, as a
+        # scan of them all that skips the earlier ones)
+        first = bisect.bisect_right(self._ct, t) if self._sorted else 0
+        for c in islice(self._c, first, None):
             tc = c[0]
             if tc <= t:
                 continue
