@@ -410,6 +410,8 @@ class Failover:
             now = time.monotonic()
             if keys is None or bus.link_losses != losses or not bus.linked():
                 self.sync_failures += 1
+                if bus.link_losses != losses:
+                    return  # the link broke meanwhile: read again once back
                 self._sync_failed_row += 1
                 if self._sync_failed_row >= SYNC_TRIES and bus.linked():
                     # a router that does not answer liveliness gets: its subscriber's history

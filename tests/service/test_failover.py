@@ -346,3 +346,61 @@ async def test_the_publisher_yields_when_its_last_router_goes() -> None:
         await fo.stop()
         await bus.close()
         await asyncio.to_thread(r.close)
+
+
+async def test_a_primary_that_starts_beside_a_publisher_reads_it_and_waits() -> None:
+    """A real router holding another instance's publisher token (term 7): a primary that
+    starts reads the publisher tokens through the router before it may claim an empty seat,
+    so it waits as the standby past its settle time; when that token goes it takes over
+    with a higher term."""
+    import asyncio
+    import json
+    import time
+
+    import zenoh
+
+    from api_schema.config import ZenohOutput
+    from service.bus import ZenohBus
+    from service.failover import Failover
+    from tests.service.netutil import free_port
+
+    ep = f"tcp/127.0.0.1:{free_port()}"
+
+    def conf(mode: str) -> zenoh.Config:
+        c = zenoh.Config()
+        c.insert_json5("mode", json.dumps(mode))
+        c.insert_json5(
+            "listen/endpoints" if mode == "router" else "connect/endpoints", json.dumps([ep])
+        )
+        c.insert_json5("scouting/multicast/enabled", "false")
+        return c
+
+    r = await asyncio.to_thread(zenoh.open, conf("router"))
+    other = await asyncio.to_thread(zenoh.open, conf("client"))
+    out = ZenohOutput(mode="client", connect=[ep], role="primary", instance="fn-a", lease_ms=500)
+    bus = ZenohBus(out)
+    fo = Failover(bus, "primary", "fn-a")
+    bus.on_liveliness, bus.on_link_lost = fo.on_liveliness, fo.on_link_lost
+    token = other.liveliness().declare_token(bus.keys.publisher(7, "fn-b"))
+    try:
+        await asyncio.sleep(0.2)
+        assert await bus.open()
+        fo.start()
+        fo.set_ready(True)
+        await bus.set_ready(True, "fn-a")
+        await asyncio.sleep(SETTLE_S["primary"] + 0.7)
+        el = fo.election
+        assert el.synced_at is not None and not el.active and not bus.publishing
+        assert el.publisher() == {"instance": "fn-b", "term": 7}
+        assert any("publishers read" in w and "fn-b" in w for _, w in el.events), el.events
+        token.undeclare()
+        t_end = time.monotonic() + 5.0
+        while not bus.publishing:
+            assert time.monotonic() < t_end
+            await asyncio.sleep(0.01)
+        assert el.active and el.term == 8 and el.takeovers == 1
+    finally:
+        await fo.stop()
+        await bus.close()
+        await asyncio.to_thread(other.close)
+        await asyncio.to_thread(r.close)
