@@ -194,4 +194,5 @@ class ReplyDating:
             dist_fresh=dist_fresh,
             dist_timed=dist_time is not None,
             angles_at_call=self.timing == "tracking" and not self.whole_measurements,
+            age_unknown=self.whole_measurements and dist_time is None,
         )

@@ -170,9 +170,8 @@ class StewartNavigator:
         if got is None:
             return
         st, c = got
-        if not o.angles_fresh and not o.dist_fresh:
-            self.timing.repeats[st.name] = self.timing.repeats.get(st.name, 0) + 1
-            return
+        if not self.timing.note_reply(st.name, o):
+            return  # (a repeat: nothing new in it)
         if self._t_init is None or self._t_imu is None:
             if o.angles_fresh:
                 self.ts.keep_for_init(st, o)

@@ -54,6 +54,7 @@ class StationTiming:
         self._layout()
         self._q: dict[tuple[str, str], deque[float]] = {}  # state_fault's windows
         self.repeats: dict[str, int] = {}
+        self.age_unknown: set[str] = set()  # stations whose measurements' age is unchecked
         self.angle_time_sigma = 0.0  # running mean of the angles' dating sigma, s
         pr = [np.asarray(v, dtype=float) for v in cfg.prisms_s.values()]
         gaps = [float(np.linalg.norm(a - b)) for i, a in enumerate(pr) for b in pr[i + 1 :]]
@@ -157,13 +158,43 @@ class StationTiming:
         n = max(len(self.cal), 1)
         return math.fsum(c["angles"].P for c in self.cal.values()) / n
 
+    def note_reply(self, station: str, o: TsObservation) -> bool:
+        """One reply of ``station``: whether its measurements' age is unchecked
+        (``TsObservation.age_unknown``), and whether it holds anything fresh (False: a
+        repeat, counted)."""
+        if o.age_unknown:
+            self.age_unknown.add(station)
+        else:
+            self.age_unknown.discard(station)
+        if not o.angles_fresh and not o.dist_fresh:
+            self.repeats[station] = self.repeats.get(station, 0) + 1
+            return False
+        return True
+
+    def common_var(self) -> float:
+        """The variance (s^2) of the dating error all stations share: the one found against
+        the chain once significant; else, while some station's measurements have an unchecked
+        age, the chain's fit's own variance once the velocity has changed, and before that
+        the stations' dating prior (``delay_sigma_s``): nothing has checked the configured
+        delay yet (``fault-ts-newest``: 0.3 s where 10 ms was configured, 3 mm off in the
+        first 1.3 s of a slew under a sigma that did not say so); else 0."""
+        c = self.common
+        if c.detected:
+            return c.sigma**2
+        if not self.age_unknown:
+            return 0.0
+        if c.sigma_fit is not None:
+            return c.sigma_fit**2
+        prior = max(s.delay_sigma_s for s in self.cfg.stations if s.name in self.age_unknown)
+        return prior * prior
+
     def position_lag_var(self, vel_n: tuple[float, float, float]) -> Array:
         """E, N, U variances of the position error the stations' common dating error leaves
         along the velocity: the link's asymmetry (within the request-reply interval), the
-        mean of the calibrations' errors and the common timing found against the chain,
-        which no station can show and no averaging removes."""
+        mean of the calibrations' errors and the common timing (``common_var``), which no
+        station can show and no averaging removes."""
         n = max(len(self.cal), 1)
-        s_c = math.sqrt(self.angle_time_sigma**2 + self.angle_var_mean() / n + self.common.sigma**2)
+        s_c = math.sqrt(self.angle_time_sigma**2 + self.angle_var_mean() / n + self.common_var())
         return np.array([vel_n[0] * s_c, vel_n[1] * s_c, vel_n[2] * s_c]) ** 2
 
     def note_motion(self, t: float, vel_n: tuple[float, float, float]) -> None:
@@ -210,6 +241,13 @@ class StationTiming:
             else f"{1e3 * e_fit:+.1f} ± {1e3 * s_fit:.1f} ms against the chain"
             + (" (significant)" if self.common.detected else "")
         }
+        if self.age_unknown:
+            # whole measurements, undated: the sigma carries the common dating's variance
+            out["timing.age_unchecked"] = (
+                f"{','.join(sorted(self.age_unknown))}: whole measurements without DistTime, "
+                f"their age the configured delay; common dating ± "
+                f"{1e3 * math.sqrt(self.common_var()):.0f} ms in the sigma"
+            )
         for st in self.cfg.stations:
             r, a = self.cal[st.name]["range"], self.cal[st.name]["angles"]
             out[f"timing.{st.name}"] = (

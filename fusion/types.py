@@ -82,6 +82,10 @@ class TsObservation:
     instrument dated the distance itself (TMC_GetFullMeas DistTime, on its own clock).
     ``angles_at_call``: the angles were measured at the call, as GeoCOM documents a tracking
     instrument (not with the distance), so that what is left of their dating is small.
+    ``age_unknown``: a tracking station's instrument found to repeat whole measurements
+    (angles with the distance) without dating them: how old they are when polled is only the
+    configured ``instrument_delay_s`` (the kinematic chain alone can check it, once the
+    platform's velocity changes).
     """
 
     t: float
@@ -99,6 +103,7 @@ class TsObservation:
     dist_fresh: bool = True
     dist_timed: bool = False
     angles_at_call: bool = False
+    age_unknown: bool = False
 
 
 @dataclass(frozen=True, slots=True)

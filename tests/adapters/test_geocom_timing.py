@@ -209,5 +209,28 @@ def test_an_instrument_that_repeats_whole_measurements_has_no_angles_at_the_call
         o = d.observe(2167, 0, vals, t, t + 0.01, 0.0)
         assert isinstance(o, TsObservation)
         seen.append(o.angles_at_call)
+        assert not o.age_unknown  # (its distance dated by the instrument: DistTime)
         t += 0.1
     assert seen[0] and not seen[-1] and d.whole_measurements
+
+
+def test_whole_measurements_without_distance_time_have_an_unchecked_age() -> None:
+    """TMC_GetSimpleMea replies that repeat angles with the distance, and no DistTime: once
+    the dating sees it, each observation says its age is only the configured delay."""
+    d = ReplyDating("ts1", timing="tracking", instrument_delay_s=0.01)
+    t = 10.0
+    unknown = []
+    for k in range(44):
+        vals = (1.0 + 0.001 * (k // 2), 1.2, 100.0 + 0.01 * (k // 2))
+        o = d.observe(2108, 0, vals, t, t + 0.01, 0.0)
+        assert isinstance(o, TsObservation)
+        unknown.append(o.age_unknown)
+        t += 0.1
+    assert not unknown[0] and unknown[-1] and d.whole_measurements
+    # the paper's instrument, declared: dated at the reply by the configured delay, checked
+    r = ReplyDating("ts2", timing="reply", instrument_delay_s=0.01)
+    for k in range(44):
+        o = r.observe(
+            2108, 0, (1.0 + 0.001 * (k // 2), 1.2, 100.0), 10.0 + 0.1 * k, 10.01 + 0.1 * k, 0.0
+        )
+        assert isinstance(o, TsObservation) and not o.age_unknown

@@ -108,3 +108,38 @@ def test_a_common_dating_error_found_widens_the_attitude_as_much() -> None:
     lb = 2.0 * found.prism_baseline
     assert np.isclose(yaw_found, np.degrees(0.01 * found.common.sigma / lb), rtol=1e-3)
     assert yaw_found > 50 * yaw_plain > 0.0
+
+
+def test_an_unchecked_age_is_in_the_sigma_until_the_chain_has_seen_the_velocity_change() -> None:
+    """Stations whose whole measurements come undated (``age_unknown``): the dating they all
+    share is the configured delay, which nothing has checked. The position sigma carries the
+    stations' dating prior along the velocity until the chain has seen the velocity change,
+    then the chain fit's own sigma (or the error it found); stations that date their
+    measurements carry none of it."""
+    from fusion.types import TsObservation
+
+    cfg = reference_config()
+    tm = StationTiming(cfg)
+    for c in tm.cal.values():
+        c["angles"].P = c["range"].P = 0.002**2
+    v = (0.02, 0.0, 0.0)  # tracking, 20 mm/s
+    dated = tm.position_lag_var(v)
+    assert tm.common_var() == 0.0
+    obs = TsObservation(t=1.0, station=cfg.stations[0].name, hz_rad=1.0, v_rad=1.2, slope_m=100.0)
+    assert tm.note_reply(cfg.stations[0].name, dataclasses.replace(obs, age_unknown=True))
+    prior = cfg.stations[0].delay_sigma_s
+    assert tm.common_var() == prior**2
+    undated = tm.position_lag_var(v)
+    assert np.isclose(np.sqrt(undated[0] - dated[0]), 0.02 * prior)  # 6 mm at 0.3 s
+    assert "timing.age_unchecked" in tm.detail()
+    # the chain sees the velocity change and no common error: its fit's sigma is left
+    rng = np.random.default_rng(2)
+    for k in range(240):
+        vk = np.array([0.4 * np.sin(0.02 * k), 0.1, 0.0])
+        tm.common.add(rng.normal(0.0, 1e-4, 3), vk, 1e-8)
+    assert not tm.common.detected and tm.common.sigma_fit is not None
+    assert tm.common_var() == tm.common.sigma_fit**2 < 0.001**2
+    # a repeat is counted and says nothing fresh; a dated reply clears the station
+    rep = dataclasses.replace(obs, angles_fresh=False, dist_fresh=False)
+    assert not tm.note_reply(cfg.stations[0].name, rep) and tm.repeats[cfg.stations[0].name] == 1
+    assert tm.common_var() == 0.0 and "timing.age_unchecked" not in tm.detail()
