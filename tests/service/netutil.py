@@ -62,6 +62,17 @@ def service_config(
     return FeedNavConfig.model_validate(raw)
 
 
+def zenoh_router_config(endpoint: str) -> Any:
+    """A Zenoh router listening on ``endpoint`` (multicast scouting off)."""
+    import zenoh
+
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps("router"))
+    conf.insert_json5("listen/endpoints", json.dumps([endpoint]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    return conf
+
+
 def zenoh_client_config(endpoint: str) -> Any:
     import zenoh
 

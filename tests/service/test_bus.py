@@ -16,7 +16,12 @@ from fusion.types import Mode, NavEstimate
 from service.app import Service
 from service.capture import CaptureReader
 from service.decoders import ZENOH_ACTUATORS_STREAM
-from tests.service.netutil import free_port, service_config, zenoh_client_config
+from tests.service.netutil import (
+    free_port,
+    service_config,
+    zenoh_client_config,
+    zenoh_router_config,
+)
 
 
 def estimate(body: str, t: float) -> NavEstimate:
@@ -110,11 +115,7 @@ async def test_client_waits_for_its_router(tmp_path: Path) -> None:
     started = asyncio.create_task(svc.start(stop))
     await asyncio.sleep(1.5)
     assert not started.done() and svc.bus.attempts >= 1 and not svc.ready
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"router"')
-    conf.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    router = await asyncio.to_thread(zenoh.open, conf)
+    router = await asyncio.to_thread(_router, port)
     got: queue.Queue[bytes] = queue.Queue()
     sub = router.declare_subscriber(svc.keys.stewart_pose, lambda s: got.put(s.payload.to_bytes()))
     try:
@@ -178,11 +179,7 @@ async def test_readme_controller_example_receives_poses(tmp_path: Path) -> None:
 
 
 def _router(port: int) -> zenoh.Session:
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"router"')
-    conf.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    return zenoh.open(conf)
+    return zenoh.open(zenoh_router_config(f"tcp/127.0.0.1:{port}"))
 
 
 async def test_client_comes_back_after_its_router_restarts(tmp_path: Path) -> None:

@@ -288,7 +288,6 @@ async def test_the_publisher_yields_when_its_last_router_goes() -> None:
     yielded; its own token, seen from the session itself, says nothing; back, the instance
     is connected again only once linked for REJOIN_S, and claims after its settle time."""
     import asyncio
-    import json
     import time
 
     import zenoh
@@ -296,22 +295,12 @@ async def test_the_publisher_yields_when_its_last_router_goes() -> None:
     from api_schema.config import ZenohOutput
     from service.bus import ZenohBus
     from service.failover import REJOIN_S, Failover
-    from tests.service.netutil import free_port
+    from tests.service.netutil import free_port, zenoh_router_config
 
     ep = f"tcp/127.0.0.1:{free_port()}"
 
     def router() -> zenoh.Session:
-        c = zenoh.Config()
-        c.insert_json5("mode", '"router"')
-        c.insert_json5("listen/endpoints", json.dumps([ep]))
-        c.insert_json5("scouting/multicast/enabled", "false")
-        return zenoh.open(c)
-
-    async def until(cond: Any, timeout: float = 10.0) -> None:
-        t_end = time.monotonic() + timeout
-        while not cond():
-            assert time.monotonic() < t_end
-            await asyncio.sleep(0.01)
+        return zenoh.open(zenoh_router_config(ep))
 
     r = await asyncio.to_thread(router)
     out = ZenohOutput(mode="client", connect=[ep], role="primary", instance="fn-a", lease_ms=500)
@@ -329,17 +318,17 @@ async def test_the_publisher_yields_when_its_last_router_goes() -> None:
         fo.start()
         fo.set_ready(True)
         await bus.set_ready(True, "fn-a")
-        await until(lambda: bus.publishing)
+        await _until(lambda: bus.publishing)
         assert bus.link_losses == 0 and fo.election.active
         await asyncio.to_thread(r.close)
-        await until(lambda: lost)
+        await _until(lambda: lost)
         assert not bus.publishing and bus.link_losses == 1
         el = fo.election
         assert not el.active and el.rejoining and el.connected_since is None
         assert "lost its router" in el.events[-1][1]
         t_back = time.monotonic()
         r = await asyncio.to_thread(router)
-        await until(lambda: bus.publishing, 20.0)
+        await _until(lambda: bus.publishing, 20.0)
         assert time.monotonic() - t_back >= REJOIN_S + SETTLE_S["primary"] - 0.05
         assert el.active and el.term == 2 and fo.as_dict()["link_losses"] == 1
     finally:
@@ -354,29 +343,17 @@ async def test_a_primary_that_starts_beside_a_publisher_reads_it_and_waits() -> 
     so it waits as the standby past its settle time; when that token goes it takes over
     with a higher term."""
     import asyncio
-    import json
-    import time
 
     import zenoh
 
     from api_schema.config import ZenohOutput
     from service.bus import ZenohBus
     from service.failover import Failover
-    from tests.service.netutil import free_port
+    from tests.service.netutil import free_port, zenoh_client_config, zenoh_router_config
 
     ep = f"tcp/127.0.0.1:{free_port()}"
-
-    def conf(mode: str) -> zenoh.Config:
-        c = zenoh.Config()
-        c.insert_json5("mode", json.dumps(mode))
-        c.insert_json5(
-            "listen/endpoints" if mode == "router" else "connect/endpoints", json.dumps([ep])
-        )
-        c.insert_json5("scouting/multicast/enabled", "false")
-        return c
-
-    r = await asyncio.to_thread(zenoh.open, conf("router"))
-    other = await asyncio.to_thread(zenoh.open, conf("client"))
+    r = await asyncio.to_thread(zenoh.open, zenoh_router_config(ep))
+    other = await asyncio.to_thread(zenoh.open, zenoh_client_config(ep))
     out = ZenohOutput(mode="client", connect=[ep], role="primary", instance="fn-a", lease_ms=500)
     bus = ZenohBus(out)
     fo = Failover(bus, "primary", "fn-a")
@@ -394,13 +371,20 @@ async def test_a_primary_that_starts_beside_a_publisher_reads_it_and_waits() -> 
         assert el.publisher() == {"instance": "fn-b", "term": 7}
         assert any("publishers read" in w and "fn-b" in w for _, w in el.events), el.events
         token.undeclare()
-        t_end = time.monotonic() + 5.0
-        while not bus.publishing:
-            assert time.monotonic() < t_end
-            await asyncio.sleep(0.01)
+        await _until(lambda: bus.publishing, 5.0)
         assert el.active and el.term == 8 and el.takeovers == 1
     finally:
         await fo.stop()
         await bus.close()
         await asyncio.to_thread(other.close)
         await asyncio.to_thread(r.close)
+
+
+async def _until(cond: Any, timeout: float = 10.0) -> None:
+    import asyncio
+    import time
+
+    t_end = time.monotonic() + timeout
+    while not cond():
+        assert time.monotonic() < t_end
+        await asyncio.sleep(0.01)
