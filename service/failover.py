@@ -120,9 +120,9 @@ class Election:
 
     def lost_link(self, now: float, why: str) -> Action | None:
         """The session lost its last router (``why``): gone there, the seat perhaps with
-        it, and the view held here is old. The seat is yielded if held, and the
-        instance counts as disconnected until ``rejoined``; it claims only as after any
-        connection: no publisher seen for its settle time."""
+        it, and the view held here is old. The seat is yielded if held, and the instance
+        counts as disconnected until ``rejoined``; it claims only as after any connection:
+        the publishers read again, none seen for its settle time."""
         self.connected_since = None
         self.vacated_at = None
         self.synced_at = None
@@ -133,8 +133,8 @@ class Election:
         return None
 
     def rejoined(self, now: float) -> None:
-        """Linked again, without a break, for ``REJOIN_S`` after the router was lost: connected from
-        ``now`` (the tokens the session brought have had that long to arrive)."""
+        """Linked again, without a break, for ``REJOIN_S`` after the router was lost:
+        connected from ``now`` (the tokens the session brought have had that long to arrive)."""
         self.rejoining = False
         if self.connected_since is None:
             self.connected_since = now
@@ -282,11 +282,11 @@ class Failover:
 
     def on_link_lost(self, now: float) -> None:
         """The session's last router went (``ZenohBus`` stopped the publishing already, from
-        Zenoh's thread): the seat is yielded and the instance is connected again only once
-        linked for ``REJOIN_S`` without a break. Our own token
-        cannot tell: a session with no router sees its own tokens from itself, and a host
-        starved of CPU can have its session dropped by the router without this process ever
-        missing its own lease (then only the transport's end says so)."""
+        Zenoh's thread; here too, for whatever runs on the loop first): the seat is yielded
+        and the instance is connected again only once linked for ``REJOIN_S`` without a
+        break. Our own token cannot tell: a session with no router sees its own tokens from
+        itself, and a host starved of CPU can have its session dropped by the router without
+        this process ever missing its own lease (then only the transport's end says so)."""
         self.bus.publishing = False
         log.warning("%s: lost its router; standing by until linked again", self.election.instance)
         self.election.lost_link(now, "lost its router")
@@ -408,10 +408,11 @@ class Failover:
         try:
             keys = await asyncio.to_thread(bus.publisher_tokens, SYNC_TIMEOUT_S)
             now = time.monotonic()
-            if keys is None or bus.link_losses != losses or not bus.linked():
+            if bus.link_losses != losses:
                 self.sync_failures += 1
-                if bus.link_losses != losses:
-                    return  # the link broke meanwhile: read again once back
+                return  # the link broke meanwhile: read again once back
+            if keys is None or not bus.linked():
+                self.sync_failures += 1
                 self._sync_failed_row += 1
                 if self._sync_failed_row >= SYNC_TRIES and bus.linked():
                     # a router that does not answer liveliness gets: its subscriber's history
